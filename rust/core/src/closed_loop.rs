@@ -1,0 +1,697 @@
+//! The paper's two-loop structure (eqs. 21 and 35) as an integrable system.
+//!
+//! Plant ẋ = f(x,θ) + g(x,θ)u; inner loop u = β_o(x)⁻¹(v − α_o(x)) built on the nominal θ_o;
+//! outer loop v = K(z − z_ref) + K_i ξ with optional integral states ξ̇ = y − y_ref; optional
+//! input limits u_min ≤ u ≤ u_max. The quadratures ISE, IAE (per output) and control effort
+//! ∫‖u − u_ref‖² are integrated as extra states, so they are exact to the integrator's
+//! tolerance; maximum and final deviation, settling time and max |u| are taken at every
+//! accepted step.
+//!
+//! # Tape layout
+//!
+//! One program evaluates plant and controller together (so that common subexpressions are
+//! shared). Inputs (slots): `x` (n), then `θ` (p), then the run-time constants (n_const).
+//! Outputs, in order: `f` (n), `g` (n×m, row-major), `h` = y (m), `α_o` (m), `β_o` (m×m,
+//! row-major), `z` (r = Σ r_i).
+//!
+//! # Integrated state
+//!
+//! `[x (n), ξ (m, only with integral action), ISE (m), IAE (m), effort (1)]`.
+
+use crate::error::{Error, Result};
+use crate::integrate::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
+use crate::linalg::solve_in_place;
+use crate::tape::{Lanes, Program};
+
+/// Everything the engine needs to know about one closed loop besides the tape.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClosedLoopSpec {
+    /// States.
+    pub n: usize,
+    /// Inputs = outputs.
+    pub m: usize,
+    /// Uncertain parameters θ (set per sample).
+    pub p: usize,
+    /// Run-time constants of the tape.
+    pub constants: Vec<f64>,
+    /// Length of the normal-form coordinates z = (h_i, L_f h_i, …).
+    pub r: usize,
+    /// Outer gain K, m×r row-major (v = K(z − z_ref)).
+    pub k: Vec<f64>,
+    /// Set-point of z, length r.
+    pub z_ref: Vec<f64>,
+    /// Integral gain K_i, m×m row-major, on ξ̇ = y − y_ref; `None` for no integral action.
+    pub ki: Option<Vec<f64>>,
+    /// Output set-point, length m (metrics and integral action).
+    pub y_ref: Vec<f64>,
+    /// Steady-state input, length m (control effort ∫‖u − u_ref‖²).
+    pub u_ref: Vec<f64>,
+    /// Input limits, length m each (±∞ for none).
+    pub u_min: Vec<f64>,
+    pub u_max: Vec<f64>,
+    /// State box, length n each; leaving it ends a trajectory as diverged (±∞ for none).
+    pub x_min: Vec<f64>,
+    pub x_max: Vec<f64>,
+    /// Settling band per output: max(settle_rel·|y_i(t0) − y_ref,i|, settle_abs_i).
+    pub settle_rel: f64,
+    /// Absolute settling band, length 1 or m.
+    pub settle_abs: Vec<f64>,
+}
+
+impl ClosedLoopSpec {
+    /// A spec with no integral action, no limits, an unbounded state box, a 2 % settling
+    /// band, and zero references (set them before use).
+    pub fn new(n: usize, m: usize, p: usize, constants: Vec<f64>, r: usize, k: Vec<f64>) -> Self {
+        ClosedLoopSpec {
+            n,
+            m,
+            p,
+            constants,
+            r,
+            k,
+            z_ref: vec![0.0; r],
+            ki: None,
+            y_ref: vec![0.0; m],
+            u_ref: vec![0.0; m],
+            u_min: vec![f64::NEG_INFINITY; m],
+            u_max: vec![f64::INFINITY; m],
+            x_min: vec![f64::NEG_INFINITY; n],
+            x_max: vec![f64::INFINITY; n],
+            settle_rel: 0.02,
+            settle_abs: vec![0.0],
+        }
+    }
+}
+
+/// Names and widths of the metric columns of a sweep, in the order of [`SweepOutput::metrics`].
+pub fn metric_columns(m: usize) -> Vec<(&'static str, usize)> {
+    vec![
+        ("ise", m),
+        ("iae", m),
+        ("effort", 1),
+        ("max_dev", m),
+        ("final_dev", m),
+        ("settling_time", m),
+        ("max_abs_u", m),
+        ("t_end", 1),
+        ("steps", 1),
+        ("rejected", 1),
+        ("nfev", 1),
+    ]
+}
+
+/// A validated closed loop: the tape plus its [`ClosedLoopSpec`].
+#[derive(Debug, Clone)]
+pub struct ClosedLoop {
+    program: Program,
+    spec: ClosedLoopSpec,
+    /// Offsets of the output blocks in the program's output list.
+    off_f: usize,
+    off_g: usize,
+    off_h: usize,
+    off_a: usize,
+    off_b: usize,
+    off_z: usize,
+    n_int: usize,
+    width: usize,
+}
+
+fn check_len(name: &str, v: &[f64], want: usize) -> Result<()> {
+    if v.len() != want {
+        return Err(Error::input(format!("{name} must have {want} entries, got {}", v.len())));
+    }
+    Ok(())
+}
+
+fn check_finite(name: &str, v: &[f64]) -> Result<()> {
+    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+        return Err(Error::input(format!("{name}[{i}] is not finite ({x})")));
+    }
+    Ok(())
+}
+
+fn check_not_nan(name: &str, v: &[f64]) -> Result<()> {
+    if let Some(i) = v.iter().position(|x| x.is_nan()) {
+        return Err(Error::input(format!("{name}[{i}] is NaN")));
+    }
+    Ok(())
+}
+
+impl ClosedLoop {
+    /// Validates `spec` against `program` (slot count, output layout, every vector's length
+    /// and values).
+    pub fn new(program: Program, spec: ClosedLoopSpec) -> Result<ClosedLoop> {
+        let s = &spec;
+        if s.n == 0 || s.m == 0 {
+            return Err(Error::input(format!(
+                "a closed loop needs n ≥ 1 states and m ≥ 1 inputs, got n = {}, m = {}",
+                s.n, s.m
+            )));
+        }
+        let slots = s.n + s.p + s.constants.len();
+        if program.n_slots() != slots {
+            return Err(Error::input(format!(
+                "the program reads {} slots but the closed loop supplies n + p + n_const = {} + {} + {} = {slots}",
+                program.n_slots(),
+                s.n,
+                s.p,
+                s.constants.len()
+            )));
+        }
+        let outs = s.n + s.n * s.m + s.m + s.m + s.m * s.m + s.r;
+        if program.n_outputs() != outs {
+            return Err(Error::input(format!(
+                "the program has {} outputs but f, g, h, alpha, beta, z need n + n·m + m + m + m·m + r = {outs}",
+                program.n_outputs()
+            )));
+        }
+        check_finite("constants", &s.constants)?;
+        check_len("K", &s.k, s.m * s.r)?;
+        check_finite("K", &s.k)?;
+        check_len("z_ref", &s.z_ref, s.r)?;
+        check_finite("z_ref", &s.z_ref)?;
+        if let Some(ki) = &s.ki {
+            check_len("Ki", ki, s.m * s.m)?;
+            check_finite("Ki", ki)?;
+        }
+        for (name, v, want) in [
+            ("y_ref", &s.y_ref, s.m),
+            ("u_ref", &s.u_ref, s.m),
+        ] {
+            check_len(name, v, want)?;
+            check_finite(name, v)?;
+        }
+        for (name, v, want) in [
+            ("u_min", &s.u_min, s.m),
+            ("u_max", &s.u_max, s.m),
+            ("x_min", &s.x_min, s.n),
+            ("x_max", &s.x_max, s.n),
+        ] {
+            check_len(name, v, want)?;
+            check_not_nan(name, v)?;
+        }
+        for (i, (lo, hi)) in s.u_min.iter().zip(&s.u_max).enumerate() {
+            if lo > hi {
+                return Err(Error::input(format!("u_min[{i}] = {lo} > u_max[{i}] = {hi}")));
+            }
+        }
+        for (i, (lo, hi)) in s.x_min.iter().zip(&s.x_max).enumerate() {
+            if lo >= hi {
+                return Err(Error::input(format!("x_min[{i}] = {lo} must be < x_max[{i}] = {hi}")));
+            }
+        }
+        if !(s.settle_rel.is_finite() && s.settle_rel >= 0.0) {
+            return Err(Error::input(format!("settle_rel must be finite and >= 0, got {}", s.settle_rel)));
+        }
+        if s.settle_abs.len() != 1 && s.settle_abs.len() != s.m {
+            return Err(Error::input(format!(
+                "settle_abs must have 1 or {} entries, got {}",
+                s.m,
+                s.settle_abs.len()
+            )));
+        }
+        if s.settle_abs.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(Error::input("settle_abs must be finite and >= 0"));
+        }
+        let off_f = 0;
+        let off_g = off_f + s.n;
+        let off_h = off_g + s.n * s.m;
+        let off_a = off_h + s.m;
+        let off_b = off_a + s.m;
+        let off_z = off_b + s.m * s.m;
+        let n_int = if s.ki.is_some() { s.m } else { 0 };
+        let width = metric_columns(s.m).iter().map(|c| c.1).sum();
+        Ok(ClosedLoop {
+            program,
+            spec,
+            off_f,
+            off_g,
+            off_h,
+            off_a,
+            off_b,
+            off_z,
+            n_int,
+            width,
+        })
+    }
+
+    pub fn spec(&self) -> &ClosedLoopSpec {
+        &self.spec
+    }
+    pub fn program(&self) -> &Program {
+        &self.program
+    }
+    /// Number of integrated states: n + (m with integral action) + 2m + 1.
+    pub fn dim(&self) -> usize {
+        self.spec.n + self.n_int + 2 * self.spec.m + 1
+    }
+    /// Number of integral states (0 or m).
+    pub fn n_int(&self) -> usize {
+        self.n_int
+    }
+    /// Width of one row of sweep metrics.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Per-plant-state tolerances (length 1 or n) expanded to every integrated state; the
+    /// integral and metric states get the smallest plant tolerance.
+    pub fn expand_tolerance(&self, name: &str, tol: &[f64]) -> Result<Vec<f64>> {
+        let n = self.spec.n;
+        let base: Vec<f64> = match tol.len() {
+            1 => vec![tol[0]; n],
+            len if len == n => tol.to_vec(),
+            len => {
+                return Err(Error::input(format!("{name} must have 1 or {n} entries, got {len}")))
+            }
+        };
+        let small = base.iter().copied().fold(f64::INFINITY, f64::min);
+        let mut out = base;
+        out.resize(self.dim(), small);
+        Ok(out)
+    }
+
+    /// Options with tolerances expanded by [`Self::expand_tolerance`], validated.
+    pub fn prepare_options(&self, opts: &SolveOptions) -> Result<SolveOptions> {
+        let mut o = opts.clone();
+        o.rtol = self.expand_tolerance("rtol", &opts.rtol)?;
+        o.atol = self.expand_tolerance("atol", &opts.atol)?;
+        o.validate(self.dim())?;
+        Ok(o)
+    }
+
+    fn check_samples(&self, theta: &[f64], x0: &[f64], n_samples: usize) -> Result<()> {
+        let (n, p) = (self.spec.n, self.spec.p);
+        if theta.len() != n_samples * p {
+            return Err(Error::input(format!(
+                "theta must have n_samples × p = {n_samples} × {p} entries, got {}",
+                theta.len()
+            )));
+        }
+        if x0.len() != n && x0.len() != n_samples * n {
+            return Err(Error::input(format!(
+                "x0 must have n = {n} entries (one initial state for all samples) or n_samples × n = {} entries, got {}",
+                n_samples * n,
+                x0.len()
+            )));
+        }
+        check_finite("theta", theta)?;
+        check_finite("x0", x0)?;
+        Ok(())
+    }
+
+    /// Simulates one trajectory and reports it at the times `t_eval` (sorted, within
+    /// [opts.t0, opts.t_final]).
+    pub fn simulate(&self, x0: &[f64], theta: &[f64], t_eval: &[f64], opts: &SolveOptions) -> Result<Trajectory> {
+        let opts = self.prepare_options(opts)?;
+        self.check_samples(theta, x0, 1)?;
+        if t_eval.is_empty() {
+            return Err(Error::input("t_eval must hold at least one time"));
+        }
+        check_finite("t_eval", t_eval)?;
+        if let Some(i) = t_eval.windows(2).position(|w| w[1] < w[0]) {
+            return Err(Error::input(format!(
+                "t_eval must be sorted: t_eval[{}] = {} > t_eval[{}] = {}",
+                i,
+                t_eval[i],
+                i + 1,
+                t_eval[i + 1]
+            )));
+        }
+        if t_eval[0] < opts.t0 || t_eval[t_eval.len() - 1] > opts.t_final {
+            return Err(Error::input(format!(
+                "t_eval must lie within [t0, t_final] = [{}, {}]",
+                opts.t0, opts.t_final
+            )));
+        }
+        let dim = self.dim();
+        let mut metrics = vec![f64::NAN; self.width];
+        let mut status = [Status::Cancelled as u8];
+        let mut rec = Recorder {
+            t_eval: t_eval.to_vec(),
+            next: 0,
+            states: vec![f64::NAN; t_eval.len() * dim],
+        };
+        {
+            let mut lanes = ClosedLoopLanes::<1>::new(self, theta, x0, &mut metrics, &mut status, 0);
+            lanes.recorder = Some(&mut rec);
+            run_lanes(&mut lanes, 0..1, &opts, &Control::new());
+        }
+        // Outputs along the trajectory, from the same closed-loop evaluation.
+        let (n, m, r) = (self.spec.n, self.spec.m, self.spec.r);
+        let tn = t_eval.len();
+        let mut traj = Trajectory {
+            t: t_eval.to_vec(),
+            x: vec![f64::NAN; tn * n],
+            xi: vec![f64::NAN; tn * self.n_int],
+            y: vec![f64::NAN; tn * m],
+            u: vec![f64::NAN; tn * m],
+            v: vec![f64::NAN; tn * m],
+            z: vec![f64::NAN; tn * r],
+            status: Status::ALL
+                .into_iter()
+                .find(|s| *s as u8 == status[0])
+                .unwrap_or(Status::Cancelled),
+            metrics,
+        };
+        let mut dummy_m = vec![0.0; self.width];
+        let mut dummy_s = [0u8];
+        let mut one = ClosedLoopLanes::<1>::new(self, theta, x0, &mut dummy_m, &mut dummy_s, 0);
+        let mut y0 = vec![0.0; dim];
+        one.load(0, 0, &mut y0);
+        let mut state = vec![[0.0; 1]; dim];
+        let mut dy = vec![[0.0; 1]; dim];
+        for (ti, row) in rec.states.chunks(dim).enumerate() {
+            if row.iter().any(|v| !v.is_finite()) {
+                continue;
+            }
+            for (s, &v) in state.iter_mut().zip(row) {
+                s[0] = v;
+            }
+            let mut fail = [None];
+            one.eval(&[t_eval[ti]], &state, &mut dy, &mut fail);
+            traj.x[ti * n..(ti + 1) * n].copy_from_slice(&row[..n]);
+            traj.xi[ti * self.n_int..(ti + 1) * self.n_int].copy_from_slice(&row[n..n + self.n_int]);
+            for j in 0..r {
+                traj.z[ti * r + j] = one.output(self.off_z + j, 0);
+            }
+            if fail[0].is_some() {
+                continue;
+            }
+            for j in 0..m {
+                traj.y[ti * m + j] = one.y_out[j][0];
+                traj.u[ti * m + j] = one.u[j][0];
+                traj.v[ti * m + j] = one.v[j][0];
+            }
+        }
+        Ok(traj)
+    }
+
+    /// Runs samples `range` on `L` lanes, writing metrics rows and status codes for those
+    /// samples into `metrics` (len(range) × width) and `status` (len(range)).
+    pub fn run_range<const L: usize>(
+        &self,
+        theta: &[f64],
+        x0: &[f64],
+        range: std::ops::Range<usize>,
+        opts: &SolveOptions,
+        metrics: &mut [f64],
+        status: &mut [u8],
+        ctl: &Control,
+    ) {
+        let base = range.start;
+        let mut lanes = ClosedLoopLanes::<L>::new(self, theta, x0, metrics, status, base);
+        run_lanes(&mut lanes, range, opts, ctl);
+    }
+
+    /// Checks the arguments of a sweep of `n_samples` samples and returns prepared options.
+    pub fn prepare_sweep(&self, theta: &[f64], x0: &[f64], n_samples: usize, opts: &SolveOptions) -> Result<SolveOptions> {
+        self.check_samples(theta, x0, n_samples)?;
+        self.prepare_options(opts)
+    }
+}
+
+/// One simulated trajectory on the requested time grid. Matrices are row-major, one row per
+/// time; entries after a trajectory stopped early are NaN.
+#[derive(Debug, Clone)]
+pub struct Trajectory {
+    pub t: Vec<f64>,
+    /// States, T×n.
+    pub x: Vec<f64>,
+    /// Integral states, T×(0 or m).
+    pub xi: Vec<f64>,
+    /// Outputs y = h(x), T×m.
+    pub y: Vec<f64>,
+    /// Inputs, T×m (after limits).
+    pub u: Vec<f64>,
+    /// Outer-loop inputs v, T×m.
+    pub v: Vec<f64>,
+    /// Normal-form coordinates, T×r.
+    pub z: Vec<f64>,
+    pub status: Status,
+    /// The trajectory's metrics row (see [`metric_columns`]).
+    pub metrics: Vec<f64>,
+}
+
+struct Recorder {
+    t_eval: Vec<f64>,
+    next: usize,
+    states: Vec<f64>,
+}
+
+/// A closed loop on `L` lanes: its right-hand side, per-lane metrics, and where results go.
+pub struct ClosedLoopLanes<'a, const L: usize> {
+    cl: &'a ClosedLoop,
+    theta: &'a [f64],
+    x0: &'a [f64],
+    metrics: &'a mut [f64],
+    status: &'a mut [u8],
+    base: usize,
+    ws: Lanes<L>,
+    // Latest evaluation per lane.
+    y_out: Vec<[f64; L]>,
+    u: Vec<[f64; L]>,
+    v: Vec<[f64; L]>,
+    // Metric accumulators per lane.
+    band: Vec<[f64; L]>,
+    max_dev: Vec<[f64; L]>,
+    final_dev: Vec<[f64; L]>,
+    settle: Vec<[f64; L]>,
+    outside: Vec<[bool; L]>,
+    max_u: Vec<[f64; L]>,
+    first: [bool; L],
+    // Scratch for the m×m solve.
+    beta: Vec<f64>,
+    rhs: Vec<f64>,
+    col: Vec<f64>,
+    recorder: Option<&'a mut Recorder>,
+}
+
+impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
+    fn new(
+        cl: &'a ClosedLoop,
+        theta: &'a [f64],
+        x0: &'a [f64],
+        metrics: &'a mut [f64],
+        status: &'a mut [u8],
+        base: usize,
+    ) -> Self {
+        let s = &cl.spec;
+        let m = s.m;
+        let mut ws = cl.program.lanes::<L>();
+        for (c, &v) in s.constants.iter().enumerate() {
+            ws.slots[s.n + s.p + c] = [v; L];
+        }
+        ClosedLoopLanes {
+            cl,
+            theta,
+            x0,
+            metrics,
+            status,
+            base,
+            ws,
+            y_out: vec![[0.0; L]; m],
+            u: vec![[0.0; L]; m],
+            v: vec![[0.0; L]; m],
+            band: vec![[0.0; L]; m],
+            max_dev: vec![[f64::NAN; L]; m],
+            final_dev: vec![[f64::NAN; L]; m],
+            settle: vec![[f64::NAN; L]; m],
+            outside: vec![[false; L]; m],
+            max_u: vec![[f64::NAN; L]; m],
+            first: [true; L],
+            beta: vec![0.0; m * m],
+            rhs: vec![0.0; m],
+            col: vec![0.0; m],
+            recorder: None,
+        }
+    }
+
+    #[inline]
+    fn output(&self, index: usize, lane: usize) -> f64 {
+        self.ws.regs[self.cl.program.outputs()[index] as usize][lane]
+    }
+}
+
+impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
+    fn dim(&self) -> usize {
+        self.cl.dim()
+    }
+
+    fn load(&mut self, lane: usize, sample: usize, y0: &mut [f64]) {
+        let s = &self.cl.spec;
+        let x0 = if self.x0.len() == s.n {
+            self.x0
+        } else {
+            &self.x0[sample * s.n..(sample + 1) * s.n]
+        };
+        y0[..s.n].copy_from_slice(x0);
+        for j in 0..s.p {
+            self.ws.slots[s.n + j][lane] = self.theta[sample * s.p + j];
+        }
+        self.first[lane] = true;
+        for j in 0..s.m {
+            self.max_dev[j][lane] = f64::NAN;
+            self.final_dev[j][lane] = f64::NAN;
+            self.settle[j][lane] = f64::NAN;
+            self.max_u[j][lane] = f64::NAN;
+            self.outside[j][lane] = false;
+        }
+    }
+
+    fn eval(&mut self, _t: &[f64; L], y: &[[f64; L]], dy: &mut [[f64; L]], fail: &mut [Option<Status>; L]) {
+        let cl = self.cl;
+        let s = &cl.spec;
+        let (n, m, r) = (s.n, s.m, s.r);
+        self.ws.slots[..n].copy_from_slice(&y[..n]);
+        cl.program.eval(&mut self.ws);
+        let outs = cl.program.outputs();
+        let regs = &self.ws.regs;
+        let out = |idx: usize, l: usize| regs[outs[idx] as usize][l];
+        let i_ise = n + cl.n_int;
+        let i_iae = i_ise + m;
+        let i_eff = i_iae + m;
+        for l in 0..L {
+            // v = K (z − z_ref) + K_i ξ, and the right-hand side v − α_o of eq. (21).
+            for j in 0..m {
+                let mut vj = 0.0;
+                for q in 0..r {
+                    vj += s.k[j * r + q] * (out(cl.off_z + q, l) - s.z_ref[q]);
+                }
+                if let Some(ki) = &s.ki {
+                    for q in 0..m {
+                        vj += ki[j * m + q] * y[n + q][l];
+                    }
+                }
+                self.v[j][l] = vj;
+                self.rhs[j] = vj - out(cl.off_a + j, l);
+                for q in 0..m {
+                    self.beta[j * m + q] = out(cl.off_b + j * m + q, l);
+                }
+            }
+            let ok = solve_in_place(m, &mut self.beta, &mut self.rhs, &mut self.col);
+            if !ok {
+                fail[l] = Some(Status::SingularBeta);
+                for d in dy.iter_mut() {
+                    d[l] = 0.0;
+                }
+                continue;
+            }
+            let mut effort = 0.0;
+            for j in 0..m {
+                let uj = self.rhs[j].clamp(s.u_min[j], s.u_max[j]);
+                self.u[j][l] = uj;
+                let du = uj - s.u_ref[j];
+                effort += du * du;
+            }
+            for i in 0..n {
+                let mut xi = out(cl.off_f + i, l);
+                for j in 0..m {
+                    xi += out(cl.off_g + i * m + j, l) * self.u[j][l];
+                }
+                dy[i][l] = xi;
+            }
+            for j in 0..m {
+                let yj = out(cl.off_h + j, l);
+                self.y_out[j][l] = yj;
+                let e = yj - s.y_ref[j];
+                if cl.n_int > 0 {
+                    dy[n + j][l] = e;
+                }
+                dy[i_ise + j][l] = e * e;
+                dy[i_iae + j][l] = e.abs();
+            }
+            dy[i_eff][l] = effort;
+        }
+    }
+
+    fn observe(&mut self, l: usize, t: f64, y: &[[f64; L]]) -> Option<Status> {
+        let s = &self.cl.spec;
+        for j in 0..s.m {
+            let e = (self.y_out[j][l] - s.y_ref[j]).abs();
+            let ua = self.u[j][l].abs();
+            if self.first[l] {
+                let abs = if s.settle_abs.len() == 1 { s.settle_abs[0] } else { s.settle_abs[j] };
+                self.band[j][l] = (s.settle_rel * e).max(abs);
+                self.max_dev[j][l] = e;
+                self.max_u[j][l] = ua;
+                self.settle[j][l] = t;
+            } else {
+                self.max_dev[j][l] = self.max_dev[j][l].max(e);
+                self.max_u[j][l] = self.max_u[j][l].max(ua);
+            }
+            if e > self.band[j][l] {
+                self.outside[j][l] = true;
+                self.settle[j][l] = f64::INFINITY;
+            } else if self.outside[j][l] {
+                self.outside[j][l] = false;
+                self.settle[j][l] = t;
+            }
+            self.final_dev[j][l] = e;
+        }
+        self.first[l] = false;
+        for i in 0..s.n {
+            let x = y[i][l];
+            if x < s.x_min[i] || x > s.x_max[i] {
+                return Some(Status::Diverged);
+            }
+        }
+        None
+    }
+
+    fn finish(&mut self, l: usize, sample: usize, o: &Outcome, y: &[[f64; L]]) {
+        let cl = self.cl;
+        let (n, m) = (cl.spec.n, cl.spec.m);
+        let w = cl.width;
+        let row = &mut self.metrics[(sample - self.base) * w..(sample - self.base + 1) * w];
+        let i_ise = n + cl.n_int;
+        let mut c = 0;
+        let mut put = |v: f64| {
+            row[c] = v;
+            c += 1;
+        };
+        for j in 0..m {
+            put(y[i_ise + j][l]);
+        }
+        for j in 0..m {
+            put(y[i_ise + m + j][l]);
+        }
+        put(y[i_ise + 2 * m][l]);
+        for j in 0..m {
+            put(self.max_dev[j][l]);
+        }
+        for j in 0..m {
+            put(self.final_dev[j][l]);
+        }
+        for j in 0..m {
+            put(self.settle[j][l]);
+        }
+        for j in 0..m {
+            put(self.max_u[j][l]);
+        }
+        put(o.t_end);
+        put(o.steps as f64);
+        put(o.rejected as f64);
+        put(o.nfev as f64);
+        self.status[sample - self.base] = o.status as u8;
+    }
+
+    fn skip(&mut self, sample: usize) {
+        let w = self.cl.width;
+        let i = sample - self.base;
+        self.metrics[i * w..(i + 1) * w].iter_mut().for_each(|v| *v = f64::NAN);
+        self.status[i] = Status::Cancelled as u8;
+    }
+
+    fn accepted(&mut self, step: &StepView<'_, L>) {
+        let dim = self.cl.dim();
+        if let Some(rec) = self.recorder.as_deref_mut() {
+            let t_end = step.t + step.h;
+            while rec.next < rec.t_eval.len() && rec.t_eval[rec.next] <= t_end {
+                let i = rec.next;
+                step.interpolate(rec.t_eval[i], &mut rec.states[i * dim..(i + 1) * dim]);
+                rec.next += 1;
+            }
+        }
+    }
+}

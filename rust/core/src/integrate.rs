@@ -1,0 +1,739 @@
+//! Explicit Runge–Kutta integration over lanes.
+//!
+//! [`run_lanes`] integrates a [`LaneProblem`] for a range of samples on `L` lanes. Every lane
+//! keeps its own time, step size and accept/reject decisions (no lockstep); all lanes share one
+//! pass over the stages so that the problem's right-hand side is evaluated for `L` states at
+//! once. A lane that finishes takes the next sample at once. The arithmetic applied to one
+//! lane never depends on the other lanes, so a trajectory's result is bitwise the same whichever
+//! lane, thread or batch computed it.
+//!
+//! Step-size control follows SciPy's `RK45` (and Hairer, Nørsett & Wanner I, §II.4): error
+//! norm `‖err / (atol + rtol·max(|y|, |y_new|))‖_rms`, a step accepted when the norm is < 1,
+//! new step `h·min(MAX_FACTOR, max(MIN_FACTOR, SAFETY·norm^(−1/(q+1))))` with no growth right
+//! after a rejection, and Hairer's starting-step heuristic when no first step is given.
+
+use std::ops::Range;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use crate::error::{Error, Result};
+use crate::tableau::Tableau;
+
+/// Safety factor of the step-size controller.
+pub const SAFETY: f64 = 0.9;
+/// Smallest allowed ratio of a new step to the last one.
+pub const MIN_FACTOR: f64 = 0.2;
+/// Largest allowed ratio of a new step to the last one.
+pub const MAX_FACTOR: f64 = 10.0;
+/// Default limit on attempted steps per trajectory.
+pub const DEFAULT_MAX_STEPS: u64 = 100_000;
+
+/// How a trajectory ended. The numeric values are what the sweep reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Status {
+    /// Reached the final time.
+    Ok = 0,
+    /// A state became non-finite or left the state box.
+    Diverged = 1,
+    /// The step size fell below the minimum step.
+    StepUnderflow = 2,
+    /// More attempted steps than `max_steps`.
+    StepLimit = 3,
+    /// The nominal characteristic matrix β_o(x) was singular.
+    SingularBeta = 4,
+    /// The run was cancelled before this trajectory finished (or started).
+    Cancelled = 5,
+}
+
+impl Status {
+    pub const ALL: [Status; 6] = [
+        Status::Ok,
+        Status::Diverged,
+        Status::StepUnderflow,
+        Status::StepLimit,
+        Status::SingularBeta,
+        Status::Cancelled,
+    ];
+    /// The name Python uses for this status.
+    pub fn name(self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::Diverged => "diverged",
+            Status::StepUnderflow => "step_underflow",
+            Status::StepLimit => "step_limit",
+            Status::SingularBeta => "singular_beta",
+            Status::Cancelled => "cancelled",
+        }
+    }
+}
+
+/// Integration settings shared by all trajectories of a run.
+#[derive(Debug, Clone)]
+pub struct SolveOptions {
+    pub tableau: &'static Tableau,
+    /// Initial time.
+    pub t0: f64,
+    /// Final time, > t0.
+    pub t_final: f64,
+    /// Relative tolerance, one value or one per integrated state.
+    pub rtol: Vec<f64>,
+    /// Absolute tolerance, one value or one per integrated state.
+    pub atol: Vec<f64>,
+    /// First step of an adaptive method; `None` uses Hairer's heuristic.
+    pub first_step: Option<f64>,
+    /// Step of a fixed-step method (required for those).
+    pub dt: Option<f64>,
+    /// Smallest step before a trajectory ends with [`Status::StepUnderflow`]; the floor is
+    /// always 10 ulp of t.
+    pub min_step: f64,
+    /// Largest step.
+    pub max_step: f64,
+    /// Attempted steps (accepted + rejected) before [`Status::StepLimit`].
+    pub max_steps: u64,
+}
+
+impl SolveOptions {
+    /// Dormand–Prince 5(4) on [t0, t_final] with scalar tolerances and the other defaults.
+    pub fn dopri5(t0: f64, t_final: f64, rtol: f64, atol: f64) -> Self {
+        SolveOptions {
+            tableau: &crate::tableau::DOPRI5,
+            t0,
+            t_final,
+            rtol: vec![rtol],
+            atol: vec![atol],
+            first_step: None,
+            dt: None,
+            min_step: 0.0,
+            max_step: f64::INFINITY,
+            max_steps: DEFAULT_MAX_STEPS,
+        }
+    }
+
+    /// Classic RK4 with fixed step `dt` on [t0, t_final].
+    pub fn rk4(t0: f64, t_final: f64, dt: f64) -> Self {
+        SolveOptions {
+            tableau: &crate::tableau::RK4,
+            dt: Some(dt),
+            ..SolveOptions::dopri5(t0, t_final, 1e-6, 1e-9)
+        }
+    }
+
+    /// Checks every field; `dim` is the number of integrated states.
+    pub fn validate(&self, dim: usize) -> Result<()> {
+        let finite = |name: &str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(Error::input(format!("{name} must be finite, got {v}")))
+            }
+        };
+        finite("t0", self.t0)?;
+        finite("t_final", self.t_final)?;
+        if self.t_final <= self.t0 {
+            return Err(Error::input(format!(
+                "t_final must be greater than t0, got t0 = {}, t_final = {}",
+                self.t0, self.t_final
+            )));
+        }
+        for (name, tol) in [("rtol", &self.rtol), ("atol", &self.atol)] {
+            if tol.len() != 1 && tol.len() != dim {
+                return Err(Error::input(format!(
+                    "{name} must have 1 or {dim} entries, got {}",
+                    tol.len()
+                )));
+            }
+            if let Some(v) = tol.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                return Err(Error::input(format!("{name} must be finite and > 0, got {v}")));
+            }
+        }
+        if let Some(h) = self.first_step {
+            if !(h.is_finite() && h > 0.0) {
+                return Err(Error::input(format!("first_step must be finite and > 0, got {h}")));
+            }
+        }
+        if !self.tableau.adaptive() {
+            match self.dt {
+                Some(dt) if dt.is_finite() && dt > 0.0 => {}
+                Some(dt) => {
+                    return Err(Error::input(format!("dt must be finite and > 0, got {dt}")))
+                }
+                None => {
+                    return Err(Error::input(format!(
+                        "method {} has a fixed step: give dt",
+                        self.tableau.name
+                    )))
+                }
+            }
+        }
+        if !(self.min_step >= 0.0 && self.min_step.is_finite()) {
+            return Err(Error::input(format!(
+                "min_step must be finite and >= 0, got {}",
+                self.min_step
+            )));
+        }
+        if !(self.max_step > 0.0) {
+            return Err(Error::input(format!("max_step must be > 0, got {}", self.max_step)));
+        }
+        if self.max_steps == 0 {
+            return Err(Error::input("max_steps must be at least 1"));
+        }
+        Ok(())
+    }
+
+    fn tol(v: &[f64], i: usize) -> f64 {
+        if v.len() == 1 {
+            v[0]
+        } else {
+            v[i]
+        }
+    }
+}
+
+/// Cancellation flag and progress counter shared between a run and whoever watches it.
+#[derive(Debug, Default)]
+pub struct Control {
+    cancel: AtomicBool,
+    done: AtomicUsize,
+}
+
+impl Control {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Asks the run to stop; trajectories not finished get [`Status::Cancelled`].
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
+    }
+    pub fn is_cancelled(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
+    /// Number of samples finished so far (any status).
+    pub fn done(&self) -> usize {
+        self.done.load(Ordering::Relaxed)
+    }
+    fn tick(&self) {
+        self.done.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// How one trajectory ended and what it cost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    pub status: Status,
+    /// Time reached: t_final when ok, else the time the trajectory stopped.
+    pub t_end: f64,
+    /// Accepted steps.
+    pub steps: u64,
+    /// Rejected steps.
+    pub rejected: u64,
+    /// Right-hand-side evaluations spent on this trajectory.
+    pub nfev: u64,
+}
+
+/// One accepted step of one lane, for dense output.
+pub struct StepView<'a, const L: usize> {
+    pub lane: usize,
+    pub t: f64,
+    pub h: f64,
+    tableau: &'static Tableau,
+    y: &'a [[f64; L]],
+    k: &'a [Vec<[f64; L]>],
+}
+
+impl<const L: usize> StepView<'_, L> {
+    /// The continuous extension at time `t_out` ∈ [t, t + h], all states, into `out`.
+    pub fn interpolate(&self, t_out: f64, out: &mut [f64]) {
+        let theta = ((t_out - self.t) / self.h).clamp(0.0, 1.0);
+        let mut w = [0.0; 16];
+        let w = &mut w[..self.k.len()];
+        self.tableau.dense_weights(theta, w);
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for (j, kj) in self.k.iter().enumerate() {
+                acc += w[j] * kj[i][self.lane];
+            }
+            *o = self.y[i][self.lane] + self.h * acc;
+        }
+    }
+}
+
+/// A system integrated by [`run_lanes`]: its right-hand side over `L` lanes and what it
+/// records per trajectory.
+pub trait LaneProblem<const L: usize> {
+    /// Number of integrated states.
+    fn dim(&self) -> usize;
+    /// Puts sample `sample` on lane `lane`: writes its initial state into `y0` and sets the
+    /// lane's parameters.
+    fn load(&mut self, lane: usize, sample: usize, y0: &mut [f64]);
+    /// `dy[i][l] = F_i(t[l], y[·][l])` for every lane. A lane whose right-hand side cannot be
+    /// evaluated sets `fail[l]`.
+    fn eval(
+        &mut self,
+        t: &[f64; L],
+        y: &[[f64; L]],
+        dy: &mut [[f64; L]],
+        fail: &mut [Option<Status>; L],
+    );
+    /// Called when lane `lane` is at an accepted point (t, y) and the latest `eval` was at that
+    /// point. Returning a status ends the trajectory there.
+    fn observe(&mut self, lane: usize, t: f64, y: &[[f64; L]]) -> Option<Status>;
+    /// Called once per trajectory when it ends; `y` holds its last accepted state.
+    fn finish(&mut self, lane: usize, sample: usize, outcome: &Outcome, y: &[[f64; L]]);
+    /// Called for samples that were never started because the run was cancelled.
+    fn skip(&mut self, sample: usize);
+    /// Called after every accepted step, before the lane moves to the new point.
+    fn accepted(&mut self, _step: &StepView<'_, L>) {}
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Lane {
+    active: bool,
+    need_init: bool,
+    sample: usize,
+    t: f64,
+    h: f64,
+    steps: u64,
+    rejected: u64,
+    attempts: u64,
+    nfev: u64,
+    after_reject: bool,
+    /// Why the latest rejection happened when it was not the error estimate.
+    cause: Option<Status>,
+}
+
+impl Lane {
+    const IDLE: Lane = Lane {
+        active: false,
+        need_init: false,
+        sample: 0,
+        t: 0.0,
+        h: 0.0,
+        steps: 0,
+        rejected: 0,
+        attempts: 0,
+        nfev: 0,
+        after_reject: false,
+        cause: None,
+    };
+}
+
+struct Runner<'o, const L: usize> {
+    opts: &'o SolveOptions,
+    dim: usize,
+    lanes: [Lane; L],
+    next: usize,
+    end: usize,
+    y: Vec<[f64; L]>,
+    y0: Vec<f64>,
+    /// The first sample's initial state, parked on idle lanes so they compute harmless values.
+    y_idle: Option<Vec<f64>>,
+}
+
+impl<const L: usize> Runner<'_, L> {
+    fn load_next<P: LaneProblem<L>>(&mut self, problem: &mut P, l: usize) {
+        if self.next < self.end {
+            let sample = self.next;
+            self.next += 1;
+            self.y0.iter_mut().for_each(|v| *v = 0.0);
+            problem.load(l, sample, &mut self.y0);
+            for (yi, &v) in self.y.iter_mut().zip(&self.y0) {
+                yi[l] = v;
+            }
+            if self.y_idle.is_none() {
+                self.y_idle = Some(self.y0.clone());
+            }
+            self.lanes[l] = Lane {
+                active: true,
+                need_init: true,
+                sample,
+                t: self.opts.t0,
+                ..Lane::IDLE
+            };
+        } else {
+            if let Some(idle) = &self.y_idle {
+                for (yi, &v) in self.y.iter_mut().zip(idle) {
+                    yi[l] = v;
+                }
+            }
+            self.lanes[l] = Lane::IDLE;
+        }
+    }
+
+    fn finish<P: LaneProblem<L>>(&mut self, problem: &mut P, ctl: &Control, l: usize, status: Status) {
+        let ln = self.lanes[l];
+        let outcome = Outcome {
+            status,
+            t_end: ln.t,
+            steps: ln.steps,
+            rejected: ln.rejected,
+            nfev: ln.nfev,
+        };
+        problem.finish(l, ln.sample, &outcome, &self.y);
+        ctl.tick();
+        self.load_next(problem, l);
+    }
+
+    fn lane_finite(&self, v: &[[f64; L]], l: usize) -> bool {
+        v.iter().all(|vi| vi[l].is_finite())
+    }
+
+    /// Weighted RMS norm of `v` (lane `l`) with scale atol + rtol·|y|.
+    fn scaled_norm(&self, v: &[[f64; L]], l: usize) -> f64 {
+        let mut acc = 0.0;
+        for i in 0..self.dim {
+            let sc = SolveOptions::tol(&self.opts.atol, i)
+                + SolveOptions::tol(&self.opts.rtol, i) * self.y[i][l].abs();
+            let r = v[i][l] / sc;
+            acc += r * r;
+        }
+        (acc / self.dim as f64).sqrt()
+    }
+}
+
+/// Integrates samples `samples` of `problem` with `opts` on `L` lanes. Returns early, with
+/// every unfinished sample reported as [`Status::Cancelled`], when `ctl` is cancelled.
+/// `opts` must have been validated for `problem.dim()`.
+pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
+    problem: &mut P,
+    samples: Range<usize>,
+    opts: &SolveOptions,
+    ctl: &Control,
+) {
+    let tab = opts.tableau;
+    let s = tab.stages();
+    let dim = problem.dim();
+    let adaptive = tab.adaptive();
+    let err_exp = -1.0 / (tab.error_order as f64 + 1.0);
+    let mut run = Runner::<L> {
+        opts,
+        dim,
+        lanes: [Lane::IDLE; L],
+        next: samples.start,
+        end: samples.end.max(samples.start),
+        y: vec![[0.0; L]; dim],
+        y0: vec![0.0; dim],
+        y_idle: None,
+    };
+    let mut ynew = vec![[0.0; L]; dim];
+    let mut ys = vec![[0.0; L]; dim];
+    let mut k: Vec<Vec<[f64; L]>> = vec![vec![[0.0; L]; dim]; s + 1];
+    let mut t_eval = [0.0; L];
+    let mut h = [0.0; L];
+    let mut fail: [Option<Status>; L];
+    let mut stage_fail: [Option<Status>; L];
+    let mut f1 = vec![[0.0; L]; dim];
+    for l in 0..L {
+        run.load_next(problem, l);
+    }
+
+    loop {
+        if ctl.is_cancelled() {
+            for l in 0..L {
+                if run.lanes[l].active {
+                    run.end = run.next; // no reload
+                    run.finish(problem, ctl, l, Status::Cancelled);
+                }
+            }
+            for sample in run.next..samples.end {
+                problem.skip(sample);
+                ctl.tick();
+            }
+            return;
+        }
+
+        // Initialize newly loaded lanes: f(t0, y0), the first observation, the first step.
+        while run.lanes.iter().any(|ln| ln.need_init) {
+            for l in 0..L {
+                t_eval[l] = run.lanes[l].t;
+            }
+            fail = [None; L];
+            problem.eval(&t_eval, &run.y, &mut k[0], &mut fail);
+            let mut hairer = [false; L];
+            for l in 0..L {
+                if !run.lanes[l].need_init {
+                    continue;
+                }
+                run.lanes[l].need_init = false;
+                run.lanes[l].nfev += 1;
+                let t = run.lanes[l].t;
+                if let Some(st) = fail[l] {
+                    run.finish(problem, ctl, l, st);
+                    continue;
+                }
+                if !run.lane_finite(&run.y, l) || !run.lane_finite(&k[0], l) {
+                    run.finish(problem, ctl, l, Status::Diverged);
+                    continue;
+                }
+                if let Some(st) = problem.observe(l, t, &run.y) {
+                    run.finish(problem, ctl, l, st);
+                    continue;
+                }
+                run.lanes[l].h = match (adaptive, opts.first_step) {
+                    (true, Some(h0)) => h0,
+                    (true, None) => {
+                        hairer[l] = true;
+                        0.0
+                    }
+                    (false, _) => opts.dt.unwrap_or(opts.t_final - opts.t0),
+                };
+            }
+            if hairer.iter().any(|&b| b) {
+                // Hairer, Nørsett & Wanner I, §II.4: h0 from ‖y0‖, ‖f0‖, then one trial
+                // evaluation for ‖f'‖.
+                let mut h0 = [0.0; L];
+                let mut d1 = [0.0; L];
+                for l in 0..L {
+                    if !hairer[l] {
+                        h0[l] = 0.0;
+                        continue;
+                    }
+                    let d0 = run.scaled_norm(&run.y, l);
+                    d1[l] = run.scaled_norm(&k[0], l);
+                    let guess = if d0 < 1e-5 || d1[l] < 1e-5 { 1e-6 } else { 0.01 * d0 / d1[l] };
+                    h0[l] = guess.min(opts.t_final - run.lanes[l].t);
+                }
+                for i in 0..dim {
+                    for l in 0..L {
+                        ys[i][l] = run.y[i][l] + h0[l] * k[0][i][l];
+                    }
+                }
+                for l in 0..L {
+                    t_eval[l] = run.lanes[l].t + h0[l];
+                }
+                fail = [None; L];
+                problem.eval(&t_eval, &ys, &mut f1, &mut fail);
+                for l in 0..L {
+                    if !hairer[l] {
+                        continue;
+                    }
+                    run.lanes[l].nfev += 1;
+                    for i in 0..dim {
+                        ys[i][l] = (f1[i][l] - k[0][i][l]) / h0[l];
+                    }
+                    let d2 = run.scaled_norm(&ys, l);
+                    let h1 = if d1[l] <= 1e-15 && d2 <= 1e-15 {
+                        (h0[l] * 1e-3).max(1e-6)
+                    } else {
+                        (0.01 / d1[l].max(d2)).powf(1.0 / (tab.error_order as f64 + 1.0))
+                    };
+                    let hl = (100.0 * h0[l]).min(h1);
+                    run.lanes[l].h = if fail[l].is_none() && hl.is_finite() && hl > 0.0 {
+                        hl
+                    } else {
+                        h0[l]
+                    };
+                }
+            }
+        }
+        if !run.lanes.iter().any(|ln| ln.active) {
+            return;
+        }
+
+        // One step on every lane.
+        let mut last = [false; L];
+        for l in 0..L {
+            let ln = &run.lanes[l];
+            if !ln.active {
+                h[l] = 0.0;
+                continue;
+            }
+            let mut hl = ln.h.min(opts.max_step);
+            let rest = opts.t_final - ln.t;
+            if hl >= rest || rest - hl <= 1e-10 * hl {
+                hl = rest;
+                last[l] = true;
+            }
+            h[l] = hl;
+        }
+        stage_fail = [None; L];
+        for st in 1..=s {
+            // Stage `st` (st == s: the new point, weights b).
+            let (coef, c): (&[f64], f64) = if st < s { (tab.a[st], tab.c[st]) } else { (tab.b, 1.0) };
+            let target = if st < s { &mut ys } else { &mut ynew };
+            for i in 0..dim {
+                let mut acc = [0.0; L];
+                for (j, &aj) in coef.iter().enumerate() {
+                    if aj != 0.0 {
+                        let kj = &k[j][i];
+                        for l in 0..L {
+                            acc[l] += aj * kj[l];
+                        }
+                    }
+                }
+                let yi = &run.y[i];
+                for l in 0..L {
+                    target[i][l] = yi[l] + h[l] * acc[l];
+                }
+            }
+            for l in 0..L {
+                t_eval[l] = run.lanes[l].t + c * h[l];
+            }
+            fail = [None; L];
+            let state = if st < s { &ys } else { &ynew };
+            problem.eval(&t_eval, state, &mut k[st], &mut fail);
+            for l in 0..L {
+                if stage_fail[l].is_none() {
+                    stage_fail[l] = fail[l];
+                }
+            }
+        }
+        // Error norm per lane (all lanes at once; idle lanes are ignored below).
+        let mut err = [0.0; L];
+        if adaptive {
+            for i in 0..dim {
+                let mut e = [0.0; L];
+                for (j, &ej) in tab.e.iter().enumerate() {
+                    if ej != 0.0 {
+                        for l in 0..L {
+                            e[l] += ej * k[j][i][l];
+                        }
+                    }
+                }
+                let at = SolveOptions::tol(&opts.atol, i);
+                let rt = SolveOptions::tol(&opts.rtol, i);
+                for l in 0..L {
+                    let sc = at + rt * run.y[i][l].abs().max(ynew[i][l].abs());
+                    let r = h[l] * e[l] / sc;
+                    err[l] += r * r;
+                }
+            }
+            for e in err.iter_mut() {
+                *e = (*e / dim as f64).sqrt();
+            }
+        }
+
+        for l in 0..L {
+            if !run.lanes[l].active {
+                continue;
+            }
+            run.lanes[l].nfev += s as u64;
+            run.lanes[l].attempts += 1;
+            let t = run.lanes[l].t;
+            let mut factor = 1.0;
+            if adaptive {
+                let reject_with = if let Some(st) = stage_fail[l] {
+                    Some((MIN_FACTOR, Some(st)))
+                } else if !err[l].is_finite() {
+                    Some((MIN_FACTOR, Some(Status::Diverged)))
+                } else if err[l] >= 1.0 {
+                    Some(((SAFETY * err[l].powf(err_exp)).max(MIN_FACTOR), None))
+                } else {
+                    factor = if err[l] == 0.0 {
+                        MAX_FACTOR
+                    } else {
+                        (SAFETY * err[l].powf(err_exp)).min(MAX_FACTOR)
+                    };
+                    if run.lanes[l].after_reject {
+                        factor = factor.min(1.0);
+                    }
+                    None
+                };
+                if let Some((fac, cause)) = reject_with {
+                    let ln = &mut run.lanes[l];
+                    ln.rejected += 1;
+                    ln.after_reject = true;
+                    ln.cause = cause;
+                    ln.h = h[l] * fac;
+                    let floor = opts.min_step.max(10.0 * (next_up(t.abs()) - t.abs()));
+                    if ln.attempts >= opts.max_steps {
+                        run.finish(problem, ctl, l, Status::StepLimit);
+                    } else if ln.h < floor {
+                        let st = ln.cause.unwrap_or(Status::StepUnderflow);
+                        run.finish(problem, ctl, l, st);
+                    }
+                    continue;
+                }
+            } else if let Some(st) = stage_fail[l] {
+                run.finish(problem, ctl, l, st);
+                continue;
+            }
+            // Accept.
+            problem.accepted(&StepView {
+                lane: l,
+                t,
+                h: h[l],
+                tableau: tab,
+                y: &run.y,
+                k: &k,
+            });
+            for i in 0..dim {
+                run.y[i][l] = ynew[i][l];
+                k[0][i][l] = k[s][i][l];
+            }
+            let ln = &mut run.lanes[l];
+            ln.t = if last[l] { opts.t_final } else { t + h[l] };
+            ln.steps += 1;
+            ln.after_reject = false;
+            ln.cause = None;
+            if adaptive {
+                ln.h = h[l] * factor;
+            }
+            let t_new = ln.t;
+            let limit_hit = ln.attempts >= opts.max_steps;
+            if !run.lane_finite(&run.y, l) {
+                run.finish(problem, ctl, l, Status::Diverged);
+            } else if let Some(st) = problem.observe(l, t_new, &run.y) {
+                run.finish(problem, ctl, l, st);
+            } else if last[l] {
+                run.finish(problem, ctl, l, Status::Ok);
+            } else if limit_hit {
+                run.finish(problem, ctl, l, Status::StepLimit);
+            }
+        }
+    }
+}
+
+/// The next double above a non-negative finite `x`.
+fn next_up(x: f64) -> f64 {
+    f64::from_bits(x.to_bits() + 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// y' = λ y for one state, λ per sample.
+    struct Decay {
+        lambda: Vec<f64>,
+        lam: [f64; 4],
+        out: Vec<(f64, Outcome)>,
+    }
+
+    impl LaneProblem<4> for Decay {
+        fn dim(&self) -> usize {
+            1
+        }
+        fn load(&mut self, lane: usize, sample: usize, y0: &mut [f64]) {
+            self.lam[lane] = self.lambda[sample];
+            y0[0] = 1.0;
+        }
+        fn eval(&mut self, _t: &[f64; 4], y: &[[f64; 4]], dy: &mut [[f64; 4]], _f: &mut [Option<Status>; 4]) {
+            for l in 0..4 {
+                dy[0][l] = self.lam[l] * y[0][l];
+            }
+        }
+        fn observe(&mut self, _: usize, _: f64, _: &[[f64; 4]]) -> Option<Status> {
+            None
+        }
+        fn finish(&mut self, lane: usize, sample: usize, o: &Outcome, y: &[[f64; 4]]) {
+            self.out[sample] = (y[0][lane], *o);
+        }
+        fn skip(&mut self, _: usize) {}
+    }
+
+    #[test]
+    fn lanes_do_not_influence_each_other() {
+        let lambda: Vec<f64> = (0..11).map(|i| -0.3 * i as f64 - 0.1).collect();
+        let opts = SolveOptions::dopri5(0.0, 2.0, 1e-8, 1e-10);
+        let mut all = Decay { lambda: lambda.clone(), lam: [0.0; 4], out: vec![(0.0, Outcome { status: Status::Cancelled, t_end: 0.0, steps: 0, rejected: 0, nfev: 0 }); 11] };
+        run_lanes(&mut all, 0..11, &opts, &Control::new());
+        for i in 0..11 {
+            let mut one = Decay { lambda: lambda.clone(), lam: [0.0; 4], out: all.out.clone() };
+            run_lanes(&mut one, i..i + 1, &opts, &Control::new());
+            assert_eq!(one.out[i].0.to_bits(), all.out[i].0.to_bits());
+            assert_eq!(one.out[i].1, all.out[i].1);
+            assert_eq!(all.out[i].1.status, Status::Ok);
+            assert!((all.out[i].0 - (2.0 * lambda[i]).exp()).abs() < 1e-7);
+        }
+    }
+}

@@ -1,0 +1,25 @@
+//! robustiol-core: the simulation engine of robustiol.
+//!
+//! * [`tape`] — validated register programs compiled from sympy, evaluated over lanes;
+//! * [`tableau`], [`integrate`] — explicit Runge–Kutta methods (RK4, Dormand–Prince 5(4)) with
+//!   per-lane step control and dense output;
+//! * [`closed_loop`] — plant + nominal linearizing inner loop + outer gain (paper eqs. 21, 35)
+//!   with metrics integrated as extra states;
+//! * [`sweep`] — deterministic parallel sweeps over θ and x0 samples.
+//!
+//! No Python here: the binding crate `robustiol-py` only converts and forwards.
+
+pub mod closed_loop;
+pub mod error;
+pub mod integrate;
+pub mod linalg;
+pub mod math;
+pub mod sweep;
+pub mod tableau;
+pub mod tape;
+
+pub use closed_loop::{metric_columns, ClosedLoop, ClosedLoopSpec, Trajectory};
+pub use error::{Error, ProgramError, Result};
+pub use integrate::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
+pub use sweep::{sweep, SweepOutput, CHUNK, LANES};
+pub use tape::{Instr, Op, Program};

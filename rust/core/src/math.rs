@@ -1,0 +1,97 @@
+//! Lane-friendly elementary functions.
+//!
+//! `f64::exp` is a call into libm that the compiler cannot vectorize; evaluated once per lane it
+//! dominated the CSTR tape (three Arrhenius terms per right-hand side). [`exp`] is branch-free
+//! straight-line arithmetic, so a loop over a lane array compiles to SIMD code. Accuracy: within
+//! 2 ulp of libm over the whole double range (tested in `tests/math.rs`), exact at 0, correct
+//! overflow to +inf, gradual underflow to 0, NaN propagated.
+
+/// log2(e).
+const LOG2_E: f64 = std::f64::consts::LOG2_E;
+/// ln 2 split in a high part with trailing zero bits (so k·LN2_HI is exact for |k| < 2^11)
+/// and the remainder (Cody & Waite 1980).
+const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-01;
+const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+/// 1.5 · 2^52: adding it rounds a double of magnitude < 2^51 to an integer in the low mantissa bits.
+const ROUND_SHIFT: f64 = 6_755_399_441_055_744.0;
+/// Above this, exp overflows; below `UNDERFLOW`, it is 0 even as a subnormal.
+const OVERFLOW: f64 = 709.782_712_893_383_973_096;
+const UNDERFLOW: f64 = -745.133_219_101_941_108_420;
+
+/// Taylor coefficients 1/k! for k = 2..=13 of exp(r) on |r| ≤ ln2/2; the truncation error is
+/// below 5e-18, far under half an ulp.
+const INV_FACT: [f64; 12] = [
+    1.0 / 2.0,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5_040.0,
+    1.0 / 40_320.0,
+    1.0 / 362_880.0,
+    1.0 / 3_628_800.0,
+    1.0 / 39_916_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 6_227_020_800.0,
+];
+
+/// 2^k as a double for integer k in [-1022, 1023], from the biased exponent.
+#[inline(always)]
+fn pow2i(k: i64) -> f64 {
+    f64::from_bits((k.wrapping_add(1023) as u64) << 52)
+}
+
+/// e^x, branch-free (see the module documentation).
+#[inline(always)]
+pub fn exp(x: f64) -> f64 {
+    // Clamp so that every intermediate stays finite; the true result is patched in below.
+    let xc = x.clamp(UNDERFLOW - 1.0, OVERFLOW + 1.0);
+    // k = round(x / ln 2) with the shift trick (no float→int rounding instruction needed).
+    let kd = xc * LOG2_E + ROUND_SHIFT;
+    let k = (kd.to_bits() as i64).wrapping_sub(ROUND_SHIFT.to_bits() as i64);
+    let kf = kd - ROUND_SHIFT;
+    // r = x − k ln 2 in two steps, |r| ≤ 0.3466.
+    let r = (xc - kf * LN2_HI) - kf * LN2_LO;
+    // e^r = 1 + r + r²(1/2 + r(1/6 + …)), Horner from the top.
+    let mut p = INV_FACT[11];
+    let mut i = 11;
+    while i > 0 {
+        i -= 1;
+        p = p * r + INV_FACT[i];
+    }
+    let er = 1.0 + (r + r * r * p);
+    // Scale by 2^k in two halves so that results near overflow and in the subnormal range
+    // are formed without an intermediate overflow (only the last multiplication rounds).
+    let k1 = k >> 1;
+    let y = er * pow2i(k1) * pow2i(k.wrapping_sub(k1));
+    let y = if x > OVERFLOW { f64::INFINITY } else { y };
+    let y = if x < UNDERFLOW { 0.0 } else { y };
+    if x.is_nan() {
+        x
+    } else {
+        y
+    }
+}
+
+/// x^n for an integer n by binary powering; the same sequence of multiplications for every
+/// lane, so it vectorizes. Negative n computes 1 / x^|n|.
+#[inline(always)]
+pub fn powi(x: f64, n: i32) -> f64 {
+    let mut e = n.unsigned_abs();
+    let mut base = x;
+    let mut acc = 1.0;
+    while e > 0 {
+        if e & 1 == 1 {
+            acc *= base;
+        }
+        e >>= 1;
+        if e > 0 {
+            base *= base;
+        }
+    }
+    if n < 0 {
+        1.0 / acc
+    } else {
+        acc
+    }
+}

@@ -1,0 +1,116 @@
+//! Butcher tableaus as data (SciPy's `_ivp/rk.py` layout).
+//!
+//! A method with `S` stages has `c`, `a` (row `i` holds the `i` coefficients of stage `i`), `b`
+//! (length `S`), an error estimator `e` of length `S + 1` (empty for fixed-step methods) and a
+//! dense-output matrix `p` of `S + 1` rows. Row `S` of `e` and `p` weighs `k_S = f(t + h, y_new)`,
+//! which every step evaluates: it is the next step's first stage (c₀ = 0), and for a
+//! first-same-as-last pair like Dormand–Prince it is also a stage of the error estimate. The
+//! continuous extension is `y(t + θh) = y + h Σ_j k_j Σ_q p[j][q] θ^(q+1)`.
+//!
+//! Adding a method means adding a table; `tests/integrators.rs` checks the invariants of every
+//! table (Σb = 1, row sums of `a` equal `c`, Σe = 0, the interpolant ends at `b`).
+
+/// An explicit Runge–Kutta method.
+#[derive(Debug, Clone, Copy)]
+pub struct Tableau {
+    /// Short name used by the Python API.
+    pub name: &'static str,
+    /// Where the coefficients come from.
+    pub reference: &'static str,
+    pub c: &'static [f64],
+    pub a: &'static [&'static [f64]],
+    pub b: &'static [f64],
+    /// b − b̂ over the `S + 1` evaluations; empty for a fixed-step method.
+    pub e: &'static [f64],
+    /// Dense output, `S + 1` rows of coefficients of θ, θ², θ³, θ⁴.
+    pub p: &'static [[f64; 4]],
+    /// Order of the propagated solution.
+    pub order: u32,
+    /// Order of the embedded error estimate (step-size exponent −1/(error_order + 1)).
+    pub error_order: u32,
+}
+
+impl Tableau {
+    /// Number of stages S.
+    pub fn stages(&self) -> usize {
+        self.c.len()
+    }
+    /// Whether the method has an error estimator (and so adapts its step).
+    pub fn adaptive(&self) -> bool {
+        !self.e.is_empty()
+    }
+    /// The dense-output weights of the `S + 1` evaluations at fraction `theta` of a step.
+    pub fn dense_weights(&self, theta: f64, out: &mut [f64]) {
+        let th = [theta, theta * theta, theta * theta * theta, theta * theta * theta * theta];
+        for (w, row) in out.iter_mut().zip(self.p) {
+            *w = row[0] * th[0] + row[1] * th[1] + row[2] * th[2] + row[3] * th[3];
+        }
+    }
+}
+
+/// Dormand & Prince (1980), "A family of embedded Runge–Kutta formulae", J. Comput. Appl. Math.
+/// 6(1):19–26, the 5(4) pair of Table 2; continuous extension of Dormand & Prince (1986) /
+/// Shampine (1986) as in Hairer, Nørsett & Wanner, *Solving ODEs I*, §II.6 (dopri5 `contd5`).
+pub const DOPRI5: Tableau = Tableau {
+    name: "dopri5",
+    reference: "Dormand & Prince (1980) J. Comput. Appl. Math. 6:19-26; dense output: Hairer, Norsett & Wanner I, II.6",
+    c: &[0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0],
+    a: &[
+        &[],
+        &[1.0 / 5.0],
+        &[3.0 / 40.0, 9.0 / 40.0],
+        &[44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0],
+        &[19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0],
+        &[9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0],
+    ],
+    b: &[35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
+    e: &[
+        -71.0 / 57600.0,
+        0.0,
+        71.0 / 16695.0,
+        -71.0 / 1920.0,
+        17253.0 / 339200.0,
+        -22.0 / 525.0,
+        1.0 / 40.0,
+    ],
+    p: &[
+        [1.0, -8048581381.0 / 2820520608.0, 8663915743.0 / 2820520608.0, -12715105075.0 / 11282082432.0],
+        [0.0, 0.0, 0.0, 0.0],
+        [0.0, 131558114200.0 / 32700410799.0, -68118460800.0 / 10900136933.0, 87487479700.0 / 32700410799.0],
+        [0.0, -1754552775.0 / 470086768.0, 14199869525.0 / 1410260304.0, -10690763975.0 / 1880347072.0],
+        [0.0, 127303824393.0 / 49829197408.0, -318862633887.0 / 49829197408.0, 701980252875.0 / 199316789632.0],
+        [0.0, -282668133.0 / 205662961.0, 2019193451.0 / 616988883.0, -1453857185.0 / 822651844.0],
+        [0.0, 40617522.0 / 29380423.0, -110615467.0 / 29380423.0, 69997945.0 / 29380423.0],
+    ],
+    order: 5,
+    error_order: 4,
+};
+
+/// The classic fourth-order method of Kutta (1901), fixed step. Its dense output is the cubic
+/// Hermite interpolant through (y, f(y)) and (y_new, f(y_new)), written in the same `p` form:
+/// row j = b_j (3θ² − 2θ³) + [j = 0](θ − 2θ² + θ³), row S = θ³ − θ².
+pub const RK4: Tableau = Tableau {
+    name: "rk4",
+    reference: "Kutta (1901) Z. Math. Phys. 46:435-453; Hairer, Norsett & Wanner I, Table II.1.2",
+    c: &[0.0, 0.5, 0.5, 1.0],
+    a: &[&[], &[0.5], &[0.0, 0.5], &[0.0, 0.0, 1.0]],
+    b: &[1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0],
+    e: &[],
+    p: &[
+        [1.0, -1.5, 2.0 / 3.0, 0.0],
+        [0.0, 1.0, -2.0 / 3.0, 0.0],
+        [0.0, 1.0, -2.0 / 3.0, 0.0],
+        [0.0, 0.5, -1.0 / 3.0, 0.0],
+        [0.0, -1.0, 1.0, 0.0],
+    ],
+    order: 4,
+    error_order: 0,
+};
+
+/// Every tableau the engine knows, by name.
+pub const ALL: [&Tableau; 2] = [&DOPRI5, &RK4];
+
+/// Looks a tableau up by its name.
+pub fn by_name(name: &str) -> Option<&'static Tableau> {
+    ALL.iter().copied().find(|t| t.name == name)
+}
