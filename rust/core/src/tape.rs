@@ -475,6 +475,38 @@ impl Program {
         }
     }
 
+    /// Evaluates the program at `n_points` points: `inputs` is n_points × n_slots row-major,
+    /// `out` n_points × n_outputs. Points go through the lane evaluator 8 at a time.
+    pub fn eval_batch(&self, inputs: &[f64], n_points: usize, out: &mut [f64]) -> crate::Result<()> {
+        const L: usize = 8;
+        let (ns, no) = (self.n_slots(), self.n_outputs());
+        if inputs.len() != n_points * ns || out.len() != n_points * no {
+            return Err(crate::Error::input(format!(
+                "inputs must be {n_points} × {ns} and outputs {n_points} × {no}, got {} and {} entries",
+                inputs.len(),
+                out.len()
+            )));
+        }
+        let mut ws = self.lanes::<L>();
+        for start in (0..n_points).step_by(L) {
+            let count = L.min(n_points - start);
+            for l in 0..count {
+                let row = &inputs[(start + l) * ns..(start + l + 1) * ns];
+                for (s, &v) in ws.slots.iter_mut().zip(row) {
+                    s[l] = v;
+                }
+            }
+            self.eval(&mut ws);
+            for l in 0..count {
+                let row = &mut out[(start + l) * no..(start + l + 1) * no];
+                for (o, &r) in row.iter_mut().zip(&self.outputs) {
+                    *o = ws.regs[r as usize][l];
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Evaluates the program at one point: `inputs` (length `n_slots`) → `out` (length
     /// `n_outputs`).
     pub fn eval_point(&self, inputs: &[f64], out: &mut [f64]) -> crate::Result<()> {

@@ -1,1 +1,452 @@
+//! `robustiol._core`: the Python face of `robustiol-core`.
+//!
+//! Conversions, `py.detach` around calls into the core, and error mapping; no numerics.
 
+mod convert;
+mod error;
+
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::time::Duration;
+
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+
+use robustiol_core as core;
+
+use convert::{f64_array, f64_array_nd, mat, opt_vec, vec1};
+use error::{invalid_input, raise, CoreError};
+
+/// How often a running sweep polls for Ctrl-C.
+const SIGNAL_POLL: Duration = Duration::from_millis(50);
+
+/// A validated tape program (see `robustiol.compile`).
+#[pyclass(module = "robustiol._core", frozen)]
+struct Program {
+    inner: Arc<core::Program>,
+}
+
+#[pymethods]
+impl Program {
+    /// Validates `code` (the tape byte format) and loads it.
+    #[new]
+    fn new(code: &[u8]) -> PyResult<Self> {
+        let p = core::Program::from_bytes(code).map_err(|e| CoreError(core::Error::Program(e)))?;
+        Ok(Program { inner: Arc::new(p) })
+    }
+
+    /// The canonical encoding (identical to the bytes the program was loaded from).
+    fn to_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.to_bytes())
+    }
+
+    #[getter]
+    fn n_slots(&self) -> usize {
+        self.inner.n_slots()
+    }
+    #[getter]
+    fn n_regs(&self) -> usize {
+        self.inner.n_regs()
+    }
+    #[getter]
+    fn n_outputs(&self) -> usize {
+        self.inner.n_outputs()
+    }
+    #[getter]
+    fn n_instrs(&self) -> usize {
+        self.inner.instrs().len()
+    }
+    #[getter]
+    fn n_consts(&self) -> usize {
+        self.inner.consts().len()
+    }
+
+    /// Evaluates the program at each row of `inputs` (N, n_slots) → (N, n_outputs).
+    fn evaluate<'py>(&self, py: Python<'py>, inputs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let a = f64_array_nd("inputs", inputs, 2)?;
+        let (n, ns) = (a.shape[0], a.shape[1]);
+        if ns != self.inner.n_slots() {
+            return Err(invalid_input(format!(
+                "inputs must have shape (N, {}), got ({n}, {ns})",
+                self.inner.n_slots()
+            )));
+        }
+        let no = self.inner.n_outputs();
+        let data = a.as_slice();
+        let prog = self.inner.clone();
+        let out = py.detach(|| {
+            let mut out = vec![0.0; n * no];
+            prog.eval_batch(data, n, &mut out).map(|_| out)
+        });
+        let out = out.map_err(CoreError)?;
+        Ok(PyArray1::from_vec(py, out).reshape([n, no])?.into_any())
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let py = slf.py();
+        Ok((slf.get_type().into_any(), (slf.get().to_bytes(py),)))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Program(n_slots={}, n_outputs={}, n_instrs={}, n_regs={})",
+            self.inner.n_slots(),
+            self.inner.n_outputs(),
+            self.inner.instrs().len(),
+            self.inner.n_regs()
+        )
+    }
+}
+
+/// Progress counter and cancellation flag of a sweep, shared with the thread that runs it.
+#[pyclass(module = "robustiol._core", frozen)]
+struct Control {
+    inner: Arc<core::Control>,
+}
+
+#[pymethods]
+impl Control {
+    #[new]
+    fn new() -> Self {
+        Control {
+            inner: Arc::new(core::Control::new()),
+        }
+    }
+    /// Asks the sweep to stop; unfinished samples get status "cancelled".
+    fn cancel(&self) {
+        self.inner.cancel();
+    }
+    /// Whether `cancel` was called.
+    #[getter]
+    fn cancelled(&self) -> bool {
+        self.inner.is_cancelled()
+    }
+    /// Samples finished so far.
+    #[getter]
+    fn done(&self) -> usize {
+        self.inner.done()
+    }
+}
+
+/// Integration options from Python arguments.
+#[allow(clippy::too_many_arguments)]
+fn solve_options(
+    method: &str,
+    t0: f64,
+    t_final: f64,
+    rtol: &Bound<'_, PyAny>,
+    atol: &Bound<'_, PyAny>,
+    first_step: Option<f64>,
+    dt: Option<f64>,
+    min_step: f64,
+    max_step: f64,
+    max_steps: u64,
+) -> PyResult<core::SolveOptions> {
+    let tableau = core::tableau::by_name(method).ok_or_else(|| {
+        let names: Vec<&str> = core::tableau::ALL.iter().map(|t| t.name).collect();
+        invalid_input(format!("unknown method {method:?}; choose one of {names:?}"))
+    })?;
+    let tol = |name: &str, obj: &Bound<'_, PyAny>| -> PyResult<Vec<f64>> {
+        match obj.extract::<f64>() {
+            Ok(v) => Ok(vec![v]),
+            Err(_) => vec1(name, obj),
+        }
+    };
+    Ok(core::SolveOptions {
+        tableau,
+        t0,
+        t_final,
+        rtol: tol("rtol", rtol)?,
+        atol: tol("atol", atol)?,
+        first_step,
+        dt,
+        min_step,
+        max_step,
+        max_steps,
+    })
+}
+
+/// The compiled closed loop of the paper (plant, inner loop eq. 21, outer gain) ready to
+/// simulate and sweep. See `robustiol_core::closed_loop` for the tape layout.
+#[pyclass(module = "robustiol._core", frozen)]
+struct ClosedLoopEngine {
+    inner: Arc<core::ClosedLoop>,
+}
+
+#[pymethods]
+impl ClosedLoopEngine {
+    #[new]
+    #[pyo3(signature = (program, *, n, m, p, r, constants, k, z_ref, y_ref, u_ref, ki=None,
+                        u_min=None, u_max=None, x_min=None, x_max=None, settle_rel=0.02,
+                        settle_abs=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        program: PyRef<'_, Program>,
+        n: usize,
+        m: usize,
+        p: usize,
+        r: usize,
+        constants: &Bound<'_, PyAny>,
+        k: &Bound<'_, PyAny>,
+        z_ref: &Bound<'_, PyAny>,
+        y_ref: &Bound<'_, PyAny>,
+        u_ref: &Bound<'_, PyAny>,
+        ki: Option<&Bound<'_, PyAny>>,
+        u_min: Option<&Bound<'_, PyAny>>,
+        u_max: Option<&Bound<'_, PyAny>>,
+        x_min: Option<&Bound<'_, PyAny>>,
+        x_max: Option<&Bound<'_, PyAny>>,
+        settle_rel: f64,
+        settle_abs: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let mut spec = core::ClosedLoopSpec::new(n, m, p, vec1("constants", constants)?, r, mat("K", k, m, r)?);
+        spec.z_ref = vec1("z_ref", z_ref)?;
+        spec.y_ref = vec1("y_ref", y_ref)?;
+        spec.u_ref = vec1("u_ref", u_ref)?;
+        spec.ki = match ki {
+            Some(o) if !o.is_none() => Some(mat("Ki", o, m, m)?),
+            _ => None,
+        };
+        if let Some(v) = opt_vec("u_min", u_min)? {
+            spec.u_min = v;
+        }
+        if let Some(v) = opt_vec("u_max", u_max)? {
+            spec.u_max = v;
+        }
+        if let Some(v) = opt_vec("x_min", x_min)? {
+            spec.x_min = v;
+        }
+        if let Some(v) = opt_vec("x_max", x_max)? {
+            spec.x_max = v;
+        }
+        spec.settle_rel = settle_rel;
+        spec.settle_abs = match settle_abs {
+            None => vec![0.0],
+            Some(o) => match o.extract::<f64>() {
+                Ok(v) => vec![v],
+                Err(_) => vec1("settle_abs", o)?,
+            },
+        };
+        let cl = core::ClosedLoop::new((*program.inner).clone(), spec).map_err(CoreError)?;
+        Ok(ClosedLoopEngine { inner: Arc::new(cl) })
+    }
+
+    /// Number of integrated states (x, integral states, ISE, IAE, effort).
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+
+    /// (name, width) of each metric column group, in order.
+    #[getter]
+    fn metric_columns(&self) -> Vec<(&'static str, usize)> {
+        core::metric_columns(self.inner.spec().m)
+    }
+
+    /// One trajectory at the times `t_eval`; returns a dict of arrays.
+    #[pyo3(signature = (x0, theta, t_eval, *, method="dopri5", rtol=None, atol=None, t0=0.0,
+                        t_final=None, first_step=None, dt=None, min_step=0.0,
+                        max_step=f64::INFINITY, max_steps=core::integrate::DEFAULT_MAX_STEPS))]
+    #[allow(clippy::too_many_arguments)]
+    fn simulate<'py>(
+        &self,
+        py: Python<'py>,
+        x0: &Bound<'py, PyAny>,
+        theta: &Bound<'py, PyAny>,
+        t_eval: &Bound<'py, PyAny>,
+        method: &str,
+        rtol: Option<&Bound<'py, PyAny>>,
+        atol: Option<&Bound<'py, PyAny>>,
+        t0: f64,
+        t_final: Option<f64>,
+        first_step: Option<f64>,
+        dt: Option<f64>,
+        min_step: f64,
+        max_step: f64,
+        max_steps: u64,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let x0 = vec1("x0", x0)?;
+        let theta = vec1("theta", theta)?;
+        let t_eval = vec1("t_eval", t_eval)?;
+        let t_final = t_final.or_else(|| t_eval.last().copied()).unwrap_or(f64::NAN);
+        let default_rtol = 1e-6f64.into_pyobject(py)?.into_any();
+        let default_atol = 1e-9f64.into_pyobject(py)?.into_any();
+        let opts = solve_options(
+            method,
+            t0,
+            t_final,
+            rtol.unwrap_or(&default_rtol),
+            atol.unwrap_or(&default_atol),
+            first_step,
+            dt,
+            min_step,
+            max_step,
+            max_steps,
+        )?;
+        let cl = self.inner.clone();
+        let traj = py
+            .detach(|| std::panic::catch_unwind(|| cl.simulate(&x0, &theta, &t_eval, &opts)))
+            .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))?
+            .map_err(CoreError)?;
+        let s = self.inner.spec();
+        let tn = traj.t.len();
+        let d = PyDict::new(py);
+        let put2 = |name: &str, v: Vec<f64>, cols: usize| -> PyResult<()> {
+            d.set_item(name, PyArray1::from_vec(py, v).reshape([tn, cols])?)
+        };
+        put2("x", traj.x, s.n)?;
+        put2("xi", traj.xi, self.inner.n_int())?;
+        put2("y", traj.y, s.m)?;
+        put2("u", traj.u, s.m)?;
+        put2("v", traj.v, s.m)?;
+        put2("z", traj.z, s.r)?;
+        d.set_item("t", PyArray1::from_vec(py, traj.t))?;
+        d.set_item("status", traj.status.name())?;
+        d.set_item("metrics", PyArray1::from_vec(py, traj.metrics))?;
+        Ok(d)
+    }
+
+    /// Metrics of `N` trajectories: θ (N, p), x0 (n,) or (N, n). Returns (status (N,) uint8,
+    /// metrics (N, width) float64). The GIL is released; Ctrl-C cancels within ~50 ms and
+    /// raises KeyboardInterrupt; cancelling `control` from another thread returns partial
+    /// results with status "cancelled".
+    #[pyo3(signature = (theta, x0, t_final, *, method="dopri5", rtol=None, atol=None, t0=0.0,
+                        first_step=None, dt=None, min_step=0.0, max_step=f64::INFINITY,
+                        max_steps=core::integrate::DEFAULT_MAX_STEPS, threads=None, control=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn sweep<'py>(
+        &self,
+        py: Python<'py>,
+        theta: &Bound<'py, PyAny>,
+        x0: &Bound<'py, PyAny>,
+        t_final: f64,
+        method: &str,
+        rtol: Option<&Bound<'py, PyAny>>,
+        atol: Option<&Bound<'py, PyAny>>,
+        t0: f64,
+        first_step: Option<f64>,
+        dt: Option<f64>,
+        min_step: f64,
+        max_step: f64,
+        max_steps: u64,
+        threads: Option<usize>,
+        control: Option<PyRef<'py, Control>>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let s = self.inner.spec();
+        let theta = f64_array_nd("theta", theta, 2)?;
+        if theta.shape[1] != s.p {
+            return Err(invalid_input(format!(
+                "theta must have shape (N, p) = (N, {}), got {:?}",
+                s.p, theta.shape
+            )));
+        }
+        let n_samples = theta.shape[0];
+        let x0 = f64_array("x0", x0)?;
+        let x0_ok = x0.shape == [s.n] || x0.shape == [n_samples, s.n];
+        if !x0_ok {
+            return Err(invalid_input(format!(
+                "x0 must have shape ({},) or ({n_samples}, {}), got {:?}",
+                s.n, s.n, x0.shape
+            )));
+        }
+        let default_rtol = 1e-6f64.into_pyobject(py)?.into_any();
+        let default_atol = 1e-9f64.into_pyobject(py)?.into_any();
+        let opts = solve_options(
+            method,
+            t0,
+            t_final,
+            rtol.unwrap_or(&default_rtol),
+            atol.unwrap_or(&default_atol),
+            first_step,
+            dt,
+            min_step,
+            max_step,
+            max_steps,
+        )?;
+        let ctl = control
+            .map(|c| c.inner.clone())
+            .unwrap_or_else(|| Arc::new(core::Control::new()));
+        let cl = self.inner.clone();
+        let (th, xs) = (theta.as_slice(), x0.as_slice());
+        // Run the sweep on a scoped thread; this thread waits, polling for Ctrl-C.
+        let outcome = py.detach(|| {
+            std::thread::scope(|scope| {
+                let (tx, rx) = mpsc::channel();
+                let (cl, opts, ctl) = (&cl, &opts, &ctl);
+                let worker = scope.spawn(move || {
+                    let r = core::sweep(cl, th, xs, n_samples, opts, threads, ctl);
+                    let _ = tx.send(());
+                    r
+                });
+                loop {
+                    match rx.recv_timeout(SIGNAL_POLL) {
+                        Err(mpsc::RecvTimeoutError::Timeout) => {
+                            if let Err(e) = Python::attach(|py| py.check_signals()) {
+                                ctl.cancel();
+                                let _ = worker.join();
+                                return Err(e);
+                            }
+                        }
+                        _ => {
+                            return worker
+                                .join()
+                                .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))
+                                .and_then(|r| r.map_err(|e| CoreError(e).into()));
+                        }
+                    }
+                }
+            })
+        })?;
+        let w = outcome.width;
+        let status = PyArray1::from_vec(py, outcome.status).into_any();
+        let metrics = PyArray1::from_vec(py, outcome.metrics).reshape([n_samples, w])?.into_any();
+        Ok((status, metrics))
+    }
+}
+
+/// The coefficients of a Runge–Kutta tableau by name ("dopri5", "rk4").
+#[pyfunction]
+fn tableau<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
+    let t = core::tableau::by_name(name).ok_or_else(|| invalid_input(format!("unknown tableau {name:?}")))?;
+    let d = PyDict::new(py);
+    d.set_item("name", t.name)?;
+    d.set_item("reference", t.reference)?;
+    d.set_item("c", t.c.to_vec())?;
+    d.set_item("a", t.a.iter().map(|r| r.to_vec()).collect::<Vec<_>>())?;
+    d.set_item("b", t.b.to_vec())?;
+    d.set_item("e", t.e.to_vec())?;
+    d.set_item("p", t.p.iter().map(|r| r.to_vec()).collect::<Vec<_>>())?;
+    d.set_item("order", t.order)?;
+    d.set_item("error_order", t.error_order)?;
+    Ok(d)
+}
+
+/// (name, width) of each metric column group for m outputs.
+#[pyfunction]
+fn metric_columns(m: usize) -> Vec<(&'static str, usize)> {
+    core::metric_columns(m)
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<Program>()?;
+    m.add_class::<Control>()?;
+    m.add_class::<ClosedLoopEngine>()?;
+    m.add_function(wrap_pyfunction!(tableau, m)?)?;
+    m.add_function(wrap_pyfunction!(metric_columns, m)?)?;
+    let opcodes = PyDict::new(m.py());
+    for op in core::Op::ALL {
+        opcodes.set_item(op.name(), op as u8)?;
+    }
+    m.add("OPCODES", opcodes)?;
+    m.add(
+        "STATUS_NAMES",
+        core::Status::ALL.iter().map(|s| s.name()).collect::<Vec<_>>(),
+    )?;
+    m.add("TAPE_VERSION", core::tape::VERSION)?;
+    m.add("LANES", core::LANES)?;
+    m.add("CHUNK", core::CHUNK)?;
+    Ok(())
+}

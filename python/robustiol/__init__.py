@@ -1,0 +1,41 @@
+"""robustiol: robust controllers for uncertain multivariable nonlinear plants.
+
+Implements Kolavennu, Palanki & Cockburn (2001), "Robust controller design for multivariable
+nonlinear systems via multi-model H2/H∞ synthesis": an I/O-linearizing inner loop built on
+the nominal parameters, an outer gain designed for the uncertainty it leaves behind, and a
+Rust engine that simulates the nonlinear closed loop over thousands to millions of samples.
+
+Public API
+----------
+compile_tape, Tape
+    sympy expressions → the engine's register program.
+compile_closed_loop, ClosedLoopTape, Simulator, Trajectory, SweepResult
+    the compiled two-loop structure (paper eq. 21) and its simulation.
+errors
+    the exception classes.
+"""
+
+from . import errors
+from ._core import __version__
+from .closed_loop import (
+    STATUS_NAMES,
+    ClosedLoopTape,
+    Simulator,
+    SweepResult,
+    Trajectory,
+    compile_closed_loop,
+)
+from .compile import Tape, compile_tape
+
+__all__ = [
+    "__version__",
+    "errors",
+    "Tape",
+    "compile_tape",
+    "ClosedLoopTape",
+    "compile_closed_loop",
+    "Simulator",
+    "Trajectory",
+    "SweepResult",
+    "STATUS_NAMES",
+]

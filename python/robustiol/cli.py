@@ -1,0 +1,93 @@
+"""Command line: ``robustiol demo`` (also ``python -m robustiol demo``).
+
+``demo`` runs a Monte Carlo robustness study of the paper's CSTR through the public API:
+A_2 uniform over [1.8e5, 2.2e6] 1/min, x0 = (0.15, 0.7, 390) (Fig. 3), 10 min, Dormand–Prince
+5(4) at rtol 1e-6, atol 1e-9, for the conventional design (outer poles at −1.5, Fig. 2) and
+the robust gain of eq. (69), and prints a summary of each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Sequence
+
+import numpy as np
+
+
+def _summary(name: str, res, seconds: float) -> str:  # type: ignore[no-untyped-def]
+    from .closed_loop import STATUS_NAMES
+
+    ok = res.status == 0
+    lines = [f"{name}: {res.n} samples in {seconds:.2f} s ({1e6 * seconds / max(res.n, 1):.1f} µs/trajectory)"]
+    counts = ", ".join(f"{k} {v}" for k, v in res.status_counts().items())
+    lines.append(f"  status: {counts}  (fraction ok {res.fraction_ok():.4f})")
+    m = res.metrics
+    labels = ["C_B [kmol/m³]", "T [K]"]
+    q = [0.0, 0.5, 0.95, 1.0]
+    for j, lab in enumerate(labels):
+        ise = np.quantile(m["ise"][ok, j], q) if ok.any() else [np.nan] * 4
+        fin = np.quantile(m["final_dev"][ok, j], q) if ok.any() else [np.nan] * 4
+        st = m["settling_time"][ok, j]
+        settled = np.isfinite(st)
+        lines.append(
+            f"  {lab:14s} ISE min/median/p95/max = "
+            + " / ".join(f"{v:.3g}" for v in ise)
+            + "   |final deviation| median/max = "
+            + f"{fin[1]:.3g} / {fin[3]:.3g}"
+            + f"   settled (2 %) in {100 * settled.mean() if st.size else 0:.1f} % of runs"
+            + (f", median {np.median(st[settled]):.2f} min" if settled.any() else "")
+        )
+    worst = int(np.nanargmax(np.where(ok, m["ise"].sum(axis=1), -np.inf))) if ok.any() else None
+    if worst is not None:
+        lines.append(f"  worst total ISE {m['ise'][worst].sum():.4g} at sample {worst}")
+    del STATUS_NAMES
+    return "\n".join(lines)
+
+
+def demo(samples: int, threads: int | None, seed: int) -> int:
+    from .examples import cstr
+
+    rng = np.random.default_rng(seed)
+    a2 = rng.uniform(*cstr.A2_RANGE, size=samples).reshape(-1, 1)
+    t0 = time.perf_counter()
+    compiled = cstr.compile_cstr()
+    print(f"compiled the CSTR closed loop in {time.perf_counter() - t0:.2f} s: {compiled.tape!r}")
+    ss = cstr.steady_state()
+    print(
+        "operating point: C_A = {:.4f}, C_B = {:.4f} kmol/m³, T = {:.2f} K, F/V = {:.2f} 1/min, "
+        "Q = {:.1f} kJ/min".format(*ss.x, *ss.u)
+    )
+    print(
+        f"study: A2 ~ U[{cstr.A2_RANGE[0]:.3g}, {cstr.A2_RANGE[1]:.3g}] (seed {seed}), "
+        f"x0 = {tuple(cstr.X0_FIG3)}, t in [0, 10] min, dopri5 rtol 1e-6 atol 1e-9\n"
+    )
+    for name, K in (("conventional (poles at -1.5, Fig. 2)", cstr.K_CONVENTIONAL), ("robust (eq. 69)", cstr.K_ROBUST)):
+        sim = cstr.simulator(K, compiled)
+        t0 = time.perf_counter()
+        res = sim.sweep(a2, cstr.X0_FIG3, 10.0, threads=threads)
+        print(_summary(name, res, time.perf_counter() - t0))
+        print()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="robustiol", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("demo", help="CSTR Monte Carlo study of the conventional and robust designs")
+    p.add_argument("--samples", type=int, default=200_000, help="number of A2 samples (default 200000)")
+    p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the A2 sample (default 0)")
+    args = parser.parse_args(argv)
+    if args.command == "demo":
+        if args.samples < 1:
+            parser.error("--samples must be at least 1")
+        if args.threads is not None and args.threads < 1:
+            parser.error("--threads must be at least 1")
+        return demo(args.samples, args.threads, args.seed)
+    return 2  # pragma: no cover
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

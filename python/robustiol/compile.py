@@ -1,0 +1,376 @@
+"""Compile sympy expressions into a tape: the register program the Rust engine evaluates.
+
+The compiler runs :func:`sympy.cse` over all expressions together, walks the reduced
+expressions once (identical subtrees are emitted once), lowers each node to one or a few tape
+instructions, and then allocates registers by liveness so that the register file stays small
+(it is replicated over the engine's lanes). The engine validates every program again on load.
+
+Supported: ``+ − × ÷``, integer and real powers (``sqrt`` included), ``exp``, ``log``, ``sin``,
+``cos``, ``tan``, ``tanh``, ``Abs``, and numeric constants (integers, rationals, floats, π, e).
+Anything else raises :class:`~robustiol.errors.UnsupportedExpression` naming the function.
+
+Example
+-------
+>>> import sympy as sp
+>>> x, k = sp.symbols("x k")
+>>> tape = compile_tape([k * sp.exp(-x), x**2], [x, k], output_names=["a", "b"])
+>>> tape.evaluate([[0.0, 2.0]]).tolist()
+[[2.0, 0.0]]
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+import sympy as sp
+
+from . import _core
+from .errors import InvalidInput, UnsupportedExpression
+
+__all__ = ["Tape", "compile_tape"]
+
+_MAGIC = b"RBTP"
+_HEADER = struct.Struct("<4sHHIIIII")
+_INSTR = struct.Struct("<B3xIII")
+_OP = dict(_core.OPCODES)
+
+_UNARY = {
+    sp.exp: "exp",
+    sp.log: "log",
+    sp.sin: "sin",
+    sp.cos: "cos",
+    sp.tan: "tan",
+    sp.tanh: "tanh",
+    sp.Abs: "abs",
+}
+
+
+@dataclass(frozen=True)
+class Tape:
+    """A compiled program: plain data that pickles and round-trips byte for byte.
+
+    Attributes
+    ----------
+    code : bytes
+        The program in the engine's byte format (validated by the engine on load).
+    slots : tuple of str
+        Names of the input slots, in order.
+    outputs : tuple of str
+        Names of the outputs, in order.
+    """
+
+    code: bytes
+    slots: tuple[str, ...] = field(default=())
+    outputs: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.code, bytes):
+            raise InvalidInput(f"Tape.code must be bytes, got {type(self.code).__name__}")
+        prog = _core.Program(self.code)  # raises InvalidProgram
+        if self.slots and len(self.slots) != prog.n_slots:
+            raise InvalidInput(f"{len(self.slots)} slot names for a program with {prog.n_slots} slots")
+        if self.outputs and len(self.outputs) != prog.n_outputs:
+            raise InvalidInput(
+                f"{len(self.outputs)} output names for a program with {prog.n_outputs} outputs"
+            )
+
+    @classmethod
+    def from_bytes(
+        cls, code: bytes, slots: Sequence[str] = (), outputs: Sequence[str] = ()
+    ) -> "Tape":
+        """Loads (and validates) a tape from its byte encoding."""
+        return cls(bytes(code), tuple(slots), tuple(outputs))
+
+    def to_bytes(self) -> bytes:
+        """The byte encoding; ``Tape.from_bytes(t.to_bytes()).to_bytes() == t.to_bytes()``."""
+        return self.code
+
+    @property
+    def program(self) -> _core.Program:
+        """The engine's validated program object."""
+        return _core.Program(self.code)
+
+    @property
+    def n_slots(self) -> int:
+        return _HEADER.unpack_from(self.code)[3]
+
+    @property
+    def n_outputs(self) -> int:
+        return _HEADER.unpack_from(self.code)[7]
+
+    @property
+    def n_instructions(self) -> int:
+        return _HEADER.unpack_from(self.code)[6]
+
+    @property
+    def n_registers(self) -> int:
+        return _HEADER.unpack_from(self.code)[4]
+
+    def evaluate(self, inputs: "np.typing.ArrayLike") -> np.ndarray:
+        """Evaluates the program in the engine.
+
+        Parameters
+        ----------
+        inputs : (N, n_slots) or (n_slots,) array_like
+            Input slot values, one row per point.
+
+        Returns
+        -------
+        (N, n_outputs) or (n_outputs,) ndarray
+        """
+        x = np.asarray(inputs, dtype=np.float64)
+        single = x.ndim == 1
+        x2 = np.ascontiguousarray(x.reshape(1, -1) if single else x)
+        out = self.program.evaluate(x2)
+        return out[0] if single else out
+
+    def instructions(self) -> list[tuple[str, int, int, int]]:
+        """The decoded instructions ``(op, dst, a, b)``, for reading and debugging."""
+        _, _, _, _, _, n_consts, n_instrs, _ = _HEADER.unpack_from(self.code)
+        names = {v: k for k, v in _OP.items()}
+        base = _HEADER.size + 8 * n_consts
+        return [
+            (names[op], dst, a, b)
+            for op, dst, a, b in (
+                _INSTR.unpack_from(self.code, base + _INSTR.size * i) for i in range(n_instrs)
+            )
+        ]
+
+    def __repr__(self) -> str:
+        return (
+            f"Tape(slots={len(self.slots) or self.n_slots}, outputs={self.n_outputs}, "
+            f"instructions={self.n_instructions}, registers={self.n_registers})"
+        )
+
+
+class _Emitter:
+    """Lowers sympy expressions to virtual-register SSA instructions."""
+
+    def __init__(self, slots: Sequence[sp.Symbol]):
+        self.slot_index = {s: i for i, s in enumerate(slots)}
+        self.instrs: list[tuple[str, int, int]] = []  # (op, a, b); dst = position
+        self.consts: list[float] = []
+        self.const_index: dict[bytes, int] = {}
+        self.const_reg: dict[bytes, int] = {}
+        self.memo: dict[sp.Basic, int] = {}
+        self.names: dict[sp.Symbol, int] = {}  # cse replacement symbols
+
+    def _push(self, op: str, a: int = 0, b: int = 0) -> int:
+        self.instrs.append((op, a, b))
+        return len(self.instrs) - 1
+
+    def const(self, value: float) -> int:
+        if not np.isfinite(value):
+            raise UnsupportedExpression(f"non-finite constant {value} in expression")
+        key = struct.pack("<d", value)
+        if key not in self.const_index:
+            self.const_index[key] = len(self.consts)
+            self.consts.append(float(value))
+        reg = self.const_reg.get(key)
+        if reg is None:
+            reg = self._push("const", self.const_index[key])
+            self.const_reg[key] = reg
+        return reg
+
+    def emit(self, e: sp.Basic) -> int:
+        reg = self.memo.get(e)
+        if reg is None:
+            reg = self._lower(e)
+            self.memo[e] = reg
+        return reg
+
+    def _product(self, regs: list[int]) -> int:
+        acc = regs[0]
+        for r in regs[1:]:
+            acc = self._push("mul", acc, r)
+        return acc
+
+    def _lower(self, e: sp.Basic) -> int:
+        if isinstance(e, sp.Symbol):
+            if e in self.names:
+                return self.names[e]
+            if e in self.slot_index:
+                return self._push("load", self.slot_index[e])
+            raise InvalidInput(f"symbol {e} is not an input slot")
+        if e.is_Number or isinstance(e, sp.NumberSymbol):
+            if not e.is_real:
+                raise UnsupportedExpression(f"non-real constant {e}")
+            return self.const(float(e))
+        if isinstance(e, sp.Add):
+            pos: list[int] = []
+            neg: list[int] = []
+            for term in e.args:
+                coeff, rest = term.as_coeff_Mul()
+                if coeff.is_Number and coeff < 0:
+                    magnitude = -coeff * rest
+                    neg.append(self.emit(magnitude))
+                else:
+                    pos.append(self.emit(term))
+            if pos:
+                acc = pos[0]
+                for r in pos[1:]:
+                    acc = self._push("add", acc, r)
+                for r in neg:
+                    acc = self._push("sub", acc, r)
+                return acc
+            acc = neg[0]
+            for r in neg[1:]:
+                acc = self._push("add", acc, r)
+            return self._push("neg", acc)
+        if isinstance(e, sp.Mul):
+            coeff, rest = e.as_coeff_Mul()
+            negate = False
+            if coeff.is_Number and coeff < 0:
+                negate = True
+                e = -coeff * rest
+            num: list[int] = []
+            den: list[int] = []
+            for f in sp.Mul.make_args(e):
+                base, expo = f.as_base_exp()
+                if expo.is_Number and expo < 0 and not (base.is_Number and expo.is_Integer):
+                    den.append(self.emit(sp.Pow(base, -expo)))
+                else:
+                    num.append(self.emit(f))
+            if num and den:
+                out = self._push("div", self._product(num), self._product(den))
+            elif den:
+                out = self._push("div", self.const(1.0), self._product(den))
+            else:
+                out = self._product(num)
+            return self._push("neg", out) if negate else out
+        if isinstance(e, sp.Pow):
+            base, expo = e.args
+            if expo.is_Integer:
+                n = int(expo)
+                if not -(2**31) <= n < 2**31:
+                    raise UnsupportedExpression(f"integer exponent {n} out of range in {e}")
+                return self._push("powi", self.emit(base), n & 0xFFFFFFFF)
+            if expo == sp.Rational(1, 2):
+                return self._push("sqrt", self.emit(base))
+            if expo == sp.Rational(-1, 2):
+                return self._push("div", self.const(1.0), self._push("sqrt", self.emit(base)))
+            if base == sp.E:
+                return self._push("exp", self.emit(expo))
+            return self._push("pow", self.emit(base), self.emit(expo))
+        for func, op in _UNARY.items():
+            if isinstance(e, func):
+                if len(e.args) != 1:
+                    raise UnsupportedExpression(f"{func.__name__} with {len(e.args)} arguments in {e}")
+                return self._push(op, self.emit(e.args[0]))
+        name = type(e).__name__ if not isinstance(e, sp.Function) else e.func.__name__
+        raise UnsupportedExpression(
+            f"unsupported function or object {name!r} in expression {e}; the tape supports "
+            "+, -, *, /, powers, sqrt, exp, log, sin, cos, tan, tanh, Abs and numeric constants"
+        )
+
+
+def _allocate(instrs: list[tuple[str, int, int]], outputs: list[int]) -> tuple[list[tuple[str, int, int, int]], list[int], int]:
+    """Linear-scan register allocation over SSA values: reuse a register once its value is dead."""
+    reads = {"add", "sub", "mul", "div", "pow"}
+    unary = {"neg", "sqrt", "exp", "log", "sin", "cos", "tan", "tanh", "abs", "powi"}
+    last_use = list(range(len(instrs)))
+    for i, (op, a, b) in enumerate(instrs):
+        if op in reads:
+            last_use[a] = i
+            last_use[b] = i
+        elif op in unary:
+            last_use[a] = i
+    n = len(instrs)
+    for o in outputs:
+        last_use[o] = n  # outputs stay live to the end
+    phys = [0] * n
+    free: list[int] = []
+    n_regs = 0
+    dying_at: dict[int, list[int]] = {}
+    for v, lu in enumerate(last_use):
+        dying_at.setdefault(lu, []).append(v)
+    out: list[tuple[str, int, int, int]] = []
+    for i, (op, a, b) in enumerate(instrs):
+        pa = phys[a] if op in reads or op in unary else a
+        pb = phys[b] if op in reads else b
+        # Operands whose last use is this instruction free their registers for its result.
+        for v in dying_at.get(i, []):
+            if v != i:
+                free.append(phys[v])
+        if free:
+            free.sort(reverse=True)
+            reg = free.pop()
+        else:
+            reg = n_regs
+            n_regs += 1
+        phys[i] = reg
+        if last_use[i] == i:  # value never used: its register is free again at once
+            free.append(reg)
+        out.append((op, reg, pa, pb))
+    return out, [phys[o] for o in outputs], n_regs
+
+
+def compile_tape(
+    exprs: Iterable[sp.Expr | float],
+    slots: Sequence[sp.Symbol],
+    *,
+    output_names: Sequence[str] | None = None,
+    cse: bool = True,
+) -> Tape:
+    """Compiles expressions in the symbols ``slots`` into a :class:`Tape`.
+
+    Parameters
+    ----------
+    exprs : iterable of sympy expressions (or numbers)
+        The outputs, in order.
+    slots : sequence of sympy.Symbol
+        The program's inputs, in order: every free symbol of ``exprs`` must be one of them.
+    output_names : sequence of str, optional
+        Names of the outputs (default ``out0, out1, …``).
+    cse : bool
+        Run :func:`sympy.cse` first (default). Identical subtrees are shared either way.
+
+    Returns
+    -------
+    Tape
+
+    Raises
+    ------
+    InvalidInput
+        A free symbol is not a slot, slots repeat, or names do not match the outputs.
+    UnsupportedExpression
+        An expression uses a function the tape cannot encode.
+    """
+    slots = list(slots)
+    if not all(isinstance(s, sp.Symbol) for s in slots):
+        raise InvalidInput("slots must be sympy Symbols")
+    if len(set(slots)) != len(slots):
+        raise InvalidInput(f"slots repeat: {slots}")
+    exprs_l = [sp.sympify(e) for e in exprs]
+    unknown = set().union(*(e.free_symbols for e in exprs_l)) - set(slots) if exprs_l else set()
+    if unknown:
+        names = ", ".join(sorted(str(s) for s in unknown))
+        raise InvalidInput(f"expressions use symbols that are not input slots: {names}")
+    if output_names is None:
+        output_names = [f"out{i}" for i in range(len(exprs_l))]
+    if len(output_names) != len(exprs_l):
+        raise InvalidInput(f"{len(output_names)} output names for {len(exprs_l)} expressions")
+    if cse and exprs_l:
+        taken = {s.name for s in slots}
+        symbols = (sp.Symbol(f"_cse{i}") for i in range(10**9) if f"_cse{i}" not in taken)
+        replacements, reduced = sp.cse(exprs_l, symbols=symbols, order="none")
+    else:
+        replacements, reduced = [], exprs_l
+    em = _Emitter(slots)
+    for sym, sub in replacements:
+        em.names[sym] = em.emit(sub)
+    out_regs = [em.emit(e) for e in reduced]
+    instrs, outputs, n_regs = _allocate(em.instrs, out_regs)
+    code = bytearray(
+        _HEADER.pack(_MAGIC, _core.TAPE_VERSION, 0, len(slots), n_regs, len(em.consts), len(instrs), len(outputs))
+    )
+    for c in em.consts:
+        code += struct.pack("<d", c)
+    for op, dst, a, b in instrs:
+        code += _INSTR.pack(_OP[op], dst, a, b)
+    for o in outputs:
+        code += struct.pack("<I", o)
+    return Tape(bytes(code), tuple(s.name for s in slots), tuple(output_names))

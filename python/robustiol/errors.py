@@ -1,0 +1,67 @@
+"""Exceptions raised by robustiol.
+
+Every class derives from :class:`RobustiolError` and from the builtin exception it resembles,
+so ``except ValueError`` keeps working for callers who do not know robustiol (as
+python-control's ``ControlArgument`` does).
+
+=============================  ==========================================================
+``InvalidInput``               an argument has the wrong shape, dtype, value or range
+``InvalidProgram``             a tape program failed the engine's validation
+``UnsupportedExpression``      a sympy expression uses a function the tape cannot encode
+``InvalidModel``               a model is inconsistent (shapes, symbols, bounds)
+``RelativeDegreeError``        an output's relative degree is undefined or exceeds n
+``SingularDecouplingMatrix``   β(x) is singular at the operating point (Assumption 5)
+``InfeasibleDesign``           the LMI synthesis found no (verified) solution
+``EngineError``                the Rust engine failed internally (a bug: please report)
+=============================  ==========================================================
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "RobustiolError",
+    "InvalidInput",
+    "InvalidProgram",
+    "UnsupportedExpression",
+    "InvalidModel",
+    "RelativeDegreeError",
+    "SingularDecouplingMatrix",
+    "InfeasibleDesign",
+    "EngineError",
+]
+
+
+class RobustiolError(Exception):
+    """Base class of every exception robustiol raises."""
+
+
+class InvalidInput(RobustiolError, ValueError):
+    """An argument has the wrong shape, dtype, value or range."""
+
+
+class InvalidProgram(InvalidInput):
+    """A tape program was rejected by the engine's validation."""
+
+
+class UnsupportedExpression(InvalidInput):
+    """A sympy expression contains a function or object the tape cannot encode."""
+
+
+class InvalidModel(InvalidInput):
+    """A model definition is inconsistent."""
+
+
+class RelativeDegreeError(InvalidModel):
+    """An output's relative degree is undefined or exceeds the number of states."""
+
+
+class SingularDecouplingMatrix(RobustiolError, ValueError):
+    """The characteristic (decoupling) matrix β(x) is singular where it must be invertible."""
+
+
+class InfeasibleDesign(RobustiolError, RuntimeError):
+    """The synthesis problem has no solution, or the returned one failed verification."""
+
+
+class EngineError(RobustiolError, RuntimeError):
+    """The Rust engine failed internally. This is a bug; please report it."""

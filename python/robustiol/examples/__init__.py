@@ -1,0 +1,1 @@
+"""Worked examples: the paper's CSTR (:mod:`robustiol.examples.cstr`)."""

@@ -1,0 +1,822 @@
+//! The Runge–Kutta tables and the lane integrator against problems with known answers.
+
+use std::sync::Arc;
+
+use robustiol_core::integrate::DEFAULT_MAX_STEPS;
+use robustiol_core::tableau::{self, Tableau, DOPRI5, RK4};
+use robustiol_core::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
+
+// ---------------------------------------------------------------------------------------------
+// Tableau invariants
+
+#[test]
+fn every_tableau_is_consistent() {
+    assert!(!tableau::ALL.is_empty());
+    for tab in tableau::ALL {
+        let s = tab.stages();
+        let name = tab.name;
+        assert!(s >= 1, "{name}");
+        assert_eq!(tab.a.len(), s, "{name}: a has S rows");
+        assert_eq!(tab.b.len(), s, "{name}: b has S entries");
+        assert_eq!(tab.p.len(), s + 1, "{name}: p has S + 1 rows");
+        assert_eq!(tab.c[0], 0.0, "{name}: c0 = 0 (first stage is the FSAL evaluation)");
+        let found = tableau::by_name(name).expect("by_name finds every tableau of ALL");
+        assert_eq!((found.name, found.b, found.order), (name, tab.b, tab.order));
+        // Σb = 1.
+        let sb: f64 = tab.b.iter().sum();
+        assert!((sb - 1.0).abs() <= 1e-15, "{name}: Σb = {sb}");
+        // Row sums of a equal c; the matrix is strictly lower triangular.
+        for (i, row) in tab.a.iter().enumerate() {
+            assert_eq!(row.len(), i, "{name}: row {i} of a has {i} entries");
+            let rs: f64 = row.iter().sum();
+            assert!((rs - tab.c[i]).abs() <= 1e-15, "{name}: Σa[{i}] = {rs} vs c = {}", tab.c[i]);
+        }
+        if tab.adaptive() {
+            assert_eq!(tab.e.len(), s + 1, "{name}: e has S + 1 entries");
+            let se: f64 = tab.e.iter().sum();
+            assert!(se.abs() <= 1e-15, "{name}: Σe = {se}");
+            assert!(tab.error_order >= 1 && tab.error_order < tab.order, "{name}");
+        } else {
+            assert!(tab.e.is_empty());
+        }
+        // Σ b_j c_j^(q-1) = 1/q for q = 1..=order (quadrature order conditions).
+        for q in 1..=tab.order as i32 {
+            let v: f64 = tab.b.iter().zip(tab.c).map(|(b, c)| b * c.powi(q - 1)).sum();
+            assert!((v - 1.0 / q as f64).abs() <= 1e-14, "{name}: Σ b c^{} = {v}", q - 1);
+        }
+        // The continuous extension starts at y (all weights 0) and ends at y_new (weights b,
+        // and 0 for k_S).
+        let mut w = vec![f64::NAN; s + 1];
+        tab.dense_weights(0.0, &mut w);
+        assert!(w.iter().all(|&v| v == 0.0), "{name}: dense_weights(0) = {w:?}");
+        let mut w = vec![f64::NAN; s + 1];
+        tab.dense_weights(1.0, &mut w);
+        for j in 0..=s {
+            let want = if j < s { tab.b[j] } else { 0.0 };
+            assert!((w[j] - want).abs() <= 1e-15, "{name}: dense_weights(1)[{j}] = {} vs {want}", w[j]);
+        }
+        // Σ_j b_j(θ) = θ for all θ (consistency of the interpolant).
+        for i in 0..=16 {
+            let th = i as f64 / 16.0;
+            tab.dense_weights(th, &mut w);
+            let sw: f64 = w.iter().sum();
+            assert!((sw - th).abs() <= 1e-14, "{name}: Σ b_j({th}) = {sw}");
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// A generic test problem: a right-hand side for one lane, gathered/scattered over L lanes.
+
+/// `rhs(t, y, params, dy)`; returning a status marks the lane's evaluation as failed.
+type Rhs = fn(f64, &[f64], &[f64], &mut [f64]) -> Option<Status>;
+
+struct Ode<const L: usize> {
+    dim: usize,
+    rhs: Rhs,
+    /// Per sample: initial state and parameters.
+    y0: Vec<Vec<f64>>,
+    params: Vec<Vec<f64>>,
+    lane_sample: [usize; L],
+    /// Per sample: outcome and final state, set by `finish`.
+    result: Vec<Option<(Outcome, Vec<f64>)>>,
+    finished: Vec<u32>,
+    skipped: Vec<u32>,
+    /// Per sample: accepted steps (t, h), with the interpolant at both ends.
+    steps: Vec<Vec<(f64, f64, Vec<f64>, Vec<f64>)>>,
+    /// Times at which the dense output is sampled, and what it gave per sample.
+    queries: Vec<f64>,
+    dense: Vec<Vec<(f64, Vec<f64>)>>,
+    eval_calls: u64,
+    /// Cancel this control once this many samples have finished.
+    cancel_after: Option<(usize, Arc<Control>)>,
+}
+
+impl<const L: usize> Ode<L> {
+    fn new(dim: usize, rhs: Rhs, y0: Vec<Vec<f64>>, params: Vec<Vec<f64>>) -> Self {
+        let n = y0.len();
+        assert_eq!(params.len(), n);
+        Ode {
+            dim,
+            rhs,
+            y0,
+            params,
+            lane_sample: [0; L],
+            result: vec![None; n],
+            finished: vec![0; n],
+            skipped: vec![0; n],
+            steps: vec![Vec::new(); n],
+            queries: Vec::new(),
+            dense: vec![Vec::new(); n],
+            eval_calls: 0,
+            cancel_after: None,
+        }
+    }
+
+    /// One sample with parameters `p`.
+    fn single(dim: usize, rhs: Rhs, y0: &[f64], p: &[f64]) -> Self {
+        Self::new(dim, rhs, vec![y0.to_vec()], vec![p.to_vec()])
+    }
+
+    fn run(&mut self, opts: &SolveOptions) -> &mut Self {
+        opts.validate(self.dim).expect("valid options");
+        let n = self.y0.len();
+        run_lanes(self, 0..n, opts, &Control::new());
+        self
+    }
+
+    fn outcome(&self, sample: usize) -> Outcome {
+        self.result[sample].as_ref().expect("sample finished").0
+    }
+
+    fn y_end(&self, sample: usize) -> &[f64] {
+        &self.result[sample].as_ref().expect("sample finished").1
+    }
+}
+
+impl<const L: usize> LaneProblem<L> for Ode<L> {
+    fn dim(&self) -> usize {
+        self.dim
+    }
+    fn load(&mut self, lane: usize, sample: usize, y0: &mut [f64]) {
+        assert!(y0.iter().all(|&v| v == 0.0), "y0 is zeroed before load");
+        self.lane_sample[lane] = sample;
+        y0.copy_from_slice(&self.y0[sample]);
+    }
+    fn eval(&mut self, t: &[f64; L], y: &[[f64; L]], dy: &mut [[f64; L]], fail: &mut [Option<Status>; L]) {
+        self.eval_calls += 1;
+        let mut yl = vec![0.0; self.dim];
+        let mut dl = vec![0.0; self.dim];
+        for l in 0..L {
+            for i in 0..self.dim {
+                yl[i] = y[i][l];
+            }
+            if let Some(st) = (self.rhs)(t[l], &yl, &self.params[self.lane_sample[l]], &mut dl) {
+                fail[l] = Some(st);
+            }
+            for i in 0..self.dim {
+                dy[i][l] = dl[i];
+            }
+        }
+    }
+    fn observe(&mut self, _lane: usize, _t: f64, _y: &[[f64; L]]) -> Option<Status> {
+        None
+    }
+    fn finish(&mut self, lane: usize, sample: usize, outcome: &Outcome, y: &[[f64; L]]) {
+        assert_eq!(self.lane_sample[lane], sample);
+        self.finished[sample] += 1;
+        let yl: Vec<f64> = (0..self.dim).map(|i| y[i][lane]).collect();
+        self.result[sample] = Some((*outcome, yl));
+        if let Some((n, ctl)) = &self.cancel_after {
+            if self.finished.iter().sum::<u32>() as usize >= *n {
+                ctl.cancel();
+            }
+        }
+    }
+    fn skip(&mut self, sample: usize) {
+        self.skipped[sample] += 1;
+    }
+    fn accepted(&mut self, step: &StepView<'_, L>) {
+        let sample = self.lane_sample[step.lane];
+        let mut a = vec![0.0; self.dim];
+        let mut b = vec![0.0; self.dim];
+        step.interpolate(step.t, &mut a);
+        step.interpolate(step.t + step.h, &mut b);
+        self.steps[sample].push((step.t, step.h, a, b));
+        for &q in &self.queries {
+            if q >= step.t && q < step.t + step.h {
+                let mut v = vec![0.0; self.dim];
+                step.interpolate(q, &mut v);
+                self.dense[sample].push((q, v));
+            }
+        }
+    }
+}
+
+fn fixed(tab: &'static Tableau, t0: f64, t1: f64, dt: f64) -> SolveOptions {
+    SolveOptions {
+        tableau: tab,
+        dt: Some(dt),
+        ..SolveOptions::rk4(t0, t1, dt)
+    }
+}
+
+/// Dormand–Prince with its error estimator removed: a fixed-step fifth-order method.
+static DOPRI5_FIXED: Tableau = Tableau {
+    name: "dopri5-fixed",
+    e: &[],
+    error_order: 0,
+    ..DOPRI5
+};
+
+fn decay(_t: f64, y: &[f64], p: &[f64], dy: &mut [f64]) -> Option<Status> {
+    dy[0] = p[0] * y[0];
+    None
+}
+
+fn fmt_e(v: &[f64]) -> String {
+    v.iter().map(|x| format!("{x:.3e}")).collect::<Vec<_>>().join(", ")
+}
+
+/// Observed order log2(e(h)/e(h/2)) for each halving.
+fn observed_orders(errors: &[f64]) -> Vec<f64> {
+    errors.windows(2).map(|w| (w[0] / w[1]).log2()).collect()
+}
+
+#[test]
+fn rk4_is_fourth_order_on_exponential_decay() {
+    let mut errors = Vec::new();
+    for k in 0..5 {
+        let dt = 0.1 / 2f64.powi(k);
+        let mut p = Ode::<1>::single(1, decay, &[1.0], &[-1.0]);
+        p.run(&fixed(&RK4, 0.0, 1.0, dt));
+        let o = p.outcome(0);
+        assert_eq!(o.status, Status::Ok);
+        assert_eq!(o.t_end, 1.0);
+        assert_eq!(o.steps, 10 << k, "dt = {dt}");
+        assert_eq!(o.rejected, 0);
+        assert_eq!(o.nfev, 1 + 4 * o.steps);
+        assert_eq!(p.eval_calls, o.nfev);
+        errors.push((p.y_end(0)[0] - (-1.0f64).exp()).abs());
+    }
+    let orders = observed_orders(&errors);
+    println!("rk4 y' = -y errors {}, observed orders {orders:.4?}", fmt_e(&errors));
+    for q in orders {
+        assert!((3.8..=4.2).contains(&q), "observed order {q}");
+    }
+}
+
+#[test]
+fn dopri5_propagates_a_fifth_order_solution() {
+    // h = 1/4 … 1/32 on [0, 4]: errors from ~1e-7 to ~3e-12, well above roundoff (1e-16).
+    let mut errors = Vec::new();
+    for k in 2..=5 {
+        let dt = 1.0 / 2f64.powi(k);
+        let mut p = Ode::<4>::single(1, decay, &[1.0], &[-1.0]);
+        p.run(&fixed(&DOPRI5_FIXED, 0.0, 4.0, dt));
+        let o = p.outcome(0);
+        assert_eq!(o.status, Status::Ok);
+        assert_eq!(o.steps, 4 << k);
+        errors.push((p.y_end(0)[0] - (-4.0f64).exp()).abs());
+    }
+    let orders = observed_orders(&errors);
+    println!("dopri5 (fixed step) y' = -y errors {}, observed orders {orders:.4?}", fmt_e(&errors));
+    for q in orders {
+        assert!((4.7..=5.3).contains(&q), "observed order {q}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// SciPy's rational test problem (scipy/integrate/_ivp/tests/test_ivp.py).
+//
+// Exact solution y1 = t/(t+10), y2 = 10t/(t+10)². The system is
+//   y1' = y2 / t,
+//   y2' = y2 (y1 + 2 y2 − 1) / (t (y1 − 1)).
+// Check by substitution: y1' = 10/(t+10)² = y2/t. y2' = 10/(t+10)² − 20t/(t+10)³
+// = −10(t − 10)/(t+10)³. On the right: y1 + 2y2 − 1 = (t(t+10) + 20t − (t+10)²)/(t+10)²
+// = 10(t − 10)/(t+10)², y1 − 1 = −10/(t+10), so y2 (y1 + 2y2 − 1)/(t(y1 − 1))
+// = [10t · 10(t−10)/(t+10)⁴] / [−10t/(t+10)] = −10(t − 10)/(t+10)³. ✓
+// (The form y2 (y1 − 2y2)/(t(1 − y1)) gives t(t − 10)/(t+10)³ instead: not this solution.)
+
+fn rational(t: f64, y: &[f64], _p: &[f64], dy: &mut [f64]) -> Option<Status> {
+    dy[0] = y[1] / t;
+    dy[1] = y[1] * (y[0] + 2.0 * y[1] - 1.0) / (t * (y[0] - 1.0));
+    None
+}
+
+fn rational_exact(t: f64) -> [f64; 2] {
+    [t / (t + 10.0), 10.0 * t / ((t + 10.0) * (t + 10.0))]
+}
+
+fn rational_exact_derivative(t: f64) -> [f64; 2] {
+    let s = t + 10.0;
+    [10.0 / (s * s), -10.0 * (t - 10.0) / (s * s * s)]
+}
+
+#[test]
+fn rational_problem_right_hand_side_matches_the_exact_solution() {
+    for i in 0..=40 {
+        let t = 5.0 + 0.1 * i as f64;
+        let y = rational_exact(t);
+        let mut dy = [0.0; 2];
+        rational(t, &y, &[], &mut dy);
+        let want = rational_exact_derivative(t);
+        // Central difference of the exact solution as an independent check of the derivative.
+        let h = 1e-5;
+        let (yp, ym) = (rational_exact(t + h), rational_exact(t - h));
+        for j in 0..2 {
+            assert!((dy[j] - want[j]).abs() <= 1e-14, "t = {t}, j = {j}: {} vs {}", dy[j], want[j]);
+            let fd = (yp[j] - ym[j]) / (2.0 * h);
+            assert!((fd - want[j]).abs() <= 1e-9, "t = {t}, j = {j}: fd {fd} vs {}", want[j]);
+        }
+    }
+}
+
+#[test]
+fn dopri5_solves_the_rational_problem_with_dense_output() {
+    let (rtol, atol) = (1e-8, 1e-10);
+    let mut p = Ode::<4>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+    p.queries = (0..50).map(|i| 5.0 + 4.0 * (i as f64 + 0.5) / 50.0).collect();
+    p.run(&SolveOptions::dopri5(5.0, 9.0, rtol, atol));
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::Ok);
+    assert_eq!(o.t_end, 9.0);
+    assert_eq!(o.nfev, 2 + 6 * (o.steps + o.rejected), "initial eval + Hairer trial + 6 per attempt");
+    let exact = rational_exact(9.0);
+    let y = p.y_end(0);
+    let mut worst = 0.0f64;
+    for j in 0..2 {
+        let e = (y[j] - exact[j]).abs() / (atol + rtol * exact[j].abs());
+        worst = worst.max(e);
+    }
+    println!("rational: {o:?}, final error {worst:.3} × (atol + rtol|y|)");
+    assert!(o.steps > 5 && o.steps < 200, "{o:?}");
+    assert!(worst < 5.0, "final error {worst} × tolerance");
+
+    // Steps tile [5, 9] without gaps, and the interpolant is continuous across them.
+    let steps = &p.steps[0];
+    assert_eq!(steps.len() as u64, o.steps);
+    assert_eq!(steps[0].0, 5.0);
+    for w in steps.windows(2) {
+        let (t0, h0, _, end0) = &w[0];
+        let (t1, _, start1, _) = &w[1];
+        assert_eq!(t0 + h0, *t1, "steps must be contiguous");
+        for j in 0..2 {
+            assert!((end0[j] - start1[j]).abs() <= 4.0 * f64::EPSILON * start1[j].abs(), "{end0:?} vs {start1:?}");
+        }
+    }
+    let (tl, hl, _, endl) = steps.last().unwrap();
+    assert!((tl + hl - 9.0).abs() <= 1e-12);
+    for j in 0..2 {
+        assert!((endl[j] - y[j]).abs() <= 4.0 * f64::EPSILON * y[j].abs());
+    }
+    // Every step's interpolant at θ = 0 is exactly the step's starting state.
+    for (t, _, start, _) in steps.iter().skip(1) {
+        let ex = rational_exact(*t);
+        for j in 0..2 {
+            assert!((start[j] - ex[j]).abs() <= 10.0 * (atol + rtol * ex[j].abs()));
+        }
+    }
+
+    // Dense output at 50 points strictly inside steps.
+    let dense = &p.dense[0];
+    assert_eq!(dense.len(), 50, "every query falls in exactly one step");
+    let mut worst_dense = 0.0f64;
+    for (q, v) in dense {
+        let ex = rational_exact(*q);
+        for j in 0..2 {
+            let e = (v[j] - ex[j]).abs() / (atol + rtol * ex[j].abs());
+            worst_dense = worst_dense.max(e);
+        }
+    }
+    println!("rational: dense output error {worst_dense:.3} × (atol + rtol|y|)");
+    assert!(worst_dense < 10.0, "dense output error {worst_dense} × tolerance");
+}
+
+#[test]
+fn rk4_is_fourth_order_on_the_rational_problem() {
+    let mut errors = Vec::new();
+    for k in 0..4 {
+        let dt = 0.4 / 2f64.powi(k);
+        let mut p = Ode::<2>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+        p.run(&fixed(&RK4, 5.0, 9.0, dt));
+        assert_eq!(p.outcome(0).status, Status::Ok);
+        let ex = rational_exact(9.0);
+        let y = p.y_end(0);
+        errors.push((y[0] - ex[0]).abs().max((y[1] - ex[1]).abs()));
+    }
+    let orders = observed_orders(&errors);
+    println!("rk4 rational errors {}, observed orders {orders:.4?}", fmt_e(&errors));
+    for q in orders {
+        assert!((3.8..=4.2).contains(&q), "observed order {q}");
+    }
+}
+
+/// y' = f(t) for a polynomial f (coefficients in p, lowest degree first).
+fn quadrature(t: f64, _y: &[f64], p: &[f64], dy: &mut [f64]) -> Option<Status> {
+    dy[0] = p.iter().rev().fold(0.0, |acc, c| acc * t + c);
+    None
+}
+
+#[test]
+fn dense_output_reproduces_polynomials_of_its_order() {
+    // DOPRI5's continuous extension has order 4: exact for y' = cubic. RK4's Hermite cubic is
+    // exact for y' = quadratic (y cubic); its steps (Simpson's rule) for cubics.
+    let cases: [(&'static Tableau, Vec<f64>, SolveOptions); 2] = [
+        (&DOPRI5, vec![-1.0, 2.0, -3.0, 4.0], SolveOptions::dopri5(0.0, 2.0, 1e-3, 1e-3)),
+        (&RK4, vec![1.0, -2.0, 3.0], fixed(&RK4, 0.0, 2.0, 0.3)),
+    ];
+    for (tab, coef, opts) in cases {
+        let mut p = Ode::<4>::single(1, quadrature, &[0.0], &coef);
+        p.queries = (0..97).map(|i| 2.0 * i as f64 / 97.0).collect();
+        p.run(&opts);
+        let o = p.outcome(0);
+        assert_eq!(o.status, Status::Ok, "{}", tab.name);
+        let exact = |t: f64| coef.iter().enumerate().map(|(k, c)| c * t.powi(k as i32 + 1) / (k + 1) as f64).sum::<f64>();
+        assert!((p.y_end(0)[0] - exact(2.0)).abs() <= 1e-13, "{}: {}", tab.name, p.y_end(0)[0]);
+        assert_eq!(p.dense[0].len(), 97);
+        for (q, v) in &p.dense[0] {
+            assert!((v[0] - exact(*q)).abs() <= 1e-13, "{} at {q}: {} vs {}", tab.name, v[0], exact(*q));
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The Arenstorf orbit (Hairer, Nørsett & Wanner I, §II.0, eq. (0.1)).
+
+const MU: f64 = 0.012277471;
+const ARENSTORF_T: f64 = 17.065_216_560_157_962_558_891_720_624_9;
+const ARENSTORF_Y0: [f64; 4] = [0.994, 0.0, 0.0, -2.001_585_106_379_082_522_405_378_622_24];
+
+/// State (y1, y2, y1', y2').
+fn arenstorf(_t: f64, y: &[f64], _p: &[f64], dy: &mut [f64]) -> Option<Status> {
+    let mup = 1.0 - MU;
+    let (y1, y2, v1, v2) = (y[0], y[1], y[2], y[3]);
+    let d1 = ((y1 + MU).powi(2) + y2 * y2).powf(1.5);
+    let d2 = ((y1 - mup).powi(2) + y2 * y2).powf(1.5);
+    dy[0] = v1;
+    dy[1] = v2;
+    dy[2] = y1 + 2.0 * v2 - mup * (y1 + MU) / d1 - MU * (y1 - mup) / d2;
+    dy[3] = y2 - 2.0 * v1 - mup * y2 / d1 - MU * y2 / d2;
+    None
+}
+
+fn closure_error(y: &[f64]) -> f64 {
+    y.iter().zip(ARENSTORF_Y0).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt()
+}
+
+#[test]
+fn dopri5_closes_the_arenstorf_orbit() {
+    let mut p = Ode::<4>::single(4, arenstorf, &ARENSTORF_Y0, &[]);
+    p.run(&SolveOptions::dopri5(0.0, ARENSTORF_T, 1e-10, 1e-10));
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::Ok);
+    let err = closure_error(p.y_end(0));
+    println!("arenstorf dopri5 rtol = atol = 1e-10: |y(T) − y0| = {err:.3e}, {o:?}");
+    assert!(err < 1e-5, "closure error {err:e}");
+    // Half way round, the orbit is at the far side: y1 < −1, y2 ≈ 0 would need the exact
+    // half-period; instead check that it really travelled (not a trivial solution).
+    let min_y1 = p.steps[0].iter().map(|s| s.2[0]).fold(f64::INFINITY, f64::min);
+    assert!(min_y1 < -1.0, "min y1 = {min_y1}");
+}
+
+#[test]
+fn rk4_closes_the_arenstorf_orbit_with_a_fine_fixed_step() {
+    let mut p = Ode::<1>::single(4, arenstorf, &ARENSTORF_Y0, &[]);
+    let dt = ARENSTORF_T / 100_000.0;
+    p.run(&fixed(&RK4, 0.0, ARENSTORF_T, dt));
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::Ok);
+    assert!((99_999..=100_001).contains(&o.steps), "{o:?}");
+    let err = closure_error(p.y_end(0));
+    println!("arenstorf rk4 dt = T/1e5: |y(T) − y0| = {err:.3e}");
+    assert!(err < 1e-3, "closure error {err:e}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Lanes are independent
+
+/// Van der Pol, μ = p[0]: y1' = y2, y2' = μ(1 − y1²)y2 − y1.
+fn van_der_pol(_t: f64, y: &[f64], p: &[f64], dy: &mut [f64]) -> Option<Status> {
+    dy[0] = y[1];
+    dy[1] = p[0] * (1.0 - y[0] * y[0]) * y[1] - y[0];
+    None
+}
+
+type Record = (Outcome, Vec<u64>, Vec<(u64, u64)>);
+
+fn records<const L: usize>(p: &Ode<L>, samples: std::ops::Range<usize>) -> Vec<Record> {
+    samples
+        .map(|s| {
+            assert_eq!(p.finished[s], 1, "sample {s} finished once");
+            let (o, y) = p.result[s].clone().unwrap();
+            let steps = p.steps[s].iter().map(|(t, h, _, _)| (t.to_bits(), h.to_bits())).collect();
+            (o, y.iter().map(|v| v.to_bits()).collect(), steps)
+        })
+        .collect()
+}
+
+fn vdp_samples() -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    // μ from 0.1 to 1000; the stiff ones run into the step limit, so lanes finish at very
+    // different times and are reloaded out of step with each other.
+    let mus = [0.1, 1.0, 1000.0, 2.0, 0.5, 300.0, 5.0, 0.0, 3.0];
+    let y0 = (0..mus.len()).map(|i| vec![2.0 - 0.1 * i as f64, 0.3 * i as f64 - 1.0]).collect();
+    let params = mus.iter().map(|&m| vec![m]).collect();
+    (y0, params)
+}
+
+fn independence_for(opts: &SolveOptions) -> Vec<Status> {
+    let (y0, params) = vdp_samples();
+    let n = y0.len();
+    let mut four = Ode::<4>::new(2, van_der_pol, y0.clone(), params.clone());
+    run_lanes(&mut four, 0..n, opts, &Control::new());
+    let reference = records(&four, 0..n);
+
+    let mut one = Ode::<1>::new(2, van_der_pol, y0.clone(), params.clone());
+    run_lanes(&mut one, 0..n, opts, &Control::new());
+    assert_eq!(records(&one, 0..n), reference, "1 lane vs 4 lanes");
+
+    let mut eight = Ode::<8>::new(2, van_der_pol, y0.clone(), params.clone());
+    run_lanes(&mut eight, 3..n, opts, &Control::new());
+    assert_eq!(records(&eight, 3..n), reference[3..], "8 lanes on samples 3.. vs 4 lanes");
+    assert!(eight.finished[..3].iter().all(|&c| c == 0));
+
+    for s in 0..n {
+        let mut alone = Ode::<4>::new(2, van_der_pol, y0.clone(), params.clone());
+        run_lanes(&mut alone, s..s + 1, opts, &Control::new());
+        assert_eq!(records(&alone, s..s + 1)[0], reference[s], "sample {s} alone on 4 lanes");
+        let mut alone1 = Ode::<1>::new(2, van_der_pol, y0.clone(), params.clone());
+        run_lanes(&mut alone1, s..s + 1, opts, &Control::new());
+        assert_eq!(records(&alone1, s..s + 1)[0], reference[s], "sample {s} alone on 1 lane");
+        // On a single lane with a single sample, every call of eval is charged to it.
+        assert_eq!(alone1.eval_calls, reference[s].0.nfev, "sample {s}");
+    }
+    reference.iter().map(|r| r.0.status).collect()
+}
+
+#[test]
+fn lanes_do_not_influence_each_other_adaptive() {
+    let opts = SolveOptions {
+        max_steps: 3000,
+        ..SolveOptions::dopri5(0.0, 20.0, 1e-7, 1e-9)
+    };
+    let status = independence_for(&opts);
+    println!("{status:?}");
+    // μ = 1000 and 300 are stiff: an explicit method needs far more than 3000 steps.
+    assert_eq!(status[2], Status::StepLimit);
+    assert_eq!(status[5], Status::StepLimit);
+    for s in [0, 1, 3, 4, 6, 7, 8] {
+        assert_eq!(status[s], Status::Ok, "sample {s}");
+    }
+}
+
+#[test]
+fn lanes_do_not_influence_each_other_fixed_step() {
+    // dt = 0.01 is unstable for μ = 1000 and 300: those diverge, the others finish.
+    let opts = fixed(&RK4, 0.0, 5.0, 0.01);
+    let status = independence_for(&opts);
+    assert_eq!(status[2], Status::Diverged);
+    assert_eq!(status[5], Status::Diverged);
+    for s in [0, 1, 3, 4, 6, 7, 8] {
+        assert_eq!(status[s], Status::Ok, "sample {s}");
+    }
+}
+
+#[test]
+fn linear_decay_per_lane_parameters() {
+    // y' = λ y with λ from −3 to 3: each lane must see its own λ.
+    let lambdas: Vec<f64> = (0..9).map(|i| -3.0 + 0.75 * i as f64).collect();
+    let mut p = Ode::<4>::new(
+        1,
+        decay,
+        vec![vec![1.0]; 9],
+        lambdas.iter().map(|&l| vec![l]).collect(),
+    );
+    p.run(&SolveOptions::dopri5(0.0, 1.0, 1e-10, 1e-12));
+    for (s, &l) in lambdas.iter().enumerate() {
+        assert_eq!(p.outcome(s).status, Status::Ok);
+        let e = (p.y_end(s)[0] - l.exp()).abs() / l.exp();
+        assert!(e < 1e-8, "λ = {l}: rel. error {e:e}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// How trajectories end
+
+fn blow_up(_t: f64, y: &[f64], _p: &[f64], dy: &mut [f64]) -> Option<Status> {
+    dy[0] = y[0] * y[0];
+    None
+}
+
+#[test]
+fn finite_time_blow_up_ends_the_trajectory_near_the_singularity() {
+    // y' = y², y(0) = 1: y = 1/(1 − t), singular at t = 1.
+    let mut p = Ode::<4>::single(1, blow_up, &[1.0], &[]);
+    p.run(&SolveOptions::dopri5(0.0, 2.0, 1e-6, 1e-9));
+    let o = p.outcome(0);
+    println!("y' = y²: {o:?}, y_end = {:e}", p.y_end(0)[0]);
+    assert!((o.t_end - 1.0).abs() < 1e-3, "{o:?}");
+    assert!(o.t_end < 1.0);
+    // The state stays finite up to the end; the error norm (relative to |y|) keeps steps
+    // accepted until the step falls below 10 ulp of t.
+    assert!(p.y_end(0)[0].is_finite());
+    assert!(p.y_end(0)[0] > 1e3);
+    assert_eq!(o.status, BLOW_UP_STATUS, "{o:?}");
+}
+
+/// What the engine reports for y' = y² (see the test above).
+const BLOW_UP_STATUS: Status = Status::StepUnderflow;
+
+#[test]
+fn step_limit_counts_attempted_steps() {
+    let mut p = Ode::<4>::single(2, van_der_pol, &[2.0, 0.0], &[1.0]);
+    p.run(&SolveOptions {
+        max_steps: 5,
+        ..SolveOptions::dopri5(0.0, 100.0, 1e-8, 1e-10)
+    });
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::StepLimit);
+    assert_eq!(o.steps + o.rejected, 5, "{o:?}");
+    assert!(o.t_end > 0.0 && o.t_end < 100.0);
+    // Fixed step: exactly 5 steps.
+    let mut p = Ode::<2>::single(2, van_der_pol, &[2.0, 0.0], &[1.0]);
+    p.run(&SolveOptions { max_steps: 5, ..fixed(&RK4, 0.0, 100.0, 0.125) });
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::StepLimit);
+    assert_eq!(o.steps, 5);
+    assert_eq!(o.t_end, 0.625);
+    // A limit that is not reached changes nothing.
+    let mut p = Ode::<2>::single(2, van_der_pol, &[2.0, 0.0], &[1.0]);
+    p.run(&SolveOptions { max_steps: 800, ..fixed(&RK4, 0.0, 100.0, 0.125) });
+    assert_eq!(p.outcome(0).status, Status::Ok);
+    assert_eq!(p.outcome(0).steps, 800);
+    assert_eq!(DEFAULT_MAX_STEPS, SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-6).max_steps);
+}
+
+/// y' = 1 (y = t); the evaluation fails with a singular β once y exceeds p[0].
+fn ramp_with_singularity(_t: f64, y: &[f64], p: &[f64], dy: &mut [f64]) -> Option<Status> {
+    dy[0] = 1.0;
+    if y[0] > p[0] {
+        Some(Status::SingularBeta)
+    } else {
+        None
+    }
+}
+
+#[test]
+fn a_failed_evaluation_ends_only_its_own_lane() {
+    let thresholds = [0.55, 10.0, 10.0, 0.3, 10.0, 10.0, 0.8];
+    let mk = || {
+        Ode::<4>::new(
+            1,
+            ramp_with_singularity,
+            vec![vec![0.0]; thresholds.len()],
+            thresholds.iter().map(|&t| vec![t]).collect(),
+        )
+    };
+    // Adaptive: steps into the failing region are rejected and shrink until they underflow;
+    // the trajectory ends with the cause of the rejections, right at the threshold.
+    let mut p = mk();
+    p.run(&SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9));
+    for (s, &thr) in thresholds.iter().enumerate() {
+        let o = p.outcome(s);
+        if thr < 1.0 {
+            assert_eq!(o.status, Status::SingularBeta, "sample {s}: {o:?}");
+            assert!(o.t_end <= thr && thr - o.t_end < 1e-12, "sample {s}: {o:?}");
+            assert!(p.y_end(s)[0] <= thr);
+            assert!(o.rejected > 0);
+        } else {
+            assert_eq!(o.status, Status::Ok, "sample {s}: {o:?}");
+            assert_eq!(o.t_end, 1.0);
+            assert!((p.y_end(s)[0] - 1.0).abs() < 1e-14);
+        }
+    }
+    // Fixed step: the first failing step ends the trajectory at its start.
+    let mut p = mk();
+    p.run(&fixed(&RK4, 0.0, 1.0, 0.125));
+    for (s, &thr) in thresholds.iter().enumerate() {
+        let o = p.outcome(s);
+        if thr < 1.0 {
+            assert_eq!(o.status, Status::SingularBeta, "sample {s}: {o:?}");
+            // The step from t fails when t + h > thr (its last stages reach y = t + h): the
+            // trajectory stops at the first multiple of h above thr − h.
+            let want = (thr / 0.125).floor() * 0.125;
+            assert_eq!(o.t_end, want, "sample {s}: {o:?}");
+            assert!((p.y_end(s)[0] - want).abs() <= 1e-15, "sample {s}: y = {}", p.y_end(s)[0]);
+        } else {
+            assert_eq!(o.status, Status::Ok, "sample {s}: {o:?}");
+        }
+    }
+}
+
+fn nan_above(_t: f64, y: &[f64], p: &[f64], dy: &mut [f64]) -> Option<Status> {
+    dy[0] = if y[0] > p[0] { f64::NAN } else { 1.0 };
+    None
+}
+
+#[test]
+fn non_finite_values_end_a_trajectory_as_diverged() {
+    // Adaptive: a NaN derivative makes the error norm NaN: rejected as diverged until the
+    // step underflows.
+    let mut p = Ode::<4>::new(1, nan_above, vec![vec![0.0]; 2], vec![vec![0.5], vec![10.0]]);
+    p.run(&SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9));
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::Diverged, "{o:?}");
+    assert!(o.t_end <= 0.5 && 0.5 - o.t_end < 1e-12, "{o:?}");
+    assert!(p.y_end(0)[0].is_finite());
+    assert_eq!(p.outcome(1).status, Status::Ok);
+    // A non-finite initial state ends at once, after the one initial evaluation.
+    let mut p = Ode::<4>::new(1, decay, vec![vec![f64::NAN], vec![1.0], vec![f64::INFINITY]], vec![vec![-1.0]; 3]);
+    p.run(&SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9));
+    for s in [0, 2] {
+        let o = p.outcome(s);
+        assert_eq!(o.status, Status::Diverged);
+        assert_eq!((o.t_end, o.steps, o.rejected, o.nfev), (0.0, 0, 0, 1));
+    }
+    assert_eq!(p.outcome(1).status, Status::Ok);
+    // Fixed step: the step that produced a NaN ends the trajectory.
+    let mut p = Ode::<1>::single(1, nan_above, &[0.0], &[0.3]);
+    p.run(&fixed(&RK4, 0.0, 1.0, 0.125));
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::Diverged, "{o:?}");
+    assert!(o.t_end <= 0.5, "{o:?}");
+}
+
+#[test]
+fn cancelled_before_the_run_every_sample_is_reported_once() {
+    let (y0, params) = vdp_samples();
+    let n = y0.len();
+    let ctl = Control::new();
+    ctl.cancel();
+    let mut p = Ode::<4>::new(2, van_der_pol, y0, params);
+    run_lanes(&mut p, 0..n, &SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9), &ctl);
+    for s in 0..n {
+        assert_eq!(p.finished[s] + p.skipped[s], 1, "sample {s}");
+        if p.finished[s] == 1 {
+            let o = p.outcome(s);
+            assert_eq!(o.status, Status::Cancelled);
+            assert_eq!((o.t_end, o.steps), (0.0, 0));
+        }
+    }
+    assert_eq!(ctl.done(), n);
+    assert_eq!(p.steps.iter().map(Vec::len).sum::<usize>(), 0, "no step was taken");
+}
+
+#[test]
+fn cancelled_during_the_run_unfinished_samples_are_cancelled() {
+    let (y0, params) = vdp_samples();
+    let n = y0.len();
+    let ctl = Arc::new(Control::new());
+    let mut p = Ode::<4>::new(2, van_der_pol, y0.clone(), params.clone());
+    p.cancel_after = Some((2, ctl.clone()));
+    let opts = SolveOptions { max_steps: 3000, ..SolveOptions::dopri5(0.0, 20.0, 1e-7, 1e-9) };
+    run_lanes(&mut p, 0..n, &opts, &ctl);
+    assert!(ctl.is_cancelled());
+    assert_eq!(ctl.done(), n);
+    let mut full = Ode::<4>::new(2, van_der_pol, y0, params);
+    full.run(&opts);
+    let mut done = 0;
+    for s in 0..n {
+        assert_eq!(p.finished[s] + p.skipped[s], 1, "sample {s}");
+        if p.finished[s] == 1 {
+            let o = p.outcome(s);
+            if o.status == Status::Cancelled {
+                assert!(o.t_end < 20.0);
+            } else {
+                // Finished before the cancellation: the same result as without it.
+                done += 1;
+                assert_eq!(o, full.outcome(s));
+                assert_eq!(p.y_end(s), full.y_end(s));
+            }
+        }
+    }
+    assert_eq!(done, 2, "exactly the samples finished before the cancel");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Option validation
+
+#[test]
+fn validate_rejects_bad_options() {
+    let good = SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9);
+    assert!(good.validate(3).is_ok());
+    assert!(SolveOptions::rk4(0.0, 1.0, 0.1).validate(3).is_ok());
+    assert!(SolveOptions { rtol: vec![1e-6; 3], atol: vec![1e-9; 3], ..good.clone() }.validate(3).is_ok());
+
+    let bad: Vec<(&str, SolveOptions)> = vec![
+        ("t_final = t0", SolveOptions { t_final: 0.0, ..good.clone() }),
+        ("t_final < t0", SolveOptions { t_final: -1.0, ..good.clone() }),
+        ("t0 NaN", SolveOptions { t0: f64::NAN, ..good.clone() }),
+        ("t_final NaN", SolveOptions { t_final: f64::NAN, ..good.clone() }),
+        ("t_final inf", SolveOptions { t_final: f64::INFINITY, ..good.clone() }),
+        ("rtol 0", SolveOptions { rtol: vec![0.0], ..good.clone() }),
+        ("rtol < 0", SolveOptions { rtol: vec![-1e-6], ..good.clone() }),
+        ("rtol NaN", SolveOptions { rtol: vec![f64::NAN], ..good.clone() }),
+        ("atol 0", SolveOptions { atol: vec![0.0], ..good.clone() }),
+        ("atol < 0", SolveOptions { atol: vec![-1e-9], ..good.clone() }),
+        ("atol NaN", SolveOptions { atol: vec![f64::NAN], ..good.clone() }),
+        ("atol inf", SolveOptions { atol: vec![f64::INFINITY], ..good.clone() }),
+        ("one bad entry", SolveOptions { atol: vec![1e-9, 0.0, 1e-9], ..good.clone() }),
+        ("rtol length 2", SolveOptions { rtol: vec![1e-6; 2], ..good.clone() }),
+        ("atol length 4", SolveOptions { atol: vec![1e-9; 4], ..good.clone() }),
+        ("rtol empty", SolveOptions { rtol: vec![], ..good.clone() }),
+        ("first_step 0", SolveOptions { first_step: Some(0.0), ..good.clone() }),
+        ("first_step NaN", SolveOptions { first_step: Some(f64::NAN), ..good.clone() }),
+        ("rk4 without dt", SolveOptions { dt: None, ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
+        ("rk4 dt 0", SolveOptions { dt: Some(0.0), ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
+        ("rk4 dt NaN", SolveOptions { dt: Some(f64::NAN), ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
+        ("rk4 dt < 0", SolveOptions { dt: Some(-0.1), ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
+        ("min_step < 0", SolveOptions { min_step: -1.0, ..good.clone() }),
+        ("min_step NaN", SolveOptions { min_step: f64::NAN, ..good.clone() }),
+        ("max_step 0", SolveOptions { max_step: 0.0, ..good.clone() }),
+        ("max_step NaN", SolveOptions { max_step: f64::NAN, ..good.clone() }),
+        ("max_steps 0", SolveOptions { max_steps: 0, ..good.clone() }),
+        ("rk4 max_steps 0", SolveOptions { max_steps: 0, ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
+    ];
+    for (what, o) in bad {
+        match o.validate(3) {
+            Err(robustiol_core::Error::Input(msg)) => assert!(!msg.is_empty(), "{what}"),
+            other => panic!("{what}: expected an input error, got {other:?}"),
+        }
+    }
+}

@@ -1,0 +1,441 @@
+//! Accuracy of the lane-friendly elementary functions of `robustiol_core::math`.
+//!
+//! `math::exp` is checked against libm's `f64::exp` (glibc's exp is accurate to about half
+//! an ulp, so a measured distance of d ulp means the true error is below d + 0.5 ulp).
+//! `math::powi` is checked against a double-double reference (≈ 2⁻¹⁰⁴ relative accuracy)
+//! with the rigorous error bound of binary powering.
+
+use robustiol_core::math;
+
+/// xorshift64* (Vigna 2016): deterministic, no dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        let mut x = self.0;
+        x ^= x >> 12;
+        x ^= x << 25;
+        x ^= x >> 27;
+        self.0 = x;
+        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    /// Uniform in [0, 1) with 53 random bits.
+    fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.unit()
+    }
+}
+
+/// Distance in representable doubles between two finite non-negative doubles (0 for equal).
+/// For normal numbers of the same binade this is the error in ulps; across the subnormal
+/// range it is the error in units of the smallest subnormal, 2⁻¹⁰⁷⁴.
+fn ulps_apart(a: f64, b: f64) -> u64 {
+    assert!(a >= 0.0 && b >= 0.0, "exp must be non-negative: {a} vs {b}");
+    assert!(!a.is_nan() && !b.is_nan());
+    let (x, y) = (a.to_bits(), b.to_bits());
+    x.max(y) - x.min(y)
+}
+
+fn next_up(x: f64) -> f64 {
+    if x.is_nan() || x == f64::INFINITY {
+        return x;
+    }
+    if x == 0.0 {
+        return f64::from_bits(1);
+    }
+    let b = x.to_bits();
+    f64::from_bits(if x > 0.0 { b + 1 } else { b - 1 })
+}
+
+fn next_down(x: f64) -> f64 {
+    -next_up(-x)
+}
+
+/// Accumulates the worst error of exp over a set of points, separately for results that are
+/// normal (≥ 2⁻¹⁰²²) and for results in the subnormal range.
+#[derive(Default)]
+struct ExpStats {
+    points: u64,
+    max_normal: u64,
+    worst_normal: f64,
+    max_sub: u64,
+    worst_sub: f64,
+    /// Points where exactly one of the two results is infinite or zero.
+    range_mismatch: Vec<(f64, f64, f64)>,
+}
+
+impl ExpStats {
+    fn check(&mut self, x: f64) {
+        let got = math::exp(x);
+        let want = x.exp();
+        self.points += 1;
+        if want.is_infinite() || got.is_infinite() {
+            if got != want {
+                self.range_mismatch.push((x, got, want));
+            }
+            return;
+        }
+        let d = ulps_apart(got, want);
+        if want >= f64::MIN_POSITIVE && got >= f64::MIN_POSITIVE {
+            if d > self.max_normal {
+                self.max_normal = d;
+                self.worst_normal = x;
+            }
+        } else if d > self.max_sub {
+            self.max_sub = d;
+            self.worst_sub = x;
+        }
+    }
+
+    fn assert_within(&self, what: &str, normal_ulps: u64, sub_units: u64) {
+        println!(
+            "exp {what}: {} points, max {} ulp (normal results, at x = {:e}), max {} × 2^-1074 \
+             (subnormal results, at x = {:e})",
+            self.points, self.max_normal, self.worst_normal, self.max_sub, self.worst_sub
+        );
+        assert!(
+            self.range_mismatch.is_empty(),
+            "{what}: overflow/underflow differs from libm at {} points, e.g. (x, ours, libm) = {:?}",
+            self.range_mismatch.len(),
+            &self.range_mismatch[..self.range_mismatch.len().min(5)]
+        );
+        assert!(
+            self.max_normal <= normal_ulps,
+            "{what}: {} ulp at x = {:e} (exp = {:e}, libm = {:e})",
+            self.max_normal,
+            self.worst_normal,
+            math::exp(self.worst_normal),
+            self.worst_normal.exp()
+        );
+        assert!(
+            self.max_sub <= sub_units,
+            "{what}: {} units of 2^-1074 at x = {:e} (exp = {:e}, libm = {:e})",
+            self.max_sub,
+            self.worst_sub,
+            math::exp(self.worst_sub),
+            self.worst_sub.exp()
+        );
+    }
+}
+
+/// Largest x with a finite e^x, and the x below which e^x rounds to 0.
+const LN_MAX: f64 = 709.782_712_893_384;
+const LN_HALF_MIN_SUB: f64 = -745.133_219_101_941_1;
+
+#[test]
+fn exp_uniform_random_over_the_whole_range() {
+    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    let mut st = ExpStats::default();
+    for _ in 0..1_000_000 {
+        st.check(rng.uniform(-745.0, 709.8));
+    }
+    st.assert_within("uniform [-745, 709.8]", 2, 1);
+}
+
+#[test]
+fn exp_near_zero() {
+    let mut st = ExpStats::default();
+    // Every power of two from 1 down to the smallest subnormal, both signs, and neighbours.
+    let mut x = 1.0f64;
+    while x > 0.0 {
+        for v in [x, next_up(x), next_down(x), 3.0 * x, 0.7 * x] {
+            st.check(v);
+            st.check(-v);
+        }
+        x *= 0.5;
+    }
+    let mut rng = Rng(17);
+    for _ in 0..100_000 {
+        st.check(rng.uniform(-1e-3, 1e-3));
+        st.check(rng.uniform(-0.5, 0.5));
+    }
+    st.assert_within("near 0", 2, 1);
+    // Tiny arguments: e^x = 1 + x rounds to 1 for |x| < 2^-54 (and to 1 - 2^-53 just below 0).
+    for x in [1e-300, 5e-324, 1e-20, 2f64.powi(-55)] {
+        assert_eq!(math::exp(x), 1.0, "exp({x:e})");
+    }
+}
+
+#[test]
+fn exp_near_the_argument_reduction_boundaries() {
+    // k = round(x / ln 2) changes at odd multiples of ln2/2, where |r| is largest and where
+    // the reduction may pick either neighbour; at multiples of ln 2, r is near 0.
+    let ln2 = std::f64::consts::LN_2;
+    let mut st = ExpStats::default();
+    for k in -1076i64..=1025 {
+        for centre in [(k as f64 + 0.5) * ln2, k as f64 * ln2] {
+            if !(-745.2..=709.8).contains(&centre) {
+                continue;
+            }
+            let mut up = centre;
+            let mut down = centre;
+            for _ in 0..64 {
+                st.check(up);
+                st.check(down);
+                up = next_up(up);
+                down = next_down(down);
+            }
+            for d in [1e-14, 1e-12, 1e-10, 1e-8, 1e-6] {
+                st.check(centre + d * centre.abs().max(1.0));
+                st.check(centre - d * centre.abs().max(1.0));
+            }
+        }
+    }
+    st.assert_within("near multiples of ln2/2", 2, 1);
+}
+
+#[test]
+fn exp_near_overflow() {
+    let mut st = ExpStats::default();
+    // Dense grid below the threshold.
+    let n = 200_000;
+    for i in 0..=n {
+        st.check(709.0 + (LN_MAX - 709.0) * i as f64 / n as f64);
+    }
+    // Every double within 4096 ulp of the threshold: the switch to +inf must be at exactly the
+    // same double as libm's (range_mismatch catches the difference).
+    let mut up = LN_MAX;
+    let mut down = LN_MAX;
+    for _ in 0..4096 {
+        st.check(up);
+        st.check(down);
+        up = next_up(up);
+        down = next_down(down);
+    }
+    st.assert_within("near overflow", 2, 1);
+    assert!(math::exp(LN_MAX).is_finite() && math::exp(LN_MAX) > 1.79e308);
+    assert_eq!(math::exp(next_up(LN_MAX)), f64::INFINITY);
+}
+
+#[test]
+fn exp_gradual_underflow() {
+    let mut st = ExpStats::default();
+    // [-745.2, -708]: results from 0 through the subnormals to the smallest normals.
+    let n = 400_000;
+    for i in 0..=n {
+        st.check(-745.2 + (745.2 - 708.0) * i as f64 / n as f64);
+    }
+    let mut up = LN_HALF_MIN_SUB;
+    let mut down = LN_HALF_MIN_SUB;
+    for _ in 0..4096 {
+        st.check(up);
+        st.check(down);
+        up = next_up(up);
+        down = next_down(down);
+    }
+    // Around the normal/subnormal boundary ln(2^-1022).
+    let mut x = -1022.0 * std::f64::consts::LN_2 - 1e-9;
+    for _ in 0..20_000 {
+        st.check(x);
+        x = next_up(next_up(next_up(x)));
+    }
+    st.assert_within("gradual underflow", 2, 1);
+    // e^-745 = 0.57 · 2^-1074 rounds up to the smallest subnormal; e^-745.2 < 2^-1075 to 0.
+    assert!(math::exp(-745.0) > 0.0);
+    assert_eq!(math::exp(-745.0), f64::from_bits(1));
+    assert_eq!(math::exp(-745.2), 0.0);
+}
+
+#[test]
+fn exp_special_values() {
+    assert_eq!(math::exp(0.0).to_bits(), 1.0f64.to_bits());
+    assert_eq!(math::exp(-0.0).to_bits(), 1.0f64.to_bits());
+    assert_eq!(math::exp(f64::INFINITY), f64::INFINITY);
+    assert_eq!(math::exp(f64::NEG_INFINITY).to_bits(), 0.0f64.to_bits());
+    assert!(math::exp(f64::NAN).is_nan());
+    assert!(math::exp(-f64::NAN).is_nan());
+    assert!(math::exp(f64::from_bits(0x7FF0_0000_0000_0001)).is_nan());
+    assert_eq!(math::exp(710.0), f64::INFINITY);
+    assert_eq!(math::exp(1e6), f64::INFINITY);
+    assert_eq!(math::exp(f64::MAX), f64::INFINITY);
+    assert_eq!(math::exp(-746.0).to_bits(), 0.0f64.to_bits());
+    assert_eq!(math::exp(-1e6).to_bits(), 0.0f64.to_bits());
+    assert_eq!(math::exp(f64::MIN).to_bits(), 0.0f64.to_bits());
+    let e = std::f64::consts::E;
+    assert!(ulps_apart(math::exp(1.0), e) <= 1, "exp(1) = {:e}", math::exp(1.0));
+    assert!(ulps_apart(math::exp(-1.0), 1.0 / e) <= 1, "exp(-1) = {:e}", math::exp(-1.0));
+    // Exact powers of two at multiples of ln 2 in double precision would need exact ln2, but
+    // e^(ln 2) must round to within an ulp of 2.
+    assert!(ulps_apart(math::exp(std::f64::consts::LN_2), 2.0) <= 1);
+    assert!(ulps_apart(math::exp(std::f64::consts::LN_10), 10.0) <= 2);
+}
+
+// ---------------------------------------------------------------------------------------------
+// powi
+
+/// A double-double: the unevaluated sum hi + lo, |lo| ≤ ulp(hi)/2.
+#[derive(Clone, Copy, Debug)]
+struct Dd(f64, f64);
+
+fn two_sum(a: f64, b: f64) -> Dd {
+    let s = a + b;
+    let bb = s - a;
+    let e = (a - (s - bb)) + (b - bb);
+    Dd(s, e)
+}
+
+impl Dd {
+    fn mul(self, o: Dd) -> Dd {
+        let p = self.0 * o.0;
+        let e = self.0.mul_add(o.0, -p) + (self.0 * o.1 + self.1 * o.0);
+        two_sum(p, e)
+    }
+    fn recip(self) -> Dd {
+        // Newton step on q ≈ 1/x: q + q(1 − x q).
+        let q = 1.0 / self.0;
+        let r = Dd(-q, 0.0).mul(self); // −x q
+        let one_minus = two_sum(1.0, r.0);
+        let corr = (one_minus.0 + (one_minus.1 + r.1)) * q;
+        two_sum(q, corr)
+    }
+}
+
+/// x^n to about 2⁻¹⁰⁰ relative accuracy (repeated multiplication in double-double).
+fn powi_reference(x: f64, n: i32) -> Dd {
+    let mut acc = Dd(1.0, 0.0);
+    for _ in 0..n.unsigned_abs() {
+        acc = acc.mul(Dd(x, 0.0));
+    }
+    if n < 0 {
+        acc.recip()
+    } else {
+        acc
+    }
+}
+
+/// |got − exact| in ulps of the exact value (fractional).
+fn err_ulps(got: f64, exact: Dd) -> f64 {
+    let hi = exact.0;
+    assert!(hi.is_finite() && hi != 0.0);
+    let ulp = next_up(hi.abs()) - hi.abs();
+    (((got - hi) - exact.1) / ulp).abs()
+}
+
+/// Error bound of binary powering: every computed power x^j carries at most j − 1 rounding
+/// errors of relative size u = 2⁻⁵³ (a product of x^a(1+u)^(a−1) and x^b(1+u)^(b−1), rounded,
+/// is x^(a+b)(1+u)^(a+b−1)); the final reciprocal of a negative exponent adds one more. A
+/// relative error of m·u is at most m ulp.
+fn powi_bound(n: i32) -> f64 {
+    let m = (n.unsigned_abs().max(1) - 1) as f64 + if n < 0 { 1.0 } else { 0.0 };
+    m + 1e-6
+}
+
+#[test]
+fn powi_matches_reference_within_the_binary_powering_bound() {
+    let mut bases = vec![
+        0.1, 0.3, 1.1, 1.0 / 3.0, 2.0 / 3.0, 0.999_999_9, 1.000_000_1, std::f64::consts::PI,
+        std::f64::consts::E, 7.123_456_789, 13.7, 55.5, 1e-3, 123.456, 1e5 + 0.1, 0.017,
+    ];
+    let mut rng = Rng(2024);
+    for _ in 0..2000 {
+        bases.push(rng.uniform(-20.0, 20.0));
+        bases.push(rng.uniform(0.9, 1.1));
+    }
+    let negatives: Vec<f64> = bases.iter().map(|b| -b).collect();
+    bases.extend(negatives);
+    let mut worst = vec![0.0f64; 20];
+    for &x in &bases {
+        if x == 0.0 {
+            continue;
+        }
+        let mut rep = 1.0f64;
+        for n in -7i32..=12 {
+            let got = math::powi(x, n);
+            let exact = powi_reference(x, n);
+            let e = err_ulps(got, exact);
+            worst[(n + 7) as usize] = worst[(n + 7) as usize].max(e);
+            assert!(
+                e <= powi_bound(n),
+                "powi({x:e}, {n}) = {got:e}, exact {:e} + {:e}: {e} ulp > {}",
+                exact.0,
+                exact.1,
+                powi_bound(n)
+            );
+            // The sign of an exact power.
+            if x < 0.0 && n % 2 != 0 {
+                assert!(got < 0.0);
+            } else {
+                assert!(got > 0.0);
+            }
+            // Repeated multiplication has a (n − 1)-rounding bound as well, and libm/compiler-rt's
+            // f64::powi the same as binary powering: both within the sum of the bounds.
+            if n >= 0 {
+                if n > 0 {
+                    rep *= x;
+                }
+                let d = err_ulps(got, Dd(rep, 0.0)).max(0.0);
+                assert!(d <= 2.0 * powi_bound(n) + 1.0, "powi({x}, {n}) = {got:e} vs x·…·x = {rep:e}");
+            } else {
+                let mut r = 1.0;
+                for _ in 0..-n {
+                    r *= x;
+                }
+                let r = 1.0 / r;
+                assert!(
+                    err_ulps(got, Dd(r, 0.0)) <= 2.0 * powi_bound(n) + 1.0,
+                    "powi({x}, {n}) = {got:e} vs 1/(x·…·x) = {r:e}"
+                );
+            }
+            let std = x.powi(n);
+            assert!(
+                err_ulps(got, Dd(std, 0.0)) <= 2.0 * powi_bound(n) + 1.0,
+                "powi({x}, {n}) = {got:e} vs f64::powi = {std:e}"
+            );
+        }
+    }
+    println!("powi max ulp error by exponent -7..=12: {worst:.3?}");
+}
+
+#[test]
+fn powi_is_exact_where_the_result_is_representable() {
+    assert_eq!(math::powi(3.0, 5), 243.0);
+    assert_eq!(math::powi(-3.0, 5), -243.0);
+    assert_eq!(math::powi(-3.0, 4), 81.0);
+    assert_eq!(math::powi(2.0, -3), 0.125);
+    assert_eq!(math::powi(-2.0, -3), -0.125);
+    assert_eq!(math::powi(0.5, 10), 1.0 / 1024.0);
+    assert_eq!(math::powi(0.5, -10), 1024.0);
+    assert_eq!(math::powi(10.0, 12), 1e12);
+    assert_eq!(math::powi(10.0, 15), 1e15);
+    assert_eq!(math::powi(1.5, 7), 17.0859375);
+    assert_eq!(math::powi(2.0, 1023), f64::from_bits(0x7FE0_0000_0000_0000));
+    assert_eq!(math::powi(2.0, -1022), f64::MIN_POSITIVE);
+    assert_eq!(math::powi(7.0, 18), 1_628_413_597_910_449.0);
+    for &x in &[0.1, -0.7, 3.3, 1e200, -1e-200, 123.456] {
+        assert_eq!(math::powi(x, 1).to_bits(), x.to_bits());
+        assert_eq!(math::powi(x, 2).to_bits(), (x * x).to_bits());
+        assert_eq!(math::powi(x, -1).to_bits(), (1.0 / x).to_bits());
+        assert_eq!(math::powi(x, 0).to_bits(), 1.0f64.to_bits());
+    }
+    for i in -30i32..=30 {
+        for n in 0..=5 {
+            // |i|^5 ≤ 30^5 < 2^53: every product is exact.
+            let want = (i as i64).pow(n as u32) as f64;
+            assert_eq!(math::powi(i as f64, n), want, "{i}^{n}");
+        }
+    }
+}
+
+#[test]
+fn powi_special_values() {
+    // IEEE 754 pown: x^0 = 1 for every x, NaN included.
+    assert_eq!(math::powi(f64::NAN, 0), 1.0);
+    assert_eq!(math::powi(f64::INFINITY, 0), 1.0);
+    assert_eq!(math::powi(0.0, 0), 1.0);
+    assert!(math::powi(f64::NAN, 3).is_nan());
+    assert_eq!(math::powi(0.0, -1), f64::INFINITY);
+    assert_eq!(math::powi(-0.0, -1), f64::NEG_INFINITY);
+    assert_eq!(math::powi(-0.0, -2), f64::INFINITY);
+    assert_eq!(math::powi(-0.0, 3).to_bits(), (-0.0f64).to_bits());
+    assert_eq!(math::powi(-0.0, 2).to_bits(), 0.0f64.to_bits());
+    assert_eq!(math::powi(f64::INFINITY, -2).to_bits(), 0.0f64.to_bits());
+    assert_eq!(math::powi(f64::NEG_INFINITY, 3), f64::NEG_INFINITY);
+    assert_eq!(math::powi(f64::NEG_INFINITY, -3).to_bits(), (-0.0f64).to_bits());
+    assert_eq!(math::powi(1e200, 2), f64::INFINITY);
+    assert_eq!(math::powi(-1.0, i32::MAX), -1.0);
+    assert_eq!(math::powi(-1.0, i32::MIN), 1.0);
+    assert_eq!(math::powi(1.0, i32::MIN), 1.0);
+    assert_eq!(math::powi(2.0, i32::MIN), 0.0);
+}

@@ -1,0 +1,50 @@
+//! The one place where core errors become Python exceptions.
+//!
+//! The exception classes live in Python (`robustiol.errors`), so that they can subclass both
+//! a robustiol base class and the builtin they resemble (`ValueError`, `RuntimeError`). This
+//! module looks the class up by name when an error is raised.
+
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use robustiol_core::Error;
+
+/// Newtype around the core error (orphan rule) convertible into `PyErr` with `?`.
+pub struct CoreError(pub Error);
+
+impl From<Error> for CoreError {
+    fn from(e: Error) -> Self {
+        CoreError(e)
+    }
+}
+
+impl From<CoreError> for PyErr {
+    fn from(e: CoreError) -> PyErr {
+        let (class, msg) = match &e.0 {
+            Error::Program(p) => ("InvalidProgram", format!("invalid program: {p}")),
+            Error::Input(m) => ("InvalidInput", m.clone()),
+            Error::ThreadPool(m) => ("EngineError", format!("could not start the thread pool: {m}")),
+        };
+        raise(class, msg)
+    }
+}
+
+/// A `robustiol.errors.<class>` exception with message `msg` (falling back to the builtin
+/// base class if `robustiol.errors` cannot be imported).
+pub fn raise(class: &str, msg: String) -> PyErr {
+    Python::attach(|py| {
+        let found = py
+            .import("robustiol.errors")
+            .and_then(|m| m.getattr(class))
+            .and_then(|cls| cls.call1((msg.clone(),)));
+        match found {
+            Ok(exc) => PyErr::from_value(exc),
+            Err(_) if class == "EngineError" => PyRuntimeError::new_err(msg),
+            Err(_) => PyValueError::new_err(msg),
+        }
+    })
+}
+
+/// `robustiol.errors.InvalidInput(msg)`.
+pub fn invalid_input(msg: impl Into<String>) -> PyErr {
+    raise("InvalidInput", msg.into())
+}
