@@ -71,6 +71,9 @@ fn every_tableau_is_consistent() {
 /// `rhs(t, y, params, dy)`; returning a status marks the lane's evaluation as failed.
 type Rhs = fn(f64, &[f64], &[f64], &mut [f64]) -> Option<Status>;
 
+/// An accepted step: t, h, the interpolant at t and at t + h.
+type Step = (f64, f64, Vec<f64>, Vec<f64>);
+
 struct Ode<const L: usize> {
     dim: usize,
     rhs: Rhs,
@@ -83,13 +86,16 @@ struct Ode<const L: usize> {
     finished: Vec<u32>,
     skipped: Vec<u32>,
     /// Per sample: accepted steps (t, h), with the interpolant at both ends.
-    steps: Vec<Vec<(f64, f64, Vec<f64>, Vec<f64>)>>,
+    steps: Vec<Vec<Step>>,
     /// Times at which the dense output is sampled, and what it gave per sample.
     queries: Vec<f64>,
     dense: Vec<Vec<(f64, Vec<f64>)>>,
     eval_calls: u64,
     /// Cancel this control once this many samples have finished.
     cancel_after: Option<(usize, Arc<Control>)>,
+    /// `observe` ends a trajectory as diverged when |y0| exceeds this; every call is recorded.
+    observe_limit: Option<f64>,
+    observed: Vec<Vec<(f64, f64)>>,
 }
 
 impl<const L: usize> Ode<L> {
@@ -110,6 +116,8 @@ impl<const L: usize> Ode<L> {
             dense: vec![Vec::new(); n],
             eval_calls: 0,
             cancel_after: None,
+            observe_limit: None,
+            observed: vec![Vec::new(); n],
         }
     }
 
@@ -159,8 +167,13 @@ impl<const L: usize> LaneProblem<L> for Ode<L> {
             }
         }
     }
-    fn observe(&mut self, _lane: usize, _t: f64, _y: &[[f64; L]]) -> Option<Status> {
-        None
+    fn observe(&mut self, lane: usize, t: f64, y: &[[f64; L]]) -> Option<Status> {
+        let y0 = y[0][lane];
+        self.observed[self.lane_sample[lane]].push((t, y0));
+        match self.observe_limit {
+            Some(lim) if y0.abs() > lim => Some(Status::Diverged),
+            _ => None,
+        }
     }
     fn finish(&mut self, lane: usize, sample: usize, outcome: &Outcome, y: &[[f64; L]]) {
         assert_eq!(self.lane_sample[lane], sample);
@@ -333,6 +346,24 @@ fn dopri5_solves_the_rational_problem_with_dense_output() {
     assert!(o.steps > 5 && o.steps < 200, "{o:?}");
     assert!(worst < 5.0, "final error {worst} × tolerance");
 
+    // SciPy 1.17.1, solve_ivp(fun_rational, [5, 9], [1/3, 2/9], method='RK45', rtol=1e-8,
+    // atol=1e-10) takes the same steps: nfev = 44, t = these. (Not bitwise: the error estimate
+    // Σ e_j k_j ≈ 4e-12 cancels k_j ≈ 1e-2, so its summation order shows at 1e-8 relative in
+    // the step-size factors, and the step times agree to about 1e-10.)
+    const SCIPY_T: [f64; 8] = [
+        5.0, 5.01578483222686, 5.173633154495459, 5.93961379505376, 6.7389573443825554,
+        7.5796754777805475, 8.462869875544438, 9.0,
+    ];
+    assert_eq!(o.nfev, 44);
+    let ts: Vec<f64> = p.steps[0].iter().map(|s| s.0).chain([o.t_end]).collect();
+    assert_eq!(ts.len(), SCIPY_T.len());
+    for (a, b) in ts.iter().zip(SCIPY_T) {
+        assert!((a - b).abs() <= 1e-9 * b, "step times {ts:?} vs SciPy {SCIPY_T:?}");
+    }
+    for (a, b) in y.iter().zip([0.4736842107937028, 0.24930747961981567]) {
+        assert!((a - b).abs() <= 1e-15, "y(9) = {y:?} vs SciPy");
+    }
+
     // Steps tile [5, 9] without gaps, and the interpolant is continuous across them.
     let steps = &p.steps[0];
     assert_eq!(steps.len() as u64, o.steps);
@@ -425,7 +456,10 @@ fn dense_output_reproduces_polynomials_of_its_order() {
 // The Arenstorf orbit (Hairer, Nørsett & Wanner I, §II.0, eq. (0.1)).
 
 const MU: f64 = 0.012277471;
+// The digits of Hairer, Nørsett & Wanner, beyond double precision.
+#[allow(clippy::excessive_precision)]
 const ARENSTORF_T: f64 = 17.065_216_560_157_962_558_891_720_624_9;
+#[allow(clippy::excessive_precision)]
 const ARENSTORF_Y0: [f64; 4] = [0.994, 0.0, 0.0, -2.001_585_106_379_082_522_405_378_622_24];
 
 /// State (y1, y2, y1', y2').
@@ -448,29 +482,47 @@ fn closure_error(y: &[f64]) -> f64 {
 #[test]
 fn dopri5_closes_the_arenstorf_orbit() {
     let mut p = Ode::<4>::single(4, arenstorf, &ARENSTORF_Y0, &[]);
+    p.queries = vec![ARENSTORF_T / 2.0];
     p.run(&SolveOptions::dopri5(0.0, ARENSTORF_T, 1e-10, 1e-10));
     let o = p.outcome(0);
     assert_eq!(o.status, Status::Ok);
     let err = closure_error(p.y_end(0));
     println!("arenstorf dopri5 rtol = atol = 1e-10: |y(T) − y0| = {err:.3e}, {o:?}");
     assert!(err < 1e-5, "closure error {err:e}");
-    // Half way round, the orbit is at the far side: y1 < −1, y2 ≈ 0 would need the exact
-    // half-period; instead check that it really travelled (not a trivial solution).
+    // SciPy 1.17.1's RK45 with the same tolerances: 794 steps, nfev = 4772, closure error
+    // 3.48696e-6. The same controller gives the same steps.
+    assert_eq!((o.steps, o.nfev), (794, 4772), "{o:?}");
+    assert!((err - 3.48696e-6).abs() < 1e-3 * err, "closure error {err:e}");
+    // The orbit is symmetric about the y1 axis: half way round it crosses the axis at a right
+    // angle, y2 = y1' = 0 (on the far loop, y1 < −1). Checked with the dense output at T/2.
     let min_y1 = p.steps[0].iter().map(|s| s.2[0]).fold(f64::INFINITY, f64::min);
     assert!(min_y1 < -1.0, "min y1 = {min_y1}");
+    assert_eq!(p.dense[0].len(), 1);
+    let half = &p.dense[0][0].1;
+    println!("arenstorf dopri5 at T/2: y = {half:?}");
+    assert!(half[1].abs() < 1e-7 && half[2].abs() < 1e-7, "y(T/2) = {half:?}");
+    assert!(half[0] < -1.0);
 }
 
 #[test]
 fn rk4_closes_the_arenstorf_orbit_with_a_fine_fixed_step() {
-    let mut p = Ode::<1>::single(4, arenstorf, &ARENSTORF_Y0, &[]);
-    let dt = ARENSTORF_T / 100_000.0;
-    p.run(&fixed(&RK4, 0.0, ARENSTORF_T, dt));
-    let o = p.outcome(0);
-    assert_eq!(o.status, Status::Ok);
-    assert!((99_999..=100_001).contains(&o.steps), "{o:?}");
-    let err = closure_error(p.y_end(0));
-    println!("arenstorf rk4 dt = T/1e5: |y(T) − y0| = {err:.3e}");
-    assert!(err < 1e-3, "closure error {err:e}");
+    // The close approaches to the moon dominate the error; with 50 000 to 200 000 steps RK4 is
+    // in its asymptotic range, and the closure error falls 16-fold per halving.
+    let mut errors = Vec::new();
+    for n in [50_000.0, 100_000.0, 200_000.0] {
+        let mut p = Ode::<1>::single(4, arenstorf, &ARENSTORF_Y0, &[]);
+        p.run(&SolveOptions { max_steps: 1_000_000, ..fixed(&RK4, 0.0, ARENSTORF_T, ARENSTORF_T / n) });
+        let o = p.outcome(0);
+        assert_eq!(o.status, Status::Ok);
+        assert!((o.steps as f64 - n).abs() <= 1.0, "{o:?}");
+        errors.push(closure_error(p.y_end(0)));
+    }
+    let orders = observed_orders(&errors);
+    println!("arenstorf rk4 dt = T/5e4, T/1e5, T/2e5: |y(T) − y0| = {}, observed orders {orders:.4?}", fmt_e(&errors));
+    assert!(errors[1] < 1e-3, "closure error {:e} with dt = T/1e5", errors[1]);
+    for q in orders {
+        assert!((3.8..=4.2).contains(&q), "observed order {q}");
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -499,7 +551,7 @@ fn records<const L: usize>(p: &Ode<L>, samples: std::ops::Range<usize>) -> Vec<R
 fn vdp_samples() -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     // μ from 0.1 to 1000; the stiff ones run into the step limit, so lanes finish at very
     // different times and are reloaded out of step with each other.
-    let mus = [0.1, 1.0, 1000.0, 2.0, 0.5, 300.0, 5.0, 0.0, 3.0];
+    let mus = [0.1, 1.0, 1000.0, 2.0, 0.5, 5000.0, 5.0, 0.0, 3.0];
     let y0 = (0..mus.len()).map(|i| vec![2.0 - 0.1 * i as f64, 0.3 * i as f64 - 1.0]).collect();
     let params = mus.iter().map(|&m| vec![m]).collect();
     (y0, params)
@@ -541,8 +593,7 @@ fn lanes_do_not_influence_each_other_adaptive() {
         ..SolveOptions::dopri5(0.0, 20.0, 1e-7, 1e-9)
     };
     let status = independence_for(&opts);
-    println!("{status:?}");
-    // μ = 1000 and 300 are stiff: an explicit method needs far more than 3000 steps.
+    // μ = 1000 and 5000 are stiff: an explicit method needs far more than 3000 steps.
     assert_eq!(status[2], Status::StepLimit);
     assert_eq!(status[5], Status::StepLimit);
     for s in [0, 1, 3, 4, 6, 7, 8] {
@@ -552,7 +603,7 @@ fn lanes_do_not_influence_each_other_adaptive() {
 
 #[test]
 fn lanes_do_not_influence_each_other_fixed_step() {
-    // dt = 0.01 is unstable for μ = 1000 and 300: those diverge, the others finish.
+    // dt = 0.01 is unstable for μ = 1000 and 5000: those diverge, the others finish.
     let opts = fixed(&RK4, 0.0, 5.0, 0.01);
     let status = independence_for(&opts);
     assert_eq!(status[2], Status::Diverged);
@@ -588,24 +639,85 @@ fn blow_up(_t: f64, y: &[f64], _p: &[f64], dy: &mut [f64]) -> Option<Status> {
     None
 }
 
-#[test]
-fn finite_time_blow_up_ends_the_trajectory_near_the_singularity() {
-    // y' = y², y(0) = 1: y = 1/(1 − t), singular at t = 1.
-    let mut p = Ode::<4>::single(1, blow_up, &[1.0], &[]);
-    p.run(&SolveOptions::dopri5(0.0, 2.0, 1e-6, 1e-9));
-    let o = p.outcome(0);
-    println!("y' = y²: {o:?}, y_end = {:e}", p.y_end(0)[0]);
-    assert!((o.t_end - 1.0).abs() < 1e-3, "{o:?}");
-    assert!(o.t_end < 1.0);
-    // The state stays finite up to the end; the error norm (relative to |y|) keeps steps
-    // accepted until the step falls below 10 ulp of t.
-    assert!(p.y_end(0)[0].is_finite());
-    assert!(p.y_end(0)[0] > 1e3);
-    assert_eq!(o.status, BLOW_UP_STATUS, "{o:?}");
+/// Accepted steps of `p`'s sample `s` shorter than the documented floor max(min_step,
+/// 10 ulp(t)), and those that did not advance t at all.
+fn steps_below_floor<const L: usize>(p: &Ode<L>, s: usize, min_step: f64) -> (usize, usize) {
+    let floor = |t: f64| min_step.max(10.0 * (f64::from_bits(t.abs().to_bits() + 1) - t.abs()));
+    let st = &p.steps[s];
+    let below = st.iter().filter(|(t, h, _, _)| *h < floor(*t)).count();
+    let stuck = st.iter().filter(|(t, h, _, _)| t + h == *t).count();
+    (below, stuck)
 }
 
-/// What the engine reports for y' = y² (see the test above).
+#[test]
+fn finite_time_blow_up_ends_the_trajectory_near_the_singularity() {
+    // y' = y², y(0) = 1: y = 1/(1 − t), singular at t = 1. A relative error δ in y moves the
+    // singularity of the computed solution, 1/(c − t) with c = t + 1/y, by about δ, so the
+    // computed blow-up time is within a small multiple of rtol of 1 (on either side).
+    let rtol = 1e-6;
+    let mut p = Ode::<4>::single(1, blow_up, &[1.0], &[]);
+    p.run(&SolveOptions::dopri5(0.0, 2.0, rtol, 1e-9));
+    let o = p.outcome(0);
+    let y = p.y_end(0)[0];
+    println!("y' = y², rtol = {rtol:e}: {o:?}, y_end = {y:e}, t_end − 1 = {:e}", o.t_end - 1.0);
+    assert!((o.t_end - 1.0).abs() < 1e-3, "{o:?}");
+    assert!((o.t_end - 1.0).abs() < 10.0 * rtol, "{o:?}");
+    // The state stays finite: the error norm is relative to |y|, so steps keep being accepted
+    // as y grows, until the step falls below 10 ulp of t. The singularity of the computed
+    // solution is then 1/y away.
+    assert!(y.is_finite() && y > 1e10, "y_end = {y:e}");
+    assert!(o.rejected > 0);
+    assert_eq!(o.status, BLOW_UP_STATUS, "{o:?}");
+    assert_eq!(steps_below_floor(&p, 0, 0.0), (0, 0));
+    // SciPy 1.17.1's RK45 stops the same way ("Required step size is less than spacing between
+    // numbers") at t = 1.0000002858952541 after 213 steps and 2552 evaluations.
+    assert_eq!((o.steps, o.nfev), (213, 2552), "{o:?}");
+    assert!((o.t_end - 1.0000002858952541).abs() < 1e-15, "{o:?}");
+}
+
+/// What the engine reports for y' = y² (see the test above): the error norm stays finite
+/// (y ≈ 1e14 at the end, far from overflow), so the rejections that end the trajectory are
+/// ordinary ones and the cause is the step underflow, not a non-finite state.
 const BLOW_UP_STATUS: Status = Status::StepUnderflow;
+
+#[test]
+#[ignore = "BUG in integrate.rs run_lanes: the step floor (min_step, 10 ulp of t) is only checked \
+            after a rejection, so accepted steps may shrink below it, even below ulp(t) where \
+            t + h == t: time stops while the state keeps integrating (y' = y², rtol 1e-10 ends \
+            Diverged at y ≈ 4e153 after ~13 600 steps that did not advance t)"]
+fn accepted_steps_never_fall_below_the_step_floor() {
+    // SolveOptions::min_step: "Smallest step before a trajectory ends with StepUnderflow;
+    // the floor is always 10 ulp of t." SciPy's RK45 checks it before every attempt: for
+    // rtol = 1e-10 it stops after 1306 steps at t = 0.9999999999839899, y = 2.3e13
+    // ("Required step size is less than spacing between numbers").
+    let mut problems = Vec::new();
+    for (rtol, atol, min_step) in [(1e-6, 1e-9, 0.0), (1e-10, 1e-12, 0.0), (1e-12, 1e-14, 0.0), (1e-8, 1e-10, 1e-4)] {
+        let mut p = Ode::<4>::single(1, blow_up, &[1.0], &[]);
+        p.run(&SolveOptions { min_step, ..SolveOptions::dopri5(0.0, 2.0, rtol, atol) });
+        let o = p.outcome(0);
+        let y = p.y_end(0)[0];
+        let (below, stuck) = steps_below_floor(&p, 0, min_step);
+        let case = format!(
+            "rtol = {rtol:e}, min_step = {min_step:e}: {o:?}, y_end = {y:e}, {below} accepted steps \
+             below the floor, {stuck} with t + h == t"
+        );
+        println!("y' = y², {case}");
+        // t cannot come closer to the singularity than about the last step: y ≲ 1/floor. The
+        // step is a fraction (≈ rtol^(1/5)) of the distance to the singularity, so a user
+        // floor of 1e-4 stops a few 1e-3 before it.
+        let t_tol = if min_step > 0.0 { 0.05 } else { 10.0 * rtol };
+        let ok = below == 0
+            && stuck == 0
+            && o.status == Status::StepUnderflow
+            && y.is_finite()
+            && y < 1e17
+            && (o.t_end - 1.0).abs() < t_tol;
+        if !ok {
+            problems.push(case);
+        }
+    }
+    assert!(problems.is_empty(), "{problems:#?}");
+}
 
 #[test]
 fn step_limit_counts_attempted_steps() {
@@ -714,12 +826,57 @@ fn non_finite_values_end_a_trajectory_as_diverged() {
         assert_eq!((o.t_end, o.steps, o.rejected, o.nfev), (0.0, 0, 0, 1));
     }
     assert_eq!(p.outcome(1).status, Status::Ok);
-    // Fixed step: the step that produced a NaN ends the trajectory.
+    // Fixed step: nothing rejects a step, so the step from 0.25 (whose stages reach y > 0.3)
+    // is taken, and its non-finite result ends the trajectory at the step's end, t = 0.375.
     let mut p = Ode::<1>::single(1, nan_above, &[0.0], &[0.3]);
     p.run(&fixed(&RK4, 0.0, 1.0, 0.125));
     let o = p.outcome(0);
     assert_eq!(o.status, Status::Diverged, "{o:?}");
-    assert!(o.t_end <= 0.5, "{o:?}");
+    assert_eq!((o.t_end, o.steps), (0.375, 3), "{o:?}");
+    assert!(p.y_end(0)[0].is_nan());
+}
+
+#[test]
+fn observe_sees_every_accepted_point_and_can_end_a_trajectory() {
+    // y' = y from y0 = 1, 30 and 2: observation stops the first when y > 10 (at the first
+    // accepted point past ln 10), the second at once, and lets the third (λ = −1) finish.
+    let mut p = Ode::<4>::new(1, decay, vec![vec![1.0], vec![30.0], vec![2.0]], vec![vec![1.0], vec![1.0], vec![-1.0]]);
+    p.observe_limit = Some(10.0);
+    p.run(&fixed(&RK4, 0.0, 5.0, 0.125));
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::Diverged, "{o:?}");
+    // e^t > 10 first at t = 2.375 (e^2.25 = 9.49, e^2.375 = 10.75).
+    assert_eq!((o.t_end, o.steps), (2.375, 19), "{o:?}");
+    assert!(p.y_end(0)[0] > 10.0);
+    let obs = &p.observed[0];
+    assert_eq!(obs.len(), 20, "the initial point and every accepted point");
+    for (k, (t, y)) in obs.iter().enumerate() {
+        assert_eq!(*t, 0.125 * k as f64);
+        assert!((y - t.exp()).abs() < 1e-5 * t.exp(), "{t}: {y}");
+    }
+    let o = p.outcome(1);
+    assert_eq!((o.status, o.t_end, o.steps, o.nfev), (Status::Diverged, 0.0, 0, 1));
+    assert_eq!(p.observed[1], vec![(0.0, 30.0)]);
+    let o = p.outcome(2);
+    assert_eq!((o.status, o.t_end, o.steps), (Status::Ok, 5.0, 40));
+    assert_eq!(p.observed[2].len(), 41);
+}
+
+#[test]
+fn first_step_and_max_step_are_honoured() {
+    let opts = SolveOptions { first_step: Some(1e-3), max_step: 0.01, ..SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9) };
+    let mut p = Ode::<4>::single(1, decay, &[1.0], &[-1.0]);
+    p.run(&opts);
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::Ok);
+    assert_eq!(o.rejected, 0, "{o:?}");
+    let steps = &p.steps[0];
+    assert_eq!(steps[0].1, 1e-3, "the first step is first_step");
+    assert!(steps.iter().all(|s| s.1 <= 0.01), "no step above max_step");
+    assert!(o.steps >= 100);
+    // No starting-step heuristic: one initial evaluation and 6 per attempted step.
+    assert_eq!(o.nfev, 1 + 6 * o.steps);
+    assert!((p.y_end(0)[0] - (-1.0f64).exp()).abs() < 1e-7);
 }
 
 #[test]
@@ -755,12 +912,13 @@ fn cancelled_during_the_run_unfinished_samples_are_cancelled() {
     assert_eq!(ctl.done(), n);
     let mut full = Ode::<4>::new(2, van_der_pol, y0, params);
     full.run(&opts);
-    let mut done = 0;
+    let (mut done, mut cancelled) = (0, 0);
     for s in 0..n {
         assert_eq!(p.finished[s] + p.skipped[s], 1, "sample {s}");
         if p.finished[s] == 1 {
             let o = p.outcome(s);
             if o.status == Status::Cancelled {
+                cancelled += 1;
                 assert!(o.t_end < 20.0);
             } else {
                 // Finished before the cancellation: the same result as without it.
@@ -770,7 +928,11 @@ fn cancelled_during_the_run_unfinished_samples_are_cancelled() {
             }
         }
     }
-    assert_eq!(done, 2, "exactly the samples finished before the cancel");
+    // At least the two that triggered the cancel finished normally (lanes finishing later in
+    // the same pass may too); the lanes still running were cancelled, the rest never started.
+    assert!(done >= 2, "{done} finished");
+    assert!(cancelled >= 1, "{cancelled} cancelled");
+    assert!(p.skipped.iter().sum::<u32>() >= 1, "samples never started are skipped");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -820,3 +982,4 @@ fn validate_rejects_bad_options() {
         }
     }
 }
+
