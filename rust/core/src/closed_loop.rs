@@ -20,8 +20,9 @@
 
 use crate::error::{Error, Result};
 use crate::integrate::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
-use crate::linalg::solve_in_place;
-use crate::tape::{Lanes, Program};
+use crate::linalg::solve_lanes;
+use crate::kernel::{Kernel, KernelLanes};
+use crate::tape::Program;
 
 /// Everything the engine needs to know about one closed loop besides the tape.
 #[derive(Debug, Clone, PartialEq)]
@@ -104,6 +105,8 @@ pub fn metric_columns(m: usize) -> Vec<(&'static str, usize)> {
 #[derive(Debug, Clone)]
 pub struct ClosedLoop {
     program: Program,
+    /// The program specialized for the integrator: θ and constants hoisted (x varies).
+    kernel: Kernel,
     spec: ClosedLoopSpec,
     /// Offsets of the output blocks in the program's output list.
     off_f: usize,
@@ -114,6 +117,8 @@ pub struct ClosedLoop {
     off_z: usize,
     n_int: usize,
     width: usize,
+    /// Register holding each output of the program.
+    out_reg: Vec<usize>,
 }
 
 fn check_len(name: &str, v: &[f64], want: usize) -> Result<()> {
@@ -221,8 +226,12 @@ impl ClosedLoop {
         let off_z = off_b + s.m * s.m;
         let n_int = if s.ki.is_some() { s.m } else { 0 };
         let width = metric_columns(s.m).iter().map(|c| c.1).sum();
+        let varying: Vec<bool> = (0..program.n_slots()).map(|i| i < s.n).collect();
+        let kernel = Kernel::new(&program, &varying)?;
+        let out_reg = kernel.outputs().to_vec();
         Ok(ClosedLoop {
             program,
+            kernel,
             spec,
             off_f,
             off_g,
@@ -232,6 +241,7 @@ impl ClosedLoop {
             off_z,
             n_int,
             width,
+            out_reg,
         })
     }
 
@@ -447,7 +457,9 @@ pub struct ClosedLoopLanes<'a, const L: usize> {
     metrics: &'a mut [f64],
     status: &'a mut [u8],
     base: usize,
-    ws: Lanes<L>,
+    ws: KernelLanes<L>,
+    /// θ of some lane changed since the prelude last ran.
+    dirty: bool,
     // Latest evaluation per lane.
     y_out: Vec<[f64; L]>,
     u: Vec<[f64; L]>,
@@ -460,10 +472,11 @@ pub struct ClosedLoopLanes<'a, const L: usize> {
     outside: Vec<[bool; L]>,
     max_u: Vec<[f64; L]>,
     first: [bool; L],
-    // Scratch for the m×m solve.
-    beta: Vec<f64>,
-    rhs: Vec<f64>,
-    col: Vec<f64>,
+    // Outputs of the latest evaluation, gathered (the β block is solved in place).
+    outs: Vec<[f64; L]>,
+    // Scratch for the m×m solve over lanes.
+    rhs: Vec<[f64; L]>,
+    col: Vec<[f64; L]>,
     recorder: Option<&'a mut Recorder>,
 }
 
@@ -478,9 +491,9 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
     ) -> Self {
         let s = &cl.spec;
         let m = s.m;
-        let mut ws = cl.program.lanes::<L>();
+        let mut ws = cl.kernel.lanes::<L>();
         for (c, &v) in s.constants.iter().enumerate() {
-            ws.slots[s.n + s.p + c] = [v; L];
+            ws.regs[s.n + s.p + c] = [v; L];
         }
         ClosedLoopLanes {
             cl,
@@ -490,6 +503,7 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             status,
             base,
             ws,
+            dirty: true,
             y_out: vec![[0.0; L]; m],
             u: vec![[0.0; L]; m],
             v: vec![[0.0; L]; m],
@@ -500,16 +514,16 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             outside: vec![[false; L]; m],
             max_u: vec![[f64::NAN; L]; m],
             first: [true; L],
-            beta: vec![0.0; m * m],
-            rhs: vec![0.0; m],
-            col: vec![0.0; m],
+            outs: vec![[0.0; L]; cl.out_reg.len()],
+            rhs: vec![[0.0; L]; m],
+            col: vec![[0.0; L]; m],
             recorder: None,
         }
     }
 
     #[inline]
     fn output(&self, index: usize, lane: usize) -> f64 {
-        self.ws.regs[self.cl.program.outputs()[index] as usize][lane]
+        self.ws.regs[self.cl.out_reg[index]][lane]
     }
 }
 
@@ -527,8 +541,9 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         };
         y0[..s.n].copy_from_slice(x0);
         for j in 0..s.p {
-            self.ws.slots[s.n + j][lane] = self.theta[sample * s.p + j];
+            self.ws.regs[s.n + j][lane] = self.theta[sample * s.p + j];
         }
+        self.dirty = true;
         self.first[lane] = true;
         for j in 0..s.m {
             self.max_dev[j][lane] = f64::NAN;
@@ -543,65 +558,95 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         let cl = self.cl;
         let s = &cl.spec;
         let (n, m, r) = (s.n, s.m, s.r);
-        self.ws.slots[..n].copy_from_slice(&y[..n]);
-        cl.program.eval(&mut self.ws);
-        let outs = cl.program.outputs();
-        let regs = &self.ws.regs;
-        let out = |idx: usize, l: usize| regs[outs[idx] as usize][l];
-        let i_ise = n + cl.n_int;
-        let i_iae = i_ise + m;
-        let i_eff = i_iae + m;
-        for l in 0..L {
-            // v = K (z − z_ref) + K_i ξ, and the right-hand side v − α_o of eq. (21).
-            for j in 0..m {
-                let mut vj = 0.0;
-                for q in 0..r {
-                    vj += s.k[j * r + q] * (out(cl.off_z + q, l) - s.z_ref[q]);
-                }
-                if let Some(ki) = &s.ki {
-                    for q in 0..m {
-                        vj += ki[j * m + q] * y[n + q][l];
-                    }
-                }
-                self.v[j][l] = vj;
-                self.rhs[j] = vj - out(cl.off_a + j, l);
-                for q in 0..m {
-                    self.beta[j * m + q] = out(cl.off_b + j * m + q, l);
+        if self.dirty {
+            cl.kernel.run_prelude(&mut self.ws);
+            self.dirty = false;
+        }
+        self.ws.regs[..n].copy_from_slice(&y[..n]);
+        cl.kernel.run_body(&mut self.ws);
+        // Gather the outputs into one buffer and cut it into the blocks of the tape layout;
+        // everything below runs on all lanes at once (structure of arrays).
+        for (o, &reg) in self.outs.iter_mut().zip(&cl.out_reg) {
+            *o = self.ws.regs[reg];
+        }
+        let (f, rest) = self.outs.split_at_mut(n);
+        let (g, rest) = rest.split_at_mut(n * m);
+        let (h, rest) = rest.split_at_mut(m);
+        let (alpha, rest) = rest.split_at_mut(m);
+        let (beta, z) = rest.split_at_mut(m * m);
+        // v = K (z − z_ref) + K_i ξ, and the right-hand side v − α_o of eq. (21).
+        for (j, ((vj, rj), aj)) in self.v.iter_mut().zip(self.rhs.iter_mut()).zip(alpha.iter()).enumerate() {
+            *vj = [0.0; L];
+            for ((zq, &zr), &kq) in z.iter().zip(&s.z_ref).zip(&s.k[j * r..(j + 1) * r]) {
+                for l in 0..L {
+                    vj[l] += kq * (zq[l] - zr);
                 }
             }
-            let ok = solve_in_place(m, &mut self.beta, &mut self.rhs, &mut self.col);
-            if !ok {
+            if let Some(ki) = &s.ki {
+                for (xq, &kq) in y[n..n + m].iter().zip(&ki[j * m..(j + 1) * m]) {
+                    for l in 0..L {
+                        vj[l] += kq * xq[l];
+                    }
+                }
+            }
+            for l in 0..L {
+                rj[l] = vj[l] - aj[l];
+            }
+        }
+        let mut ok = [true; L];
+        solve_lanes(m, beta, &mut self.rhs, &mut self.col, &mut ok);
+        // u within its limits, and the effort integrand.
+        let mut effort = [0.0; L];
+        for (((uj, rj), (&lo, &hi)), &ur) in self
+            .u
+            .iter_mut()
+            .zip(&self.rhs)
+            .zip(s.u_min.iter().zip(&s.u_max))
+            .zip(&s.u_ref)
+        {
+            for l in 0..L {
+                uj[l] = rj[l].max(lo).min(hi);
+                let du = uj[l] - ur;
+                effort[l] += du * du;
+            }
+        }
+        // ẋ = f + g u.
+        for ((di, fi), gi) in dy[..n].iter_mut().zip(f.iter()).zip(g.chunks_exact(m)) {
+            *di = *fi;
+            for (gij, uj) in gi.iter().zip(&self.u) {
+                for l in 0..L {
+                    di[l] += gij[l] * uj[l];
+                }
+            }
+        }
+        // Integral states and metric integrands.
+        let i_ise = n + cl.n_int;
+        let (xi_dot, rest) = dy[n..].split_at_mut(cl.n_int);
+        let (ise_dot, rest) = rest.split_at_mut(m);
+        let (iae_dot, eff_dot) = rest.split_at_mut(m);
+        debug_assert_eq!(i_ise + 2 * m + 1, n + cl.n_int + ise_dot.len() + iae_dot.len() + eff_dot.len());
+        for (j, ((hj, &yr), yo)) in h.iter().zip(&s.y_ref).zip(self.y_out.iter_mut()).enumerate() {
+            *yo = *hj;
+            let mut e = [0.0; L];
+            for l in 0..L {
+                e[l] = hj[l] - yr;
+            }
+            if let Some(x) = xi_dot.get_mut(j) {
+                *x = e;
+            }
+            for l in 0..L {
+                ise_dot[j][l] = e[l] * e[l];
+                iae_dot[j][l] = e[l].abs();
+            }
+        }
+        eff_dot[0] = effort;
+        for l in 0..L {
+            if !ok[l] {
                 fail[l] = Some(Status::SingularBeta);
                 for d in dy.iter_mut() {
                     d[l] = 0.0;
                 }
-                continue;
             }
-            let mut effort = 0.0;
-            for j in 0..m {
-                let uj = self.rhs[j].clamp(s.u_min[j], s.u_max[j]);
-                self.u[j][l] = uj;
-                let du = uj - s.u_ref[j];
-                effort += du * du;
-            }
-            for i in 0..n {
-                let mut xi = out(cl.off_f + i, l);
-                for j in 0..m {
-                    xi += out(cl.off_g + i * m + j, l) * self.u[j][l];
-                }
-                dy[i][l] = xi;
-            }
-            for j in 0..m {
-                let yj = out(cl.off_h + j, l);
-                self.y_out[j][l] = yj;
-                let e = yj - s.y_ref[j];
-                if cl.n_int > 0 {
-                    dy[n + j][l] = e;
-                }
-                dy[i_ise + j][l] = e * e;
-                dy[i_iae + j][l] = e.abs();
-            }
-            dy[i_eff][l] = effort;
         }
     }
 

@@ -26,6 +26,8 @@ pub const MIN_FACTOR: f64 = 0.2;
 pub const MAX_FACTOR: f64 = 10.0;
 /// Default limit on attempted steps per trajectory.
 pub const DEFAULT_MAX_STEPS: u64 = 100_000;
+/// Most right-hand-side evaluations a step may use (stages + the new point).
+pub const MAX_EVALS: usize = 8;
 
 /// How a trajectory ended. The numeric values are what the sweep reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -177,6 +179,14 @@ impl SolveOptions {
         if self.max_steps == 0 {
             return Err(Error::input("max_steps must be at least 1"));
         }
+        if self.tableau.stages() + 1 > MAX_EVALS {
+            return Err(Error::input(format!(
+                "tableau {} has {} stages; the engine supports at most {}",
+                self.tableau.name,
+                self.tableau.stages(),
+                MAX_EVALS - 1
+            )));
+        }
         Ok(())
     }
 
@@ -237,22 +247,23 @@ pub struct StepView<'a, const L: usize> {
     pub h: f64,
     tableau: &'static Tableau,
     y: &'a [[f64; L]],
-    k: &'a [Vec<[f64; L]>],
+    /// Stage derivatives per state: `k[i][j][lane]`.
+    k: &'a [[[f64; L]; MAX_EVALS]],
 }
 
 impl<const L: usize> StepView<'_, L> {
     /// The continuous extension at time `t_out` ∈ [t, t + h], all states, into `out`.
     pub fn interpolate(&self, t_out: f64, out: &mut [f64]) {
         let theta = ((t_out - self.t) / self.h).clamp(0.0, 1.0);
-        let mut w = [0.0; 16];
-        let w = &mut w[..self.k.len()];
+        let mut w = [0.0; MAX_EVALS];
+        let w = &mut w[..self.tableau.stages() + 1];
         self.tableau.dense_weights(theta, w);
-        for (i, o) in out.iter_mut().enumerate() {
+        for ((o, ki), yi) in out.iter_mut().zip(self.k).zip(self.y) {
             let mut acc = 0.0;
-            for (j, kj) in self.k.iter().enumerate() {
-                acc += w[j] * kj[i][self.lane];
+            for (kij, wj) in ki.iter().zip(w.iter()) {
+                acc += wj * kij[self.lane];
             }
-            *o = self.y[i][self.lane] + self.h * acc;
+            *o = yi[self.lane] + self.h * acc;
         }
     }
 }
@@ -416,7 +427,9 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
     };
     let mut ynew = vec![[0.0; L]; dim];
     let mut ys = vec![[0.0; L]; dim];
-    let mut k: Vec<Vec<[f64; L]>> = vec![vec![[0.0; L]; dim]; s + 1];
+    // Stage derivatives per state (ks[i][j] = k_j for state i) and the evaluation buffer.
+    let mut ks: Vec<[[f64; L]; MAX_EVALS]> = vec![[[0.0; L]; MAX_EVALS]; dim];
+    let mut dy = vec![[0.0; L]; dim];
     let mut t_eval = [0.0; L];
     let mut h = [0.0; L];
     let mut fail: [Option<Status>; L];
@@ -447,11 +460,14 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                 t_eval[l] = run.lanes[l].t;
             }
             fail = [None; L];
-            problem.eval(&t_eval, &run.y, &mut k[0], &mut fail);
+            problem.eval(&t_eval, &run.y, &mut dy, &mut fail);
             let mut hairer = [false; L];
             for l in 0..L {
                 if !run.lanes[l].need_init {
                     continue;
+                }
+                for (ki, d) in ks.iter_mut().zip(&dy) {
+                    ki[0][l] = d[l];
                 }
                 run.lanes[l].need_init = false;
                 run.lanes[l].nfev += 1;
@@ -460,7 +476,7 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                     run.finish(problem, ctl, l, st);
                     continue;
                 }
-                if !run.lane_finite(&run.y, l) || !run.lane_finite(&k[0], l) {
+                if !run.lane_finite(&run.y, l) || !run.lane_finite(&dy, l) {
                     run.finish(problem, ctl, l, Status::Diverged);
                     continue;
                 }
@@ -488,13 +504,13 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                         continue;
                     }
                     let d0 = run.scaled_norm(&run.y, l);
-                    d1[l] = run.scaled_norm(&k[0], l);
+                    d1[l] = run.scaled_norm(&dy, l);
                     let guess = if d0 < 1e-5 || d1[l] < 1e-5 { 1e-6 } else { 0.01 * d0 / d1[l] };
                     h0[l] = guess.min(opts.t_final - run.lanes[l].t);
                 }
                 for i in 0..dim {
                     for l in 0..L {
-                        ys[i][l] = run.y[i][l] + h0[l] * k[0][i][l];
+                        ys[i][l] = run.y[i][l] + h0[l] * dy[i][l];
                     }
                 }
                 for l in 0..L {
@@ -508,7 +524,7 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                     }
                     run.lanes[l].nfev += 1;
                     for i in 0..dim {
-                        ys[i][l] = (f1[i][l] - k[0][i][l]) / h0[l];
+                        ys[i][l] = (f1[i][l] - dy[i][l]) / h0[l];
                     }
                     let d2 = run.scaled_norm(&ys, l);
                     let h1 = if d1[l] <= 1e-15 && d2 <= 1e-15 {
@@ -537,7 +553,10 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                 h[l] = 0.0;
                 continue;
             }
-            let mut hl = ln.h.min(opts.max_step);
+            // As SciPy: a step is never smaller than the floor (min_step, 10 ulp of t); if the
+            // error control wants less, the rejection below ends the trajectory.
+            let floor = opts.min_step.max(10.0 * (next_up(ln.t.abs()) - ln.t.abs()));
+            let mut hl = ln.h.min(opts.max_step).max(floor);
             let rest = opts.t_final - ln.t;
             if hl >= rest || rest - hl <= 1e-10 * hl {
                 hl = rest;
@@ -550,19 +569,18 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
             // Stage `st` (st == s: the new point, weights b).
             let (coef, c): (&[f64], f64) = if st < s { (tab.a[st], tab.c[st]) } else { (tab.b, 1.0) };
             let target = if st < s { &mut ys } else { &mut ynew };
-            for i in 0..dim {
+            // target = y + h Σ_j coef_j k_j (zipped: no bounds checks; the sum in j order).
+            for ((t, ki), yi) in target.iter_mut().zip(&ks).zip(&run.y) {
                 let mut acc = [0.0; L];
-                for (j, &aj) in coef.iter().enumerate() {
+                for (kij, &aj) in ki.iter().zip(coef) {
                     if aj != 0.0 {
-                        let kj = &k[j][i];
                         for l in 0..L {
-                            acc[l] += aj * kj[l];
+                            acc[l] += aj * kij[l];
                         }
                     }
                 }
-                let yi = &run.y[i];
                 for l in 0..L {
-                    target[i][l] = yi[l] + h[l] * acc[l];
+                    t[l] = yi[l] + h[l] * acc[l];
                 }
             }
             for l in 0..L {
@@ -570,7 +588,10 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
             }
             fail = [None; L];
             let state = if st < s { &ys } else { &ynew };
-            problem.eval(&t_eval, state, &mut k[st], &mut fail);
+            problem.eval(&t_eval, state, &mut dy, &mut fail);
+            for (ki, d) in ks.iter_mut().zip(&dy) {
+                ki[st] = *d;
+            }
             for l in 0..L {
                 if stage_fail[l].is_none() {
                     stage_fail[l] = fail[l];
@@ -580,19 +601,20 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
         // Error norm per lane (all lanes at once; idle lanes are ignored below).
         let mut err = [0.0; L];
         if adaptive {
-            for i in 0..dim {
+            // err_i = h Σ_j e_j k_j; the RMS of err_i / (atol + rtol·max(|y|, |y_new|)).
+            for (i, ((ki, yi), yn)) in ks.iter().zip(&run.y).zip(&ynew).enumerate() {
                 let mut e = [0.0; L];
-                for (j, &ej) in tab.e.iter().enumerate() {
+                for (kij, &ej) in ki.iter().zip(tab.e) {
                     if ej != 0.0 {
                         for l in 0..L {
-                            e[l] += ej * k[j][i][l];
+                            e[l] += ej * kij[l];
                         }
                     }
                 }
                 let at = SolveOptions::tol(&opts.atol, i);
                 let rt = SolveOptions::tol(&opts.rtol, i);
                 for l in 0..L {
-                    let sc = at + rt * run.y[i][l].abs().max(ynew[i][l].abs());
+                    let sc = at + rt * yi[l].abs().max(yn[l].abs());
                     let r = h[l] * e[l] / sc;
                     err[l] += r * r;
                 }
@@ -602,6 +624,11 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
             }
         }
 
+        // SAFETY·err^(−1/(q+1)) for all lanes at once (err^e = exp(e·ln err)).
+        let mut grow = [0.0; L];
+        for l in 0..L {
+            grow[l] = SAFETY * crate::math::exp(err_exp * crate::math::ln(err[l]));
+        }
         for l in 0..L {
             if !run.lanes[l].active {
                 continue;
@@ -616,12 +643,12 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                 } else if !err[l].is_finite() {
                     Some((MIN_FACTOR, Some(Status::Diverged)))
                 } else if err[l] >= 1.0 {
-                    Some(((SAFETY * err[l].powf(err_exp)).max(MIN_FACTOR), None))
+                    Some((grow[l].max(MIN_FACTOR), None))
                 } else {
                     factor = if err[l] == 0.0 {
                         MAX_FACTOR
                     } else {
-                        (SAFETY * err[l].powf(err_exp)).min(MAX_FACTOR)
+                        grow[l].min(MAX_FACTOR)
                     };
                     if run.lanes[l].after_reject {
                         factor = factor.min(1.0);
@@ -654,11 +681,11 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                 h: h[l],
                 tableau: tab,
                 y: &run.y,
-                k: &k,
+                k: &ks,
             });
             for i in 0..dim {
                 run.y[i][l] = ynew[i][l];
-                k[0][i][l] = k[s][i][l];
+                ks[i][0][l] = ks[i][s][l];
             }
             let ln = &mut run.lanes[l];
             ln.t = if last[l] { opts.t_final } else { t + h[l] };

@@ -12,6 +12,7 @@
 pub mod closed_loop;
 pub mod error;
 pub mod integrate;
+pub mod kernel;
 pub mod linalg;
 pub mod math;
 pub mod sweep;
@@ -22,4 +23,5 @@ pub use closed_loop::{metric_columns, ClosedLoop, ClosedLoopSpec, Trajectory};
 pub use error::{Error, ProgramError, Result};
 pub use integrate::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
 pub use sweep::{sweep, SweepOutput, CHUNK, LANES};
+pub use kernel::{Kernel, KernelLanes};
 pub use tape::{Instr, Op, Program};

@@ -1,137 +1,251 @@
-//! The small m×m solve of the inner loop, u = β_o(x)⁻¹ (v − α_o(x)) (paper eq. 21).
+//! The small m×m solve of the inner loop, u = β_o(x)⁻¹ (v − α_o(x)) (paper eq. 21), for all
+//! lanes at once.
 //!
-//! β_o is equilibrated (rows, then columns, to unit max-norm) so that the singularity test does
-//! not depend on the units of outputs and inputs, then factored by nalgebra's LU with partial
-//! pivoting — on the stack for m ≤ 4, the sizes of real process models; larger m uses
-//! dynamically sized storage.
+//! A batched solve in structure-of-arrays form: every operation is applied to the `L` lanes
+//! together and row exchanges are selects, so the loop compiles to SIMD code and the lanes
+//! never branch apart. (A per-lane call into a general LU, nalgebra's, took a third of the
+//! engine's time on the CSTR; the tests check this solver against nalgebra.) No allocation:
+//! the caller owns the scratch.
+//!
+//! β_o is equilibrated (rows, then columns, to unit max-norm) so that the singularity test
+//! does not depend on the units of the outputs and inputs; Gaussian elimination with partial
+//! pivoting then flags a lane singular when a pivot falls below [`SINGULAR_PIVOT`].
 
-use nalgebra::{DMatrix, DVector, SMatrix, SVector};
-
-/// After equilibration, a pivot below this marks β_o as singular.
+/// After equilibration, a pivot at or below this marks β_o as singular.
 pub const SINGULAR_PIVOT: f64 = 1e-12;
 
-/// Solves `a · x = b` in place (`a` is m×m row-major, `b` becomes x). Returns `false`, leaving
-/// `b` unspecified, when `a` is singular or not finite.
-pub fn solve_in_place(m: usize, a: &mut [f64], b: &mut [f64], col_scale: &mut [f64]) -> bool {
-    debug_assert!(a.len() == m * m && b.len() == m && col_scale.len() == m);
+/// Solves `a · x = b` on every lane: `a` holds the m×m matrix row-major (`a[i*m + j][lane]`),
+/// `b` the right-hand side, which becomes x. `col` is scratch of length m. On return `ok[l]`
+/// is false for the lanes whose matrix was singular or not finite (their `b` is unspecified).
+pub fn solve_lanes<const L: usize>(
+    m: usize,
+    a: &mut [[f64; L]],
+    b: &mut [[f64; L]],
+    col: &mut [[f64; L]],
+    ok: &mut [bool; L],
+) {
+    assert!(a.len() >= m * m && b.len() >= m && col.len() >= m, "solve_lanes: scratch too small");
+    // Fixed sizes where they pay: with m known at compile time the loops unroll and the
+    // bounds checks go away. Larger systems take the same code with m at run time.
+    match m {
+        1 => solve_fixed::<L, 1, 1>(a, b, ok),
+        2 => solve_fixed::<L, 2, 4>(a, b, ok),
+        3 => solve_fixed::<L, 3, 9>(a, b, ok),
+        4 => solve_fixed::<L, 4, 16>(a, b, ok),
+        _ => solve_core(m, a, b, col, ok),
+    }
+}
+
+#[inline(never)]
+fn solve_fixed<const L: usize, const M: usize, const MM: usize>(
+    a: &mut [[f64; L]],
+    b: &mut [[f64; L]],
+    ok: &mut [bool; L],
+) {
+    let mut la = [[0.0; L]; MM];
+    let mut lb = [[0.0; L]; M];
+    let mut lc = [[0.0; L]; M];
+    la.copy_from_slice(&a[..MM]);
+    lb.copy_from_slice(&b[..M]);
+    solve_core(M, &mut la, &mut lb, &mut lc, ok);
+    b[..M].copy_from_slice(&lb);
+}
+
+#[inline(always)]
+fn solve_core<const L: usize>(
+    m: usize,
+    a: &mut [[f64; L]],
+    b: &mut [[f64; L]],
+    col: &mut [[f64; L]],
+    ok: &mut [bool; L],
+) {
+    // Non-finite or zero rows need no test of their own: they make a pivot or the result
+    // non-finite or zero, which the checks at the end catch.
     // Row equilibration.
     for i in 0..m {
-        let row = &mut a[i * m..(i + 1) * m];
-        let s = row.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
-        if !(s > 0.0 && s.is_finite()) {
-            return false;
+        let mut s = [0.0f64; L];
+        for j in 0..m {
+            for l in 0..L {
+                s[l] = s[l].max(a[i * m + j][l].abs());
+            }
         }
-        row.iter_mut().for_each(|v| *v /= s);
-        b[i] /= s;
+        for l in 0..L {
+            let inv = 1.0 / s[l];
+            for j in 0..m {
+                a[i * m + j][l] *= inv;
+            }
+            b[i][l] *= inv;
+        }
     }
-    // Column equilibration: a = A' C, solve for w = C⁻¹ x.
+    // Column equilibration: a = A'·C, solve A' w = b, x = C⁻¹ w.
     for j in 0..m {
-        let s = (0..m).fold(0.0f64, |acc, i| acc.max(a[i * m + j].abs()));
-        if !(s > 0.0) {
-            return false;
-        }
-        col_scale[j] = s;
+        let mut s = [0.0f64; L];
         for i in 0..m {
-            a[i * m + j] /= s;
+            for l in 0..L {
+                s[l] = s[l].max(a[i * m + j][l].abs());
+            }
+        }
+        for l in 0..L {
+            let inv = 1.0 / s[l];
+            col[j][l] = inv;
+            for i in 0..m {
+                a[i * m + j][l] *= inv;
+            }
         }
     }
-    let ok = match m {
-        1 => solve_1(a, b),
-        2 => solve_2(a, b),
-        3 => solve_3(a, b),
-        4 => solve_4(a, b),
-        _ => solve_dynamic(m, a, b),
-    };
-    if !ok {
-        return false;
-    }
-    for j in 0..m {
-        b[j] /= col_scale[j];
-    }
-    b.iter().all(|v| v.is_finite())
-}
-
-/// Stack-allocated LU solve for a fixed size (nalgebra needs a concrete `Const<D>` for `lu`).
-macro_rules! solve_fixed {
-    ($name:ident, $d:literal) => {
-        fn $name(a: &[f64], b: &mut [f64]) -> bool {
-            let lu = SMatrix::<f64, $d, $d>::from_row_slice(a).lu();
-            let u = lu.u();
-            if (0..$d).any(|i| !(u[(i, i)].abs() > SINGULAR_PIVOT)) {
-                return false;
-            }
-            match lu.solve(&SVector::<f64, $d>::from_column_slice(b)) {
-                Some(x) => {
-                    b.copy_from_slice(x.as_slice());
-                    true
+    // Elimination with partial pivoting: compare-and-swap brings the largest |a[i][k]| to
+    // row k, lane by lane, as selects. `small` tracks the smallest pivot magnitude.
+    let mut small = [f64::INFINITY; L];
+    for k in 0..m {
+        for i in k + 1..m {
+            for l in 0..L {
+                let swap = a[i * m + k][l].abs() > a[k * m + k][l].abs();
+                for j in k..m {
+                    let (p, q) = (a[k * m + j][l], a[i * m + j][l]);
+                    a[k * m + j][l] = if swap { q } else { p };
+                    a[i * m + j][l] = if swap { p } else { q };
                 }
-                None => false,
+                let (p, q) = (b[k][l], b[i][l]);
+                b[k][l] = if swap { q } else { p };
+                b[i][l] = if swap { p } else { q };
             }
         }
-    };
-}
-solve_fixed!(solve_1, 1);
-solve_fixed!(solve_2, 2);
-solve_fixed!(solve_3, 3);
-solve_fixed!(solve_4, 4);
-
-fn solve_dynamic(m: usize, a: &[f64], b: &mut [f64]) -> bool {
-    let lu = DMatrix::from_row_slice(m, m, a).lu();
-    let u = lu.u();
-    if (0..m).any(|i| !(u[(i, i)].abs() > SINGULAR_PIVOT)) {
-        return false;
-    }
-    match lu.solve(&DVector::from_column_slice(b)) {
-        Some(x) => {
-            b.copy_from_slice(x.as_slice());
-            true
+        for l in 0..L {
+            let p = a[k * m + k][l].abs();
+            small[l] = if p > small[l] { small[l] } else { p }; // NaN pivots stick
         }
-        None => false,
+        for i in k + 1..m {
+            for l in 0..L {
+                let f = a[i * m + k][l] / a[k * m + k][l];
+                for j in k + 1..m {
+                    a[i * m + j][l] -= f * a[k * m + j][l];
+                }
+                b[i][l] -= f * b[k][l];
+            }
+        }
+    }
+    // Back substitution and unscaling (x_j = w_j / c_j).
+    for k in (0..m).rev() {
+        for l in 0..L {
+            let mut x = b[k][l];
+            for j in k + 1..m {
+                x -= a[k * m + j][l] * b[j][l];
+            }
+            b[k][l] = x / a[k * m + k][l];
+        }
+    }
+    // A lane is fine when every pivot was large enough and the solution is finite
+    // (x·0 = 0 is false exactly for inf and NaN).
+    let mut bad = [0.0f64; L];
+    for j in 0..m {
+        for l in 0..L {
+            b[j][l] *= col[j][l];
+            bad[l] += b[j][l] * 0.0;
+        }
+    }
+    for l in 0..L {
+        ok[l] = small[l] > SINGULAR_PIVOT && bad[l] == 0.0;
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::{DMatrix, DVector};
 
-    fn check(m: usize, a: &[f64], x: &[f64]) {
-        let mut b: Vec<f64> = (0..m).map(|i| (0..m).map(|j| a[i * m + j] * x[j]).sum()).collect();
-        let mut aa = a.to_vec();
-        let mut cs = vec![0.0; m];
-        assert!(solve_in_place(m, &mut aa, &mut b, &mut cs));
-        for j in 0..m {
-            assert!((b[j] - x[j]).abs() < 1e-10 * (1.0 + x[j].abs()), "{b:?} vs {x:?}");
+    /// Solves a batch of 4 systems (lane l: `mats[l]`) and compares each with nalgebra's LU.
+    fn check(m: usize, mats: &[Vec<f64>; 4], xs: &[Vec<f64>; 4]) {
+        let mut a = vec![[0.0; 4]; m * m];
+        let mut b = vec![[0.0; 4]; m];
+        for l in 0..4 {
+            let am = DMatrix::from_row_slice(m, m, &mats[l]);
+            let bv = &am * DVector::from_column_slice(&xs[l]);
+            for k in 0..m * m {
+                a[k][l] = mats[l][k];
+            }
+            for i in 0..m {
+                b[i][l] = bv[i];
+            }
+        }
+        let b_in = b.clone();
+        let mut col = vec![[0.0; 4]; m];
+        let mut ok = [false; 4];
+        solve_lanes(m, &mut a, &mut b, &mut col, &mut ok);
+        for l in 0..4 {
+            assert!(ok[l], "lane {l} flagged singular");
+            let am = DMatrix::from_row_slice(m, m, &mats[l]);
+            let rhs = DVector::from_iterator(m, (0..m).map(|i| b_in[i][l]));
+            let reference = am.lu().solve(&rhs).unwrap();
+            for i in 0..m {
+                let scale = 1.0 + xs[l][i].abs();
+                assert!((b[i][l] - xs[l][i]).abs() < 1e-10 * scale, "lane {l}: {} vs {}", b[i][l], xs[l][i]);
+                assert!((b[i][l] - reference[i]).abs() < 1e-10 * scale);
+            }
         }
     }
 
+    fn scaled(m: usize, seed: usize) -> Vec<f64> {
+        (0..m * m)
+            .map(|k| {
+                let (i, j) = (k / m, k % m);
+                let s = 10f64.powi(i as i32 - 2) * 10f64.powi(2 - j as i32);
+                let v = ((k * 7 + seed * 13) % 11) as f64 / 11.0 - 0.5;
+                s * if i == j { 3.0 + v } else { v }
+            })
+            .collect()
+    }
+
     #[test]
-    fn solves_badly_scaled_systems_of_every_size() {
-        // The CSTR's β at its steady state: entries from 1e-2 to 1 in different units.
-        check(2, &[-0.6992, 0.0, -0.02005, 1.0 / 42.0], &[0.1, 331.0]);
+    fn matches_nalgebra_on_badly_scaled_systems_of_every_size() {
         for m in 1..=6 {
-            let a: Vec<f64> = (0..m * m)
-                .map(|k| {
-                    let (i, j) = (k / m, k % m);
-                    let s = 10f64.powi(i as i32 - 2) * 10f64.powi(2 - j as i32);
-                    s * if i == j { 3.0 } else { 1.0 / (1.0 + (i + 2 * j) as f64) }
-                })
-                .collect();
-            let x: Vec<f64> = (0..m).map(|j| j as f64 - 1.5).collect();
-            check(m, &a, &x);
+            let mats = [scaled(m, 0), scaled(m, 1), scaled(m, 2), scaled(m, 3)];
+            let x = |s: f64| (0..m).map(|j| j as f64 - 1.5 + s).collect::<Vec<_>>();
+            check(m, &mats, &[x(0.0), x(1.0), x(-2.0), x(0.25)]);
         }
+        // The CSTR's β_o at its steady state, and a permutation that needs pivoting.
+        let cstr = vec![-0.6992, 0.0, -0.02005, 1.0 / 42.0];
+        let perm = vec![0.0, 1.0, 2.0, 0.0];
+        check(2, &[cstr.clone(), perm.clone(), cstr, perm], &[vec![0.1, 331.0], vec![1.0, 2.0], vec![-3.0, 1e4], vec![0.0, 0.5]]);
     }
 
     #[test]
-    fn detects_singular_matrices() {
-        let mut cs = [0.0; 2];
-        assert!(!solve_in_place(2, &mut [1.0, 2.0, 2.0, 4.0], &mut [1.0, 1.0], &mut cs));
-        assert!(!solve_in_place(2, &mut [0.0, 0.0, 1.0, 1.0], &mut [1.0, 1.0], &mut cs));
-        assert!(!solve_in_place(2, &mut [f64::NAN, 0.0, 1.0, 1.0], &mut [1.0, 1.0], &mut cs));
-        let mut cs5 = [0.0; 5];
-        let mut a = vec![0.0; 25];
-        for i in 0..5 {
-            a[i * 5] = 1.0 + i as f64; // rank 1
+    fn flags_only_the_singular_lanes() {
+        // Lanes: singular (rank 1), zero row, NaN, regular.
+        let mats = [[1.0, 2.0, 2.0, 4.0], [0.0, 0.0, 1.0, 1.0], [f64::NAN, 0.0, 1.0, 1.0], [2.0, 1.0, 1.0, 3.0]];
+        let mut a = vec![[0.0; 4]; 4];
+        for l in 0..4 {
+            for k in 0..4 {
+                a[k][l] = mats[l][k];
+            }
         }
-        assert!(!solve_in_place(5, &mut a, &mut [1.0; 5], &mut cs5));
+        let mut b = vec![[1.0; 4]; 2];
+        let mut col = vec![[0.0; 4]; 2];
+        let mut ok = [true; 4];
+        solve_lanes(2, &mut a, &mut b, &mut col, &mut ok);
+        assert_eq!(ok, [false, false, false, true]);
+        assert!((b[0][3] - 0.4).abs() < 1e-15 && (b[1][3] - 0.2).abs() < 1e-15);
+    }
+
+    #[test]
+    fn lane_results_do_not_depend_on_neighbours() {
+        let m = 3;
+        let base = scaled(m, 5);
+        let mut a1 = vec![[0.0; 1]; m * m];
+        let mut a4 = vec![[0.0; 4]; m * m];
+        for k in 0..m * m {
+            a1[k][0] = base[k];
+            a4[k] = [base[k], 1.0 + k as f64, f64::NAN, 0.0];
+            a4[k][2] = base[k] * 3.0;
+        }
+        let rhs = [1.0, -2.0, 0.5];
+        let mut b1: Vec<[f64; 1]> = rhs.iter().map(|&v| [v]).collect();
+        let mut b4: Vec<[f64; 4]> = rhs.iter().map(|&v| [v, 0.0, v, 1.0]).collect();
+        let (mut c1, mut c4) = (vec![[0.0; 1]; m], vec![[0.0; 4]; m]);
+        let (mut o1, mut o4) = ([true; 1], [true; 4]);
+        solve_lanes(m, &mut a1, &mut b1, &mut c1, &mut o1);
+        solve_lanes(m, &mut a4, &mut b4, &mut c4, &mut o4);
+        for i in 0..m {
+            assert_eq!(b1[i][0].to_bits(), b4[i][0].to_bits());
+        }
     }
 }

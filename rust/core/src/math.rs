@@ -62,7 +62,10 @@ pub fn exp(x: f64) -> f64 {
     let er = 1.0 + (r + r * r * p);
     // Scale by 2^k in two halves so that results near overflow and in the subnormal range
     // are formed without an intermediate overflow (only the last multiplication rounds).
-    let k1 = k >> 1;
+    // k1 ≈ k/2 by the same shift trick (SSE2 has no 64-bit arithmetic shift to vectorize
+    // `k >> 1`); any split with both halves in range is exact.
+    let k1d = kf * 0.5 + ROUND_SHIFT;
+    let k1 = (k1d.to_bits() as i64).wrapping_sub(ROUND_SHIFT.to_bits() as i64);
     let y = er * pow2i(k1) * pow2i(k.wrapping_sub(k1));
     let y = if x > OVERFLOW { f64::INFINITY } else { y };
     let y = if x < UNDERFLOW { 0.0 } else { y };
@@ -93,5 +96,45 @@ pub fn powi(x: f64, n: i32) -> f64 {
         1.0 / acc
     } else {
         acc
+    }
+}
+
+/// sqrt(2), the upper end of the reduced mantissa range of [`ln`].
+const SQRT_2: f64 = std::f64::consts::SQRT_2;
+/// 2^54, to lift subnormal arguments of [`ln`] into the normal range.
+const TWO_54: f64 = 18_014_398_509_481_984.0;
+
+/// ln x, branch-free like [`exp`]: x = 2^k·m with m ∈ [√2/2, √2), s = (m − 1)/(m + 1),
+/// ln m = 2 atanh s = 2s(1 + s²/3 + s⁴/5 + …) (|s| ≤ 0.1716, terms to s²²); the result is
+/// k·ln2_hi + (k·ln2_lo + ln m). Within 2 ulp of libm; ln 0 = −inf, ln x<0 = NaN,
+/// ln inf = inf, subnormals handled.
+#[inline(always)]
+pub fn ln(x: f64) -> f64 {
+    let sub = x < f64::MIN_POSITIVE;
+    let xs = if sub { x * TWO_54 } else { x };
+    let bits = xs.to_bits();
+    let e = ((bits >> 52) & 0x7ff) as i64 - 1023 - if sub { 54 } else { 0 };
+    let mant = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = mant > SQRT_2;
+    let m = if big { mant * 0.5 } else { mant };
+    let k = (e + big as i64) as f64;
+    let f = m - 1.0;
+    let s = f / (2.0 + f);
+    let z = s * s;
+    // 1 + z/3 + z²/5 + … + z¹¹/23, Horner.
+    let mut p = 1.0 / 23.0;
+    let mut d = 21.0;
+    while d > 2.0 {
+        p = p * z + 1.0 / d;
+        d -= 2.0;
+    }
+    let lnm = 2.0 * s * (p * z) + 2.0 * s;
+    let y = k * LN2_HI + (k * LN2_LO + lnm);
+    let y = if x == 0.0 { f64::NEG_INFINITY } else { y };
+    let y = if x == f64::INFINITY { x } else { y };
+    if x < 0.0 || x.is_nan() {
+        f64::NAN
+    } else {
+        y
     }
 }

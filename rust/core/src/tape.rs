@@ -64,7 +64,7 @@ pub enum Op {
 
 /// What the operand fields `a`, `b` of an instruction mean.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Arity {
+pub(crate) enum Arity {
     Constant,
     Slot,
     Unary,
@@ -122,7 +122,7 @@ impl Op {
         }
     }
 
-    fn arity(self) -> Arity {
+    pub(crate) fn arity(self) -> Arity {
         match self {
             Op::Const => Arity::Constant,
             Op::Load => Arity::Slot,
@@ -447,27 +447,11 @@ impl Program {
             // arities that read registers, < n_regs ≤ regs.len(); slot a < n_slots ≤
             // slots.len(); constant a < consts.len(). `Program` is immutable after validation.
             let out: [f64; L] = unsafe {
-                match ins.op {
-                    Op::Const => [*self.consts.get_unchecked(a); L],
-                    Op::Load => *slots.get_unchecked(a),
-                    Op::Add => map2(regs.get_unchecked(a), regs.get_unchecked(b), |x, y| x + y),
-                    Op::Sub => map2(regs.get_unchecked(a), regs.get_unchecked(b), |x, y| x - y),
-                    Op::Mul => map2(regs.get_unchecked(a), regs.get_unchecked(b), |x, y| x * y),
-                    Op::Div => map2(regs.get_unchecked(a), regs.get_unchecked(b), |x, y| x / y),
-                    Op::Pow => map2(regs.get_unchecked(a), regs.get_unchecked(b), f64::powf),
-                    Op::PowI => {
-                        let n = ins.b as i32;
-                        map1(regs.get_unchecked(a), |x| math::powi(x, n))
-                    }
-                    Op::Neg => map1(regs.get_unchecked(a), |x| -x),
-                    Op::Sqrt => map1(regs.get_unchecked(a), f64::sqrt),
-                    Op::Exp => map1(regs.get_unchecked(a), math::exp),
-                    Op::Log => map1(regs.get_unchecked(a), f64::ln),
-                    Op::Sin => map1(regs.get_unchecked(a), f64::sin),
-                    Op::Cos => map1(regs.get_unchecked(a), f64::cos),
-                    Op::Tan => map1(regs.get_unchecked(a), f64::tan),
-                    Op::Tanh => map1(regs.get_unchecked(a), f64::tanh),
-                    Op::Abs => map1(regs.get_unchecked(a), f64::abs),
+                match ins.op.arity() {
+                    Arity::Constant => [*self.consts.get_unchecked(a); L],
+                    Arity::Slot => *slots.get_unchecked(a),
+                    Arity::Unary | Arity::IntPower => apply(ins.op, regs.get_unchecked(a), &[0.0; L], ins.b),
+                    Arity::Binary => apply(ins.op, regs.get_unchecked(a), regs.get_unchecked(b), 0),
                 }
             };
             // SAFETY: dst < n_regs ≤ regs.len(), see above.
@@ -528,6 +512,33 @@ impl Program {
             *o = ws.regs[r as usize][0];
         }
         Ok(())
+    }
+}
+
+/// One arithmetic instruction on `L` lanes: `op(a, b)`, or `op(a)` for unary ops; `imm` is
+/// the exponent of `PowI`. `Const` and `Load` are not arithmetic and give zeros.
+#[inline(always)]
+pub(crate) fn apply<const L: usize>(op: Op, a: &[f64; L], b: &[f64; L], imm: u32) -> [f64; L] {
+    match op {
+        Op::Add => map2(a, b, |x, y| x + y),
+        Op::Sub => map2(a, b, |x, y| x - y),
+        Op::Mul => map2(a, b, |x, y| x * y),
+        Op::Div => map2(a, b, |x, y| x / y),
+        Op::Pow => map2(a, b, f64::powf),
+        Op::PowI => {
+            let n = imm as i32;
+            map1(a, |x| math::powi(x, n))
+        }
+        Op::Neg => map1(a, |x| -x),
+        Op::Sqrt => map1(a, f64::sqrt),
+        Op::Exp => map1(a, math::exp),
+        Op::Log => map1(a, math::ln),
+        Op::Sin => map1(a, f64::sin),
+        Op::Cos => map1(a, f64::cos),
+        Op::Tan => map1(a, f64::tan),
+        Op::Tanh => map1(a, f64::tanh),
+        Op::Abs => map1(a, f64::abs),
+        Op::Const | Op::Load => [0.0; L],
     }
 }
 

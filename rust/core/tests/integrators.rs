@@ -681,10 +681,6 @@ fn finite_time_blow_up_ends_the_trajectory_near_the_singularity() {
 const BLOW_UP_STATUS: Status = Status::StepUnderflow;
 
 #[test]
-#[ignore = "BUG in integrate.rs run_lanes: the step floor (min_step, 10 ulp of t) is only checked \
-            after a rejection, so accepted steps may shrink below it, even below ulp(t) where \
-            t + h == t: time stops while the state keeps integrating (y' = y², rtol 1e-10 ends \
-            Diverged at y ≈ 4e153 after ~13 600 steps that did not advance t)"]
 fn accepted_steps_never_fall_below_the_step_floor() {
     // SolveOptions::min_step: "Smallest step before a trajectory ends with StepUnderflow;
     // the floor is always 10 ulp of t." SciPy's RK45 checks it before every attempt: for

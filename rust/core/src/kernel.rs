@@ -1,0 +1,332 @@
+//! A [`Program`] specialized for repeated evaluation inside an integrator.
+//!
+//! The closed-loop tape is evaluated hundreds of times per trajectory, but most of its inputs
+//! (θ, the model constants) change only when a lane takes a new sample. [`Kernel::new`]
+//! rewrites a validated program, knowing which input slots vary between evaluations:
+//!
+//! * slots and constants become registers of one register file (no `Load`/`Const`
+//!   instructions remain; constants are filled in once);
+//! * instructions whose operands are all invariant move to a **prelude**, run when a lane's
+//!   parameters change; the **body** holds only what depends on the varying slots;
+//! * instructions whose value no output needs are dropped;
+//! * body temporaries get registers by liveness, invariant values keep theirs.
+//!
+//! Every kernel computes bitwise the same outputs as [`Program::eval`] (the same operations
+//! on the same operands in the same order; property-tested in `tests/tape_fuzz.rs`).
+
+use crate::error::{Error, Result};
+use crate::tape::{apply, Arity, Op, Program};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct KInstr {
+    op: Op,
+    dst: u32,
+    a: u32,
+    b: u32,
+}
+
+/// A program rewritten into prelude and body over one register file (see module docs).
+#[derive(Debug, Clone)]
+pub struct Kernel {
+    n_slots: usize,
+    n_regs: usize,
+    /// Registers holding constants, with their values.
+    consts: Vec<(u32, f64)>,
+    prelude: Vec<KInstr>,
+    body: Vec<KInstr>,
+    outputs: Vec<usize>,
+}
+
+/// The register file of a [`Kernel`] over `L` lanes. Registers `0..n_slots` are the input
+/// slots: write inputs there, then read outputs at [`Kernel::outputs`].
+#[derive(Debug, Clone)]
+pub struct KernelLanes<const L: usize> {
+    pub regs: Vec<[f64; L]>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Val {
+    Slot(u32),
+    Const(u32),
+    Tmp(usize),
+}
+
+struct Tmp {
+    op: Op,
+    a: Val,
+    b: Val, // unused operand: Val::Const(u32::MAX) marker is never read
+    imm: u32,
+    invariant: bool,
+}
+
+impl Kernel {
+    /// Rewrites `program`; `varying[s]` says whether slot `s` changes between evaluations.
+    pub fn new(program: &Program, varying: &[bool]) -> Result<Kernel> {
+        let n_slots = program.n_slots();
+        if varying.len() != n_slots {
+            return Err(Error::input(format!(
+                "varying must have one entry per slot ({n_slots}), got {}",
+                varying.len()
+            )));
+        }
+        // 1. Values in SSA form, following the program's register reuse.
+        let mut reg_val = vec![Val::Const(0); program.n_regs()];
+        let mut tmps: Vec<Tmp> = Vec::with_capacity(program.instrs().len());
+        let invariant = |v: Val, tmps: &[Tmp]| match v {
+            Val::Slot(s) => !varying[s as usize],
+            Val::Const(_) => true,
+            Val::Tmp(t) => tmps[t].invariant,
+        };
+        for ins in program.instrs() {
+            let v = match ins.op.arity() {
+                Arity::Slot => Val::Slot(ins.a),
+                Arity::Constant => Val::Const(ins.a),
+                arity => {
+                    let a = reg_val[ins.a as usize];
+                    let (b, imm) = match arity {
+                        Arity::Binary => (reg_val[ins.b as usize], 0),
+                        _ => (a, ins.b),
+                    };
+                    let inv = invariant(a, &tmps) && invariant(b, &tmps);
+                    tmps.push(Tmp {
+                        op: ins.op,
+                        a,
+                        b,
+                        imm,
+                        invariant: inv,
+                    });
+                    Val::Tmp(tmps.len() - 1)
+                }
+            };
+            reg_val[ins.dst as usize] = v;
+        }
+        let out_vals: Vec<Val> = program.outputs().iter().map(|&r| reg_val[r as usize]).collect();
+        // 2. Which temporaries are needed (backwards from the outputs).
+        let mut needed = vec![false; tmps.len()];
+        for v in &out_vals {
+            if let Val::Tmp(t) = v {
+                needed[*t] = true;
+            }
+        }
+        for t in (0..tmps.len()).rev() {
+            if needed[t] {
+                for v in [tmps[t].a, tmps[t].b] {
+                    if let Val::Tmp(u) = v {
+                        needed[u] = true;
+                    }
+                }
+            }
+        }
+        // 3. Registers: slots, used constants, invariant temporaries, then body temporaries.
+        let mut const_reg = vec![u32::MAX; program.consts().len()];
+        let mut consts = Vec::new();
+        let mut next = n_slots as u32;
+        let mut use_const = |c: u32, consts: &mut Vec<(u32, f64)>, next: &mut u32| {
+            if const_reg[c as usize] == u32::MAX {
+                const_reg[c as usize] = *next;
+                consts.push((*next, program.consts()[c as usize]));
+                *next += 1;
+            }
+            const_reg[c as usize]
+        };
+        let mut tmp_reg = vec![u32::MAX; tmps.len()];
+        for (t, tmp) in tmps.iter().enumerate() {
+            if !needed[t] {
+                continue;
+            }
+            for v in [tmp.a, tmp.b] {
+                if let Val::Const(c) = v {
+                    use_const(c, &mut consts, &mut next);
+                }
+            }
+            if tmp.invariant {
+                tmp_reg[t] = next;
+                next += 1;
+            }
+        }
+        for v in &out_vals {
+            if let Val::Const(c) = v {
+                use_const(*c, &mut consts, &mut next);
+            }
+        }
+        // Body temporaries: reuse a register after the last read of its value.
+        let body_ids: Vec<usize> = (0..tmps.len()).filter(|&t| needed[t] && !tmps[t].invariant).collect();
+        // last_use[t] = position of the last body instruction reading t (usize::MAX: an output).
+        let mut last_use = vec![0usize; tmps.len()];
+        let mut def_pos = vec![0usize; tmps.len()];
+        for (pos, &t) in body_ids.iter().enumerate() {
+            def_pos[t] = pos;
+            for v in [tmps[t].a, tmps[t].b] {
+                if let Val::Tmp(u) = v {
+                    last_use[u] = pos;
+                }
+            }
+        }
+        for v in &out_vals {
+            if let Val::Tmp(u) = v {
+                last_use[*u] = usize::MAX;
+            }
+        }
+        let mut free: Vec<u32> = Vec::new();
+        let mut dying: Vec<Vec<usize>> = vec![Vec::new(); body_ids.len()];
+        for &t in &body_ids {
+            if last_use[t] != usize::MAX && last_use[t] > def_pos[t] {
+                dying[last_use[t]].push(t);
+            }
+        }
+        let reg_of = |v: Val, tmp_reg: &[u32]| -> u32 {
+            match v {
+                Val::Slot(s) => s,
+                Val::Const(c) => const_reg[c as usize],
+                Val::Tmp(t) => tmp_reg[t],
+            }
+        };
+        let mut body = Vec::with_capacity(body_ids.len());
+        for (pos, &t) in body_ids.iter().enumerate() {
+            let tmp = &tmps[t];
+            let a = reg_of(tmp.a, &tmp_reg);
+            let b = if tmp.op.arity() == Arity::Binary { reg_of(tmp.b, &tmp_reg) } else { tmp.imm };
+            for &d in &dying[pos] {
+                free.push(tmp_reg[d]);
+            }
+            let dst = match free.iter().enumerate().min_by_key(|(_, r)| **r) {
+                Some((i, _)) => free.swap_remove(i),
+                None => {
+                    next += 1;
+                    next - 1
+                }
+            };
+            tmp_reg[t] = dst;
+            body.push(KInstr { op: tmp.op, dst, a, b });
+        }
+        let prelude = (0..tmps.len())
+            .filter(|&t| needed[t] && tmps[t].invariant)
+            .map(|t| {
+                let tmp = &tmps[t];
+                let a = reg_of(tmp.a, &tmp_reg);
+                let b = if tmp.op.arity() == Arity::Binary { reg_of(tmp.b, &tmp_reg) } else { tmp.imm };
+                KInstr { op: tmp.op, dst: tmp_reg[t], a, b }
+            })
+            .collect();
+        let outputs = out_vals.iter().map(|&v| reg_of(v, &tmp_reg) as usize).collect();
+        let k = Kernel {
+            n_slots,
+            n_regs: next as usize,
+            consts,
+            prelude,
+            body,
+            outputs,
+        };
+        k.check()?;
+        Ok(k)
+    }
+
+    /// Proves the index invariants that `exec` relies on.
+    fn check(&self) -> Result<()> {
+        let n = self.n_regs as u32;
+        let bad = |i: &KInstr| i.dst >= n || i.a >= n || (i.op.arity() == Arity::Binary && i.b >= n);
+        if self.prelude.iter().chain(&self.body).any(bad)
+            || self.outputs.iter().any(|&o| o >= self.n_regs)
+            || self.consts.iter().any(|&(r, _)| r >= n)
+        {
+            return Err(Error::input("internal error: kernel register out of range"));
+        }
+        Ok(())
+    }
+
+    /// A register file with the constants filled in and the slots zero.
+    pub fn lanes<const L: usize>(&self) -> KernelLanes<L> {
+        let mut regs = vec![[0.0; L]; self.n_regs];
+        for &(r, v) in &self.consts {
+            regs[r as usize] = [v; L];
+        }
+        KernelLanes { regs }
+    }
+
+    /// Recomputes the invariant values; call after changing any non-varying slot.
+    pub fn run_prelude<const L: usize>(&self, ws: &mut KernelLanes<L>) {
+        exec(&self.prelude, &mut ws.regs, self.n_regs);
+    }
+
+    /// Evaluates the body: outputs are then at `ws.regs[self.outputs()[i]]`.
+    pub fn run_body<const L: usize>(&self, ws: &mut KernelLanes<L>) {
+        exec(&self.body, &mut ws.regs, self.n_regs);
+    }
+
+    /// Register index of each output.
+    pub fn outputs(&self) -> &[usize] {
+        &self.outputs
+    }
+    pub fn n_slots(&self) -> usize {
+        self.n_slots
+    }
+    /// Instructions in the prelude and in the body.
+    pub fn sizes(&self) -> (usize, usize) {
+        (self.prelude.len(), self.body.len())
+    }
+}
+
+#[inline(always)]
+fn exec<const L: usize>(code: &[KInstr], regs: &mut Vec<[f64; L]>, n_regs: usize) {
+    if regs.len() < n_regs {
+        regs.resize(n_regs, [0.0; L]);
+    }
+    let regs = &mut regs[..];
+    for ins in code {
+        // SAFETY: `Kernel::check` proved dst, a (and b for binary ops) < n_regs ≤ regs.len();
+        // a kernel is immutable after construction.
+        unsafe {
+            let a = regs.get_unchecked(ins.a as usize);
+            let out = if ins.op.arity() == Arity::Binary {
+                apply(ins.op, a, regs.get_unchecked(ins.b as usize), 0)
+            } else {
+                apply(ins.op, a, &[0.0; L], ins.b)
+            };
+            *regs.get_unchecked_mut(ins.dst as usize) = out;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tape::Instr;
+
+    #[test]
+    fn hoists_invariants_and_matches_the_program() {
+        // out0 = exp(-c0 / x0) * p ; out1 = p * 2 (invariant) ; out2 = x0 (a slot).
+        let p = Program::new(
+            2,
+            5,
+            vec![3.0, 2.0],
+            vec![
+                Instr::new(Op::Const, 0, 0, 0),
+                Instr::new(Op::Load, 1, 0, 0),
+                Instr::new(Op::Div, 2, 0, 1),
+                Instr::new(Op::Neg, 2, 2, 0),
+                Instr::new(Op::Exp, 2, 2, 0),
+                Instr::new(Op::Load, 3, 1, 0),
+                Instr::new(Op::Mul, 0, 2, 3),
+                Instr::new(Op::Const, 4, 1, 0),
+                Instr::new(Op::Mul, 4, 3, 4),
+                Instr::new(Op::Sqrt, 2, 4, 0), // dead
+            ],
+            vec![0, 4, 1],
+        )
+        .unwrap();
+        let k = Kernel::new(&p, &[true, false]).unwrap();
+        assert_eq!(k.sizes(), (1, 4)); // prelude: p*2 ; body: div, neg, exp, mul
+        let mut ws = k.lanes::<2>();
+        ws.regs[0] = [0.5, 2.0];
+        ws.regs[1] = [1.5, -1.0];
+        k.run_prelude(&mut ws);
+        k.run_body(&mut ws);
+        for l in 0..2 {
+            let mut out = [0.0; 3];
+            p.eval_point(&[ws.regs[0][l], ws.regs[1][l]], &mut out).unwrap();
+            for (i, &o) in k.outputs().iter().enumerate() {
+                assert_eq!(ws.regs[o][l].to_bits(), out[i].to_bits());
+            }
+        }
+    }
+}
