@@ -1,0 +1,125 @@
+"""Type stubs of the compiled engine ``robustiol._core`` (checked by ``mypy.stubtest``)."""
+
+from typing import Any, final
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "__version__",
+    "Program",
+    "Control",
+    "ClosedLoopEngine",
+    "tableau",
+    "metric_columns",
+    "OPCODES",
+    "STATUS_NAMES",
+    "TAPE_VERSION",
+    "LANES",
+    "CHUNK",
+]
+
+__version__: str
+OPCODES: dict[str, int]
+STATUS_NAMES: list[str]
+TAPE_VERSION: int
+LANES: int
+CHUNK: int
+
+@final
+class Program:
+    """A validated tape program."""
+
+    def __new__(cls, code: bytes) -> "Program": ...
+    def to_bytes(self) -> bytes: ...
+    @property
+    def n_slots(self) -> int: ...
+    @property
+    def n_regs(self) -> int: ...
+    @property
+    def n_outputs(self) -> int: ...
+    @property
+    def n_instrs(self) -> int: ...
+    @property
+    def n_consts(self) -> int: ...
+    def evaluate(self, inputs: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
+    def __reduce__(self) -> tuple[Any, tuple[bytes]]: ...
+
+@final
+class Control:
+    """Progress counter and cancellation flag of a sweep."""
+
+    def __new__(cls) -> "Control": ...
+    def cancel(self) -> None: ...
+    @property
+    def cancelled(self) -> bool: ...
+    @property
+    def done(self) -> int: ...
+
+@final
+class ClosedLoopEngine:
+    """The compiled closed loop (plant, inner loop, outer gain) ready to simulate."""
+
+    def __new__(
+        cls,
+        program: Program,
+        *,
+        n: int,
+        m: int,
+        p: int,
+        r: int,
+        constants: npt.NDArray[np.float64],
+        k: npt.NDArray[np.float64],
+        z_ref: npt.NDArray[np.float64],
+        y_ref: npt.NDArray[np.float64],
+        u_ref: npt.NDArray[np.float64],
+        ki: npt.NDArray[np.float64] | None = None,
+        u_min: npt.NDArray[np.float64] | None = None,
+        u_max: npt.NDArray[np.float64] | None = None,
+        x_min: npt.NDArray[np.float64] | None = None,
+        x_max: npt.NDArray[np.float64] | None = None,
+        settle_rel: float = 0.02,
+        settle_abs: float | npt.NDArray[np.float64] | None = None,
+    ) -> "ClosedLoopEngine": ...
+    @property
+    def dim(self) -> int: ...
+    @property
+    def metric_columns(self) -> list[tuple[str, int]]: ...
+    def simulate(
+        self,
+        x0: npt.NDArray[np.float64],
+        theta: npt.NDArray[np.float64],
+        t_eval: npt.NDArray[np.float64],
+        *,
+        method: str = "dopri5",
+        rtol: float | npt.NDArray[np.float64] | None = None,
+        atol: float | npt.NDArray[np.float64] | None = None,
+        t0: float = 0.0,
+        t_final: float | None = None,
+        first_step: float | None = None,
+        dt: float | None = None,
+        min_step: float = 0.0,
+        max_step: float = ...,
+        max_steps: int = ...,
+    ) -> dict[str, Any]: ...
+    def sweep(
+        self,
+        theta: npt.NDArray[np.float64],
+        x0: npt.NDArray[np.float64],
+        t_final: float,
+        *,
+        method: str = "dopri5",
+        rtol: float | npt.NDArray[np.float64] | None = None,
+        atol: float | npt.NDArray[np.float64] | None = None,
+        t0: float = 0.0,
+        first_step: float | None = None,
+        dt: float | None = None,
+        min_step: float = 0.0,
+        max_step: float = ...,
+        max_steps: int = ...,
+        threads: int | None = None,
+        control: Control | None = None,
+    ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]: ...
+
+def tableau(name: str) -> dict[str, Any]: ...
+def metric_columns(m: int) -> list[tuple[str, int]]: ...
