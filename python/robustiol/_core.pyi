@@ -80,6 +80,7 @@ class ClosedLoopEngine:
         x_max: npt.NDArray[np.float64] | None = None,
         settle_rel: float = 0.02,
         settle_abs: float | npt.NDArray[np.float64] | None = None,
+        quadratures: list[str] | None = None,
     ) -> "ClosedLoopEngine": ...
     @property
     def dim(self) -> int: ...

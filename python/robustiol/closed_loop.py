@@ -30,7 +30,11 @@ __all__ = [
     "Trajectory",
     "SweepResult",
     "STATUS_NAMES",
+    "QUADRATURES",
 ]
+
+#: The metric integrals the engine can carry as extra states.
+QUADRATURES: tuple[str, ...] = ("ise", "iae", "effort")
 
 #: Names of the per-trajectory status codes, indexed by code.
 STATUS_NAMES: tuple[str, ...] = tuple(_core.STATUS_NAMES)
@@ -301,6 +305,10 @@ class Simulator:
         Absolute floor of the settling band, in output units.
     constants : mapping str → float, optional
         Overrides of the tape's constant values.
+    quadratures : iterable of {"ise", "iae", "effort"}, optional
+        The metric integrals carried as extra integrated states (default all three). Those
+        left out are reported as NaN and cost nothing; they take part in error control when
+        carried, so the step sequence depends on this choice.
     """
 
     def __init__(
@@ -320,6 +328,7 @@ class Simulator:
         settle_rel: float = 0.02,
         settle_abs: Any = 0.0,
         constants: Mapping[str, float] | None = None,
+        quadratures: Sequence[str] = QUADRATURES,
     ):
         c = compiled
         self.compiled = c
@@ -354,6 +363,7 @@ class Simulator:
             ki=self.Ki,
             settle_rel=float(settle_rel),
             settle_abs=settle_abs if np.ndim(settle_abs) == 0 else _vector(settle_abs, c.m, "settle_abs"),
+            quadratures=_quadratures(quadratures),
             **lims,
         )
         self._columns = list(self._engine.metric_columns)
@@ -516,6 +526,16 @@ class Simulator:
         th = threading.Thread(target=run, daemon=True)
         th.start()
         return th, box, control
+
+
+def _quadratures(names: Any) -> list[str]:
+    if isinstance(names, str):
+        names = [names]
+    out = [str(q) for q in names]
+    bad = [q for q in out if q not in QUADRATURES]
+    if bad:
+        raise InvalidInput(f"unknown quadratures {bad}; choose from {list(QUADRATURES)}")
+    return out
 
 
 def _tol(v: Any, name: str) -> Any:

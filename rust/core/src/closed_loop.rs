@@ -57,6 +57,31 @@ pub struct ClosedLoopSpec {
     pub settle_rel: f64,
     /// Absolute settling band, length 1 or m.
     pub settle_abs: Vec<f64>,
+    /// Which metric integrals are carried as extra states (the others are reported as NaN
+    /// and cost nothing).
+    pub quadratures: Quadratures,
+}
+
+/// The metric integrals a closed loop carries as extra integrated states. They take part in
+/// error control like every state, so they are exact to the tolerance asked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Quadratures {
+    /// ISE_i = ∫ (y_i − y_ref,i)² dt per output.
+    pub ise: bool,
+    /// IAE_i = ∫ |y_i − y_ref,i| dt per output.
+    pub iae: bool,
+    /// Control effort ∫ ‖u − u_ref‖² dt.
+    pub effort: bool,
+}
+
+impl Default for Quadratures {
+    fn default() -> Self {
+        Quadratures {
+            ise: true,
+            iae: true,
+            effort: true,
+        }
+    }
 }
 
 impl ClosedLoopSpec {
@@ -80,6 +105,7 @@ impl ClosedLoopSpec {
             x_max: vec![f64::INFINITY; n],
             settle_rel: 0.02,
             settle_abs: vec![0.0],
+            quadratures: Quadratures::default(),
         }
     }
 }
@@ -108,14 +134,14 @@ pub struct ClosedLoop {
     /// The program specialized for the integrator: θ and constants hoisted (x varies).
     kernel: Kernel,
     spec: ClosedLoopSpec,
-    /// Offsets of the output blocks in the program's output list.
-    off_f: usize,
-    off_g: usize,
-    off_h: usize,
-    off_a: usize,
-    off_b: usize,
+    /// Offset of z in the program's output list.
     off_z: usize,
     n_int: usize,
+    /// Index of the first ISE, IAE and effort state (None when not carried).
+    i_ise: Option<usize>,
+    i_iae: Option<usize>,
+    i_eff: Option<usize>,
+    dim: usize,
     width: usize,
     /// Register holding each output of the program.
     out_reg: Vec<usize>,
@@ -218,13 +244,21 @@ impl ClosedLoop {
         if s.settle_abs.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
             return Err(Error::input("settle_abs must be finite and >= 0"));
         }
-        let off_f = 0;
-        let off_g = off_f + s.n;
-        let off_h = off_g + s.n * s.m;
-        let off_a = off_h + s.m;
-        let off_b = off_a + s.m;
-        let off_z = off_b + s.m * s.m;
+        let off_z = s.n + s.n * s.m + s.m + s.m + s.m * s.m;
         let n_int = if s.ki.is_some() { s.m } else { 0 };
+        let q = s.quadratures;
+        let mut next = s.n + n_int;
+        let mut place = |on: bool, len: usize| {
+            let at = next;
+            if on {
+                next += len;
+            }
+            on.then_some(at)
+        };
+        let i_ise = place(q.ise, s.m);
+        let i_iae = place(q.iae, s.m);
+        let i_eff = place(q.effort, 1);
+        let dim = next;
         let width = metric_columns(s.m).iter().map(|c| c.1).sum();
         let varying: Vec<bool> = (0..program.n_slots()).map(|i| i < s.n).collect();
         let kernel = Kernel::new(&program, &varying)?;
@@ -233,13 +267,12 @@ impl ClosedLoop {
             program,
             kernel,
             spec,
-            off_f,
-            off_g,
-            off_h,
-            off_a,
-            off_b,
             off_z,
             n_int,
+            i_ise,
+            i_iae,
+            i_eff,
+            dim,
             width,
             out_reg,
         })
@@ -251,9 +284,10 @@ impl ClosedLoop {
     pub fn program(&self) -> &Program {
         &self.program
     }
-    /// Number of integrated states: n + (m with integral action) + 2m + 1.
+    /// Number of integrated states: n, then m integral states (with integral action), then
+    /// the carried [`Quadratures`] (m ISE, m IAE, 1 effort).
     pub fn dim(&self) -> usize {
-        self.spec.n + self.n_int + 2 * self.spec.m + 1
+        self.dim
     }
     /// Number of integral states (0 or m).
     pub fn n_int(&self) -> usize {
@@ -620,26 +654,29 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             }
         }
         // Integral states and metric integrands.
-        let i_ise = n + cl.n_int;
-        let (xi_dot, rest) = dy[n..].split_at_mut(cl.n_int);
-        let (ise_dot, rest) = rest.split_at_mut(m);
-        let (iae_dot, eff_dot) = rest.split_at_mut(m);
-        debug_assert_eq!(i_ise + 2 * m + 1, n + cl.n_int + ise_dot.len() + iae_dot.len() + eff_dot.len());
         for (j, ((hj, &yr), yo)) in h.iter().zip(&s.y_ref).zip(self.y_out.iter_mut()).enumerate() {
             *yo = *hj;
             let mut e = [0.0; L];
             for l in 0..L {
                 e[l] = hj[l] - yr;
             }
-            if let Some(x) = xi_dot.get_mut(j) {
-                *x = e;
+            if cl.n_int > 0 {
+                dy[n + j] = e;
             }
-            for l in 0..L {
-                ise_dot[j][l] = e[l] * e[l];
-                iae_dot[j][l] = e[l].abs();
+            if let Some(i) = cl.i_ise {
+                for l in 0..L {
+                    dy[i + j][l] = e[l] * e[l];
+                }
+            }
+            if let Some(i) = cl.i_iae {
+                for l in 0..L {
+                    dy[i + j][l] = e[l].abs();
+                }
             }
         }
-        eff_dot[0] = effort;
+        if let Some(i) = cl.i_eff {
+            dy[i] = effort;
+        }
         for l in 0..L {
             if !ok[l] {
                 fail[l] = Some(Status::SingularBeta);
@@ -686,22 +723,22 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
 
     fn finish(&mut self, l: usize, sample: usize, o: &Outcome, y: &[[f64; L]]) {
         let cl = self.cl;
-        let (n, m) = (cl.spec.n, cl.spec.m);
+        let m = cl.spec.m;
         let w = cl.width;
         let row = &mut self.metrics[(sample - self.base) * w..(sample - self.base + 1) * w];
-        let i_ise = n + cl.n_int;
         let mut c = 0;
         let mut put = |v: f64| {
             row[c] = v;
             c += 1;
         };
+        let integral = |at: Option<usize>, j: usize| at.map_or(f64::NAN, |i| y[i + j][l]);
         for j in 0..m {
-            put(y[i_ise + j][l]);
+            put(integral(cl.i_ise, j));
         }
         for j in 0..m {
-            put(y[i_ise + m + j][l]);
+            put(integral(cl.i_iae, j));
         }
-        put(y[i_ise + 2 * m][l]);
+        put(integral(cl.i_eff, 0));
         for j in 0..m {
             put(self.max_dev[j][l]);
         }

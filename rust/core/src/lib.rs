@@ -19,7 +19,7 @@ pub mod sweep;
 pub mod tableau;
 pub mod tape;
 
-pub use closed_loop::{metric_columns, ClosedLoop, ClosedLoopSpec, Trajectory};
+pub use closed_loop::{metric_columns, ClosedLoop, ClosedLoopSpec, Quadratures, Trajectory};
 pub use error::{Error, ProgramError, Result};
 pub use integrate::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
 pub use sweep::{sweep, SweepOutput, CHUNK, LANES};

@@ -179,7 +179,7 @@ impl ClosedLoopEngine {
     #[new]
     #[pyo3(signature = (program, *, n, m, p, r, constants, k, z_ref, y_ref, u_ref, ki=None,
                         u_min=None, u_max=None, x_min=None, x_max=None, settle_rel=0.02,
-                        settle_abs=None))]
+                        settle_abs=None, quadratures=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         program: PyRef<'_, Program>,
@@ -199,6 +199,7 @@ impl ClosedLoopEngine {
         x_max: Option<&Bound<'_, PyAny>>,
         settle_rel: f64,
         settle_abs: Option<&Bound<'_, PyAny>>,
+        quadratures: Option<Vec<String>>,
     ) -> PyResult<Self> {
         let mut spec = core::ClosedLoopSpec::new(n, m, p, vec1("constants", constants)?, r, mat("K", k, m, r)?);
         spec.z_ref = vec1("z_ref", z_ref)?;
@@ -228,6 +229,22 @@ impl ClosedLoopEngine {
                 Err(_) => vec1("settle_abs", o)?,
             },
         };
+        if let Some(names) = quadratures {
+            let mut q = core::Quadratures { ise: false, iae: false, effort: false };
+            for name in &names {
+                match name.as_str() {
+                    "ise" => q.ise = true,
+                    "iae" => q.iae = true,
+                    "effort" => q.effort = true,
+                    other => {
+                        return Err(invalid_input(format!(
+                            "unknown quadrature {other:?}; choose from \"ise\", \"iae\", \"effort\""
+                        )))
+                    }
+                }
+            }
+            spec.quadratures = q;
+        }
         let cl = core::ClosedLoop::new((*program.inner).clone(), spec).map_err(CoreError)?;
         Ok(ClosedLoopEngine { inner: Arc::new(cl) })
     }
