@@ -432,8 +432,49 @@ impl ClosedLoop {
     }
 
     /// Runs samples `range` on `L` lanes, writing metrics rows and status codes for those
-    /// samples into `metrics` (len(range) × width) and `status` (len(range)).
+    /// samples into `metrics` (len(range) × width) and `status` (len(range)). Uses the widest
+    /// SIMD instruction set of this CPU that gives bitwise the same results (see [`simd`]).
+    #[allow(clippy::too_many_arguments)]
     pub fn run_range<const L: usize>(
+        &self,
+        theta: &[f64],
+        x0: &[f64],
+        range: std::ops::Range<usize>,
+        opts: &SolveOptions,
+        metrics: &mut [f64],
+        status: &mut [u8],
+        ctl: &Control,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::level() == crate::simd::Level::Avx2 {
+            // SAFETY: the CPU supports AVX2 (checked at run time by `simd::level`).
+            unsafe { self.run_range_avx2::<L>(theta, x0, range, opts, metrics, status, ctl) };
+            return;
+        }
+        self.run_range_impl::<L>(theta, x0, range, opts, metrics, status, ctl);
+    }
+
+    /// [`Self::run_range_impl`] compiled for AVX2 (no FMA: the same IEEE operations in the
+    /// same order, only wider registers, so results are bitwise those of the portable build).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn run_range_avx2<const L: usize>(
+        &self,
+        theta: &[f64],
+        x0: &[f64],
+        range: std::ops::Range<usize>,
+        opts: &SolveOptions,
+        metrics: &mut [f64],
+        status: &mut [u8],
+        ctl: &Control,
+    ) {
+        self.run_range_impl::<L>(theta, x0, range, opts, metrics, status, ctl);
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn run_range_impl<const L: usize>(
         &self,
         theta: &[f64],
         x0: &[f64],
@@ -566,6 +607,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         self.cl.dim()
     }
 
+    #[inline(always)]
     fn load(&mut self, lane: usize, sample: usize, y0: &mut [f64]) {
         let s = &self.cl.spec;
         let x0 = if self.x0.len() == s.n {
@@ -588,6 +630,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         }
     }
 
+    #[inline(always)]
     fn eval(&mut self, _t: &[f64; L], y: &[[f64; L]], dy: &mut [[f64; L]], fail: &mut [Option<Status>; L]) {
         let cl = self.cl;
         let s = &cl.spec;
@@ -687,6 +730,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         }
     }
 
+    #[inline(always)]
     fn observe(&mut self, l: usize, t: f64, y: &[[f64; L]]) -> Option<Status> {
         let s = &self.cl.spec;
         for j in 0..s.m {

@@ -389,6 +389,7 @@ impl<const L: usize> Runner<'_, L> {
     }
 
     /// Weighted RMS norm of `v` (lane `l`) with scale atol + rtol·|y|.
+    #[inline(always)]
     fn scaled_norm(&self, v: &[[f64; L]], l: usize) -> f64 {
         let mut acc = 0.0;
         for i in 0..self.dim {
@@ -404,6 +405,7 @@ impl<const L: usize> Runner<'_, L> {
 /// Integrates samples `samples` of `problem` with `opts` on `L` lanes. Returns early, with
 /// every unfinished sample reported as [`Status::Cancelled`], when `ctl` is cancelled.
 /// `opts` must have been validated for `problem.dim()`.
+#[inline(always)]
 pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
     problem: &mut P,
     samples: Range<usize>,

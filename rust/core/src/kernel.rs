@@ -244,11 +244,13 @@ impl Kernel {
     }
 
     /// Recomputes the invariant values; call after changing any non-varying slot.
+    #[inline(always)]
     pub fn run_prelude<const L: usize>(&self, ws: &mut KernelLanes<L>) {
         exec(&self.prelude, &mut ws.regs, self.n_regs);
     }
 
     /// Evaluates the body: outputs are then at `ws.regs[self.outputs()[i]]`.
+    #[inline(always)]
     pub fn run_body<const L: usize>(&self, ws: &mut KernelLanes<L>) {
         exec(&self.body, &mut ws.regs, self.n_regs);
     }

@@ -15,6 +15,7 @@ pub mod integrate;
 pub mod kernel;
 pub mod linalg;
 pub mod math;
+pub mod simd;
 pub mod sweep;
 pub mod tableau;
 pub mod tape;

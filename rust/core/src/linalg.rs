@@ -17,6 +17,7 @@ pub const SINGULAR_PIVOT: f64 = 1e-12;
 /// Solves `a · x = b` on every lane: `a` holds the m×m matrix row-major (`a[i*m + j][lane]`),
 /// `b` the right-hand side, which becomes x. `col` is scratch of length m. On return `ok[l]`
 /// is false for the lanes whose matrix was singular or not finite (their `b` is unspecified).
+#[inline(always)]
 pub fn solve_lanes<const L: usize>(
     m: usize,
     a: &mut [[f64; L]],
@@ -36,7 +37,7 @@ pub fn solve_lanes<const L: usize>(
     }
 }
 
-#[inline(never)]
+#[inline(always)]
 fn solve_fixed<const L: usize, const M: usize, const MM: usize>(
     a: &mut [[f64; L]],
     b: &mut [[f64; L]],
