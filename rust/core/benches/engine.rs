@@ -1,0 +1,196 @@
+//! The tape-compiled CSTR closed loop against the same closed loop written by hand.
+//!
+//! * `per_trajectory` — one thread: `robustiol_core::sweep` (threads = 1) over N = 512 samples
+//!   of A₂ against `native::Native`, a scalar hand-written version of the same closed loop
+//!   (RHS coded by hand, the same Dormand–Prince 5(4) and step control, rtol 1e-6, atol 1e-9).
+//!   `tests/native_baseline.rs` checks that the two take the same steps and agree to roundoff
+//!   (or, on the rare sample where roundoff changes the step sequence, to the tolerance).
+//! * `sweep_threads` — engine sweep of N = 4096 samples on 1 and 2 threads.
+//!
+//! After criterion, a short interleaved timing of the same workloads prints µs per trajectory,
+//! the ratio engine / native and the 2-thread speed-up (skipped with `--test`/`--list`).
+//!
+//! ```text
+//! cargo bench -p robustiol-core --bench engine
+//! ```
+
+mod native;
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use criterion::{BenchmarkId, Criterion, SamplingMode, Throughput};
+use native::{a2_samples, Fixture, Native, SEED, WIDTH};
+use robustiol_core::{sweep, ClosedLoop, Control, SolveOptions, Status};
+
+const N_TRAJ: usize = 512;
+const N_SWEEP: usize = 4096;
+
+struct Case {
+    cl: ClosedLoop,
+    native: Native,
+    opts: SolveOptions,
+    x0: [f64; 3],
+    a2: Vec<f64>,
+}
+
+impl Case {
+    fn new() -> Case {
+        let fx = Fixture::load();
+        Case {
+            cl: fx.closed_loop(),
+            native: fx.native(),
+            opts: fx.options(),
+            x0: [fx.x0[0], fx.x0[1], fx.x0[2]],
+            a2: a2_samples(N_SWEEP, fx.a2_range, SEED),
+        }
+    }
+
+    fn engine(&self, n: usize, threads: usize) -> robustiol_core::SweepOutput {
+        sweep(&self.cl, &self.a2[..n], &self.x0, n, &self.opts, Some(threads), &Control::new()).expect("sweep")
+    }
+
+    fn native(&self, n: usize, metrics: &mut [f64], status: &mut [u8]) {
+        self.native.run(&self.a2[..n], &self.x0, &mut metrics[..n * WIDTH], &mut status[..n]);
+    }
+
+    /// Every sample ends ok in both implementations. Returns the mean accepted steps per
+    /// trajectory and how many samples took exactly the same steps, rejections and
+    /// evaluations in both (see `tests/native_baseline.rs` for why a few do not).
+    fn sanity_check(&self) -> (f64, usize) {
+        let out = self.engine(N_SWEEP, 2);
+        let bad = out.status.iter().filter(|&&s| s != Status::Ok as u8).count();
+        assert_eq!(bad, 0, "engine: {bad} of {N_SWEEP} samples did not end ok");
+        let one = self.engine(N_TRAJ, 1);
+        assert_eq!(one.status[..], out.status[..N_TRAJ]);
+        assert!(
+            one.metrics.iter().zip(&out.metrics).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "engine: 1 and 2 threads give different results"
+        );
+        let mut m = vec![0.0; N_SWEEP * WIDTH];
+        let mut st = vec![0u8; N_SWEEP];
+        self.native(N_SWEEP, &mut m, &mut st);
+        assert!(st.iter().all(|&s| s == Status::Ok as u8), "native: a sample did not end ok");
+        let (mut steps, mut same) = (0.0, 0);
+        for i in 0..N_SWEEP {
+            let (e, n) = (&out.metrics[i * WIDTH..(i + 1) * WIDTH], &m[i * WIDTH..(i + 1) * WIDTH]);
+            same += usize::from(e[14..17] == n[14..17]);
+            steps += e[14];
+        }
+        (steps / N_SWEEP as f64, same)
+    }
+}
+
+fn per_trajectory(c: &mut Criterion, case: &Case) {
+    let mut g = c.benchmark_group("per_trajectory");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3))
+        .throughput(Throughput::Elements(N_TRAJ as u64));
+    g.bench_function("engine_1thread", |b| b.iter(|| black_box(case.engine(N_TRAJ, 1))));
+    let mut m = vec![0.0; N_TRAJ * WIDTH];
+    let mut st = vec![0u8; N_TRAJ];
+    g.bench_function("native", |b| {
+        b.iter(|| {
+            case.native(N_TRAJ, &mut m, &mut st);
+            black_box((&m, &st));
+        })
+    });
+    g.finish();
+}
+
+fn sweep_threads(c: &mut Criterion, case: &Case) {
+    let mut g = c.benchmark_group("sweep_threads");
+    g.sample_size(10)
+        .sampling_mode(SamplingMode::Flat)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(7))
+        .throughput(Throughput::Elements(N_SWEEP as u64));
+    for threads in [1usize, 2] {
+        g.bench_with_input(BenchmarkId::new("engine", threads), &threads, |b, &t| {
+            b.iter(|| black_box(case.engine(N_SWEEP, t)))
+        });
+    }
+    g.finish();
+}
+
+/// Seconds of one run of `f`.
+fn secs(mut f: impl FnMut()) -> f64 {
+    let t = Instant::now();
+    f();
+    t.elapsed().as_secs_f64()
+}
+
+/// (median, minimum) of `v`.
+fn med_min(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    (v[v.len() / 2], v[0])
+}
+
+/// Interleaved timing of the same workloads (A, B, A, B, …, so that a change in machine load
+/// hits both), for the summary lines. Reports the median and, as the least disturbed run on a
+/// shared machine, the minimum.
+fn summary(case: &Case, (mean_steps, same): (f64, usize)) {
+    const ROUNDS: usize = 15;
+    let mut m = vec![0.0; N_TRAJ * WIDTH];
+    let mut st = vec![0u8; N_TRAJ];
+    let (mut eng, mut nat) = (Vec::new(), Vec::new());
+    for _ in 0..ROUNDS {
+        eng.push(secs(|| {
+            black_box(case.engine(N_TRAJ, 1));
+        }) / N_TRAJ as f64);
+        nat.push(secs(|| {
+            case.native(N_TRAJ, &mut m, &mut st);
+            black_box((&m, &st));
+        }) / N_TRAJ as f64);
+    }
+    let (mut t1, mut t2) = (Vec::new(), Vec::new());
+    for _ in 0..5 {
+        t1.push(secs(|| {
+            black_box(case.engine(N_SWEEP, 1));
+        }));
+        t2.push(secs(|| {
+            black_box(case.engine(N_SWEEP, 2));
+        }));
+    }
+    let ((e, e_min), (n, n_min)) = (med_min(eng), med_min(nat));
+    let ((t1, t1_min), (t2, t2_min)) = (med_min(t1), med_min(t2));
+    println!();
+    println!(
+        "== CSTR closed loop, dopri5 rtol 1e-6 atol 1e-9, t in [0, 10]: {mean_steps:.1} accepted steps per \
+         trajectory on average; engine and native took identical steps/rejected/nfev on {same}/{N_SWEEP} samples"
+    );
+    println!(
+        "per trajectory, 1 thread, N = {N_TRAJ} (median | min of {ROUNDS} interleaved runs): \
+         engine {:.2} | {:.2} µs, native {:.2} | {:.2} µs, engine/native = {:.3} | {:.3}",
+        e * 1e6,
+        e_min * 1e6,
+        n * 1e6,
+        n_min * 1e6,
+        e / n,
+        e_min / n_min
+    );
+    println!(
+        "sweep N = {N_SWEEP} (median | min of 5 interleaved runs): 1 thread {:.0} | {:.0} traj/s, \
+         2 threads {:.0} | {:.0} traj/s, 2-thread speed-up {:.2}x | {:.2}x",
+        N_SWEEP as f64 / t1,
+        N_SWEEP as f64 / t1_min,
+        N_SWEEP as f64 / t2,
+        N_SWEEP as f64 / t2_min,
+        t1 / t2,
+        t1_min / t2_min
+    );
+}
+
+fn main() {
+    let case = Case::new();
+    let check = case.sanity_check();
+    let quick = std::env::args().any(|a| a == "--test" || a == "--list");
+    let mut c = Criterion::default().configure_from_args();
+    per_trajectory(&mut c, &case);
+    sweep_threads(&mut c, &case);
+    c.final_summary();
+    if !quick {
+        summary(&case, check);
+    }
+}
