@@ -415,12 +415,6 @@ def test_rows_after_an_early_stop_are_nan(linear):
     np.testing.assert_allclose(tr.x[before, 0], 0.5 * np.exp(t[before]), rtol=1e-5)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="ClosedLoop::simulate records states only at accepted steps: a trajectory that "
-    "stops at t = 0 (x0 outside the state box, or β_o(x0) singular) reports NaN for the "
-    "t = 0 row instead of x0",
-)
 def test_stop_at_t0_still_reports_x0(linear):
     sim = Simulator(linear, [[-2.0]], z_ref=[0.0], y_ref=[0.0], u_ref=[0.0], theta_nominal=[0.7], x_max=[1.0])
     tr = sim.simulate([2.0], [0.0, 1.0])
@@ -701,12 +695,6 @@ def test_cancel_before_the_sweep(singular):
     assert ctl.done == 100
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sweep.rs documents NaN metrics for unfinished samples, but samples loaded on a lane "
-    "when the cancel is seen (the first LANES of each CHUNK) report ise = iae = effort = 0, "
-    "t_end = steps = 0 (integrate.rs run_lanes: cancel branch calls finish, not skip)",
-)
 def test_cancelled_samples_have_nan_metrics(singular):
     ctl = _core.Control()
     ctl.cancel()

@@ -184,12 +184,6 @@ def test_simulate_times(sim):
     _raises("t_eval", lambda: sim.engine.simulate(x0, np.array([1.2e6]), np.array([0.0, 1.0]), t_final=0.5))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="ClosedLoop::simulate (rust/core/src/closed_loop.rs) validates the options before "
-    "t_eval: with an empty t the binding sets t_final = NaN and the user sees "
-    "'t_final must be finite, got NaN' instead of 't_eval must hold at least one time'",
-)
 def test_simulate_empty_times(sim):
     _raises(["t_eval", "at least one time"], lambda: sim.simulate(cstr.X0_FIG3, []))
 

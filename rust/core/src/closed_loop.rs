@@ -347,11 +347,11 @@ impl ClosedLoop {
     /// Simulates one trajectory and reports it at the times `t_eval` (sorted, within
     /// [opts.t0, opts.t_final]).
     pub fn simulate(&self, x0: &[f64], theta: &[f64], t_eval: &[f64], opts: &SolveOptions) -> Result<Trajectory> {
-        let opts = self.prepare_options(opts)?;
-        self.check_samples(theta, x0, 1)?;
         if t_eval.is_empty() {
             return Err(Error::input("t_eval must hold at least one time"));
         }
+        let opts = self.prepare_options(opts)?;
+        self.check_samples(theta, x0, 1)?;
         check_finite("t_eval", t_eval)?;
         if let Some(i) = t_eval.windows(2).position(|w| w[1] < w[0]) {
             return Err(Error::input(format!(
@@ -376,6 +376,13 @@ impl ClosedLoop {
             next: 0,
             states: vec![f64::NAN; t_eval.len() * dim],
         };
+        // Times at t0 are the initial state itself, even if the trajectory stops there.
+        while rec.next < t_eval.len() && t_eval[rec.next] == opts.t0 {
+            let row = &mut rec.states[rec.next * dim..(rec.next + 1) * dim];
+            row.iter_mut().for_each(|v| *v = 0.0);
+            row[..self.spec.n].copy_from_slice(x0);
+            rec.next += 1;
+        }
         {
             let mut lanes = ClosedLoopLanes::<1>::new(self, theta, x0, &mut metrics, &mut status, 0);
             lanes.recorder = Some(&mut rec);
@@ -652,23 +659,28 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         let (alpha, rest) = rest.split_at_mut(m);
         let (beta, z) = rest.split_at_mut(m * m);
         // v = K (z − z_ref) + K_i ξ, and the right-hand side v − α_o of eq. (21).
+        // (Accumulating in locals, stored once, lets the compiler keep them in registers:
+        // after inlining it cannot prove that `dy` and the fields of `self` do not alias.)
         for (j, ((vj, rj), aj)) in self.v.iter_mut().zip(self.rhs.iter_mut()).zip(alpha.iter()).enumerate() {
-            *vj = [0.0; L];
+            let mut acc = [0.0; L];
             for ((zq, &zr), &kq) in z.iter().zip(&s.z_ref).zip(&s.k[j * r..(j + 1) * r]) {
                 for l in 0..L {
-                    vj[l] += kq * (zq[l] - zr);
+                    acc[l] += kq * (zq[l] - zr);
                 }
             }
             if let Some(ki) = &s.ki {
                 for (xq, &kq) in y[n..n + m].iter().zip(&ki[j * m..(j + 1) * m]) {
                     for l in 0..L {
-                        vj[l] += kq * xq[l];
+                        acc[l] += kq * xq[l];
                     }
                 }
             }
+            let mut rhs = [0.0; L];
             for l in 0..L {
-                rj[l] = vj[l] - aj[l];
+                rhs[l] = acc[l] - aj[l];
             }
+            *vj = acc;
+            *rj = rhs;
         }
         let mut ok = [true; L];
         solve_lanes(m, beta, &mut self.rhs, &mut self.col, &mut ok);
@@ -681,20 +693,23 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             .zip(s.u_min.iter().zip(&s.u_max))
             .zip(&s.u_ref)
         {
+            let mut u = [0.0; L];
             for l in 0..L {
-                uj[l] = rj[l].max(lo).min(hi);
-                let du = uj[l] - ur;
+                u[l] = rj[l].max(lo).min(hi);
+                let du = u[l] - ur;
                 effort[l] += du * du;
             }
+            *uj = u;
         }
         // ẋ = f + g u.
         for ((di, fi), gi) in dy[..n].iter_mut().zip(f.iter()).zip(g.chunks_exact(m)) {
-            *di = *fi;
+            let mut acc = *fi;
             for (gij, uj) in gi.iter().zip(&self.u) {
                 for l in 0..L {
-                    di[l] += gij[l] * uj[l];
+                    acc[l] += gij[l] * uj[l];
                 }
             }
+            *di = acc;
         }
         // Integral states and metric integrands.
         for (j, ((hj, &yr), yo)) in h.iter().zip(&s.y_ref).zip(self.y_out.iter_mut()).enumerate() {
@@ -707,14 +722,18 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
                 dy[n + j] = e;
             }
             if let Some(i) = cl.i_ise {
+                let mut sq = [0.0; L];
                 for l in 0..L {
-                    dy[i + j][l] = e[l] * e[l];
+                    sq[l] = e[l] * e[l];
                 }
+                dy[i + j] = sq;
             }
             if let Some(i) = cl.i_iae {
+                let mut ab = [0.0; L];
                 for l in 0..L {
-                    dy[i + j][l] = e[l].abs();
+                    ab[l] = e[l].abs();
                 }
+                dy[i + j] = ab;
             }
         }
         if let Some(i) = cl.i_eff {

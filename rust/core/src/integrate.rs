@@ -443,10 +443,13 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
 
     loop {
         if ctl.is_cancelled() {
+            // Unfinished samples, on a lane or not yet started, are reported as skipped (status
+            // cancelled, NaN metrics): partial integrals would look like results.
             for l in 0..L {
                 if run.lanes[l].active {
-                    run.end = run.next; // no reload
-                    run.finish(problem, ctl, l, Status::Cancelled);
+                    problem.skip(run.lanes[l].sample);
+                    ctl.tick();
+                    run.lanes[l] = Lane::IDLE;
                 }
             }
             for sample in run.next..samples.end {

@@ -52,14 +52,24 @@ pub fn exp(x: f64) -> f64 {
     let kf = kd - ROUND_SHIFT;
     // r = x − k ln 2 in two steps, |r| ≤ 0.3466.
     let r = (xc - kf * LN2_HI) - kf * LN2_LO;
-    // e^r = 1 + r + r²(1/2 + r(1/6 + …)), Horner from the top.
-    let mut p = INV_FACT[11];
-    let mut i = 11;
-    while i > 0 {
-        i -= 1;
-        p = p * r + INV_FACT[i];
-    }
-    let er = 1.0 + (r + r * r * p);
+    // e^r = 1 + r + r²·P(r), P(r) = Σ_{i<12} r^i/(i+2)!, by Estrin's scheme: a dependency
+    // chain of depth 4 instead of Horner's 12, so the lanes' multiplies overlap. P is scaled
+    // by r² ≤ 0.12 against 1, so its own rounding stays far below the result's ulp.
+    let c = &INV_FACT;
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r8 = r4 * r4;
+    let q0 = c[0] + c[1] * r;
+    let q1 = c[2] + c[3] * r;
+    let q2 = c[4] + c[5] * r;
+    let q3 = c[6] + c[7] * r;
+    let q4 = c[8] + c[9] * r;
+    let q5 = c[10] + c[11] * r;
+    let s0 = q0 + q1 * r2;
+    let s1 = q2 + q3 * r2;
+    let s2 = q4 + q5 * r2;
+    let p = (s0 + s1 * r4) + s2 * r8;
+    let er = 1.0 + (r + r2 * p);
     // Scale by 2^k in two halves so that results near overflow and in the subnormal range
     // are formed without an intermediate overflow (only the last multiplication rounds).
     // k1 ≈ k/2 by the same shift trick (SSE2 has no 64-bit arithmetic shift to vectorize

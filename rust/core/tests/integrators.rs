@@ -883,13 +883,10 @@ fn cancelled_before_the_run_every_sample_is_reported_once() {
     ctl.cancel();
     let mut p = Ode::<4>::new(2, van_der_pol, y0, params);
     run_lanes(&mut p, 0..n, &SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9), &ctl);
+    // Nothing finished: every sample, loaded on a lane or not, is skipped (NaN metrics in a
+    // sweep), never reported with partial integrals.
     for s in 0..n {
-        assert_eq!(p.finished[s] + p.skipped[s], 1, "sample {s}");
-        if p.finished[s] == 1 {
-            let o = p.outcome(s);
-            assert_eq!(o.status, Status::Cancelled);
-            assert_eq!((o.t_end, o.steps), (0.0, 0));
-        }
+        assert_eq!((p.finished[s], p.skipped[s]), (0, 1), "sample {s}");
     }
     assert_eq!(ctl.done(), n);
     assert_eq!(p.steps.iter().map(Vec::len).sum::<usize>(), 0, "no step was taken");
@@ -908,27 +905,24 @@ fn cancelled_during_the_run_unfinished_samples_are_cancelled() {
     assert_eq!(ctl.done(), n);
     let mut full = Ode::<4>::new(2, van_der_pol, y0, params);
     full.run(&opts);
-    let (mut done, mut cancelled) = (0, 0);
+    let mut done = 0;
     for s in 0..n {
         assert_eq!(p.finished[s] + p.skipped[s], 1, "sample {s}");
         if p.finished[s] == 1 {
+            // Finished before the cancellation: the same result as without it.
+            done += 1;
             let o = p.outcome(s);
-            if o.status == Status::Cancelled {
-                cancelled += 1;
-                assert!(o.t_end < 20.0);
-            } else {
-                // Finished before the cancellation: the same result as without it.
-                done += 1;
-                assert_eq!(o, full.outcome(s));
-                assert_eq!(p.y_end(s), full.y_end(s));
-            }
+            assert_ne!(o.status, Status::Cancelled);
+            assert_eq!(o, full.outcome(s));
+            assert_eq!(p.y_end(s), full.y_end(s));
         }
     }
     // At least the two that triggered the cancel finished normally (lanes finishing later in
-    // the same pass may too); the lanes still running were cancelled, the rest never started.
+    // the same pass may too); the lanes still running and the samples never started are
+    // skipped, so that no partial integral is reported as a result.
     assert!(done >= 2, "{done} finished");
-    assert!(cancelled >= 1, "{cancelled} cancelled");
-    assert!(p.skipped.iter().sum::<u32>() >= 1, "samples never started are skipped");
+    assert!(p.skipped.iter().sum::<u32>() as usize >= n - done, "unfinished samples are skipped");
+    assert!(done < n, "the cancel stopped the run early");
 }
 
 // ---------------------------------------------------------------------------------------------
