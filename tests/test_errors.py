@@ -178,14 +178,20 @@ def test_simulate_x0(sim):
 
 def test_simulate_times(sim):
     x0 = cstr.X0_FIG3
-    _raises(["t_eval", "sorted"], lambda: sim.simulate(x0, [0.0, 2.0, 1.0]))
-    _raises(["t_eval", "[t0, t_final]"], lambda: sim.simulate(x0, [-1.0, 2.0]))
-    _raises("t_eval", lambda: sim.simulate(x0, [0.0, np.nan, 3.0]))
+    # Simulator.simulate names its own argument, t; the engine names t_eval.
+    _raises(["t must be sorted", "t[1] = 2.0 > t[2] = 1.0"], lambda: sim.simulate(x0, [0.0, 2.0, 1.0]))
+    _raises(["t must start at or after 0", "-1.0"], lambda: sim.simulate(x0, [-1.0, 2.0]))
+    _raises(["t has non-finite entries", "[1]"], lambda: sim.simulate(x0, [0.0, np.nan, 3.0]))
+    _raises(["t[-1]", "final time", "> 0"], lambda: sim.simulate(x0, [0.0]))
+    _raises(["t_eval", "sorted"], lambda: sim.engine.simulate(x0, np.array([1.2e6]), np.array([0.0, 2.0, 1.0])))
+    _raises(["t_eval", "[t0, t_final]"], lambda: sim.engine.simulate(x0, np.array([1.2e6]), np.array([-1.0, 2.0])))
+    _raises("t_eval", lambda: sim.engine.simulate(x0, np.array([1.2e6]), np.array([0.0, np.nan, 3.0])))
     _raises("t_eval", lambda: sim.engine.simulate(x0, np.array([1.2e6]), np.array([0.0, 1.0]), t_final=0.5))
 
 
 def test_simulate_empty_times(sim):
-    _raises(["t_eval", "at least one time"], lambda: sim.simulate(cstr.X0_FIG3, []))
+    _raises(["t must hold at least one time"], lambda: sim.simulate(cstr.X0_FIG3, []))
+    _raises(["t_eval", "at least one time"], lambda: sim.engine.simulate(cstr.X0_FIG3, np.array([1.2e6]), np.array([])))
 
 
 def test_simulate_tolerances_and_method(sim):

@@ -253,6 +253,7 @@ class SweepResult:
 
     @property
     def n(self) -> int:
+        """Number of samples."""
         return int(self.status.shape[0])
 
     def status_counts(self) -> dict[str, int]:
@@ -261,6 +262,7 @@ class SweepResult:
         return {name: int(c) for name, c in zip(STATUS_NAMES, counts) if c}
 
     def fraction_ok(self) -> float:
+        """Fraction of samples with status ``ok`` (NaN for an empty sweep)."""
         return float(np.mean(self.status == 0)) if self.n else float("nan")
 
 
@@ -331,6 +333,11 @@ class Simulator:
         quadratures: Sequence[str] = QUADRATURES,
     ):
         c = compiled
+        self._init_args = dict(
+            K=K, z_ref=z_ref, y_ref=y_ref, u_ref=u_ref, theta_nominal=theta_nominal, Ki=Ki,
+            u_min=u_min, u_max=u_max, x_min=x_min, x_max=x_max, settle_rel=settle_rel,
+            settle_abs=settle_abs, constants=dict(constants or {}), quadratures=tuple(quadratures),
+        )
         self.compiled = c
         self.K = _matrix(K, c.m, c.r, "K")
         self.z_ref = _vector(z_ref, c.r, "z_ref")
@@ -367,6 +374,10 @@ class Simulator:
             **lims,
         )
         self._columns = list(self._engine.metric_columns)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Plain data travels (to Dask workers, say); the engine object is rebuilt there.
+        return (_rebuild_simulator, (self.compiled, self._init_args))
 
     @property
     def engine(self) -> _core.ClosedLoopEngine:
@@ -423,7 +434,7 @@ class Simulator:
         """
         c = self.compiled
         x0v = _vector(x0, c.n, "x0")
-        tv = np.ascontiguousarray(np.asarray(t, dtype=np.float64).reshape(-1))
+        tv = _times(t)
         out = self._engine.simulate(
             x0v,
             self._theta_row(theta),
@@ -526,6 +537,30 @@ class Simulator:
         th = threading.Thread(target=run, daemon=True)
         th.start()
         return th, box, control
+
+
+def _rebuild_simulator(compiled: ClosedLoopTape, kwargs: dict[str, Any]) -> "Simulator":
+    return Simulator(compiled, **kwargs)
+
+
+def _times(t: Any) -> np.ndarray:
+    """The output grid of :meth:`Simulator.simulate`, checked with messages that name ``t``."""
+    try:
+        tv = np.asarray(t, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"t must be a sequence of times: {exc}") from None
+    if tv.size == 0:
+        raise InvalidInput("t must hold at least one time (the integration runs from 0 to t[-1])")
+    if not np.isfinite(tv).all():
+        raise InvalidInput(f"t has non-finite entries at {np.flatnonzero(~np.isfinite(tv)).tolist()}")
+    if (np.diff(tv) < 0).any():
+        i = int(np.flatnonzero(np.diff(tv) < 0)[0])
+        raise InvalidInput(f"t must be sorted: t[{i}] = {tv[i]} > t[{i + 1}] = {tv[i + 1]}")
+    if tv[0] < 0:
+        raise InvalidInput(f"t must start at or after 0 (the integration starts at t = 0), got t[0] = {tv[0]}")
+    if tv[-1] <= 0:
+        raise InvalidInput(f"t[-1] is the final time and must be > 0, got {tv[-1]}")
+    return np.ascontiguousarray(tv)
 
 
 def _quadratures(names: Any) -> list[str]:

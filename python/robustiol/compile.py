@@ -95,18 +95,22 @@ class Tape:
 
     @property
     def n_slots(self) -> int:
+        """Number of input slots."""
         return _HEADER.unpack_from(self.code)[3]
 
     @property
     def n_outputs(self) -> int:
+        """Number of outputs."""
         return _HEADER.unpack_from(self.code)[7]
 
     @property
     def n_instructions(self) -> int:
+        """Number of instructions."""
         return _HEADER.unpack_from(self.code)[6]
 
     @property
     def n_registers(self) -> int:
+        """Number of registers (each holds one value per engine lane)."""
         return _HEADER.unpack_from(self.code)[4]
 
     def evaluate(self, inputs: "np.typing.ArrayLike") -> np.ndarray:

@@ -598,7 +598,7 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             first: [true; L],
             outs: vec![[0.0; L]; cl.out_reg.len()],
             rhs: vec![[0.0; L]; m],
-            col: vec![[0.0; L]; m],
+            col: vec![[0.0; L]; 2 * m],
             recorder: None,
         }
     }

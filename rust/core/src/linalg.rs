@@ -7,15 +7,16 @@
 //! engine's time on the CSTR; the tests check this solver against nalgebra.) No allocation:
 //! the caller owns the scratch.
 //!
-//! β_o is equilibrated (rows, then columns, to unit max-norm) so that the singularity test
-//! does not depend on the units of the outputs and inputs; Gaussian elimination with partial
-//! pivoting then flags a lane singular when a pivot falls below [`SINGULAR_PIVOT`].
+//! β_o is equilibrated (rows, then columns, by exact powers of two to a max-norm in [1, 2))
+//! so that the singularity test does not depend on the units of the outputs and inputs;
+//! Gaussian elimination with threshold partial pivoting then flags a lane singular when a
+//! pivot falls below [`SINGULAR_PIVOT`].
 
 /// After equilibration, a pivot at or below this marks β_o as singular.
 pub const SINGULAR_PIVOT: f64 = 1e-12;
 
 /// Solves `a · x = b` on every lane: `a` holds the m×m matrix row-major (`a[i*m + j][lane]`),
-/// `b` the right-hand side, which becomes x. `col` is scratch of length m. On return `ok[l]`
+/// `b` the right-hand side, which becomes x. `col` is scratch of length 2m. On return `ok[l]`
 /// is false for the lanes whose matrix was singular or not finite (their `b` is unspecified).
 #[inline(always)]
 pub fn solve_lanes<const L: usize>(
@@ -25,7 +26,7 @@ pub fn solve_lanes<const L: usize>(
     col: &mut [[f64; L]],
     ok: &mut [bool; L],
 ) {
-    assert!(a.len() >= m * m && b.len() >= m && col.len() >= m, "solve_lanes: scratch too small");
+    assert!(a.len() >= m * m && b.len() >= m && col.len() >= 2 * m, "solve_lanes: scratch too small");
     // Fixed sizes where they pay: with m known at compile time the loops unroll and the
     // bounds checks go away. Larger systems take the same code with m at run time.
     match m {
@@ -45,11 +46,24 @@ fn solve_fixed<const L: usize, const M: usize, const MM: usize>(
 ) {
     let mut la = [[0.0; L]; MM];
     let mut lb = [[0.0; L]; M];
-    let mut lc = [[0.0; L]; M];
+    let mut lc = [[0.0; L]; 8]; // 2M ≤ 8 for the fixed sizes
     la.copy_from_slice(&a[..MM]);
     lb.copy_from_slice(&b[..M]);
     solve_core(M, &mut la, &mut lb, &mut lc, ok);
     b[..M].copy_from_slice(&lb);
+}
+
+/// 2^−e for s = 2^e·(1.x): the power of two that brings s into [1, 2). Zero and subnormal s
+/// give 2^1023 (a zero row stays zero, its pivot is caught); inf and NaN give NaN.
+#[inline(always)]
+fn inv_pow2(s: f64) -> f64 {
+    let e = (s.to_bits() >> 52) & 0x7ff;
+    let p = f64::from_bits((2046u64.wrapping_sub(e) & 0x7ff) << 52);
+    if e == 0x7ff {
+        f64::NAN
+    } else {
+        p
+    }
 }
 
 #[inline(always)]
@@ -60,8 +74,9 @@ fn solve_core<const L: usize>(
     col: &mut [[f64; L]],
     ok: &mut [bool; L],
 ) {
-    // Non-finite or zero rows need no test of their own: they make a pivot or the result
-    // non-finite or zero, which the checks at the end catch.
+    // Scaling by powers of two is exact: equilibration adds no rounding. Non-finite or zero
+    // rows need no test of their own: they make a pivot or the result non-finite or zero,
+    // which the checks at the end catch.
     // Row equilibration.
     for i in 0..m {
         let mut s = [0.0f64; L];
@@ -71,7 +86,7 @@ fn solve_core<const L: usize>(
             }
         }
         for l in 0..L {
-            let inv = 1.0 / s[l];
+            let inv = inv_pow2(s[l]);
             for j in 0..m {
                 a[i * m + j][l] *= inv;
             }
@@ -87,20 +102,24 @@ fn solve_core<const L: usize>(
             }
         }
         for l in 0..L {
-            let inv = 1.0 / s[l];
+            let inv = inv_pow2(s[l]);
             col[j][l] = inv;
             for i in 0..m {
                 a[i * m + j][l] *= inv;
             }
         }
     }
-    // Elimination with partial pivoting: compare-and-swap brings the largest |a[i][k]| to
-    // row k, lane by lane, as selects. `small` tracks the smallest pivot magnitude.
+    // Elimination with threshold partial pivoting (u = 1/2): compare-and-swap, lane by lane
+    // as selects, moves row i up only when |a[i][k]| > 2·|a[k][k]|. The factor 2 is the
+    // slack of power-of-two equilibration (row maxima lie in [1, 2)): near-ties are decided
+    // as exact equilibration would decide them, and keep the natural row (on the CSTR,
+    // u₁ = F/V from −C_B·u₁ = rhs₁ instead of a cancellation in the energy row). Growth
+    // stays bounded by 3^(m−1). `small` tracks the smallest pivot magnitude.
     let mut small = [f64::INFINITY; L];
     for k in 0..m {
         for i in k + 1..m {
             for l in 0..L {
-                let swap = a[i * m + k][l].abs() > a[k * m + k][l].abs();
+                let swap = a[i * m + k][l].abs() > 2.0 * a[k * m + k][l].abs();
                 for j in k..m {
                     let (p, q) = (a[k * m + j][l], a[i * m + j][l]);
                     a[k * m + j][l] = if swap { q } else { p };
@@ -114,10 +133,12 @@ fn solve_core<const L: usize>(
         for l in 0..L {
             let p = a[k * m + k][l].abs();
             small[l] = if p > small[l] { small[l] } else { p }; // NaN pivots stick
+            // Keep 1/pivot: one division per pivot, multiplications after.
+            col[m + k][l] = 1.0 / a[k * m + k][l];
         }
         for i in k + 1..m {
             for l in 0..L {
-                let f = a[i * m + k][l] / a[k * m + k][l];
+                let f = a[i * m + k][l] * col[m + k][l];
                 for j in k + 1..m {
                     a[i * m + j][l] -= f * a[k * m + j][l];
                 }
@@ -132,7 +153,7 @@ fn solve_core<const L: usize>(
             for j in k + 1..m {
                 x -= a[k * m + j][l] * b[j][l];
             }
-            b[k][l] = x / a[k * m + k][l];
+            b[k][l] = x * col[m + k][l];
         }
     }
     // A lane is fine when every pivot was large enough and the solution is finite
@@ -169,7 +190,7 @@ mod tests {
             }
         }
         let b_in = b.clone();
-        let mut col = vec![[0.0; 4]; m];
+        let mut col = vec![[0.0; 4]; 2 * m];
         let mut ok = [false; 4];
         solve_lanes(m, &mut a, &mut b, &mut col, &mut ok);
         for l in 0..4 {
@@ -220,7 +241,7 @@ mod tests {
             }
         }
         let mut b = vec![[1.0; 4]; 2];
-        let mut col = vec![[0.0; 4]; 2];
+        let mut col = vec![[0.0; 4]; 4];
         let mut ok = [true; 4];
         solve_lanes(2, &mut a, &mut b, &mut col, &mut ok);
         assert_eq!(ok, [false, false, false, true]);
@@ -241,7 +262,7 @@ mod tests {
         let rhs = [1.0, -2.0, 0.5];
         let mut b1: Vec<[f64; 1]> = rhs.iter().map(|&v| [v]).collect();
         let mut b4: Vec<[f64; 4]> = rhs.iter().map(|&v| [v, 0.0, v, 1.0]).collect();
-        let (mut c1, mut c4) = (vec![[0.0; 1]; m], vec![[0.0; 4]; m]);
+        let (mut c1, mut c4) = (vec![[0.0; 1]; 2 * m], vec![[0.0; 4]; 2 * m]);
         let (mut o1, mut o4) = ([true; 1], [true; 4]);
         solve_lanes(m, &mut a1, &mut b1, &mut c1, &mut o1);
         solve_lanes(m, &mut a4, &mut b4, &mut c4, &mut o4);
