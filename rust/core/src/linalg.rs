@@ -31,11 +31,37 @@ pub fn solve_lanes<const L: usize>(
     // bounds checks go away. Larger systems take the same code with m at run time.
     match m {
         1 => solve_fixed::<L, 1, 1>(a, b, ok),
-        2 => solve_fixed::<L, 2, 4>(a, b, ok),
+        2 => solve_2x2(a, b, ok),
         3 => solve_fixed::<L, 3, 9>(a, b, ok),
         4 => solve_fixed::<L, 4, 16>(a, b, ok),
         _ => solve_core(m, a, b, col, ok),
     }
+}
+
+/// m = 2, the common case (two outputs, two inputs), by Cramer's rule: one division and no
+/// pivoting, no equilibration. The singularity test |det| ≤ SINGULAR_PIVOT·(|a00·a11| +
+/// |a01·a10|) is invariant under scaling rows and columns, like the equilibrated pivot test
+/// of the general path; for 2×2 systems Cramer's rule is forward stable, as accurate as
+/// elimination with pivoting (checked against nalgebra's LU in the tests below).
+#[inline(always)]
+fn solve_2x2<const L: usize>(a: &mut [[f64; L]], b: &mut [[f64; L]], ok: &mut [bool; L]) {
+    let (a00, a01, a10, a11) = (a[0], a[1], a[2], a[3]);
+    let (b0, b1) = (b[0], b[1]);
+    let mut x0 = [0.0; L];
+    let mut x1 = [0.0; L];
+    for l in 0..L {
+        let p = a00[l] * a11[l];
+        let q = a01[l] * a10[l];
+        let det = p - q;
+        let inv = 1.0 / det;
+        x0[l] = (b0[l] * a11[l] - a01[l] * b1[l]) * inv;
+        x1[l] = (a00[l] * b1[l] - a10[l] * b0[l]) * inv;
+        // NaN anywhere makes the comparison false; x·0 = 0 is false exactly for inf and NaN.
+        let fine = det.abs() > SINGULAR_PIVOT * (p.abs() + q.abs());
+        ok[l] = fine & (x0[l] * 0.0 == 0.0) & (x1[l] * 0.0 == 0.0);
+    }
+    b[0] = x0;
+    b[1] = x1;
 }
 
 #[inline(always)]
@@ -246,6 +272,36 @@ mod tests {
         solve_lanes(2, &mut a, &mut b, &mut col, &mut ok);
         assert_eq!(ok, [false, false, false, true]);
         assert!((b[0][3] - 0.4).abs() < 1e-15 && (b[1][3] - 0.2).abs() < 1e-15);
+    }
+
+    #[test]
+    fn singularity_test_does_not_depend_on_units() {
+        // The same regular and nearly singular matrices with rows and columns rescaled by
+        // powers of ten (other units for outputs and inputs): the verdict must not change.
+        for m in [2usize, 3] {
+            for (eps, want) in [(1e-3, true), (1e-14, false)] {
+                let mut base: Vec<f64> = (0..m * m).map(|k| if k % (m + 1) == 0 { 1.0 } else { 0.3 }).collect();
+                // Make the last row (almost) a copy of the first.
+                for j in 0..m {
+                    base[(m - 1) * m + j] = base[j] * (1.0 + if j == 0 { eps } else { 0.0 });
+                }
+                for (rs, cs) in [(1.0, 1.0), (1e-80, 1.0), (1.0, 1e60), (1e7, 1e-9)] {
+                    let mut a = vec![[0.0; 1]; m * m];
+                    for i in 0..m {
+                        for j in 0..m {
+                            let r = if i == 0 { rs } else { 1.0 };
+                            let c = if j == m - 1 { cs } else { 1.0 };
+                            a[i * m + j][0] = base[i * m + j] * r * c;
+                        }
+                    }
+                    let mut b = vec![[1.0; 1]; m];
+                    let mut col = vec![[0.0; 1]; 2 * m];
+                    let mut ok = [!want];
+                    solve_lanes(m, &mut a, &mut b, &mut col, &mut ok);
+                    assert_eq!(ok[0], want, "m = {m}, eps = {eps}, scales ({rs}, {cs})");
+                }
+            }
+        }
     }
 
     #[test]
