@@ -439,3 +439,71 @@ fn powi_special_values() {
     assert_eq!(math::powi(1.0, i32::MIN), 1.0);
     assert_eq!(math::powi(2.0, i32::MIN), 0.0);
 }
+
+// ---------------------------------------------------------------------------------------------
+// ln (used by the tape's `log` and by the step-size controller)
+
+/// ulps between two finite doubles of the same sign (ln changes sign at 1, where both are 0).
+fn ulps_signed(a: f64, b: f64) -> u64 {
+    assert!(a.is_finite() && b.is_finite(), "{a} vs {b}");
+    if a == b {
+        return 0;
+    }
+    assert_eq!(a.is_sign_negative(), b.is_sign_negative(), "{a} vs {b}");
+    ulps_apart(a.abs(), b.abs())
+}
+
+fn worst_ln(points: impl Iterator<Item = f64>) -> (u64, f64) {
+    let mut worst = (0, f64::NAN);
+    for x in points {
+        let d = ulps_signed(math::ln(x), x.ln());
+        if d > worst.0 || worst.1.is_nan() {
+            worst = (d.max(worst.0), if d >= worst.0 { x } else { worst.1 });
+        }
+    }
+    worst
+}
+
+#[test]
+fn ln_within_two_ulp_over_the_whole_range() {
+    let mut rng = Rng(0x1234_5678_9abc_def1);
+    // Log-uniform over the normal and subnormal range: random exponent and mantissa bits.
+    let random = (0..1_000_000).map(|_| {
+        let bits = rng.next_u64() & 0x7fef_ffff_ffff_ffff; // finite, non-negative
+        f64::from_bits(bits.max(1))
+    });
+    let (d, at) = worst_ln(random);
+    println!("ln over all positive doubles: max {d} ulp (at x = {at:e})");
+    assert!(d <= 2, "{d} ulp at {at:e}");
+    // Near 1, where ln x ≈ x − 1 is small and relative accuracy is hardest; and around the
+    // reduction boundary √2 and its neighbours in other binades.
+    let mut rng = Rng(42);
+    let near_one = (0..200_000).map(|_| 1.0 + rng.uniform(-0.3, 0.3));
+    let (d1, at1) = worst_ln(near_one);
+    let mut rng = Rng(7);
+    let boundary = (0..200_000).map(|i| {
+        let k = (i % 41) as i32 - 20;
+        std::f64::consts::SQRT_2 * (1.0 + rng.uniform(-1e-6, 1e-6)) * 2f64.powi(k)
+    });
+    let (d2, at2) = worst_ln(boundary);
+    println!("ln near 1: max {d1} ulp (at {at1:e}); near √2·2^k: max {d2} ulp (at {at2:e})");
+    assert!(d1 <= 2 && d2 <= 2);
+    for x in [1.0 + f64::EPSILON, 1.0 - f64::EPSILON / 2.0, next_up(1.0), next_down(1.0)] {
+        assert!(ulps_signed(math::ln(x), x.ln()) <= 1, "{x:e}");
+    }
+}
+
+#[test]
+fn ln_special_values() {
+    assert_eq!(math::ln(1.0), 0.0);
+    assert_eq!(math::ln(0.0), f64::NEG_INFINITY);
+    assert_eq!(math::ln(-0.0), f64::NEG_INFINITY);
+    assert_eq!(math::ln(f64::INFINITY), f64::INFINITY);
+    assert!(math::ln(-1.0).is_nan());
+    assert!(math::ln(f64::NEG_INFINITY).is_nan());
+    assert!(math::ln(f64::NAN).is_nan());
+    assert!(ulps_signed(math::ln(std::f64::consts::E), 1.0) <= 1);
+    assert!(ulps_signed(math::ln(f64::MIN_POSITIVE), f64::MIN_POSITIVE.ln()) <= 1);
+    assert!(ulps_signed(math::ln(f64::from_bits(1)), f64::from_bits(1).ln()) <= 1);
+    assert!(ulps_signed(math::ln(f64::MAX), f64::MAX.ln()) <= 1);
+}
