@@ -61,7 +61,8 @@ def demo(samples: int, threads: int | None, seed: int) -> int:
     )
     print(
         f"study: A2 ~ U[{cstr.A2_RANGE[0]:.3g}, {cstr.A2_RANGE[1]:.3g}] (seed {seed}), "
-        f"x0 = {tuple(cstr.X0_FIG3)}, t in [0, 10] min, dopri5 rtol 1e-6 atol 1e-9\n"
+        f"x0 = {tuple(float(v) for v in cstr.X0_FIG3)}, t in [0, 10] min, dopri5 rtol 1e-6 atol 1e-9\n"
+        "settling band: 2 % of each output's initial deviation from its set-point\n"
     )
     for name, K in (("conventional (poles at -1.5, Fig. 2)", cstr.K_CONVENTIONAL), ("robust (eq. 69)", cstr.K_ROBUST)):
         sim = cstr.simulator(K, compiled)
