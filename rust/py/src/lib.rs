@@ -75,10 +75,14 @@ impl Program {
         let no = self.inner.n_outputs();
         let data = a.as_slice();
         let prog = self.inner.clone();
-        let out = py.detach(|| {
-            let mut out = vec![0.0; n * no];
-            prog.eval_batch(data, n, &mut out).map(|_| out)
-        });
+        let out = py
+            .detach(|| {
+                std::panic::catch_unwind(|| {
+                    let mut out = vec![0.0; n * no];
+                    prog.eval_batch(data, n, &mut out).map(|_| out)
+                })
+            })
+            .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))?;
         let out = out.map_err(CoreError)?;
         Ok(PyArray1::from_vec(py, out).reshape([n, no])?.into_any())
     }
