@@ -18,6 +18,11 @@ use robustiol_core as core;
 use convert::{f64_array, f64_array_nd, mat, opt_vec, vec1};
 use error::{invalid_input, raise, CoreError};
 
+/// Default tolerances of `simulate` and `sweep` (SciPy's are 1e-3 and 1e-6; control studies
+/// want tighter).
+const DEFAULT_RTOL: f64 = 1e-6;
+const DEFAULT_ATOL: f64 = 1e-9;
+
 /// How often a running sweep polls for Ctrl-C.
 const SIGNAL_POLL: Duration = Duration::from_millis(50);
 
@@ -139,8 +144,8 @@ fn solve_options(
     method: &str,
     t0: f64,
     t_final: f64,
-    rtol: &Bound<'_, PyAny>,
-    atol: &Bound<'_, PyAny>,
+    rtol: Option<&Bound<'_, PyAny>>,
+    atol: Option<&Bound<'_, PyAny>>,
     first_step: Option<f64>,
     dt: Option<f64>,
     min_step: f64,
@@ -151,18 +156,22 @@ fn solve_options(
         let names: Vec<&str> = core::tableau::ALL.iter().map(|t| t.name).collect();
         invalid_input(format!("unknown method {method:?}; choose one of {names:?}"))
     })?;
-    let tol = |name: &str, obj: &Bound<'_, PyAny>| -> PyResult<Vec<f64>> {
-        match obj.extract::<f64>() {
-            Ok(v) => Ok(vec![v]),
-            Err(_) => vec1(name, obj),
+    // A scalar or a 1-d array; None takes the default.
+    let tol = |name: &str, obj: Option<&Bound<'_, PyAny>>, default: f64| -> PyResult<Vec<f64>> {
+        match obj {
+            None => Ok(vec![default]),
+            Some(o) => match o.extract::<f64>() {
+                Ok(v) => Ok(vec![v]),
+                Err(_) => vec1(name, o),
+            },
         }
     };
     Ok(core::SolveOptions {
         tableau,
         t0,
         t_final,
-        rtol: tol("rtol", rtol)?,
-        atol: tol("atol", atol)?,
+        rtol: tol("rtol", rtol, DEFAULT_RTOL)?,
+        atol: tol("atol", atol, DEFAULT_ATOL)?,
         first_step,
         dt,
         min_step,
@@ -291,20 +300,7 @@ impl ClosedLoopEngine {
         let theta = vec1("theta", theta)?;
         let t_eval = vec1("t_eval", t_eval)?;
         let t_final = t_final.or_else(|| t_eval.last().copied()).unwrap_or(f64::NAN);
-        let default_rtol = 1e-6f64.into_pyobject(py)?.into_any();
-        let default_atol = 1e-9f64.into_pyobject(py)?.into_any();
-        let opts = solve_options(
-            method,
-            t0,
-            t_final,
-            rtol.unwrap_or(&default_rtol),
-            atol.unwrap_or(&default_atol),
-            first_step,
-            dt,
-            min_step,
-            max_step,
-            max_steps,
-        )?;
+        let opts = solve_options(method, t0, t_final, rtol, atol, first_step, dt, min_step, max_step, max_steps)?;
         let cl = self.inner.clone();
         let traj = py
             .detach(|| std::panic::catch_unwind(|| cl.simulate(&x0, &theta, &t_eval, &opts)))
@@ -371,20 +367,7 @@ impl ClosedLoopEngine {
                 s.n, s.n, x0.shape
             )));
         }
-        let default_rtol = 1e-6f64.into_pyobject(py)?.into_any();
-        let default_atol = 1e-9f64.into_pyobject(py)?.into_any();
-        let opts = solve_options(
-            method,
-            t0,
-            t_final,
-            rtol.unwrap_or(&default_rtol),
-            atol.unwrap_or(&default_atol),
-            first_step,
-            dt,
-            min_step,
-            max_step,
-            max_steps,
-        )?;
+        let opts = solve_options(method, t0, t_final, rtol, atol, first_step, dt, min_step, max_step, max_steps)?;
         let ctl = control
             .map(|c| c.inner.clone())
             .unwrap_or_else(|| Arc::new(core::Control::new()));
