@@ -54,9 +54,74 @@ enum Val {
 struct Tmp {
     op: Op,
     a: Val,
-    b: Val, // unused operand: Val::Const(u32::MAX) marker is never read
+    b: Val, // for unary ops a copy of `a`
     imm: u32,
     invariant: bool,
+}
+
+/// −(x·y) → (−x)·y and −(x/y) → (−x)/y or x/(−y) where x (or y) is invariant and the product
+/// has no other use: the negation moves to the prelude. Exact: IEEE multiplication and
+/// division are sign-symmetric, so the result is bitwise the same. (sympy writes −E/(R·T) as
+/// −1·E·(R·T)⁻¹, so every Arrhenius exponent carries such a negation.)
+fn fold_negations(tmps: &mut Vec<Tmp>, out_vals: &mut [Val], varying: &[bool]) {
+    let mut uses = vec![0usize; tmps.len()];
+    for t in tmps.iter() {
+        for v in [t.a, t.b] {
+            if let Val::Tmp(u) = v {
+                uses[u] += 1;
+            }
+        }
+    }
+    for v in out_vals.iter() {
+        if let Val::Tmp(u) = v {
+            uses[*u] += 2; // an output is never folded away
+        }
+    }
+    let is_inv = |v: Val, tmps: &[Tmp]| match v {
+        Val::Tmp(t) => tmps[t].invariant,
+        Val::Const(_) => true,
+        Val::Slot(s) => !varying[s as usize],
+    };
+    let mut alias: Vec<Option<usize>> = vec![None; tmps.len()];
+    for t in 0..tmps.len() {
+        if tmps[t].op != Op::Neg || tmps[t].invariant {
+            continue;
+        }
+        let Val::Tmp(u) = tmps[t].a else { continue };
+        // Count a unary op's duplicated operand once.
+        if !(matches!(tmps[u].op, Op::Mul | Op::Div) && uses[u] == 2 && !tmps[u].invariant) {
+            continue;
+        }
+        let (a, b) = (tmps[u].a, tmps[u].b);
+        let target = if is_inv(a, tmps) {
+            0
+        } else if is_inv(b, tmps) {
+            1
+        } else {
+            continue;
+        };
+        let x = if target == 0 { a } else { b };
+        tmps.push(Tmp { op: Op::Neg, a: x, b: x, imm: 0, invariant: true });
+        let w = Val::Tmp(tmps.len() - 1);
+        if target == 0 {
+            tmps[u].a = w;
+        } else {
+            tmps[u].b = w;
+        }
+        alias.push(None);
+        alias[t] = Some(u);
+    }
+    let resolve = |v: Val| match v {
+        Val::Tmp(t) => Val::Tmp(alias.get(t).copied().flatten().unwrap_or(t)),
+        other => other,
+    };
+    for t in tmps.iter_mut() {
+        t.a = resolve(t.a);
+        t.b = resolve(t.b);
+    }
+    for v in out_vals.iter_mut() {
+        *v = resolve(*v);
+    }
 }
 
 impl Kernel {
@@ -100,7 +165,8 @@ impl Kernel {
             };
             reg_val[ins.dst as usize] = v;
         }
-        let out_vals: Vec<Val> = program.outputs().iter().map(|&r| reg_val[r as usize]).collect();
+        let mut out_vals: Vec<Val> = program.outputs().iter().map(|&r| reg_val[r as usize]).collect();
+        fold_negations(&mut tmps, &mut out_vals, varying);
         // 2. Which temporaries are needed (backwards from the outputs).
         let mut needed = vec![false; tmps.len()];
         for v in &out_vals {
@@ -317,7 +383,8 @@ mod tests {
         )
         .unwrap();
         let k = Kernel::new(&p, &[true, false]).unwrap();
-        assert_eq!(k.sizes(), (1, 4)); // prelude: p*2 ; body: div, neg, exp, mul
+        // prelude: p*2 and −c0 ; body: (−c0)/x0 (the negation folded), exp, mul.
+        assert_eq!(k.sizes(), (2, 3));
         let mut ws = k.lanes::<2>();
         ws.regs[0] = [0.5, 2.0];
         ws.regs[1] = [1.5, -1.0];

@@ -9,7 +9,7 @@
 
 use proptest::prelude::*;
 use robustiol_core::tape::{Lanes, HEADER_BYTES, INSTR_BYTES, MAGIC, MAX_SLOTS, VERSION};
-use robustiol_core::{Instr, Op, Program};
+use robustiol_core::{Instr, Kernel, Op, Program};
 
 // ---------------------------------------------------------------------------------------------
 // Helpers
@@ -527,6 +527,45 @@ proptest! {
         check_lanes_agree::<1>(&p, seed)?;
         check_lanes_agree::<2>(&p, seed.wrapping_add(1))?;
         check_lanes_agree::<8>(&p, seed.wrapping_add(2))?;
+    }
+
+    #[test]
+    fn kernels_compute_the_programs_outputs_bitwise(p in valid_program(), mask in any::<u64>(), seed in any::<u64>()) {
+        // Whatever slots vary, prelude + body give the program's outputs bit for bit, also
+        // after the varying slots change and only the body runs again.
+        let varying: Vec<bool> = (0..p.n_slots()).map(|s| mask >> (s % 64) & 1 == 1).collect();
+        let k = Kernel::new(&p, &varying).unwrap();
+        let mut rng = Rng::new(seed);
+        let mut ws = k.lanes::<4>();
+        let mut inputs = random_inputs::<4>(&p, &mut rng);
+        for round in 0..2 {
+            for (l, row) in inputs.iter().enumerate() {
+                for (s, &v) in row.iter().enumerate() {
+                    ws.regs[s][l] = v;
+                }
+            }
+            if round == 0 {
+                k.run_prelude(&mut ws);
+            }
+            k.run_body(&mut ws);
+            let (pre, body) = k.sizes();
+            prop_assert!(pre + body <= p.instrs().len());
+            for (l, row) in inputs.iter().enumerate() {
+                let mut want = vec![0.0; p.n_outputs()];
+                p.eval_point(row, &mut want).unwrap();
+                for (o, &reg) in k.outputs().iter().enumerate() {
+                    prop_assert!(same(ws.regs[reg][l], want[o]), "output {} lane {}: {} vs {}", o, l, ws.regs[reg][l], want[o]);
+                }
+            }
+            // Change only the varying slots for the second round.
+            for row in inputs.iter_mut() {
+                for (s, v) in row.iter_mut().enumerate() {
+                    if varying[s] {
+                        *v = rng.finite();
+                    }
+                }
+            }
+        }
     }
 
     #[test]
