@@ -161,6 +161,7 @@ class _Emitter:
         self.const_reg: dict[bytes, int] = {}
         self.memo: dict[sp.Basic, int] = {}
         self.names: dict[sp.Symbol, int] = {}  # cse replacement symbols
+        self.need_memo: dict[sp.Basic, int] = {}
 
     def _push(self, op: str, a: int = 0, b: int = 0) -> int:
         self.instrs.append((op, a, b))
@@ -186,11 +187,28 @@ class _Emitter:
             self.memo[e] = reg
         return reg
 
-    def _product(self, regs: list[int]) -> int:
-        acc = regs[0]
-        for r in regs[1:]:
-            acc = self._push("mul", acc, r)
-        return acc
+    def _ordered_product(self, nodes: list[sp.Basic]) -> list[int]:
+        """Emits factors in order of decreasing need, multiplying as it goes; returns [] or
+        [register of the product]."""
+        if not nodes:
+            return []
+        nodes = sorted(nodes, key=lambda n: -self.need(n))
+        acc = self.emit(nodes[0])
+        for n in nodes[1:]:
+            acc = self._push("mul", acc, self.emit(n))
+        return [acc]
+
+    def need(self, e: sp.Basic) -> int:
+        """Registers needed to evaluate ``e`` with its operands in the best order (the
+        Sethi–Ullman/Ershov number); values already in registers need none."""
+        if e in self.memo or e in self.names:
+            return 0
+        got = self.need_memo.get(e)
+        if got is None:
+            kids = sorted((self.need(a) for a in e.args), reverse=True) if e.args else []
+            got = max([1] + [k + i for i, k in enumerate(kids)])
+            self.need_memo[e] = got
+        return got
 
     def _lower(self, e: sp.Basic) -> int:
         if isinstance(e, sp.Symbol):
@@ -204,46 +222,49 @@ class _Emitter:
                 raise UnsupportedExpression(f"non-real constant {e}")
             return self.const(float(e))
         if isinstance(e, sp.Add):
-            pos: list[int] = []
-            neg: list[int] = []
+            # Terms in order of decreasing register need, each folded into the partial sum as
+            # soon as it is computed (Sethi–Ullman): at most one pending value per level.
+            terms: list[tuple[bool, sp.Basic]] = []
             for term in e.args:
                 coeff, rest = term.as_coeff_Mul()
                 if coeff.is_Number and coeff < 0:
-                    magnitude = -coeff * rest
-                    neg.append(self.emit(magnitude))
+                    terms.append((True, -coeff * rest))
                 else:
-                    pos.append(self.emit(term))
-            if pos:
-                acc = pos[0]
-                for r in pos[1:]:
+                    terms.append((False, term))
+            terms.sort(key=lambda it: -self.need(it[1]))
+            # `negated`: acc holds minus the partial sum (when the first term is subtracted).
+            negated, acc = terms[0][0], self.emit(terms[0][1])
+            for is_neg, node in terms[1:]:
+                r = self.emit(node)
+                if negated and not is_neg:  # −acc + r
+                    acc, negated = self._push("sub", r, acc), False
+                elif negated:  # −acc − r = −(acc + r)
                     acc = self._push("add", acc, r)
-                for r in neg:
-                    acc = self._push("sub", acc, r)
-                return acc
-            acc = neg[0]
-            for r in neg[1:]:
-                acc = self._push("add", acc, r)
-            return self._push("neg", acc)
+                else:
+                    acc = self._push("sub" if is_neg else "add", acc, r)
+            return self._push("neg", acc) if negated else acc
         if isinstance(e, sp.Mul):
             coeff, rest = e.as_coeff_Mul()
             negate = False
             if coeff.is_Number and coeff < 0:
                 negate = True
                 e = -coeff * rest
-            num: list[int] = []
-            den: list[int] = []
+            num_nodes: list[sp.Basic] = []
+            den_nodes: list[sp.Basic] = []
             for f in sp.Mul.make_args(e):
                 base, expo = f.as_base_exp()
                 if expo.is_Number and expo < 0 and not (base.is_Number and expo.is_Integer):
-                    den.append(self.emit(sp.Pow(base, -expo)))
+                    den_nodes.append(sp.Pow(base, -expo))
                 else:
-                    num.append(self.emit(f))
+                    num_nodes.append(f)
+            num = self._ordered_product(num_nodes)
+            den = self._ordered_product(den_nodes)
             if num and den:
-                out = self._push("div", self._product(num), self._product(den))
+                out = self._push("div", num[0], den[0])
             elif den:
-                out = self._push("div", self.const(1.0), self._product(den))
+                out = self._push("div", self.const(1.0), den[0])
             else:
-                out = self._product(num)
+                out = num[0]
             return self._push("neg", out) if negate else out
         if isinstance(e, sp.Pow):
             base, expo = e.args
@@ -258,7 +279,11 @@ class _Emitter:
                 return self._push("div", self.const(1.0), self._push("sqrt", self.emit(base)))
             if base == sp.E:
                 return self._push("exp", self.emit(expo))
-            return self._push("pow", self.emit(base), self.emit(expo))
+            if self.need(expo) > self.need(base):
+                rb = self.emit(expo)
+                return self._push("pow", self.emit(base), rb)
+            ra = self.emit(base)
+            return self._push("pow", ra, self.emit(expo))
         for func, op in _UNARY.items():
             if isinstance(e, func):
                 if len(e.args) != 1:
