@@ -11,6 +11,9 @@ compile_tape, Tape
     sympy expressions → the engine's register program.
 compile_closed_loop, ClosedLoopTape, Simulator, Trajectory, SweepResult
     the compiled two-loop structure (paper eq. 21) and its simulation.
+UncertainLinearModel, synthesize, Design, regions
+    polytopic models → multi-model mixed H2/H∞ state feedback with LMI pole regions
+    (paper Theorem 1), verified by true norms and poles at every vertex.
 errors
     the exception classes.
 """
@@ -26,8 +29,15 @@ from .closed_loop import (
     compile_closed_loop,
 )
 from .compile import Tape, compile_tape
+from . import regions
+from .synthesis import Design, synthesize
+from .uncertainty import UncertainLinearModel
 
 __all__ = [
+    "regions",
+    "synthesize",
+    "Design",
+    "UncertainLinearModel",
     "__version__",
     "errors",
     "Tape",

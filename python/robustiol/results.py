@@ -1,0 +1,421 @@
+"""Results of a Monte Carlo robustness study: per-sample θ, x0, status and metrics.
+
+:class:`MonteCarloResult` holds the arrays, summarizes them (:meth:`~MonteCarloResult.summary`),
+ranks the worst samples, re-simulates chosen samples with dense output
+(:meth:`~MonteCarloResult.trajectories`), and persists itself to Parquet with the study's settings
+and the model fingerprint in the file's metadata, so a file says exactly how it was made.
+
+Column layout (pandas and Parquet): ``theta.<parameter>`` per parameter, ``x0.<state>`` per state,
+``status`` (the name, one of :data:`robustiol.STATUS_NAMES`), then one column per metric, with
+``[j]`` appended for per-output metrics (``ise[0]``, ``ise[1]``, …).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .closed_loop import STATUS_NAMES, Simulator
+from .errors import InvalidInput
+
+__all__ = ["MonteCarloResult", "Summary", "TrajectorySet"]
+
+_META_KEY = b"robustiol"
+_CANCELLED = STATUS_NAMES.index("cancelled")
+
+
+def _require(module: str, purpose: str) -> Any:
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        pkg = {"pyarrow.parquet": "pyarrow", "pyarrow": "pyarrow"}.get(module, module.split(".")[0])
+        raise ImportError(f"{purpose} needs the package {pkg!r}: pip install {pkg}") from None
+
+
+@dataclass
+class TrajectorySet:
+    """Several re-simulated samples on a common time grid (NaN after an early stop).
+
+    Attributes
+    ----------
+    index : (K,) int ndarray
+        Sample indices in the study.
+    t : (T,) ndarray
+    x : (K, T, n) ndarray
+    y : (K, T, m) ndarray
+    u : (K, T, m) ndarray
+    status : list of K str
+    theta : (K, p) ndarray
+    """
+
+    index: np.ndarray
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    status: list[str]
+    theta: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.index.size)
+
+
+@dataclass
+class Summary:
+    """What :meth:`MonteCarloResult.summary` reports (its ``repr`` is a readable table).
+
+    Attributes
+    ----------
+    n : int
+        Samples.
+    fraction_ok : float
+    status_counts : dict str → int
+    quantiles : dict column → dict q → float
+        Quantiles of each metric column over the ``ok`` samples.
+    worst : dict metric → (k,) int ndarray
+        Indices of the worst samples per metric (see :meth:`MonteCarloResult.worst`).
+    """
+
+    n: int
+    fraction_ok: float
+    status_counts: dict[str, int]
+    quantiles: dict[str, dict[float, float]]
+    worst: dict[str, np.ndarray]
+
+    def __repr__(self) -> str:
+        counts = ", ".join(f"{k} {v}" for k, v in self.status_counts.items())
+        lines = [f"{self.n} samples, {100 * self.fraction_ok:.2f} % ok ({counts})"]
+        if self.quantiles:
+            qs = list(next(iter(self.quantiles.values())))
+            w = max(len(c) for c in self.quantiles)
+            lines.append(" " * w + "  " + "".join(f"{'q' + format(q, 'g'):>12}" for q in qs))
+            for col, vals in self.quantiles.items():
+                lines.append(f"{col:<{w}}  " + "".join(f"{vals[q]:>12.5g}" for q in qs))
+        for name, idx in self.worst.items():
+            lines.append(f"worst by {name}: samples {idx.tolist()}")
+        return "\n".join(lines)
+
+
+@dataclass(repr=False, eq=False)
+class MonteCarloResult:
+    """Per-sample results of :func:`robustiol.montecarlo`.
+
+    Attributes
+    ----------
+    theta : (N, p) ndarray
+        Physical parameter values.
+    x0 : (N, n) ndarray
+        Initial states.
+    status : (N,) uint8 ndarray
+        Status codes (names in :data:`robustiol.STATUS_NAMES`); samples not run (an interrupted
+        study) are ``cancelled`` with NaN metrics.
+    metrics : dict str → (N,) or (N, m) ndarray
+        The selected engine metrics.
+    parameter_names, state_names : tuple of str
+    settings : dict
+        The study's settings (sampler, seed, box, tolerances, …) including ``"model"``, the
+        simulator's fingerprint.
+    fingerprint : str
+        Hash of ``settings`` (identifies the study).
+    complete : bool
+        False when the study was interrupted before every shard finished.
+    simulator : Simulator or None
+        The simulator that produced the result (not persisted), for :meth:`trajectories`.
+    """
+
+    theta: np.ndarray
+    x0: np.ndarray
+    status: np.ndarray
+    metrics: dict[str, np.ndarray]
+    parameter_names: tuple[str, ...]
+    state_names: tuple[str, ...]
+    settings: dict[str, Any] = field(default_factory=dict)
+    fingerprint: str = ""
+    complete: bool = True
+    simulator: Simulator | None = None
+
+    # --- basic views --------------------------------------------------------------------
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.status.shape[0])
+
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def ok(self) -> np.ndarray:
+        """(N,) bool: status ``ok``."""
+        return self.status == 0
+
+    def status_names(self) -> np.ndarray:
+        """(N,) array of status names."""
+        return np.asarray(STATUS_NAMES, dtype=object)[self.status]
+
+    def status_counts(self) -> dict[str, int]:
+        """Number of samples per status name (only those that occur)."""
+        counts = np.bincount(self.status, minlength=len(STATUS_NAMES))
+        return {name: int(c) for name, c in zip(STATUS_NAMES, counts) if c}
+
+    def fraction_ok(self) -> float:
+        """Fraction of samples with status ``ok`` (NaN when empty)."""
+        return float(np.mean(self.ok)) if self.n else float("nan")
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every metric as (N,) columns, per-output metrics split as ``name[j]``."""
+        out: dict[str, np.ndarray] = {}
+        for name, a in self.metrics.items():
+            if a.ndim == 1:
+                out[name] = a
+            else:
+                for j in range(a.shape[1]):
+                    out[f"{name}[{j}]"] = a[:, j]
+        return out
+
+    def values(self, metric: str) -> np.ndarray:
+        """(N,) values of ``metric``: a column name (``"ise[1]"``, ``"effort"``) or a per-output
+        metric name (``"ise"``), which gives the largest over the outputs."""
+        cols = self.columns()
+        if metric in cols:
+            return cols[metric]
+        if metric in self.metrics:
+            a = self.metrics[metric]
+            with np.errstate(invalid="ignore"):
+                return np.max(a, axis=1) if a.ndim == 2 else a
+        raise InvalidInput(f"unknown metric {metric!r}; this result has {list(self.metrics)} (columns {list(cols)})")
+
+    def worst(self, k: int = 10, metric: str = "ise", *, ok_only: bool = False) -> np.ndarray:
+        """Indices of the ``k`` worst samples by ``metric`` (largest first).
+
+        Failed samples (status other than ``ok``) rank worse than any ``ok`` one, unless
+        ``ok_only``; NaN ranks worse than any number. Ties keep the sample order.
+        """
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+            raise InvalidInput(f"k must be a non-negative integer, got {k!r}")
+        v = np.asarray(self.values(metric), dtype=np.float64)
+        key = np.where(np.isnan(v), np.inf, v)
+        failed = ~self.ok
+        if ok_only:
+            idx = np.flatnonzero(~failed)
+            order = idx[np.argsort(-key[idx], kind="stable")]
+        else:
+            order = np.lexsort((np.arange(self.n), -key, ~failed))
+        return order[: int(k)]
+
+    def summary(self, quantiles: Sequence[float] = (0.0, 0.05, 0.5, 0.95, 1.0), k: int = 3) -> Summary:
+        """Fraction ok, status counts, metric quantiles over the ``ok`` samples, and the
+        ``k`` worst samples of each metric."""
+        ok = self.ok
+        qs = tuple(float(q) for q in quantiles)
+        table: dict[str, dict[float, float]] = {}
+        for col, a in self.columns().items():
+            vals = a[ok]
+            vals = vals[np.isfinite(vals)]
+            if vals.size:
+                qv = np.quantile(vals, qs)
+            else:
+                qv = np.full(len(qs), np.nan)
+            table[col] = dict(zip(qs, (float(x) for x in qv)))
+        worst = {name: self.worst(k, name) for name in self.metrics}
+        return Summary(self.n, self.fraction_ok(), self.status_counts(), table, worst)
+
+    def __repr__(self) -> str:
+        p = ", ".join(self.parameter_names)
+        s = self.settings
+        how = s.get("theta", "?")
+        more = "" if self.complete else ", INCOMPLETE"
+        counts = ", ".join(f"{k} {v}" for k, v in self.status_counts().items())
+        return (
+            f"MonteCarloResult({self.n} samples of ({p}) by {how!s}, seed {s.get('seed')}, "
+            f"{100 * self.fraction_ok():.2f} % ok [{counts}]; metrics {list(self.metrics)}{more})"
+        )
+
+    # --- re-simulation --------------------------------------------------------------------
+
+    def trajectories(self, idx: Any, t: Any, *, simulator: Simulator | None = None) -> TrajectorySet:
+        """Re-simulates samples ``idx`` with dense output on the grid ``t``.
+
+        Uses the study's simulator, method and tolerances (so the endpoint metrics agree with
+        the study's); ``simulator=`` supplies one for a result read from Parquet.
+        """
+        sim = simulator or self.simulator
+        if sim is None:
+            raise InvalidInput("this result has no simulator (read from Parquet?): pass simulator=")
+        index = np.atleast_1d(np.asarray(idx)).astype(np.int64, copy=False)
+        if index.ndim != 1 or ((index < 0) | (index >= self.n)).any():
+            raise InvalidInput(f"idx must be sample indices in [0, {self.n}), got {np.asarray(idx).tolist()}")
+        s = self.settings
+        opts = dict(
+            method=s.get("method", "dopri5"),
+            rtol=s.get("rtol", 1e-6),
+            atol=s.get("atol", 1e-9),
+            dt=s.get("dt"),
+            max_steps=s.get("max_steps", 100_000),
+        )
+        trs = [sim.simulate(self.x0[i], t, self.theta[i], **opts) for i in index]
+        tv = trs[0].t if trs else np.asarray(t, dtype=np.float64)
+        def stack(attr: str, width: int) -> np.ndarray:
+            return np.stack([getattr(tr, attr) for tr in trs]) if trs else np.zeros((0, tv.size, width))
+
+        c = sim.compiled
+        return TrajectorySet(
+            index=index,
+            t=tv,
+            x=stack("x", c.n),
+            y=stack("y", c.m),
+            u=stack("u", c.m),
+            status=[tr.status for tr in trs],
+            theta=self.theta[index],
+        )
+
+    # --- tables and files -----------------------------------------------------------------
+
+    def _table_columns(self) -> dict[str, np.ndarray]:
+        cols: dict[str, np.ndarray] = {}
+        for j, name in enumerate(self.parameter_names):
+            cols[f"theta.{name}"] = self.theta[:, j]
+        for j, name in enumerate(self.state_names):
+            cols[f"x0.{name}"] = self.x0[:, j]
+        cols["status"] = self.status
+        cols.update(self.columns())
+        return cols
+
+    def to_pandas(self) -> Any:
+        """A pandas DataFrame, one row per sample (``status`` as a categorical of names)."""
+        pd = _require("pandas", "MonteCarloResult.to_pandas")
+        cols = self._table_columns()
+        cols["status"] = pd.Categorical.from_codes(self.status.astype(np.int64), categories=list(STATUS_NAMES))
+        df = pd.DataFrame(cols)
+        df.attrs["robustiol"] = {"settings": self.settings, "fingerprint": self.fingerprint}
+        return df
+
+    def _metadata(self) -> dict[str, Any]:
+        return {
+            "format": 1,
+            "settings": self.settings,
+            "fingerprint": self.fingerprint,
+            "parameter_names": list(self.parameter_names),
+            "state_names": list(self.state_names),
+            "metrics": [[k, 1 if v.ndim == 1 else int(v.shape[1])] for k, v in self.metrics.items()],
+            "status_names": list(STATUS_NAMES),
+            "complete": bool(self.complete),
+        }
+
+    def to_arrow(self) -> Any:
+        """A pyarrow Table with the study's settings and fingerprint in its schema metadata."""
+        pa = _require("pyarrow", "MonteCarloResult.to_arrow")
+        return _arrow_table(pa, self._table_columns(), self._metadata())
+
+    def to_parquet(self, path: str | os.PathLike[str]) -> None:
+        """Writes one Parquet file (atomically: temporary file, fsync, rename)."""
+        pa = _require("pyarrow", "MonteCarloResult.to_parquet")
+        _write_parquet_atomic(pa, self.to_arrow(), os.fspath(path))
+
+    @classmethod
+    def from_parquet(cls, path: str | os.PathLike[str]) -> "MonteCarloResult":
+        """Reads a file written by :meth:`to_parquet`, or a checkpoint directory of
+        :func:`robustiol.montecarlo` (unfinished shards read as ``cancelled``)."""
+        path = os.fspath(path)
+        if os.path.isdir(path):
+            from .montecarlo import _load_checkpoint_dir
+
+            return _load_checkpoint_dir(path)
+        pq = _require("pyarrow.parquet", "MonteCarloResult.from_parquet")
+        table = pq.read_table(path)
+        meta = _read_meta(table.schema.metadata, path)
+        return cls._from_table(table, meta)
+
+    @classmethod
+    def _from_table(cls, table: Any, meta: Mapping[str, Any]) -> "MonteCarloResult":
+        pnames = tuple(meta["parameter_names"])
+        snames = tuple(meta["state_names"])
+        n = table.num_rows
+
+        def col(name: str) -> np.ndarray:
+            return table.column(name).to_numpy()
+
+        theta = np.column_stack([col(f"theta.{p}") for p in pnames]) if pnames else np.zeros((n, 0))
+        x0 = np.column_stack([col(f"x0.{s}") for s in snames]) if snames else np.zeros((n, 0))
+        metrics: dict[str, np.ndarray] = {}
+        for name, width in meta["metrics"]:
+            if width == 1 and name in table.column_names:
+                metrics[name] = np.ascontiguousarray(col(name), dtype=np.float64)
+            else:
+                metrics[name] = np.column_stack([col(f"{name}[{j}]") for j in range(width)]).astype(np.float64)
+        return cls(
+            theta=np.ascontiguousarray(theta, dtype=np.float64),
+            x0=np.ascontiguousarray(x0, dtype=np.float64),
+            status=np.ascontiguousarray(col("status"), dtype=np.uint8),
+            metrics=metrics,
+            parameter_names=pnames,
+            state_names=snames,
+            settings=dict(meta["settings"]),
+            fingerprint=str(meta["fingerprint"]),
+            complete=bool(meta.get("complete", True)),
+        )
+
+    def identical(self, other: "MonteCarloResult") -> bool:
+        """Bitwise equality of θ, x0, status and every metric (NaN payloads included)."""
+        if self.n != other.n or list(self.metrics) != list(other.metrics):
+            return False
+        pairs = [(self.theta, other.theta), (self.x0, other.x0)] + [
+            (self.metrics[k], other.metrics[k]) for k in self.metrics
+        ]
+        return bool(np.array_equal(self.status, other.status)) and all(
+            a.shape == b.shape and np.array_equal(_bits(a), _bits(b)) for a, b in pairs
+        )
+
+
+def _bits(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
+
+
+def _read_meta(metadata: Mapping[bytes, bytes] | None, path: str) -> dict[str, Any]:
+    if not metadata or _META_KEY not in metadata:
+        raise InvalidInput(f"{path} was not written by robustiol (no {_META_KEY.decode()!r} metadata)")
+    return json.loads(metadata[_META_KEY])
+
+
+def _arrow_table(pa: Any, cols: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> Any:
+    table = pa.table({k: pa.array(np.ascontiguousarray(v)) for k, v in cols.items()})
+    return table.replace_schema_metadata({_META_KEY: json.dumps(meta, sort_keys=True).encode()})
+
+
+def _write_parquet_atomic(pa: Any, table: Any, path: str) -> None:
+    import pyarrow.parquet as pq
+
+    directory = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(directory, f".{os.path.basename(path)}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            pq.write_table(table, f, compression="zstd")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    _fsync_dir(directory)
+
+
+def _fsync_dir(directory: str) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

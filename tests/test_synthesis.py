@@ -1,0 +1,321 @@
+"""robustiol.synthesize: known answers (LQR, optimal state-feedback H∞ level, the paper's eq. 69),
+seeded polytopic problems checked against true norms and poles, two solvers, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+import robustiol
+from robustiol import regions as R
+from robustiol.analysis import h2_norm, hinf_norm
+from robustiol.errors import InfeasibleDesign, InvalidInput
+from robustiol.synthesis import Design, synthesize
+from robustiol.uncertainty import UncertainLinearModel
+
+pytest.importorskip("cvxpy")
+
+# eq. (67) as printed: A(θ) = θ·A1, B = I, θ ∈ [−0.8333, 0.85]
+EQ67_A1 = np.array([[0.0013, 5.2e-5], [0.0155, 6.2e-4]])
+EQ67_BOX = [[-0.8333, 0.85]]
+EQ69_K = np.array([[-11.0, -0.001], [-0.001, -11.0]])
+
+
+def _eq67_plant(W_d=None) -> UncertainLinearModel:
+    return UncertainLinearModel.from_affine(np.zeros((2, 2)), [EQ67_A1], np.eye(2), theta_box=EQ67_BOX, W_d=W_d)
+
+
+def _rounds_to_printed(K: np.ndarray) -> bool:
+    """K agrees with eq. (69) to the printed digits: −11.0 to one decimal, −0.001 to 1e-3."""
+    return bool(
+        np.all(np.round(np.diag(K), 1) == -11.0) and np.all(np.round(K[[0, 1], [1, 0]], 3) == -0.001)
+    )
+
+
+# --------------------------------------------------------------------- known answers
+def test_one_vertex_h2_is_lqr():
+    rng = np.random.default_rng(0)
+    n, m = 4, 2
+    A = rng.normal(size=(n, n))
+    B = rng.normal(size=(n, m))
+    Qw = np.diag([1.0, 2.0, 3.0, 4.0])
+    Rw = np.diag([0.5, 2.0])
+    P = sla.solve_continuous_are(A, B, Qw, Rw)
+    K_lqr = -np.linalg.solve(Rw, B.T @ P)
+    plant = UncertainLinearModel.from_vertices([A], B, W_d=np.eye(n))
+    d = synthesize(
+        plant,
+        objective="h2",
+        channels={"C2": np.vstack([np.sqrt(Qw), np.zeros((m, n))]), "D22": np.vstack([np.zeros((n, m)), np.sqrt(Rw)])},
+    )
+    np.testing.assert_allclose(d.K, K_lqr, rtol=1e-4, atol=1e-4 * np.abs(K_lqr).max())
+    # with B1 = I the optimal H2 cost is trace P
+    assert d.nu**2 == pytest.approx(np.trace(P), rel=1e-5)
+    assert d.gamma is None and d.verification.passed
+
+
+def _hinf_riccati_level(A, B1, B2, C1, m) -> float:
+    """Optimal state-feedback H∞ level for z = [C z; v] (D12ᵀD12 = I, D12ᵀC1 = 0), by
+    bisection on γ: γ is achievable iff AᵀP + PA + C1ᵀC1 − P(B2B2ᵀ − γ⁻²B1B1ᵀ)P = 0 has a
+    stabilizing solution P ⪰ 0."""
+    nw = B1.shape[1]
+
+    def achievable(g: float) -> bool:
+        try:
+            P = sla.solve_continuous_are(A, np.hstack([B2, B1]), C1.T @ C1, sla.block_diag(np.eye(m), -g * g * np.eye(nw)))
+        except (np.linalg.LinAlgError, ValueError):
+            return False
+        if np.linalg.eigvalsh(0.5 * (P + P.T)).min() < -1e-9:
+            return False
+        Acl = A - (B2 @ B2.T - B1 @ B1.T / g**2) @ P
+        return bool(np.linalg.eigvals(Acl).real.max() < 0)
+
+    lo, hi = 1e-3, 1e3
+    assert achievable(hi) and not achievable(lo)
+    for _ in range(80):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if achievable(mid) else (mid, hi)
+    return hi
+
+
+def test_one_vertex_hinf_is_riccati_optimum():
+    rng = np.random.default_rng(1)
+    n, m, nw = 4, 2, 2
+    A = rng.normal(size=(n, n))
+    B2 = rng.normal(size=(n, m))
+    B1 = rng.normal(size=(n, nw))
+    C1 = np.vstack([np.eye(n), np.zeros((m, n))])
+    D12 = np.vstack([np.zeros((n, m)), np.eye(m)])
+    g_ref = _hinf_riccati_level(A, B1, B2, C1, m)
+    plant = UncertainLinearModel.from_vertices([A], B2, W_d=B1)
+    d = synthesize(plant, objective="hinf", channels={"C1": C1, "D12": D12})
+    assert d.gamma == pytest.approx(g_ref, rel=1e-3)
+    assert d.gamma >= g_ref * (1 - 1e-6)  # never below the true optimum
+    true = hinf_norm(plant.A_vertices[0] + B2 @ d.K, B1, C1 + D12 @ d.K)
+    assert g_ref * (1 - 1e-6) <= true <= d.gamma * (1 + 1e-6)
+
+
+def test_eq69_reproduced_with_a_decay_rate_region():
+    """a = b = 1, W_d = I, default channels, poles in Re s < −11: K = eq. (69) to its digits."""
+    d = synthesize(_eq67_plant(), objective="mixed", a=1.0, b=1.0, region=R.HalfPlane(11.0))
+    assert _rounds_to_printed(d.K), d.K
+    np.testing.assert_allclose(d.K, EQ69_K, atol=0.01)
+    assert d.verification.passed
+    for theta in (-0.8333, 0.0, 0.85):
+        assert np.all(np.linalg.eigvals(d.closed_loop([theta])).real < -11.0)
+    from robustiol.examples import cstr
+
+    np.testing.assert_array_equal(cstr.K_ROBUST, EQ69_K)  # the gain the case study simulates
+
+
+def test_eq69_reproduced_by_weights_alone():
+    """Without a region: a/b = 655 (W_d = I) also gives eq. (69) to the printed digits."""
+    d = synthesize(_eq67_plant(), objective="mixed", a=655.0, b=1.0)
+    assert _rounds_to_printed(d.K), d.K
+
+
+def test_eq69_not_reproduced_by_unit_weights():
+    # the honest negative: a = b = 1 without a region gives K ≈ −1.7 I
+    d = synthesize(_eq67_plant(), objective="mixed")
+    assert not _rounds_to_printed(d.K)
+    assert -1.8 < d.K[0, 0] < -1.6
+
+
+# --------------------------------------------------------------------- polytopic problems
+def _random_plant(seed: int, n: int = 3, m: int = 2, N: int = 4) -> UncertainLinearModel:
+    rng = np.random.default_rng(seed)
+    A0 = rng.normal(size=(n, n))
+    B0 = rng.normal(size=(n, m))
+    As = [A0 + 0.15 * rng.normal(size=(n, n)) for _ in range(N)]
+    Bs = [B0 + 0.1 * rng.normal(size=(n, m)) for _ in range(N)]
+    return UncertainLinearModel.from_vertices(As, Bs, W_d=rng.normal(size=(n, 2)))
+
+
+REGION = R.HalfPlane(0.5) & R.ConicSector.from_damping_ratio(0.5) & R.Disk(-3.0, 8.0)
+
+
+@pytest.fixture(scope="module")
+def polytopic_designs():
+    out = {}
+    for seed in (0, 2):
+        plant = _random_plant(seed)
+        out[seed] = {s: synthesize(plant, region=REGION, solver=s) for s in ("CLARABEL", "SCS")}
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_polytopic_bounds_hold_and_poles_in_region(polytopic_designs, seed):
+    d: Design = polytopic_designs[seed]["CLARABEL"]
+    plant = d.plant
+    worst_hinf = worst_h2 = 0.0
+    for k, (A, B) in enumerate(plant.vertices):
+        Acl = A + B @ d.K
+        poles = np.linalg.eigvals(Acl)
+        assert np.all(REGION.contains(poles)), (k, poles)
+        # independent norms: python-control-free, but computed here from scratch
+        worst_hinf = max(worst_hinf, hinf_norm(Acl, plant.W_d, np.eye(plant.n)))
+        P = sla.solve_continuous_lyapunov(Acl, -plant.W_d @ plant.W_d.T)
+        Cz = np.vstack([np.eye(plant.n), d.K])
+        worst_h2 = max(worst_h2, math.sqrt(np.trace(Cz @ P @ Cz.T)))
+    assert worst_hinf <= d.gamma * (1 + 1e-6)
+    assert worst_h2 <= d.nu * (1 + 1e-6)
+    assert d.verification.hinf_worst == pytest.approx(worst_hinf, rel=1e-8)
+    assert d.verification.h2_worst == pytest.approx(worst_h2, rel=1e-8)
+    # interior of the polytope too (the guarantee covers every convex combination)
+    w = np.random.default_rng(seed).dirichlet(np.ones(plant.n_vertices))
+    Acl = plant.A(w) + plant.B(w) @ d.K
+    assert np.all(REGION.contains(np.linalg.eigvals(Acl)))
+    assert hinf_norm(Acl, plant.W_d, np.eye(plant.n)) <= d.gamma * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_two_solvers_agree(polytopic_designs, seed):
+    """CLARABEL vs SCS (eps 1e-10): γ and ν agree to 1e-4 relative (observed ≈ 5e-6)."""
+    c, s = polytopic_designs[seed]["CLARABEL"], polytopic_designs[seed]["SCS"]
+    assert s.gamma == pytest.approx(c.gamma, rel=1e-4)
+    assert s.nu == pytest.approx(c.nu, rel=1e-4)
+
+
+def test_poles_objective_places_poles_in_region():
+    plant = _random_plant(5)
+    reg = R.Disk(-4.0, 3.0) & R.HorizontalStrip(2.0)
+    d = synthesize(plant, objective="poles", region=reg)
+    assert d.gamma is None and d.nu is None
+    for A, B in plant.vertices:
+        assert np.all(reg.contains(np.linalg.eigvals(A + B @ d.K)))
+
+
+def test_caps_hold_and_are_reported():
+    plant = _random_plant(0)
+    free = synthesize(plant, objective="h2")
+    d = synthesize(plant, objective="h2", hinf_cap=free.verification.vertices[0].h2 and 50.0)
+    assert d.gamma is not None and d.gamma < 50.0
+    assert d.verification.hinf_worst <= d.gamma * (1 + 1e-6)
+
+
+def test_summary_and_closed_loop():
+    d = synthesize(_eq67_plant(), region=R.HalfPlane(11.0))
+    text = d.summary()
+    assert "verification: passed" in text and "vertex 1" in text and "γ" in text
+    np.testing.assert_allclose(d.closed_loop([0.85]), 0.85 * EQ67_A1 + d.K)
+    assert d.solver_time > 0 and d.X.shape == (2, 2)
+    np.testing.assert_allclose(d.Y, d.K @ d.X, rtol=1e-8, atol=1e-12)
+
+
+# --------------------------------------------------------------------- bad input
+def test_mismatched_vertex_shapes():
+    with pytest.raises(InvalidInput, match=r"A\[1\]"):
+        UncertainLinearModel.from_vertices([np.eye(2), np.eye(3)], np.eye(2))
+    with pytest.raises(InvalidInput, match="B has 3 vertices"):
+        UncertainLinearModel.from_vertices([np.eye(2), np.eye(2)], [np.eye(2)] * 3)
+    with pytest.raises(InvalidInput, match=r"B\[1\]"):
+        UncertainLinearModel.from_vertices([np.eye(2), np.eye(2)], [np.eye(2), np.ones((2, 3))])
+    with pytest.raises(InvalidInput, match="channel C1"):
+        synthesize(_eq67_plant(), channels={"C1": [np.eye(2), np.eye(3)]})
+
+
+def test_non_finite_matrices():
+    with pytest.raises(InvalidInput, match="non-finite"):
+        UncertainLinearModel.from_vertices([np.array([[np.nan, 0], [0, 1]])], np.eye(2))
+    with pytest.raises(InvalidInput, match="non-finite"):
+        UncertainLinearModel.from_vertices([np.eye(2)], np.eye(2), W_d=[[np.inf, 0], [0, 1]])
+    with pytest.raises(InvalidInput, match="non-finite"):
+        synthesize(_eq67_plant(), channels={"D12": np.full((2, 2), np.inf)})
+
+
+def test_empty_region():
+    with pytest.raises(InvalidInput, match="empty"):
+        synthesize(_eq67_plant(), region=[R.HalfPlane(5.0), R.Disk(-1.0, 2.0)])
+
+
+def test_unstabilizable_vertex():
+    A = np.array([[1.0, 0.0], [0.0, -1.0]])
+    B = np.array([[0.0], [1.0]])  # the unstable mode is not reachable
+    with pytest.raises(InfeasibleDesign, match="vertex 0 is not stabilizable"):
+        synthesize(UncertainLinearModel.from_vertices([A], B), objective="poles")
+
+
+def test_no_common_lyapunov_function():
+    # ż = z + b v with b ∈ {+1, −1}: each vertex is stabilizable, no single gain works
+    plant = UncertainLinearModel.from_vertices([np.eye(1), np.eye(1)], [np.eye(1), -np.eye(1)])
+    with pytest.raises(InfeasibleDesign, match="common quadratic Lyapunov"):
+        synthesize(plant)
+
+
+def test_unreachable_region_or_cap():
+    rng = np.random.default_rng(1)
+    n, m = 4, 2
+    A, B2, B1 = rng.normal(size=(n, n)), rng.normal(size=(n, m)), rng.normal(size=(n, 2))
+    C1 = np.vstack([np.eye(n), np.zeros((m, n))])
+    D12 = np.vstack([np.zeros((n, m)), np.eye(m)])
+    g_ref = _hinf_riccati_level(A, B1, B2, C1, m)
+    plant = UncertainLinearModel.from_vertices([A], B2, W_d=B1)
+    with pytest.raises(InfeasibleDesign, match="hinf_cap"):
+        synthesize(plant, objective="h2", hinf_cap=0.9 * g_ref, channels={"C1": C1, "D12": D12})
+
+
+def test_bad_arguments():
+    p = _eq67_plant()
+    with pytest.raises(InvalidInput, match="objective"):
+        synthesize(p, objective="minimax")
+    with pytest.raises(InvalidInput, match="solver"):
+        synthesize(p, solver="MOSEK_PLEASE")
+    with pytest.raises(InvalidInput, match="UncertainLinearModel"):
+        synthesize((np.eye(2), np.eye(2)))
+    with pytest.raises(InvalidInput, match="ill-posed"):
+        synthesize(p, objective="hinf")  # D12 = 0 by default
+    with pytest.raises(InvalidInput, match="unknown channel"):
+        synthesize(p, channels={"B3": np.eye(2)})
+    with pytest.raises(InvalidInput, match="a must be"):
+        synthesize(p, a=-1.0)
+
+
+def test_missing_optional_solver_names_the_package():
+    import cvxpy as cp
+
+    if "CVXOPT" in cp.installed_solvers():
+        pytest.skip("cvxopt is installed here")
+    with pytest.raises(ImportError, match="pip install cvxopt"):
+        synthesize(_eq67_plant(), solver="CVXOPT")
+
+
+# --------------------------------------------------------------------- the model class
+def test_uncertain_model_interpolation_and_control():
+    A0 = np.array([[0.0, 1.0], [-2.0, -3.0]])
+    A1, A2 = np.array([[0.1, 0], [0, 0]]), np.array([[0, 0], [0.5, 0.2]])
+    box = [[-1.0, 2.0], [0.0, 1.0]]
+    m = UncertainLinearModel.from_affine(A0, [A1, A2], np.array([[0.0], [1.0]]), theta_box=box,
+                                         parameter_names=["k", "c"])
+    assert m.n_vertices == 4 and m.n == 2 and m.m == 1
+    theta = np.array([0.3, 0.7])
+    np.testing.assert_allclose(m.A(theta), A0 + 0.3 * A1 + 0.7 * A2, rtol=1e-14)
+    w = m.weights(theta)
+    assert np.all(w >= 0) and w.sum() == pytest.approx(1.0)
+    with pytest.raises(InvalidInput, match="outside the box"):
+        m.A([3.0, 0.5])
+    assert "k ∈ [-1, 2]" in repr(m)
+    control = pytest.importorskip("control")
+    systems = m.to_control()
+    assert len(systems) == 4 and isinstance(systems[0], control.StateSpace)
+    np.testing.assert_array_equal(systems[1].A, m.A_vertices[1])
+    with pytest.raises(InvalidInput, match="corners"):
+        UncertainLinearModel.from_vertices([A0] * 3, np.eye(2), theta_box=box)
+
+
+def test_norms_against_python_control():
+    control = pytest.importorskip("control")
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(5, 5)) - 4 * np.eye(5)
+    B, C = rng.normal(size=(5, 2)), rng.normal(size=(3, 5))
+    sys = control.ss(A, B, C, np.zeros((3, 2)))
+    w = np.linspace(0, 50, 2001)
+    grid = max(np.linalg.norm(sys(1j * x), 2) for x in w)  # python-control's evaluation
+    assert grid <= hinf_norm(A, B, C) * (1 + 1e-9) <= grid * 1.01
+    # Gramian by the Kronecker form (I⊗A + A⊗I) vec P = −vec BBᵀ, not Bartels–Stewart
+    n = A.shape[0]
+    P = np.linalg.solve(np.kron(np.eye(n), A) + np.kron(A, np.eye(n)), -(B @ B.T).reshape(-1)).reshape(n, n)
+    assert h2_norm(A, B, C) == pytest.approx(math.sqrt(np.trace(C @ P @ C.T)), rel=1e-10)
+
