@@ -71,6 +71,7 @@ def test_exception_hierarchy():
     assert issubclass(SingularDecouplingMatrix, ValueError)
     assert issubclass(InfeasibleDesign, RuntimeError) and not issubclass(InfeasibleDesign, ValueError)
     assert issubclass(EngineError, RuntimeError)
+    assert issubclass(errors.NoSteadyState, RuntimeError) and issubclass(errors.NoSteadyState, RobustiolError)
     assert set(errors.__all__) == {
         "RobustiolError",
         "InvalidInput",
@@ -79,6 +80,7 @@ def test_exception_hierarchy():
         "InvalidModel",
         "RelativeDegreeError",
         "SingularDecouplingMatrix",
+        "NoSteadyState",
         "InfeasibleDesign",
         "EngineError",
     }

@@ -11,6 +11,9 @@ compile_tape, Tape
     sympy expressions → the engine's register program.
 compile_closed_loop, ClosedLoopTape, Simulator, Trajectory, SweepResult
     the compiled two-loop structure (paper eq. 21) and its simulation.
+Model, Uncertain, IOLinearization, OperatingPoint, ClosedLoop, chain_gains
+    a symbolic model → its nominal I/O linearization (paper §2) → an operating point → the
+    compiled two-loop closed loop.
 UncertainLinearModel, synthesize, Design, regions
     polytopic models → multi-model mixed H2/H∞ state feedback with LMI pole regions
     (paper Theorem 1), verified by true norms and poles at every vertex.
@@ -29,6 +32,10 @@ from .closed_loop import (
     compile_closed_loop,
 )
 from .compile import Tape, compile_tape
+from .closed_loop import ClosedLoop, chain_gains
+from .iolin import IOLinearization
+from .model import Model, Uncertain
+from .operating_point import OperatingPoint
 from . import regions
 from .synthesis import Design, synthesize
 from .uncertainty import UncertainLinearModel
@@ -48,4 +55,10 @@ __all__ = [
     "Trajectory",
     "SweepResult",
     "STATUS_NAMES",
+    "Model",
+    "Uncertain",
+    "IOLinearization",
+    "OperatingPoint",
+    "ClosedLoop",
+    "chain_gains",
 ]

@@ -31,6 +31,8 @@ __all__ = [
     "SweepResult",
     "STATUS_NAMES",
     "QUADRATURES",
+    "ClosedLoop",
+    "chain_gains",
 ]
 
 #: The metric integrals the engine can carry as extra states.
@@ -232,6 +234,46 @@ class Trajectory:
     xi: np.ndarray
     status: str
     metrics: dict[str, Any]
+
+    def plot(self, *, ax: Any = None, inputs: bool = True, labels: Sequence[str] | None = None) -> Any:
+        """Plots the outputs (and inputs) against time with matplotlib (imported here).
+
+        Parameters
+        ----------
+        ax : matplotlib Axes or sequence of Axes, optional
+            Where to draw (one per output, then one per input); new ones by default.
+        inputs : bool
+            Also plot the plant inputs u.
+        labels : sequence of str, optional
+            Names of the outputs then the inputs.
+
+        Returns
+        -------
+        matplotlib Figure
+        """
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError:  # pragma: no cover - depends on the environment
+            raise ImportError("Trajectory.plot needs matplotlib: pip install 'robustiol[plot]'") from None
+        m = self.y.shape[1]
+        k = m + (self.u.shape[1] if inputs else 0)
+        if ax is None:
+            fig, axes = plt.subplots(k, 1, sharex=True, figsize=(6, 1.8 * k), squeeze=False)
+            axes = list(axes[:, 0])
+        else:
+            axes = list(np.ravel(ax))
+            fig = axes[0].figure
+        names = list(labels) if labels is not None else [f"y{i + 1}" for i in range(m)] + [
+            f"u{j + 1}" for j in range(self.u.shape[1])
+        ]
+        series = [self.y[:, i] for i in range(m)] + ([self.u[:, j] for j in range(self.u.shape[1])] if inputs else [])
+        for a, data, name in zip(axes, series, names):
+            a.plot(self.t, data)
+            a.set_ylabel(name)
+        axes[min(len(axes), len(series)) - 1].set_xlabel("t")
+        if self.status != "ok":
+            axes[0].set_title(f"status: {self.status}")
+        return fig
 
 
 @dataclass
@@ -577,3 +619,235 @@ def _tol(v: Any, name: str) -> Any:
     if np.ndim(v) == 0:
         return float(v)
     return np.ascontiguousarray(np.asarray(v, dtype=np.float64).reshape(-1))
+
+
+# --- the closed loop of a Model ---------------------------------------------------------------
+
+
+def chain_gains(relative_degrees: Any, poles: Any) -> np.ndarray:
+    """Pole-placement outer gain for the chains of integrators the inner loop leaves.
+
+    Chain i is z^{(i)} with r_i integrators, ż^{(i)}_{r_i} = v_i; the gain
+    v_i = −(a_0, …, a_{r_i−1}) · (z^{(i)} − z^{(i)}_ref) gives it the characteristic polynomial
+    s^{r_i} + a_{r_i−1} s^{r_i−1} + … + a_0 = Π (s − p) over its poles p.
+
+    Parameters
+    ----------
+    relative_degrees : sequence of int, or IOLinearization
+        r_1 … r_m.
+    poles : float, (Σr_i,) array_like, or sequence of m sequences of r_i poles
+        Desired poles (complex ones in conjugate pairs); a scalar puts every pole there
+        (−1.5 is the paper's conventional design, Fig. 2).
+
+    Returns
+    -------
+    K : (m, Σr_i) ndarray, block diagonal
+    """
+    rd = getattr(relative_degrees, "relative_degrees", relative_degrees)
+    rd = [int(r) for r in rd]
+    if not rd or any(r < 1 for r in rd):
+        raise InvalidInput(f"relative_degrees must be positive integers, got {rd}")
+    m, r = len(rd), sum(rd)
+    if isinstance(poles, (int, float, complex, np.number)):
+        groups = [[complex(poles)] * ri for ri in rd]
+    else:
+        try:
+            flat = np.asarray(poles, dtype=complex)
+        except (TypeError, ValueError):  # ragged: one group per output
+            flat = None
+        if flat is not None and flat.ndim == 1 and flat.size == r:
+            groups, k = [], 0
+            for ri in rd:
+                groups.append(list(flat[k : k + ri]))
+                k += ri
+        else:
+            groups = [list(np.atleast_1d(np.asarray(p, dtype=complex))) for p in poles]
+            if [len(g) for g in groups] != rd:
+                raise InvalidInput(
+                    f"poles must be a scalar, {r} poles, or one group of r_i poles per output (r = {rd}); "
+                    f"got group sizes {[len(g) for g in groups]}"
+                )
+    K = np.zeros((m, r))
+    k = 0
+    for i, (ri, ps) in enumerate(zip(rd, groups)):
+        coeffs = np.poly(ps)  # s^r + c1 s^{r−1} + … + c_r
+        if np.max(np.abs(coeffs.imag)) > 1e-9 * max(1.0, np.max(np.abs(coeffs.real))):
+            raise InvalidInput(f"poles of chain {i + 1} must be real or come in conjugate pairs: {ps}")
+        a = coeffs.real[1:][::-1]  # a_0 … a_{r−1}
+        K[i, k : k + ri] = -a
+        k += ri
+    return K
+
+
+class ClosedLoop:
+    """A model's two-loop closed loop, compiled once for the engine (paper eq. 21, Fig. 1).
+
+    Plant ẋ = f(x, θ) + g(x, θ) u with θ supplied per simulation (physical values), nominal
+    inner loop u = β_o(x)⁻¹(−α_o(x) + v), outer loop v = K (z − z_s) (+ K_i ∫(y − y_s)),
+    regulating to the operating point ``op``.
+
+    Parameters
+    ----------
+    lin : IOLinearization
+    op : OperatingPoint
+        The set-point: z_ref = z(x_s), y_ref = y_s, u_ref = u_s.
+    K : (m, Σr_i) array_like or float
+        Outer gain; a scalar k means every chain's poles at k (``chain_gains``), so
+        ``K=-1.5`` is the conventional design of Fig. 2.
+    integral : (m, m) array_like or float, optional
+        Integral gain K_i on ξ̇ = y − y_s.
+    u_limits : (u_min, u_max) pair of (m,) array_like, or mapping input → (low, high), optional
+        Input saturation (±inf for none).
+    x_limits : (x_min, x_max), or mapping state → (low, high), optional
+        State box; leaving it ends a trajectory as ``diverged``.
+    compiled : ClosedLoopTape, optional
+        Reuse a tape compiled for the same lin (as :meth:`with_gain` does).
+    **options
+        Passed to :class:`Simulator` (``settle_rel``, ``settle_abs``, ``quadratures``,
+        ``constants``).
+
+    Attributes
+    ----------
+    compiled : ClosedLoopTape
+    simulator : Simulator
+    K : (m, Σr_i) ndarray
+    """
+
+    def __init__(
+        self,
+        lin: Any,
+        op: Any,
+        K: Any,
+        *,
+        integral: Any = None,
+        u_limits: Any = None,
+        x_limits: Any = None,
+        compiled: ClosedLoopTape | None = None,
+        **options: Any,
+    ):
+        model = lin.model
+        self.lin = lin
+        self.op = op
+        if isinstance(K, (int, float, np.number)):
+            K = chain_gains(lin.relative_degrees, float(K))
+        self.compiled = compiled if compiled is not None else compile_closed_loop(
+            states=list(model.states),
+            parameters=list(model.parameters),
+            constants=dict(model.constants),
+            f=model.f,
+            g=model.g,
+            h=model.h,
+            alpha=lin.alpha,
+            beta=lin.beta,
+            z=lin.z_flat,
+        )
+        self._args = dict(integral=integral, u_limits=u_limits, x_limits=x_limits, **options)
+        u_min, u_max = self._limits(u_limits, list(model.inputs), "u_limits")
+        x_min, x_max = self._limits(x_limits, list(model.states), "x_limits")
+        Ki = None if integral is None else (
+            float(integral) * np.eye(model.m) if np.ndim(integral) == 0 else integral
+        )
+        x_s = np.asarray(op.x, dtype=float)
+        self.z_ref = lin.z_at(x_s)
+        self.simulator = Simulator(
+            self.compiled,
+            K,
+            z_ref=self.z_ref,
+            y_ref=np.asarray(op.y, dtype=float),
+            u_ref=np.asarray(op.u, dtype=float),
+            theta_nominal=[u.nominal for u in model.parameters.values()],
+            Ki=Ki,
+            u_min=u_min,
+            u_max=u_max,
+            x_min=x_min,
+            x_max=x_max,
+            **options,
+        )
+        self.K = self.simulator.K
+
+    @staticmethod
+    def _limits(spec: Any, names: list[Any], what: str) -> tuple[Any, Any]:
+        if spec is None:
+            return None, None
+        if isinstance(spec, Mapping):
+            lo = np.full(len(names), -np.inf)
+            hi = np.full(len(names), np.inf)
+            keys = [s.name for s in names]
+            for key, pair in spec.items():
+                name = key.name if isinstance(key, sp.Symbol) else str(key)
+                if name not in keys:
+                    raise InvalidInput(f"{what}: {key!r} is none of {keys}")
+                lo[keys.index(name)], hi[keys.index(name)] = (float(v) for v in pair)
+            return lo, hi
+        try:
+            lo, hi = spec
+        except (TypeError, ValueError):
+            raise InvalidInput(f"{what} must be a (low, high) pair or a mapping name → (low, high)") from None
+        lo = None if lo is None else lo
+        hi = None if hi is None else hi
+        return lo, hi
+
+    @classmethod
+    def conventional(cls, lin: Any, op: Any, poles: Any = -1.5, **kwargs: Any) -> "ClosedLoop":
+        """The conventional I/O design: the outer poles of every chain at ``poles`` (Fig. 2:
+        −1.5)."""
+        return cls(lin, op, chain_gains(lin.relative_degrees, poles), **kwargs)
+
+    def with_gain(self, K: Any, **kwargs: Any) -> "ClosedLoop":
+        """The same closed loop (same compiled tape) with another outer gain."""
+        args = dict(self._args, **kwargs)
+        return ClosedLoop(self.lin, self.op, K, compiled=self.compiled, **args)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (_rebuild_closed_loop, (self.lin, self.op, self.K, self.compiled, self._args))
+
+    def __repr__(self) -> str:
+        name = f"{self.lin.model.name!r}, " if self.lin.model.name else ""
+        return f"ClosedLoop({name}r={self.lin.relative_degrees}, K={self.K.tolist()})"
+
+    def _theta(self, theta: Any) -> Any:
+        if isinstance(theta, Mapping):
+            return {self.lin.model.parameter(k).name: float(v) for k, v in theta.items()}
+        return theta
+
+    def simulate(self, x0: Any, t: Any, theta: Any = None, **kwargs: Any) -> Trajectory:
+        """Simulates one trajectory; see :meth:`Simulator.simulate`.
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
+        t : (T,) array_like
+            Output times (the integration runs from 0 to t[-1]).
+        theta : mapping parameter (Symbol or name) → physical value, or (p,) array_like, optional
+            Default nominal, e.g. ``{A2: 1.8e5}``.
+        **kwargs
+            ``method``, ``rtol``, ``atol``, ``dt``, ``first_step``, ``max_steps``.
+
+        Returns
+        -------
+        Trajectory
+        """
+        return self.simulator.simulate(x0, t, self._theta(theta), **kwargs)
+
+    def sweep(self, theta: Any, x0: Any, t_final: float, **kwargs: Any) -> SweepResult:
+        """Metrics of many trajectories in parallel; see :meth:`Simulator.sweep`.
+
+        ``theta`` is an (N, p) array of physical values (columns in the model's parameter
+        order), or a mapping parameter → (N,) array (missing parameters nominal).
+        """
+        if isinstance(theta, Mapping):
+            params = list(self.lin.model.parameters)
+            cols = {self.lin.model.parameter(k): np.asarray(v, dtype=float).reshape(-1) for k, v in theta.items()}
+            N = len(next(iter(cols.values()))) if cols else 0
+            th = np.empty((N, len(params)))
+            for j, s in enumerate(params):
+                col = cols.get(s)
+                if col is not None and col.shape != (N,):
+                    raise InvalidInput(f"theta[{s}] must have {N} entries, got {col.shape}")
+                th[:, j] = col if col is not None else self.lin.model.parameters[s].nominal
+            theta = th
+        return self.simulator.sweep(theta, x0, t_final, **kwargs)
+
+
+def _rebuild_closed_loop(lin: Any, op: Any, K: Any, compiled: ClosedLoopTape, args: dict[str, Any]) -> ClosedLoop:
+    return ClosedLoop(lin, op, K, compiled=compiled, **args)

@@ -11,6 +11,7 @@ python-control's ``ControlArgument`` does).
 ``InvalidModel``               a model is inconsistent (shapes, symbols, bounds)
 ``RelativeDegreeError``        an output's relative degree is undefined or exceeds n
 ``SingularDecouplingMatrix``   β(x) is singular at the operating point (Assumption 5)
+``NoSteadyState``              no steady state was found for the given set-points
 ``InfeasibleDesign``           the LMI synthesis found no (verified) solution
 ``EngineError``                the Rust engine failed internally (a bug: please report)
 =============================  ==========================================================
@@ -26,6 +27,7 @@ __all__ = [
     "InvalidModel",
     "RelativeDegreeError",
     "SingularDecouplingMatrix",
+    "NoSteadyState",
     "InfeasibleDesign",
     "EngineError",
 ]
@@ -57,6 +59,10 @@ class RelativeDegreeError(InvalidModel):
 
 class SingularDecouplingMatrix(RobustiolError, ValueError):
     """The characteristic (decoupling) matrix β(x) is singular where it must be invertible."""
+
+
+class NoSteadyState(RobustiolError, RuntimeError):
+    """No steady state with a small residual was found for the given set-points and inputs."""
 
 
 class InfeasibleDesign(RobustiolError, RuntimeError):

@@ -29,6 +29,7 @@ import numpy as np
 import sympy as sp
 
 from ..closed_loop import ClosedLoopTape, Simulator, compile_closed_loop
+from ..model import Model, Uncertain
 
 __all__ = [
     "TABLE_1",
@@ -42,6 +43,7 @@ __all__ = [
     "steady_state",
     "compile_cstr",
     "simulator",
+    "model",
 ]
 
 #: Table 1 of the paper (ΔH_i negative, as printed). kJ, kmol, m³, K, min.
@@ -165,4 +167,33 @@ def simulator(K: np.ndarray = K_ROBUST, compiled: ClosedLoopTape | None = None, 
         u_ref=ss.u,
         theta_nominal=[A2_NOMINAL],
         **kwargs,  # type: ignore[arg-type]
+    )
+
+
+def model(constants: dict[str, float] | None = None) -> Model:
+    """The CSTR of eqs. (62)–(63) as a :class:`robustiol.Model`.
+
+    States (C_A, C_B, T), inputs (F_V = F/V, Q), outputs (C_B, T); θ = A2, uncertain,
+    Uncertain(1.2e6, 1.8e5, 2.2e6); the constants of :data:`TABLE_1` (overridable) stay
+    symbolic, named as there.
+    """
+    (CA, CB, T), A2, c = _symbols()
+    FV, Q = sp.symbols("F_V Q")
+    k1 = c["A1"] * sp.exp(-c["E1"] / (c["R"] * T))
+    k2 = A2 * sp.exp(-c["E2"] / (c["R"] * T))
+    k3 = c["A3"] * sp.exp(-c["E3"] / (c["R"] * T))
+    rcp = c["rho"] * c["Cp"]
+    heat = c["heat_sign"] * (c["dH1"] * k1 * CA + c["dH2"] * k2 * CB + c["dH3"] * k3 * CA**2)
+    f = [-k1 * CA - k3 * CA**2, k1 * CA - k2 * CB, heat / rcp]
+    g = [[c["CA0"] - CA, 0], [-CB, 0], [(c["T0"] - T) / rcp, 1 / (c["V"] * rcp)]]
+    values = dict(TABLE_1, **(constants or {}))
+    return Model(
+        states=[CA, CB, T],
+        inputs=[FV, Q],
+        outputs=[CB, T],
+        f=f,
+        g=g,
+        parameters={A2: Uncertain(A2_NOMINAL, *A2_RANGE)},
+        constants={c[k]: v for k, v in values.items()},
+        name="cstr",
     )
