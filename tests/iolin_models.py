@@ -15,6 +15,8 @@
   y = (x₃, x₁). β = [[0, 1], [1, x₃]], α = (−x₃ + sin x₁, −x₁ + x₃x₄), η = x₄; on z = z_s
   the zero dynamics are η̇ = η (−a + u₁ₛ − x₃ₛ η) with u₁ₛ = x₁ₛ − x₃ₛ (x₃ₛ − sin x₁ₛ), so
   the eigenvalue at η = 0 is −a + u₁ₛ.
+* ``ten_state`` — the model of ``benches/symbolic_bench.py`` (n = 10, r = (3, 3), a
+  four-dimensional zero dynamics): a larger case for the exact-linearity check.
 """
 
 from __future__ import annotations
@@ -65,3 +67,29 @@ def unequal() -> Model:
         parameters={a: Uncertain(1.0, 0.5, 2.0)},
         name="unequal",
     )
+
+
+def ten_state() -> Model:
+    """n = 10, m = 2, r = (3, 3): two triple chains x1→x2→x3 ← u and x4→x5→x6 ← u, nonlinear
+    couplings (exp, sin, cos, tanh, products) and four further states in the zero dynamics."""
+    x = sp.symbols("x1:11")
+    u1, u2 = sp.symbols("u1 u2")
+    th = sp.Symbol("theta")
+    x1, x2, x3, x4, x5, x6, x7, x8, x9, x10 = x
+    f = [
+        -th * x1 * sp.exp(-x1 / (1 + x7**2)) + x2,
+        -x2 + x3 + x1 * x7,
+        -x3 + sp.sin(x1 + x8) + sp.Rational(1, 2) * x9 * x10,
+        x5 + sp.Rational(1, 10) * x1 * x8,
+        -x4 - x5 + (1 + x7**2) * x6 + sp.Rational(1, 5) * sp.cos(x2),
+        -x6 + sp.tanh(x4 * x5),
+        -x7 + sp.Rational(1, 10) * x1 * x4,
+        -2 * x8 + x2 * x5,
+        -x9 + sp.tanh(x3),
+        -x10 + sp.Rational(1, 10) * x6 * x9,
+    ]
+    g = [[0, 0]] * 10
+    g = [list(r) for r in g]
+    g[2] = [1 + sp.Rational(1, 10) * x9**2, sp.Rational(1, 10)]
+    g[5] = [0, 2 + sp.sin(x10)]
+    return Model(list(x), [u1, u2], [x1, x4], f=f, g=g, parameters={th: Uncertain(1.0, 0.5, 1.5)}, name="ten_state")

@@ -146,3 +146,13 @@ def test_limits_integral_pickle_and_plot(cstr_loop, tmp_path):
     fig = b.plot(labels=["C_B", "T", "F/V", "Q"])
     assert len(fig.axes) == 4 and fig.axes[0].get_ylabel() == "C_B"
     fig.savefig(tmp_path / "traj.png")
+
+
+def test_ten_state_relative_degrees_3_3_exactly_linear():
+    M = iolin_models.ten_state()
+    op = M.steady_state(outputs={0: 0.3, 1: 0.2}, guess=np.zeros(12))
+    lin = M.io_linearize(op)
+    assert lin.relative_degrees == (3, 3) and lin.eta.shape == (4, 1)
+    assert lin.is_minimum_phase(op)
+    cl = ClosedLoop(lin, op, chain_gains(lin, [-1, -2, -3, -1.5, -2.5, -3.5]))
+    _check_exact_linear(cl, op.x + 0.05, 4.0, atol=1e-9)

@@ -202,3 +202,28 @@ def test_singular_beta():
     with pytest.raises(SingularDecouplingMatrix, match=r"x_s = \[1\.0, 0\.0\]: rank 1"):
         M2.io_linearize(OperatingPoint(x=np.array([1.0, 0.0]), u=np.zeros(2), y=np.array([1.0, 0.0])))
     assert M2.io_linearize(OperatingPoint(x=np.array([2.0, 0.0]), u=np.zeros(2), y=np.array([2.0, 0.0]))).relative_degrees == (1, 1)
+
+
+def test_zero_dynamics_in_eta_is_eq_64(cstr_case):
+    M, op, lin = cstr_case
+    eb, rhs = lin.zero_dynamics_in_eta(op)
+    q = sp.lambdify(eb[0], rhs[0].subs(M.constants))
+    CAs, CBs, Ts = op.x
+    R = 8.314
+    k1 = 2.0e6 * math.exp(-5.0e4 / (R * Ts))
+    k2 = 1.2e6 * math.exp(-6.5e4 / (R * Ts))
+    k3 = 1.2e6 * math.exp(-5.7e4 / (R * Ts))
+    for eta in (-0.1, 0.0, 0.05, 0.2):
+        u1 = (k1 * (eta + CAs) - k2 * CBs) / CBs  # u* holds C_B at C_BS (eq. 68 with v = 0)
+        eq64 = -k1 * (eta + CAs) - k3 * (eta + CAs) ** 2 + (1.0 - eta - CAs) * u1
+        assert q(eta) == pytest.approx(eq64, rel=1e-10, abs=1e-15)
+    assert abs(q(0.0)) < 1e-14
+
+
+def test_pvtol_zero_dynamics_in_eta():
+    M = iolin_models.pvtol(0.5)
+    op = M.steady_state(outputs={0: 0.0, 1: 0.0}, guess=np.zeros(6))
+    lin = M.io_linearize(op)
+    eb, rhs = lin.zero_dynamics_in_eta(op)
+    e = sp.Symbol("epsilon")
+    assert _zero(rhs[0] - eb[1]) and _zero(rhs[1] - sp.sin(eb[0]) / e)

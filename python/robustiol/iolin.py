@@ -304,6 +304,49 @@ class IOLinearization:
         T = sp.Matrix(list(self.z_flat) + list(self.eta))
         return self._fn("dT", T.jacobian(list(self.model.states)))(x)
 
+    def zero_dynamics_in_eta(self, op: "OperatingPoint | None" = None, *, shifted: bool = True) -> tuple[sp.Matrix, sp.Matrix]:
+        """The zero dynamics as η̇ = q*(η) on the manifold z(x) = z_s (eq. 6; the paper's eq. 64).
+
+        The states are eliminated by solving z(x) = z_s, η(x) = η_s + η̄ (or = η̄ with
+        ``shifted=False``) for x; this is done when those equations are linear in the states
+        (as when z and η are states themselves, the common case).
+
+        Returns
+        -------
+        eta_bar : (n − r, 1) Matrix of Symbols ``eta1 …``
+            The (shifted) complementary coordinates.
+        rhs : (n − r, 1) Matrix
+            η̄̇ as a function of η̄ and the constants.
+
+        Raises
+        ------
+        InvalidModel
+            When the equations are not linear in the states (use :attr:`zero_dynamics`, in x,
+            and :meth:`zero_dynamics_jacobian` instead).
+        """
+        op = self._need_op(op)
+        nr = self.model.n - self.r
+        eb = sp.Matrix(sp.symbols(f"eta1:{nr + 1}")) if nr else sp.zeros(0, 1)
+        if nr == 0:
+            return eb, sp.zeros(0, 1)
+        x_s = np.asarray(op.x, dtype=float)
+        z_s = [sp.Float(v) for v in self.z_at(x_s)]
+        e_s = [sp.Float(v) if shifted else 0 for v in self.eta_at(x_s)]
+        eqs = [zi - zs for zi, zs in zip(self.z_flat, z_s)] + [ei - es - b for ei, es, b in zip(self.eta, e_s, eb)]
+        states = list(self.model.states)
+        try:
+            A, rhs = sp.linear_eq_to_matrix(eqs, states)
+        except (sp.polys.polyerrors.PolynomialError, ValueError, TypeError):
+            raise InvalidModel(
+                "z(x) = z_s, η(x) = η̄ is not linear in the states, so the zero dynamics are not expressed "
+                "in η here; use zero_dynamics (in x) and zero_dynamics_jacobian(op)"
+            ) from None
+        if A.free_symbols & set(states):
+            raise InvalidModel("z(x) = z_s, η(x) = η̄ is not linear in the states; use zero_dynamics (in x)")
+        sol = A.LUsolve(rhs)
+        sub = dict(zip(states, sol))
+        return eb, sp.Matrix(self.zero_dynamics).subs(sub)
+
     def zero_dynamics_jacobian(self, op: "OperatingPoint | None" = None) -> np.ndarray:
         """∂η̇/∂η of the zero dynamics at the operating point, (n − r, n − r).
 
@@ -506,7 +549,8 @@ def io_linearize(
                 E = np.zeros((nr, n))
                 E[np.arange(nr), list(combo)] = 1.0
                 J = np.vstack([dz_num, E])
-                if np.linalg.matrix_rank(J) == n and np.linalg.cond(J) < 1e12:
+                Jn = J / np.maximum(np.linalg.norm(J, axis=1), 1e-300)[:, None]  # units do not decide
+                if np.linalg.matrix_rank(Jn) == n and np.linalg.cond(Jn) < 1e10:
                     eta_m = sp.Matrix([states[j] for j in combo])
                     break
         if eta_m is None:

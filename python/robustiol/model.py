@@ -304,12 +304,16 @@ class Model:
     @property
     def f_nominal(self) -> sp.ImmutableMatrix:
         """f(x, θ_o): the drift with each uncertain parameter at its nominal value."""
-        return self.f.subs(self._theta_subs()) if self.parameters else self.f
+        if "_cache_f_nominal" not in self.__dict__:
+            self._cache_f_nominal = self.f.subs(self._theta_subs()) if self.parameters else self.f
+        return self._cache_f_nominal
 
     @property
     def g_nominal(self) -> sp.ImmutableMatrix:
         """g(x, θ_o): the input matrix with each uncertain parameter at its nominal value."""
-        return self.g.subs(self._theta_subs()) if self.parameters else self.g
+        if "_cache_g_nominal" not in self.__dict__:
+            self._cache_g_nominal = self.g.subs(self._theta_subs()) if self.parameters else self.g
+        return self._cache_g_nominal
 
     def f_at(self, theta: Mapping[Any, float] | None = None) -> sp.ImmutableMatrix:
         """f(x, θ) with the given parameter values (others nominal)."""

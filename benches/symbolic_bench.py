@@ -1,0 +1,108 @@
+"""Symbolic stage timings: model → steady state → I/O linearization → compiled closed loop.
+
+Two cases (targets from the issue): the paper's CSTR (n = 3, r = (1, 1); < 2 s) and a
+10-state, 2-input model with relative degrees (3, 3) (Σr_i = 6, four-dimensional zero
+dynamics; < 30 s). Each case is timed from a fresh Model (no caches) and reports the steps
+separately. Run: ``python benches/symbolic_bench.py [--repeat N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import sympy as sp
+
+from robustiol import ClosedLoop, Model, Uncertain, chain_gains
+from robustiol.examples import cstr
+
+
+def ten_state() -> Model:
+    """n = 10, m = 2, r = (3, 3): two triple chains x1→x2→x3 ← u and x4→x5→x6 ← u, nonlinear
+    couplings (exp, sin, cos, tanh, products) and four further states in the zero dynamics."""
+    x = sp.symbols("x1:11")
+    u1, u2 = sp.symbols("u1 u2")
+    th = sp.Symbol("theta")
+    x1, x2, x3, x4, x5, x6, x7, x8, x9, x10 = x
+    f = [
+        -th * x1 * sp.exp(-x1 / (1 + x7**2)) + x2,
+        -x2 + x3 + x1 * x7,
+        -x3 + sp.sin(x1 + x8) + sp.Rational(1, 2) * x9 * x10,
+        x5 + sp.Rational(1, 10) * x1 * x8,
+        -x4 - x5 + (1 + x7**2) * x6 + sp.Rational(1, 5) * sp.cos(x2),
+        -x6 + sp.tanh(x4 * x5),
+        -x7 + sp.Rational(1, 10) * x1 * x4,
+        -2 * x8 + x2 * x5,
+        -x9 + sp.tanh(x3),
+        -x10 + sp.Rational(1, 10) * x6 * x9,
+    ]
+    g = [[0, 0]] * 10
+    g = [list(r) for r in g]
+    g[2] = [1 + sp.Rational(1, 10) * x9**2, sp.Rational(1, 10)]
+    g[5] = [0, 2 + sp.sin(x10)]
+    return Model(list(x), [u1, u2], [x1, x4], f=f, g=g, parameters={th: Uncertain(1.0, 0.5, 1.5)}, name="ten_state")
+
+
+def run_case(name, make, steady, poles) -> dict[str, float]:
+    t = {}
+    t0 = time.perf_counter()
+    M = make()
+    t["model"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    op = steady(M)
+    t["steady_state"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    lin = M.io_linearize(op)
+    t["io_linearize"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    mp = lin.is_minimum_phase(op)
+    t["minimum_phase"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    cl = ClosedLoop(lin, op, chain_gains(lin, poles))
+    t["compile"] = time.perf_counter() - t1
+    t["total"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    tr = cl.simulate(op.x + 0.05 * (1 + np.abs(op.x)), np.linspace(0, 5, 11))
+    t["one_simulation"] = time.perf_counter() - t1
+    print(
+        f"{name}: r = {lin.relative_degrees}, minimum phase {bool(mp)} "
+        f"(eig {np.round(mp.eigenvalues, 4).tolist()}), tape {cl.compiled.tape.n_instructions} instructions, "
+        f"simulation {tr.status}"
+    )
+    return t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    ref = cstr.steady_state()
+    cases = [
+        (
+            "cstr (n=3, r=(1,1))",
+            cstr.model,
+            lambda M: M.steady_state(outputs={M.states[2]: ref.x[2]}, inputs={M.inputs[0]: 0.1}),
+            -1.5,
+            2.0,
+        ),
+        (
+            "ten_state (n=10, r=(3,3))",
+            ten_state,
+            lambda M: M.steady_state(outputs={0: 0.3, 1: 0.2}, guess=np.zeros(12)),
+            [-1, -2, -3, -1, -2, -3],
+            30.0,
+        ),
+    ]
+    for name, make, steady, poles, target in cases:
+        runs = [run_case(name, make, steady, poles) for _ in range(args.repeat)]
+        best = {k: min(r[k] for r in runs) for k in runs[0]}
+        parts = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in best.items() if k not in ("total", "one_simulation"))
+        print(
+            f"  derive + compile (best of {args.repeat}): {best['total']:.3f} s  (target < {target:g} s)  "
+            f"[{parts}]; one simulation {best['one_simulation'] * 1e3:.1f} ms"
+        )
+
+
+if __name__ == "__main__":
+    main()
