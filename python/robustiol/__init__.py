@@ -32,6 +32,10 @@ from .closed_loop import (
     compile_closed_loop,
 )
 from .compile import Tape, compile_tape
+from . import plots, sampling
+from .montecarlo import compare, montecarlo
+from .results import MonteCarloResult
+from .robustness import robustness_margin, worst_case
 from .closed_loop import ClosedLoop, chain_gains
 from .iolin import IOLinearization
 from .model import Model, Uncertain
@@ -41,6 +45,13 @@ from .synthesis import Design, synthesize
 from .uncertainty import UncertainLinearModel
 
 __all__ = [
+    "sampling",
+    "plots",
+    "montecarlo",
+    "MonteCarloResult",
+    "compare",
+    "worst_case",
+    "robustness_margin",
     "regions",
     "synthesize",
     "Design",

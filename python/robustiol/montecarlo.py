@@ -49,7 +49,7 @@ from .results import (
 )
 from .sampling import SAMPLERS, Box, as_box, sample_unit, _map_unit
 
-__all__ = ["montecarlo", "METRICS", "model_fingerprint", "Study"]
+__all__ = ["montecarlo", "compare", "Comparison", "METRICS", "model_fingerprint", "Study"]
 
 #: Every metric the engine reports (per-output ones have m columns).
 METRICS: tuple[str, ...] = tuple(name for name, _ in _core.metric_columns(1))
@@ -160,6 +160,24 @@ class Study:
         return self.theta[a:b], (self.x0[0] if self.x0_shared else self.x0[a:b])
 
 
+def as_simulator(obj: Any) -> tuple[Simulator, dict[str, tuple[float, float]] | None]:
+    """The :class:`Simulator` behind ``obj`` (a Simulator, or a closed loop with a
+    ``simulator`` attribute) and, when ``obj`` knows its model, the model's parameter box."""
+    if isinstance(obj, Simulator):
+        return obj, None
+    sim = getattr(obj, "simulator", None)
+    if not isinstance(sim, Simulator):
+        raise InvalidInput(f"sim must be a robustiol.Simulator (or a closed loop that has one), got {type(obj).__name__}")
+    box = None
+    params = getattr(getattr(getattr(obj, "lin", None), "model", None), "parameters", None)
+    if isinstance(params, Mapping) and params:
+        try:
+            box = {getattr(k, "name", str(k)): (float(u.low), float(u.high)) for k, u in params.items()}
+        except AttributeError:
+            box = None
+    return sim, box
+
+
 def _pick_metrics(sim: Simulator, metrics: Any) -> tuple[Simulator, list[str]]:
     carried = [q for q in QUADRATURES if q in tuple(sim._init_args.get("quadratures", QUADRATURES))]
     if metrics is None:
@@ -223,8 +241,9 @@ def plan(
     sharded: bool = False,
 ) -> Study:
     """Validates the arguments of :func:`montecarlo` and draws the samples."""
-    if not isinstance(sim, Simulator):
-        raise InvalidInput(f"sim must be a robustiol.Simulator, got {type(sim).__name__}")
+    sim, default_box = as_simulator(sim)
+    if box is None:
+        box = default_box
     c = sim.compiled
     pnames = tuple(parameter_names) if parameter_names is not None else tuple(c.parameters)
     if len(pnames) != c.p:
@@ -803,3 +822,91 @@ def _load_checkpoint_dir(path: str) -> MonteCarloResult:
         fingerprint=man["fingerprint"],
         complete=len(shards) == n_shards,
     )
+
+
+# --- several designs on the same samples -----------------------------------------------------
+
+
+class Comparison:
+    """Several designs' studies on the same samples (what :func:`compare` returns).
+
+    Attributes
+    ----------
+    results : dict name → MonteCarloResult
+        One study per design, in the order given; θ and x0 are bitwise the same in all.
+    """
+
+    def __init__(self, results: dict[str, MonteCarloResult]):
+        self.results = results
+
+    def __getitem__(self, name: str) -> MonteCarloResult:
+        return self.results[name]
+
+    def table(self, metrics: Sequence[str] | None = None, quantiles: Sequence[float] = (0.5, 0.95, 1.0)) -> Any:
+        """A pandas DataFrame, one row per design: fraction ok, failures, and the quantiles of
+        each metric column over that design's ``ok`` samples (columns ``"ise[0] q0.95"``, …)."""
+        pd = _require("pandas", "Comparison.table")
+        rows = {}
+        for name, res in self.results.items():
+            s = res.summary(quantiles=quantiles, k=0)
+            row: dict[str, Any] = {"fraction_ok": s.fraction_ok, "failed": res.n - int(res.ok.sum())}
+            for col, qs in s.quantiles.items():
+                base = col.split("[")[0]
+                if metrics is not None and base not in metrics and col not in metrics:
+                    continue
+                for q, v in qs.items():
+                    row[f"{col} q{q:g}"] = v
+            rows[name] = row
+        df = pd.DataFrame.from_dict(rows, orient="index")
+        df.index.name = "design"
+        return df
+
+    def plot(self, metric: str = "ise", **kwargs: Any) -> Any:
+        """ECDFs of ``metric`` for every design on one axes (see :func:`robustiol.plots.compare_ecdf`)."""
+        from .plots import compare_ecdf
+
+        return compare_ecdf(self, metric, **kwargs)
+
+    def __repr__(self) -> str:
+        parts = ", ".join(f"{k}: {100 * r.fraction_ok():.2f} % ok" for k, r in self.results.items())
+        n = next(iter(self.results.values())).n if self.results else 0
+        return f"Comparison({n} samples; {parts})"
+
+
+def compare(designs: Mapping[str, Any], n: int | None = None, **kwargs: Any) -> Comparison:
+    """Runs several designs on the same samples of θ (and x0).
+
+    Parameters
+    ----------
+    designs : mapping name → Simulator (or closed loop with a ``simulator``)
+        E.g. ``{"conventional": sim_a, "robust": sim_b}``; all over the same parameters and
+        states.
+    n, **kwargs
+        As :func:`montecarlo` (``box``, ``theta``, ``x0``/``x0_box``, ``t_final``, ``seed``,
+        ``metrics``, …). A ``checkpoint`` directory gets one sub-directory per design.
+
+    Returns
+    -------
+    Comparison
+        ``.results`` per design, ``.table()`` side by side (pandas), ``.plot(metric)``.
+    """
+    if not isinstance(designs, Mapping) or not designs:
+        raise InvalidInput("designs must be a non-empty mapping name → simulator")
+    ckpt = kwargs.pop("checkpoint", None)
+    results: dict[str, MonteCarloResult] = {}
+    first: MonteCarloResult | None = None
+    for name, design in designs.items():
+        sub = None if ckpt is None else os.path.join(os.fspath(ckpt), str(name))
+        res = montecarlo(design, n, checkpoint=sub, **kwargs)
+        if first is None:
+            first = res
+        elif res.parameter_names != first.parameter_names or res.state_names != first.state_names:
+            raise InvalidInput(
+                f"design {name!r} is over parameters {list(res.parameter_names)} and states "
+                f"{list(res.state_names)}; the first design over {list(first.parameter_names)}, "
+                f"{list(first.state_names)}"
+            )
+        # Same settings, same draw: the samples agree bit for bit (checked, not assumed).
+        assert np.array_equal(res.theta, first.theta) and np.array_equal(res.x0, first.x0)
+        results[str(name)] = res
+    return Comparison(results)

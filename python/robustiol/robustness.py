@@ -1,0 +1,291 @@
+"""Beyond sampling: the worst case in the box, and how much larger the box may grow.
+
+* :func:`worst_case` — a global search (SciPy ``differential_evolution``, each generation one
+  batched engine sweep) for the θ (and x0) that maximize a metric; the box's vertices are
+  scored too, since the worst case of many plants sits at a corner.
+* :func:`robustness_margin` — the largest scaling s of the θ box about θ_o for which every
+  sample of a study stays ``ok`` (bisection on s, the same unit samples at every s), so users
+  learn how much more uncertainty the design tolerates.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from .closed_loop import STATUS_NAMES, Simulator, Trajectory
+from .errors import InvalidInput
+from .montecarlo import METRICS, as_simulator, montecarlo, _pick_metrics
+from .results import MonteCarloResult
+from .sampling import Box, as_box, sample_unit, scaled_box, _map_unit
+
+__all__ = ["worst_case", "WorstCase", "robustness_margin", "Margin"]
+
+
+@dataclass(repr=False)
+class WorstCase:
+    """The result of :func:`worst_case`.
+
+    Attributes
+    ----------
+    theta : (p,) ndarray
+    x0 : (n,) ndarray
+    value : float
+        The metric there (NaN for a failed trajectory without a value).
+    status : str
+    metric : str
+    trajectory : Trajectory or None
+        Re-simulated on ``t`` (when given).
+    evaluations : int
+        Trajectories simulated by the search.
+    search : scipy.optimize.OptimizeResult
+        Differential evolution's own result (its x is in the search coordinates).
+    """
+
+    theta: np.ndarray
+    x0: np.ndarray
+    value: float
+    status: str
+    metric: str
+    trajectory: Trajectory | None
+    evaluations: int
+    search: Any
+
+    def __repr__(self) -> str:
+        return (
+            f"WorstCase({self.metric} = {self.value:.6g} [{self.status}] at θ = {self.theta.tolist()}, "
+            f"x0 = {self.x0.tolist()}; {self.evaluations} trajectories)"
+        )
+
+
+def worst_case(
+    sim: Any,
+    metric: str = "ise",
+    box: Any = None,
+    x0_box: Any = None,
+    *,
+    x0: Any = None,
+    t_final: float,
+    t: Any = None,
+    failures: str = "worst",
+    popsize: int = 15,
+    maxiter: int = 60,
+    tol: float = 1e-3,
+    seed: int = 0,
+    vertices: bool = True,
+    rtol: Any = 1e-6,
+    atol: Any = 1e-9,
+    threads: int | None = None,
+) -> WorstCase:
+    """The θ ∈ Θ (and x0 in ``x0_box``) that maximize ``metric``, by differential evolution.
+
+    Parameters
+    ----------
+    sim : Simulator (or a closed loop with one)
+    metric : str
+        A metric (per-output ones: the largest over outputs) or a column (``"ise[1]"``).
+    box, x0_box
+        The search box of θ, and optionally of x0 (else ``x0`` is fixed).
+    t_final : float
+    t : (T,) array_like, optional
+        Grid on which the worst trajectory is re-simulated.
+    failures : {"worst", "ignore"}
+        Failed trajectories (status other than ok) count as worse than any value (the search
+        then finds failures), or are never chosen.
+    popsize, maxiter, tol, seed
+        Passed to :func:`scipy.optimize.differential_evolution` (``vectorized=True``,
+        ``updating="deferred"``: one engine sweep per generation).
+    vertices : bool
+        Also score the 2**d corners of the search box (d ≤ 12) and keep the worst overall.
+
+    Returns
+    -------
+    WorstCase
+    """
+    from scipy.optimize import differential_evolution
+
+    sim, default_box = as_simulator(sim)
+    box = default_box if box is None else box
+    c = sim.compiled
+    if failures not in ("worst", "ignore"):
+        raise InvalidInput(f"failures must be 'worst' or 'ignore', got {failures!r}")
+    base = metric.split("[")[0]
+    if base not in METRICS:
+        raise InvalidInput(f"unknown metric {metric!r}; the engine reports {list(METRICS)}")
+    sim, _ = _pick_metrics(sim, [base])
+    pbox = as_box(box, c.parameters, what="box")
+    boxes = [pbox]
+    if x0_box is not None:
+        if x0 is not None:
+            raise InvalidInput("give x0 (fixed) or x0_box (searched), not both")
+        boxes.append(as_box(x0_box, c.states, what="x0_box"))
+    elif x0 is None:
+        raise InvalidInput("x0 or x0_box is required")
+    free = [np.flatnonzero(b.high > b.low) for b in boxes]
+    d = int(sum(f.size for f in free))
+    fixed_x0 = None if x0_box is not None else np.asarray(x0, dtype=np.float64).reshape(-1)
+    if fixed_x0 is not None and fixed_x0.shape != (c.n,):
+        raise InvalidInput(f"x0 must have shape ({c.n},), got {fixed_x0.shape}")
+    count = [0]
+
+    def points(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        parts, col = [], 0
+        for b, f in zip(boxes, free):
+            ub = np.zeros((u.shape[0], b.d))
+            ub[:, f] = u[:, col : col + f.size]
+            col += f.size
+            parts.append(_map_unit(ub, b))
+        return parts[0], (parts[1] if len(parts) > 1 else fixed_x0)
+
+    def score(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        th, xx = points(np.clip(u, 0.0, 1.0))
+        res = sim.sweep(th, xx, t_final, rtol=rtol, atol=atol, threads=threads)
+        count[0] += th.shape[0]
+        view = MonteCarloResult(th, np.broadcast_to(xx, (th.shape[0], c.n)), res.status, res.metrics, c.parameters, c.states)
+        v = np.asarray(view.values(metric), dtype=np.float64)
+        return v, res.status
+
+    big = 1e150  # a failure's score: beyond any metric, and its square (DE's spread test) is finite
+
+    def objective(U: np.ndarray) -> np.ndarray:
+        v, st = score(np.atleast_2d(U.T))
+        bad = (st != 0) | ~np.isfinite(v)
+        return np.where(bad, -big if failures == "worst" else big, -np.clip(v, -big / 2, big / 2))
+
+    if d == 0:
+        u_best = np.zeros((1, 0))
+        search = None
+    else:
+        kw: dict[str, Any] = dict(
+            bounds=[(0.0, 1.0)] * d, popsize=popsize, maxiter=maxiter, tol=tol, vectorized=True,
+            updating="deferred", polish=False, init="sobol" if d > 1 else "latinhypercube",
+        )
+        try:
+            search = differential_evolution(objective, rng=seed, **kw)
+        except TypeError:  # SciPy < 1.15 names it seed
+            search = differential_evolution(objective, seed=seed, **kw)
+        u_best = np.asarray(search.x, dtype=np.float64).reshape(1, d)
+        f_best = float(search.fun)
+        if vertices and d <= 12:
+            corners = np.array(list(itertools.product((0.0, 1.0), repeat=d)))
+            fc = objective(corners.T)
+            j = int(np.argmin(fc))
+            if fc[j] < f_best:
+                u_best = corners[j : j + 1]
+    v, st = score(u_best)
+    th, xx = points(u_best)
+    x0_best = np.asarray(xx, dtype=np.float64).reshape(-1, c.n)[0]
+    traj = None if t is None else sim.simulate(x0_best, t, th[0], rtol=rtol, atol=atol)
+    return WorstCase(
+        theta=th[0].copy(),
+        x0=x0_best.copy(),
+        value=float(v[0]),
+        status=STATUS_NAMES[int(st[0])],
+        metric=metric,
+        trajectory=traj,
+        evaluations=count[0],
+        search=search,
+    )
+
+
+@dataclass(repr=False)
+class Margin:
+    """The result of :func:`robustness_margin`.
+
+    Attributes
+    ----------
+    s : float
+        The largest scaling found with every sample ok (a lower bound of the true margin over
+        these samples, within ``tol``).
+    s_fail : float or None
+        The smallest scaling found with a failure (None: all ok up to ``s_max``).
+    box : Box
+        The θ box scaled by ``s``.
+    result : MonteCarloResult
+        The study at ``s``.
+    evaluations : int
+        Studies run.
+    """
+
+    s: float
+    s_fail: float | None
+    box: Box
+    result: MonteCarloResult
+    evaluations: int
+
+    def __repr__(self) -> str:
+        above = "" if self.s_fail is None else f", fails at {self.s_fail:.6g}"
+        return f"Margin(s = {self.s:.6g}{above}; {self.box!r})"
+
+
+def robustness_margin(
+    sim: Any,
+    box: Any = None,
+    *,
+    nominal: Any = None,
+    x0: Any = None,
+    x0_box: Any = None,
+    t_final: float,
+    n: int = 256,
+    theta: str = "sobol",
+    vertices: bool = True,
+    s_max: float = 4.0,
+    tol: float = 1e-3,
+    seed: int = 0,
+    rtol: Any = 1e-6,
+    atol: Any = 1e-9,
+    threads: int | None = None,
+) -> Margin:
+    """The largest s for which every sample of the box scaled by s about θ_o stays ok.
+
+    The same unit samples (``n`` from ``theta``, plus the 2**p corners when ``vertices``) are
+    mapped into each scaled box :func:`robustiol.sampling.scaled_box`, so the answer is
+    monotone in the samples; s is bisected on [0, ``s_max``] to ``tol``. Scaled boxes may leave
+    the physical range of a parameter (s > 1): choose ``s_max`` accordingly.
+
+    Returns
+    -------
+    Margin
+    """
+    sim, default_box = as_simulator(sim)
+    box = default_box if box is None else box
+    c = sim.compiled
+    pbox = as_box(box, c.parameters, what="box")
+    th_o = sim.theta_nominal if nominal is None else np.asarray(nominal, dtype=np.float64).reshape(-1)
+    if not (np.isfinite(s_max) and s_max > 0) or not (tol > 0):
+        raise InvalidInput(f"s_max and tol must be > 0, got {s_max!r}, {tol!r}")
+    scaled_box(pbox, th_o, 1.0)  # checks that θ_o lies in the box
+    u = sample_unit(n, pbox.d, theta, np.random.SeedSequence(seed))
+    if vertices and pbox.d <= 12:
+        u = np.vstack([u, sample_unit(None, pbox.d, "vertices")])
+    x0_arr = None
+    if x0_box is not None:
+        x0_arr = _map_unit(sample_unit(u.shape[0], c.n, "uniform", np.random.SeedSequence(seed + 1)), as_box(x0_box, c.states, what="x0_box"))
+    runs = [0]
+
+    def study(s: float) -> MonteCarloResult:
+        b = scaled_box(pbox, th_o, s)
+        runs[0] += 1
+        return montecarlo(
+            sim, theta=_map_unit(u, b), box=b, x0=x0 if x0_arr is None else x0_arr, t_final=t_final,
+            metrics=["t_end"], rtol=rtol, atol=atol, threads=threads, progress=False,
+        )
+
+    lo_res = study(0.0)
+    if not lo_res.ok.all():
+        return Margin(0.0, 0.0, scaled_box(pbox, th_o, 0.0), lo_res, runs[0])
+    hi_res = study(float(s_max))
+    if hi_res.ok.all():
+        return Margin(float(s_max), None, scaled_box(pbox, th_o, s_max), hi_res, runs[0])
+    lo, hi = 0.0, float(s_max)
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        r = study(mid)
+        if r.ok.all():
+            lo, lo_res = mid, r
+        else:
+            hi = mid
+    return Margin(lo, hi, scaled_box(pbox, th_o, lo), lo_res, runs[0])
