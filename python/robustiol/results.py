@@ -313,10 +313,11 @@ class MonteCarloResult:
         pa = _require("pyarrow", "MonteCarloResult.to_arrow")
         return _arrow_table(pa, self._table_columns(), self._metadata())
 
-    def to_parquet(self, path: str | os.PathLike[str]) -> None:
-        """Writes one Parquet file (atomically: temporary file, fsync, rename)."""
+    def to_parquet(self, path: str | os.PathLike[str], *, compression: str = "snappy") -> None:
+        """Writes one Parquet file (atomically: temporary file, fsync, rename); ``compression``
+        as :func:`pyarrow.parquet.write_table` (``"zstd"`` is smaller and slower)."""
         pa = _require("pyarrow", "MonteCarloResult.to_parquet")
-        _write_parquet_atomic(pa, self.to_arrow(), os.fspath(path))
+        _write_parquet_atomic(pa, self.to_arrow(), os.fspath(path), compression=compression)
 
     @classmethod
     def from_parquet(cls, path: str | os.PathLike[str]) -> "MonteCarloResult":
@@ -388,14 +389,14 @@ def _arrow_table(pa: Any, cols: Mapping[str, np.ndarray], meta: Mapping[str, Any
     return table.replace_schema_metadata({_META_KEY: json.dumps(meta, sort_keys=True).encode()})
 
 
-def _write_parquet_atomic(pa: Any, table: Any, path: str) -> None:
+def _write_parquet_atomic(pa: Any, table: Any, path: str, compression: str = "snappy") -> None:
     import pyarrow.parquet as pq
 
     directory = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(directory, f".{os.path.basename(path)}.tmp-{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
-            pq.write_table(table, f, compression="zstd")
+            pq.write_table(table, f, compression=compression)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
