@@ -1,8 +1,8 @@
 """Symbolic stage timings: model → steady state → I/O linearization → compiled closed loop.
 
-Two cases (targets from the issue): the paper's CSTR (n = 3, r = (1, 1); < 2 s) and a
-10-state, 2-input model with relative degrees (3, 3) (Σr_i = 6, four-dimensional zero
-dynamics; < 30 s). Each case is timed from a fresh Model (no caches) and reports the steps
+Cases (targets from the issue): the paper's CSTR (n = 3, r = (1, 1); < 2 s) and two 10-state,
+2-input models with Σr_i = 6 and four-dimensional zero dynamics (< 30 s): relative degrees
+(3, 3), and (5, 1), whose fifth Lie derivative is the large one. Each case is timed from a fresh Model (no caches) and reports the steps
 separately. Run: ``python benches/symbolic_bench.py [--repeat N]``.
 """
 
@@ -42,6 +42,32 @@ def ten_state() -> Model:
     g[2] = [1 + sp.Rational(1, 10) * x9**2, sp.Rational(1, 10)]
     g[5] = [0, 2 + sp.sin(x10)]
     return Model(list(x), [u1, u2], [x1, x4], f=f, g=g, parameters={th: Uncertain(1.0, 0.5, 1.5)}, name="ten_state")
+
+
+def deep_chain() -> Model:
+    """n = 10, m = 2, r = (5, 1): a five-deep chain x1→…→x5 ← u1 whose L_f^5 h has ≈ 17 000
+    operations unsimplified (the stress case for the Lie-derivative chain), y2 = x6 ← u2, and
+    four states in the zero dynamics."""
+    x = sp.symbols("x1:11")
+    u1, u2 = sp.symbols("u1 u2")
+    th = sp.Symbol("theta")
+    x1, x2, x3, x4, x5, x6, x7, x8, x9, x10 = x
+    f = [
+        -th * x1 * sp.exp(-x1 / (1 + x2**2)) + x2,
+        -x2 + sp.tanh(x3) + x1 * x2,
+        -x3 + x4 * sp.cos(x1) + sp.Rational(1, 2) * x2 * x3,
+        -x4 + x5 + sp.sin(x2 * x3),
+        -x5 + x1 * x2 * x3 + x7 * x8,
+        -x6 + sp.exp(-x4**2) + x10,
+        -x7 + sp.Rational(1, 10) * x1 * x4,
+        -2 * x8 + x2 * x5,
+        -x9 + sp.tanh(x3 + x6),
+        -x10 + sp.Rational(1, 10) * x6 * x9,
+    ]
+    g = [[0, 0] for _ in range(10)]
+    g[4] = [1 + sp.Rational(1, 10) * x9**2, 0]
+    g[5] = [sp.Rational(1, 10), 2 + sp.sin(x10)]
+    return Model(list(x), [u1, u2], [x1, x6], f=f, g=g, parameters={th: Uncertain(1.0, 0.5, 1.5)}, name="deep_chain")
 
 
 def run_case(name, make, steady, poles) -> dict[str, float]:
@@ -93,15 +119,24 @@ def main() -> None:
             [-1, -2, -3, -1, -2, -3],
             30.0,
         ),
+        (
+            "deep_chain (n=10, r=(5,1))",
+            deep_chain,
+            lambda M: M.steady_state(outputs={0: 0.3, 1: 0.2}, guess=np.zeros(12)),
+            [-1, -2, -3, -4, -5, -2],
+            30.0,
+        ),
     ]
     for name, make, steady, poles, target in cases:
         runs = [run_case(name, make, steady, poles) for _ in range(args.repeat)]
-        best = {k: min(r[k] for r in runs) for k in runs[0]}
-        parts = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in best.items() if k not in ("total", "one_simulation"))
-        print(
-            f"  derive + compile (best of {args.repeat}): {best['total']:.3f} s  (target < {target:g} s)  "
-            f"[{parts}]; one simulation {best['one_simulation'] * 1e3:.1f} ms"
-        )
+        # The first run pays sympy's cold caches (what a user sees once per process); later
+        # runs of the same model hit sympy's cache, so "best" is a lower bound.
+        for label, t in (("first", runs[0]), (f"best of {args.repeat}", {k: min(r[k] for r in runs) for k in runs[0]})):
+            parts = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in t.items() if k not in ("total", "one_simulation"))
+            print(
+                f"  derive + compile, {label}: {t['total']:.3f} s  (target < {target:g} s)  "
+                f"[{parts}]; one simulation {t['one_simulation'] * 1e3:.1f} ms"
+            )
 
 
 if __name__ == "__main__":

@@ -227,3 +227,30 @@ def test_pvtol_zero_dynamics_in_eta():
     eb, rhs = lin.zero_dynamics_in_eta(op)
     e = sp.Symbol("epsilon")
     assert _zero(rhs[0] - eb[1]) and _zero(rhs[1] - sp.sin(eb[0]) / e)
+
+
+def test_relative_degree_that_changes_over_theta_box():
+    # Nominal θ_o = 1 cancels the direct input path of y = x1 (r = 2 there); any other θ in Θ
+    # gives r = 1: Assumption 4 fails.
+    x1, x2, u, th = sp.symbols("x1 x2 u theta")
+    M = Model([x1, x2], [u], [x1], f=[x2, -x1], g=[th - 1, 1], parameters={th: (1.0, 0.5, 1.5)})
+    with pytest.raises(RelativeDegreeError, match="y1 = x1.*Assumption 4"):
+        M.io_linearize()
+    assert M.io_linearize(check_theta=False).relative_degrees == (2,)
+
+
+def test_closed_loop_jacobian_matches_sympy():
+    # Complex-step Jacobian of ẋ = f_o + g_o β⁻¹(−α) against sympy's, and the central-difference
+    # fallback for a non-analytic model (Abs).
+    M = iolin_models.unequal()
+    op = M.steady_state(outputs={M.states[2]: 0.5, M.states[0]: 0.2}, guess=[0.2, 0, 0.5, 0, 0, 0])
+    lin = M.io_linearize(op)
+    field = sp.Matrix(M.f_nominal) + sp.Matrix(M.g_nominal) * lin.inner_loop([0, 0])
+    J = sp.lambdify([list(M.states)], field.jacobian(list(M.states)))
+    x = np.array([0.3, -0.2, 0.4, 0.1])
+    np.testing.assert_allclose(lin.closed_loop_jacobian(x), np.asarray(J(x), dtype=float), rtol=1e-13, atol=1e-14)
+    x1, x2, u = sp.symbols("x1 x2 u")
+    Mabs = Model([x1, x2], [u], [x1], f=[x2, -sp.Abs(x1) * x2], g=[0, 1])
+    lab = Mabs.io_linearize()
+    np.testing.assert_allclose(lab.closed_loop_jacobian([0.5, 2.0]), [[0, 1], [0, 0]], atol=1e-8)
+    np.testing.assert_allclose(lab.transform_jacobian([0.5, 2.0]), np.eye(2), atol=1e-8)

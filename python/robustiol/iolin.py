@@ -269,40 +269,62 @@ class IOLinearization:
                 self._zd = sp.ImmutableMatrix([lie_derivative(e, field, self.model.states) for e in self.eta])
         return self._zd
 
-    def closed_loop_jacobian(self, x: Any) -> np.ndarray:
-        """Jacobian at x of ẋ = f_o + g_o u*(x), u* = β_o⁻¹(−α_o) (the loop that holds z).
-
-        Evaluated without a symbolic inverse: ∂u*/∂x = −β⁻¹ (∂β/∂x · u* + ∂α/∂x).
-        """
-        M = self.model
-        states = list(M.states)
-        n, m = M.n, M.m
-        if "jac_parts" not in self._num:
-            fo, go = sp.Matrix(M.f_nominal), sp.Matrix(M.g_nominal)
-            parts = sp.Matrix.vstack(
-                fo.jacobian(states),
-                *[go[:, j].jacobian(states) for j in range(m)],
-                sp.Matrix(self.alpha).jacobian(states),
-                *[sp.Matrix(self.beta[:, j]).jacobian(states) for j in range(m)],
+    def _jacobian(self, key: str, exprs: list[sp.Expr], value: Callable[[np.ndarray, Callable], np.ndarray], x: Any) -> np.ndarray:
+        """∂value/∂x at x, where value(x, ev) combines the lambdified ``exprs`` (ev(x) → their
+        values). Complex step (exact to roundoff, no symbolic differentiation of the large
+        α and z) when every function involved is analytic, central differences otherwise."""
+        if key not in self._num:
+            consts = list(self.model.constants)
+            raw = sp.lambdify([list(self.model.states), consts], exprs, "numpy", cse=True)
+            cvals = [self.model.constants[c] for c in consts]
+            analytic = not any(
+                e.has(sp.Abs, sp.sign, sp.Piecewise, sp.Min, sp.Max, sp.floor, sp.ceiling, sp.Heaviside, sp.re, sp.im)
+                for e in exprs
             )
-            self._num["jac_parts"] = self._fn("jac_parts_raw", parts)
-        P = self._num["jac_parts"](x)
-        k = 0
-        df = P[k : k + n]; k += n
-        dg = [P[k + j * n : k + (j + 1) * n] for j in range(m)]; k += m * n
-        da = P[k : k + m]; k += m
-        db = [P[k + j * m : k + (j + 1) * m] for j in range(m)]
-        B = self.beta_at(x)
-        G = self._fn("g_o", sp.Matrix(M.g_nominal))(x)
-        ustar = np.linalg.solve(B, -self.alpha_at(x))
-        dB_u = sum(db[j] * ustar[j] for j in range(m))
-        du = -np.linalg.solve(B, dB_u + da)
-        return df + sum(dg[j] * ustar[j] for j in range(m)) + G @ du
+
+            def ev(xv: np.ndarray, _raw: Any = raw, _c: Any = cvals) -> np.ndarray:
+                return np.array([complex(v) if np.iscomplexobj(xv) else float(v) for v in _raw(xv, _c)])
+
+            self._num[key] = (ev, analytic)
+        ev, analytic = self._num[key]
+        xv = np.asarray(x, dtype=float).reshape(-1)
+        n = xv.size
+        cols = []
+        with np.errstate(all="ignore"):
+            for k in range(n):
+                if analytic:
+                    h = 1e-30 * max(1.0, abs(xv[k]))
+                    xc = xv.astype(complex)
+                    xc[k] += 1j * h
+                    cols.append(np.imag(value(xc, ev)) / h)
+                else:
+                    h = 1e-6 * max(1.0, abs(xv[k]))
+                    xp, xm = xv.copy(), xv.copy()
+                    xp[k] += h
+                    xm[k] -= h
+                    cols.append((np.real(value(xp, ev)) - np.real(value(xm, ev))) / (2 * h))
+        return np.stack(cols, axis=1)
+
+    def closed_loop_jacobian(self, x: Any) -> np.ndarray:
+        """Jacobian at x of ẋ = f_o + g_o u*(x), u* = β_o⁻¹(−α_o) (the loop that holds z), (n, n)."""
+        M = self.model
+        n, m = M.n, M.m
+        exprs = list(M.f_nominal) + list(M.g_nominal) + list(self.alpha) + list(self.beta)
+
+        def field(xv: np.ndarray, ev: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+            w = ev(xv)
+            f = w[:n]
+            G = w[n : n + n * m].reshape(n, m)
+            a = w[n + n * m : n + n * m + m]
+            B = w[n + n * m + m :].reshape(m, m)
+            return f + G @ np.linalg.solve(B, -a)
+
+        return self._jacobian("jac_field", exprs, field, x)
 
     def transform_jacobian(self, x: Any) -> np.ndarray:
         """dT/dx at x for the diffeomorphism (z, η) = T(x) (eqs. 4–5), (n, n)."""
-        T = sp.Matrix(list(self.z_flat) + list(self.eta))
-        return self._fn("dT", T.jacobian(list(self.model.states)))(x)
+        exprs = list(self.z_flat) + list(self.eta)
+        return self._jacobian("jac_T", exprs, lambda xv, ev: ev(xv), x)
 
     def zero_dynamics_in_eta(self, op: "OperatingPoint | None" = None, *, shifted: bool = True) -> tuple[sp.Matrix, sp.Matrix]:
         """The zero dynamics as η̇ = q*(η) on the manifold z(x) = z_s (eq. 6; the paper's eq. 64).
@@ -422,6 +444,27 @@ def _default_box(model: "Model", op: "OperatingPoint | None", box: Any) -> np.nd
     return np.tile([0.5, 2.0], (n, 1))
 
 
+def _check_assumption_4(model: "Model", rdeg: list[int], box: np.ndarray, points: int, seed: int) -> None:
+    """Raises RelativeDegreeError when some θ in Θ gives an output a smaller relative degree."""
+    params = list(model.parameters)
+    pbox = np.array([[model.parameters[q].low, model.parameters[q].high] for q in params])
+    zt = _ZeroTest(list(model.states) + params, model.constants, np.vstack([box, pbox]), points, seed + 1)
+    states = list(model.states)
+    f, g = sp.Matrix(model.f), sp.Matrix(model.g)
+    for i, ri in enumerate(rdeg):
+        phi = sp.sympify(model.h[i])
+        for k in range(ri - 1):
+            for j in range(model.m):
+                e = lie_derivative(phi, g[:, j], states)
+                if not zt.is_zero(e):
+                    raise RelativeDegreeError(
+                        f"output y{i + 1} = {model.h[i]} has relative degree {ri} at the nominal θ_o but "
+                        f"L_g{j + 1} L_f^{k} h = {e} is not zero for other θ in Θ, so its relative degree "
+                        f"changes with the uncertain parameters (Assumption 4 fails)"
+                    )
+            phi = lie_derivative(phi, f, states)
+
+
 def io_linearize(
     model: "Model",
     op: "OperatingPoint | None" = None,
@@ -430,6 +473,7 @@ def io_linearize(
     box: Any = None,
     points: int = 64,
     seed: int = 0,
+    check_theta: bool = True,
 ) -> IOLinearization:
     """The nominal I/O linearization of ``model`` (paper §2).
 
@@ -449,6 +493,10 @@ def io_linearize(
         temperature of 1 K makes every Arrhenius rate underflow).
     points : int
         Random points of the zero test.
+    check_theta : bool
+        Also check Assumption 4 — the relative degrees are the same for every θ in Θ — by
+        running the zero test on L_g L_f^k h (k < r_i − 1) of f(x, θ), g(x, θ) with θ sampled
+        in its box along with x.
 
     Returns
     -------
@@ -516,6 +564,8 @@ def io_linearize(
         raise RelativeDegreeError(
             f"the relative degrees {tuple(rdeg)} sum to {r} > n = {n}; no normal form exists (β is singular)"
         )
+    if check_theta and model.parameters:
+        _check_assumption_4(model, rdeg, b, points, seed)
     beta = sp.Matrix(rows)
     lin_tmp = IOLinearization(model, tuple(rdeg), lie, beta, sp.zeros(0, 1), op)
     lin_tmp.check_decoupling(x_check, label)
