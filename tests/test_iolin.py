@@ -166,6 +166,9 @@ def test_unsimplified_zero_is_zero_and_tiny_value_is_not():
     hidden_zero = sp.sin(x1) ** 2 + sp.cos(x1) ** 2 - 1
     M = Model([x1, x2], [u], [x1], f=[x2, -x1], g=[hidden_zero, 1])
     assert M.io_linearize().relative_degrees == (2,)
+    # … also inside a product, where the roundoff is as large as the product's own value.
+    nested = sp.exp(x1) * (sp.sin(x1 + x2) ** 2 + sp.cos(x1 + x2) ** 2 - 1) * (x2 + 3)
+    assert Model([x1, x2], [u], [x1], f=[x2, -x1], g=[nested, 1]).io_linearize().relative_degrees == (2,)
     tiny = 1e-14 * sp.exp(-x1)
     assert Model([x1, x2], [u], [x1], f=[x2, -x1], g=[tiny, 1]).io_linearize().relative_degrees == (1,)
     # Underflows to 0.0 in double precision over the whole sampling box, but is not zero:

@@ -69,6 +69,20 @@ class MinimumPhase:
         return f"MinimumPhase({self.minimum_phase}, eigenvalues=[{ev}])"
 
 
+def _magnitude(e: sp.Expr) -> sp.Expr:
+    """The size of the numbers that cancel in e: Σ over the terms of sums and Π over the
+    factors of products, recursively through positive integer powers, so that a zero hidden
+    inside a product (exp(x)·(sin²x + cos²x − 1)) is measured against its terms, not against
+    its own roundoff."""
+    if e.is_Add:
+        return sp.Add(*[_magnitude(a) for a in e.args])
+    if e.is_Mul:
+        return sp.Mul(*[_magnitude(a) for a in e.args])
+    if e.is_Pow and e.exp.is_Integer and e.exp > 0:
+        return _magnitude(e.base) ** e.exp
+    return sp.Abs(e)
+
+
 class _ZeroTest:
     """Decides whether expressions in x vanish identically (see the module docstring)."""
 
@@ -80,13 +94,13 @@ class _ZeroTest:
         self.points = lo + (hi - lo) * rng.uniform(size=(points, len(self.states)))
 
     def _eval(self, e: sp.Expr) -> tuple[np.ndarray, np.ndarray]:
-        """e and Σ|terms of e| at every sample point (one cse'd function)."""
-        terms = sp.Add.make_args(e)
-        fn = sp.lambdify([self.states], [e, *terms], "numpy", cse=True)
+        """e and its magnitude (see :func:`_magnitude`) at every sample point (one cse'd
+        function)."""
+        fn = sp.lambdify([self.states], [e, _magnitude(e)], "numpy", cse=True)
         N = self.points.shape[0]
         with np.errstate(all="ignore"):
             out = [np.broadcast_to(np.asarray(v, dtype=float), (N,)) for v in fn(self.points.T)]
-        return out[0], np.sum(np.abs(np.stack(out[1:])), axis=0)
+        return out[0], np.abs(out[1])
 
     def is_zero(self, e: sp.Expr) -> bool:
         if e == 0:
@@ -111,7 +125,7 @@ class _ZeroTest:
         for pt in self.points[:6]:
             subs = dict(zip(self.states, (sp.Float(c, 30) for c in pt)))
             v = sp.Abs(e.evalf(30, subs=subs))
-            scale = sp.Add(*[sp.Abs(t.evalf(30, subs=subs)) for t in sp.Add.make_args(e)])
+            scale = sp.Abs(_magnitude(e).evalf(30, subs=subs))
             if not (v.is_number and scale.is_number) or v.has(sp.nan, sp.zoo, sp.oo):
                 continue
             if (v - sp.Float("1e-20", 30) * scale).is_positive:  # mpmath: no underflow

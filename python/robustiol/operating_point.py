@@ -92,7 +92,9 @@ def _specs(model: "Model", spec: Any, kind: str) -> dict[int, float]:
 
 
 def _term_scale(e: sp.Expr) -> sp.Expr:
-    return sp.Add(*[sp.Abs(a) for a in sp.Add.make_args(e)])
+    from .iolin import _magnitude
+
+    return _magnitude(e)
 
 
 def steady_state(
