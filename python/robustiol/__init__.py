@@ -14,6 +14,9 @@ compile_closed_loop, ClosedLoopTape, Simulator, Trajectory, SweepResult
 Model, Uncertain, IOLinearization, OperatingPoint, ClosedLoop, chain_gains
     a symbolic model → its nominal I/O linearization (paper §2) → an operating point → the
     compiled two-loop closed loop.
+characterize, CharacterizedModel, perturbations, Perturbations
+    the paper's Lemma 1 (the perturbations Δ a nominal inner loop leaves) and Lemma 2 (their
+    first-order part as a polytope A(θ), B(θ), the rest bounded by W_d).
 UncertainLinearModel, synthesize, Design, regions
     polytopic models → multi-model mixed H2/H∞ state feedback with LMI pole regions
     (paper Theorem 1), verified by true norms and poles at every vertex.
@@ -43,6 +46,7 @@ from .operating_point import OperatingPoint
 from . import regions
 from .synthesis import Design, synthesize
 from .uncertainty import UncertainLinearModel
+from .lemmas import CharacterizedModel, Perturbations, characterize, perturbations
 
 __all__ = [
     "sampling",
@@ -56,6 +60,10 @@ __all__ = [
     "synthesize",
     "Design",
     "UncertainLinearModel",
+    "characterize",
+    "CharacterizedModel",
+    "perturbations",
+    "Perturbations",
     "__version__",
     "errors",
     "Tape",

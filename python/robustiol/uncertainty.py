@@ -4,7 +4,8 @@
 :class:`UncertainLinearModel` holds the vertices, the disturbance weight W_d and, optionally,
 the parameter box Θ the vertices came from; :func:`robustiol.synthesize` designs v = K z for it.
 
-The characterization of a nonlinear model (Lemma 1 and 2) will live in this module as well.
+The characterization of a nonlinear model (Lemma 1 and 2) lives in :mod:`robustiol.lemmas`
+(which builds on this module); ``robustiol.uncertainty.characterize`` reaches it too.
 """
 
 from __future__ import annotations
@@ -306,3 +307,13 @@ class UncertainLinearModel:
             f"UncertainLinearModel(n={self.n}, m={self.m}, vertices={self.n_vertices}, "
             f"n_d={self.n_d}{box})"
         )
+
+
+def __getattr__(name: str) -> Any:
+    """Lemma 1–2 (:mod:`robustiol.lemmas`) under this stage's name, imported on first use
+    (lemmas imports this module, so a top-level import here would be circular)."""
+    if name in ("characterize", "perturbations", "CharacterizedModel", "Perturbations"):
+        from . import lemmas
+
+        return getattr(lemmas, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
