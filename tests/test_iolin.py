@@ -257,3 +257,11 @@ def test_closed_loop_jacobian_matches_sympy():
     lab = Mabs.io_linearize()
     np.testing.assert_allclose(lab.closed_loop_jacobian([0.5, 2.0]), [[0, 1], [0, 0]], atol=1e-8)
     np.testing.assert_allclose(lab.transform_jacobian([0.5, 2.0]), np.eye(2), atol=1e-8)
+
+
+def test_hidden_zero_entries_of_beta_are_exact_zeros():
+    x1, x2, u1, u2 = sp.symbols("x1 x2 u1 u2")
+    hz = sp.sin(x1) ** 2 + sp.cos(x1) ** 2 - 1
+    M = Model([x1, x2], [u1, u2], [x1, x2], f=[-x1, -x2], g=[[1 + x2**2, hz], [0, 1]])
+    lin = M.io_linearize()
+    assert lin.beta == sp.Matrix([[1 + x2**2, 0], [0, 1]])

@@ -14,8 +14,9 @@ At θ = θ_o (f_o, g_o of Lemma 1) this module computes
 
 Deciding that a Lie derivative vanishes identically is the delicate step: sympy may leave an
 identically zero expression unsimplified, and a nonzero one may underflow at some points. Each
-candidate is evaluated at many random points of a state box, relative to the size of its terms
-(so a cancellation to roundoff reads as zero and a small but genuine value does not); only
+candidate is evaluated at many random points of a state box, relative to the magnitude of the
+terms that cancel in it, recursively through products and powers (so a cancellation to
+roundoff reads as zero and a small but genuine value does not); only
 expressions that look zero there are simplified, and a disagreement between the two is settled
 by 30-digit evaluation. Lie derivatives are cached, never simplified in the chain, and every
 numerical evaluator is built with ``cse``.
@@ -548,9 +549,11 @@ def io_linearize(
         found = None
         for k in range(n):
             row = [lie_derivative(chain[k], go[:, j], states) for j in range(m)]
-            if all(zt.is_zero(e) for e in row):
+            zero = [zt.is_zero(e) for e in row]
+            if all(zero):
                 chain.append(lie_derivative(chain[k], fo, states))
                 continue
+            row = [sp.S.Zero if zj else e for e, zj in zip(row, zero)]  # β gets exact zeros
             found = k
             break
         if found is None:
