@@ -40,7 +40,7 @@ def reference(sim):
 
 def _same(a: MonteCarloResult, b: MonteCarloResult) -> None:
     assert a.identical(b), (a, b)
-    assert a.fingerprint == b.fingerprint or a.settings["shard_size"] != b.settings["shard_size"]
+    assert a.fingerprint == b.fingerprint
 
 
 # --- answers known in closed form ------------------------------------------------------
@@ -115,7 +115,7 @@ def test_threads_and_shards_are_bitwise_identical(sim, reference, threads, shard
     res = montecarlo(
         sim, 1000, box=BOX, x0_box={"x": (-2.0, 2.0)}, theta="lhs", t_final=T, seed=11, threads=threads, shard_size=shard_size
     )
-    assert reference.identical(res)
+    _same(reference, res)
 
 
 def test_thread_pool_executor_is_bitwise_identical(sim, reference):
@@ -123,25 +123,35 @@ def test_thread_pool_executor_is_bitwise_identical(sim, reference):
         res = montecarlo(
             sim, 1000, box=BOX, x0_box={"x": (-2.0, 2.0)}, theta="lhs", t_final=T, seed=11, executor=ex, shard_size=100, threads=1
         )
-    assert reference.identical(res)
+    _same(reference, res)
 
 
 def test_process_pool_executor_is_bitwise_identical(sim, reference):
     with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as ex:
         res = montecarlo(sim, 1000, box=BOX, x0_box={"x": (-2.0, 2.0)}, theta="lhs", t_final=T, seed=11, executor=ex, shard_size=300)
-    assert reference.identical(res)
+    _same(reference, res)
 
 
-def test_dask_local_cluster_is_bitwise_identical(sim, reference):
+@pytest.mark.parametrize("processes", [False, True], ids=["threads", "processes"])
+def test_dask_local_cluster_is_bitwise_identical(sim, reference, processes):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        n_workers=2 if not processes else 1, threads_per_worker=1, processes=processes, dashboard_address=None
     ) as cluster, distributed.Client(cluster) as client:
         res = montecarlo(
             sim, 1000, box=BOX, x0_box={"x": (-2.0, 2.0)}, theta="lhs", t_final=T, seed=11,
             executor=client.get_executor(), shard_size=128,
         )
-    assert reference.identical(res)
+    _same(reference, res)
+
+
+def test_scaled_box_about_the_nominal(sim):
+    """θ_o = 0.5 in [−1, 1]: scale 0.5 samples [−0.25, 0.75], recorded as the study's box."""
+    res = montecarlo(sim, 8, box=BOX, theta="grid", x0=X0, t_final=T, scale=0.5)
+    np.testing.assert_array_equal(np.unique(res.theta[:, 0])[[0, -1]], [-0.25, 0.75])
+    assert res.settings["box"] == {"theta": [-0.25, 0.75]}
+    with pytest.raises(InvalidInput, match="≥ 0"):
+        montecarlo(sim, 8, box=BOX, x0=X0, t_final=T, scale=-1.0)
 
 
 def test_user_arrays_and_per_sample_x0(sim, reference):
@@ -319,3 +329,21 @@ def test_not_a_simulator():
 def test_public_names():
     assert robustiol.montecarlo is montecarlo
     assert robustiol.MonteCarloResult is MonteCarloResult
+
+
+def test_shards_accept_unaligned_arrays(sim, reference):
+    """Dask hands workers arrays in unaligned frames; the shard runner copies them aligned."""
+    from robustiol.montecarlo import run_shard
+    import pickle
+
+    def unaligned(a):
+        raw = np.zeros(a.nbytes + 1, np.uint8)
+        raw[1:] = np.frombuffer(a.tobytes(), np.uint8)
+        out = np.frombuffer(raw.data[1:], dtype=np.float64).reshape(a.shape)
+        assert not out.flags.aligned
+        return out
+
+    th, x0 = unaligned(reference.theta[:100]), unaligned(reference.x0[:100])
+    st, ms = run_shard("k", pickle.dumps(sim), th, x0, T, dict(rtol=1e-6, atol=1e-9), ["ise"], 1)
+    np.testing.assert_array_equal(st, reference.status[:100])
+    np.testing.assert_array_equal(ms["ise"], reference.metrics["ise"][:100])

@@ -47,7 +47,7 @@ from .results import (
     _require,
     _write_parquet_atomic,
 )
-from .sampling import SAMPLERS, Box, as_box, sample_unit, _map_unit
+from .sampling import SAMPLERS, Box, as_box, sample_unit, scaled_box, _map_unit
 
 __all__ = ["montecarlo", "compare", "Comparison", "METRICS", "model_fingerprint", "Study"]
 
@@ -112,7 +112,10 @@ def _jsonable(v: Any) -> Any:
 
 
 def _study_fingerprint(settings: Mapping[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+    # Everything that decides the numbers; the shard size does not (a checkpoint compares it
+    # separately, since its files are shards).
+    core = {k: v for k, v in settings.items() if k != "shard_size"}
+    return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()
 
 
 # --- the study plan ----------------------------------------------------------------------
@@ -239,6 +242,7 @@ def plan(
     dt: float | None = None,
     max_steps: int = 100_000,
     sharded: bool = False,
+    scale: float | None = None,
 ) -> Study:
     """Validates the arguments of :func:`montecarlo` and draws the samples."""
     sim, default_box = as_simulator(sim)
@@ -264,6 +268,10 @@ def plan(
     seed = int(seed)
 
     pbox = None if box is None else as_box(box, pnames, what="box")
+    if scale is not None:
+        if pbox is None:
+            raise InvalidInput("scale= needs a box to scale")
+        pbox = scaled_box(pbox, sim.theta_nominal, scale)
     xbox = None if x0_box is None else as_box(x0_box, snames, what="x0_box")
     if x0 is not None and xbox is not None:
         raise InvalidInput("give x0 (fixed or per-sample initial states) or x0_box (sampled), not both")
@@ -395,6 +403,10 @@ def run_shard(
     """One shard on a worker: the pickled simulator (cached per process by ``key``), one
     :meth:`Simulator.sweep` call; returns (status, selected metrics)."""
     sim = _worker_sim(key, payload)
+    # Arrays that arrive over a wire (Dask frames) may be unaligned, which the engine's
+    # binding reads as empty: hand it aligned C-contiguous copies where needed.
+    theta = np.require(theta, dtype=np.float64, requirements=["C", "A"])
+    x0 = np.require(x0, dtype=np.float64, requirements=["C", "A"])
     if threads is None:
         # A pool of its own per call (not rayon's global pool, which does not survive fork()).
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -451,6 +463,7 @@ def montecarlo(
     method: str = "dopri5",
     dt: float | None = None,
     max_steps: int = 100_000,
+    scale: float | None = None,
 ) -> MonteCarloResult:
     """A Monte Carlo robustness study of a closed loop over θ ∈ Θ (and x0).
 
@@ -497,6 +510,9 @@ def montecarlo(
         Names for θ's columns (default: the tape's parameter names).
     method, dt, max_steps
         Passed to :meth:`Simulator.sweep`.
+    scale : float, optional
+        Sample the box scaled by this factor about the nominal θ_o
+        (:func:`robustiol.sampling.scaled_box`; 2 doubles the uncertainty).
 
     Returns
     -------
@@ -508,7 +524,7 @@ def montecarlo(
         sim, n, box=box, theta=theta, x0=x0, x0_box=x0_box, t_final=t_final, metrics=metrics,
         rtol=rtol, atol=atol, seed=seed, shard_size=shard_size, parameter_names=parameter_names,
         method=method, dt=dt, max_steps=max_steps,
-        sharded=checkpoint is not None or executor is not None,
+        sharded=checkpoint is not None or executor is not None, scale=scale,
     )
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
         raise InvalidInput(f"threads must be a positive integer or None, got {threads!r}")
@@ -673,7 +689,9 @@ class _Checkpoint:
         if os.path.exists(manifest):
             with open(manifest) as f:
                 theirs = json.load(f)
-            if theirs.get("fingerprint") != study.fingerprint:
+            if theirs.get("fingerprint") != study.fingerprint or theirs.get("settings", {}).get(
+                "shard_size"
+            ) != study.settings["shard_size"]:
                 raise InvalidInput(_mismatch(path, theirs.get("settings", {}), study.settings))
         else:
             if os.path.exists(path) and not os.path.isdir(path):
