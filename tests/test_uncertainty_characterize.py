@@ -112,7 +112,7 @@ def test_cstr_lemma1_perturbations_are_readable(cstr_case):
     CA, CB, T = M.states
     s = {n: sp.Symbol(n) for n in ("A2", "E2", "R", "dH2", "heat_sign", "rho", "Cp")}
     P = perturbations(lin)
-    assert P is res.perturbations
+    assert P.Delta == res.perturbations.Delta and P.drift == res.perturbations.drift
     # Δ_1 = L_δf C_B = (A2_o − A2) e^{−E2/RT} C_B; Δ_2 = heat_sign ΔH2 (A2 − A2_o) e^{−E2/RT} C_B/(ρ C_p).
     k = sp.exp(-s["E2"] / (s["R"] * T)) * CB
     assert sp.simplify(P.Delta[0] - (1.2e6 - s["A2"]) * k) == 0
@@ -377,3 +377,37 @@ def test_bad_inputs(cstr_case, square_case):
         characterize(zero_nominal.io_linearize(zop), zop, region=[(0, 1)])
     ab = characterize(zero_nominal.io_linearize(zop), zop, region=[(0, 1)], parametrization="absolute", samples=64)
     np.testing.assert_allclose(ab.A_k[0], [[0.0]]) and np.testing.assert_allclose(ab.rest_at([0.5], [0.7]), [0.7])
+
+
+def cstr_uncertain_E2() -> Model:
+    """The CSTR with A2 fixed at its nominal value and E2 uncertain (±2000 kJ/kmol)."""
+    M = cstr.model()
+    E2 = sp.Symbol("E2")
+    consts = {s: v for s, v in M.constants.items() if s != E2}
+    consts[M.parameter("A2")] = 1.2e6
+    return Model(M.states, M.inputs, list(M.h), M.f, M.g, parameters={E2: Uncertain(6.5e4, 6.3e4, 6.7e4)},
+                 constants=consts, name="cstr_E2")
+
+
+def test_uncertain_activation_energy_is_overbounded(cstr_case):
+    _, op, _, res_A2 = cstr_case
+    M = cstr_uncertain_E2()
+    lin = M.io_linearize(op)
+    with pytest.raises(InvalidModel, match="not affine in θ"):
+        characterize(lin, op, region=res_A2.region, method="affine", samples=256)
+    with pytest.warns(CharacterizationWarning, match="not affine"):
+        res = characterize(lin, op, region=res_A2.region, samples=1024)
+    assert res.method == "overbound" and len(res.psi) >= 1
+    assert any("exp" in str(expr) for _, expr, _ in res.psi)
+    assert res.n_vertices == 2 ** (1 + len(res.psi))
+    # Every θ maps into the extended box (θ, ψ(θ)), where the vertices' interpolation is A(θ) exactly.
+    th_sym = res.theta[0]
+    for th in np.linspace(*res.Theta[0], 9):
+        ext = [th] + [float(expr.subs(th_sym, th)) for _, expr, _ in res.psi]
+        assert all(lo <= e <= hi for e, (lo, hi) in zip(ext[1:], (b for _, _, b in res.psi)))
+        np.testing.assert_allclose(UncertainLinearModel.A(res, ext), res.A([th]), rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(res.A(ext), res.A([th]), rtol=1e-9, atol=1e-15)
+    # Row 2 is still −ΔH2/(ρ C_p) × row 1 (only k2 depends on E2).
+    A = res.A([0.02])
+    np.testing.assert_allclose(A[1], 5.0e5 / 4200 * A[0], rtol=1e-9)
+    _check_identity(res, points=6)

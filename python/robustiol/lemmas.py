@@ -212,13 +212,7 @@ class Perturbations:
 def perturbations(lin: "IOLinearization") -> Perturbations:
     """Lemma 1: the perturbations Δ of eqs. 12–22 that the nominal inner loop of ``lin``
     leaves in the true plant, as sympy expressions (see :class:`Perturbations`)."""
-    cache = getattr(lin, "_num", None)
-    if isinstance(cache, dict) and isinstance(cache.get("__perturbations__"), Perturbations):
-        return cache["__perturbations__"]
-    P = Perturbations(lin)
-    if isinstance(cache, dict):
-        cache["__perturbations__"] = P
-    return P
+    return Perturbations(lin)
 
 
 # ============================================================================= helpers
