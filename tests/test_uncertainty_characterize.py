@@ -411,3 +411,19 @@ def test_uncertain_activation_energy_is_overbounded(cstr_case):
     A = res.A([0.02])
     np.testing.assert_allclose(A[1], 5.0e5 / 4200 * A[0], rtol=1e-9)
     _check_identity(res, points=6)
+
+
+def test_relative_degree_two_W_d_known_maximum(chain_case):
+    # d_1 = −θ_a ((x1 − 1)² + 1)/2 and d_2 = −θ_a (x1³ − 3 x1 + 3)/2 − θ_b ((x1 − 1)² + 1)/2 over
+    # x1 ∈ [0.5, 1.5], θ_a ∈ [−0.5, 0.5], θ_b ∈ [−1, 0.5]: max |d_1| = 0.3125 (x1 = 0.5 or 1.5),
+    # max |d_2| = (0.5·1.875 + 1.25)/2 = 1.09375 at x1 = 1.5, θ = (−0.5, −1).
+    res = chain_case[3]
+    np.testing.assert_allclose(res.W_d_bound, [0.3125, 1.09375], rtol=1e-9)
+    am = res.W_d_argmax[1]
+    np.testing.assert_allclose([am["x"][0], *am["theta"]], [1.5, -0.5, -1.0], atol=1e-6)
+    assert abs(res.W_d_argmax[0]["x"][0] - 1.0) == pytest.approx(0.5, abs=1e-6)
+    assert abs(res.W_d_argmax[0]["theta"][0]) == pytest.approx(0.5, abs=1e-6)
+    M, op, lin, _ = chain_case
+    padded = characterize(lin, op, region=res.region, samples=256, W_d_margin=0.1)
+    np.testing.assert_allclose(padded.W_d_bound, 1.1 * res.W_d_bound, rtol=1e-9)
+    assert any("times 1 + 0.1" in n for n in padded.notes)

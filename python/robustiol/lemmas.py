@@ -139,7 +139,8 @@ class Perturbations:
         Delta = [lie_derivative(t, dF, states) for t in T]
         LdgT = sp.Matrix(r, m, lambda k, j: lie_derivative(T[k], dG[:, j], states))
         self.Delta = _tidy_matrix(sp.Matrix(Delta))
-        last, chain = [], []
+        last: list[int] = []
+        chain: list[int] = []
         k = 0
         for ri in lin.relative_degrees:
             chain.extend(range(k, k + ri - 1))
@@ -409,7 +410,9 @@ class CharacterizedModel(UncertainLinearModel):
     region : (n, 2) ndarray
         The box in x that W_d bounds the rest over.
     W_d_bound : (r,) ndarray
-        max over region × Θ of |d_i| (with ``v_bound``: of |d_i| for every |v_k| ≤ v_bound_k).
+        max over region × Θ of |d_i| (with ``v_bound``: of |d_i| for every |v_k| ≤ v_bound_k),
+        as found by sampling and local maximization (times 1 + ``W_d_margin``); None when the
+        user passed W_d.
     W_d_argmax : tuple of dict
         Per channel: ``{"x": (n,) array, "theta": (p,) array, "value": float}`` where the bound
         was attained; empty when the user passed W_d.
@@ -588,7 +591,8 @@ class CharacterizedModel(UncertainLinearModel):
             for nm, expr, (lo, hi) in self.psi:
                 lines.append(f"  overbounding parameter {nm} = {expr} ∈ [{lo:.6g}, {hi:.6g}]")
         if self.nonaffine:
-            lines.append("  not affine in θ: " + "; ".join(self.nonaffine))
+            more = f"; … ({len(self.nonaffine)} in all)" if len(self.nonaffine) > 6 else ""
+            lines.append("  not affine in θ: " + "; ".join(self.nonaffine[:6]) + more)
         lines.append("  higher-order rest at x_s, v = 0 (the constant term): "
                      + ", ".join(str(sp.N(e, 6)) for e in self.rest_constant))
         states = [s.name for s in M.states]
@@ -707,6 +711,7 @@ def characterize(
     method: str = "auto",
     W_d: Any = None,
     v_bound: Any = None,
+    W_d_margin: float = 0.0,
     samples: int = 8192,
     starts: int = 4,
     grid: int = 5,
@@ -737,6 +742,10 @@ def characterize(
     v_bound : float or (m,) array_like, optional
         A bound on |v_k|; when given, W_d also covers the input rest (Γ(x, θ) − Γ(x_s, θ)) v
         (else that part is reported as ``input_rest_bound``).
+    W_d_margin : float
+        Relative safety margin: W_d = (1 + W_d_margin) × the largest |d_i| found. The search
+        (samples, then local maximization) finds the supremum from below; a margin covers what
+        it may miss between samples.
     samples : int
         Sobol points in region × Θ (rounded up to a power of two; the box corners are added
         when n + p ≤ 12).
@@ -782,6 +791,8 @@ def characterize(
         raise InvalidModel("the model has no uncertain parameters: there is nothing to characterize (Lemma 1)")
     if isinstance(samples, bool) or int(samples) < 1 or int(starts) < 0 or int(grid) < 2:
         raise InvalidInput("samples must be ≥ 1, starts ≥ 0 and grid ≥ 2")
+    if not (math.isfinite(float(W_d_margin)) and float(W_d_margin) >= 0):
+        raise InvalidInput(f"W_d_margin must be finite and ≥ 0, got {W_d_margin!r}")
     box_x = _region(M, op, region)
     vb = None
     if v_bound is not None:
@@ -790,6 +801,17 @@ def characterize(
             raise InvalidInput(f"v_bound must be finite and ≥ 0, got {v_bound!r}")
     thetas, p_subs, Theta, theta_names = _theta_setup(M, parametrization)
     P = perturbations(lin)
+    notes: list[str] = []
+    op_theta = getattr(op, "theta", None) or {}
+    off = {k: v for k, v in op_theta.items() if k in {s.name for s in M.parameters}
+           and not math.isclose(v, M.parameters[M.parameter(k)].nominal, rel_tol=1e-12, abs_tol=0.0)}
+    if off:
+        notes.append(f"op is a steady state at non-nominal {off}; the expansion is about it all the same")
+    if any(e != 0 for e in P.chain_input):
+        notes.append(
+            "L_δg L_fo^(i−1) h ≠ 0 on a chain row (Lemma 1 assumes the relative degrees hold for every θ): "
+            "carried into B(θ) and the input rest"
+        )
 
     # --- Lemma 2 -------------------------------------------------------------------------
     states = list(M.states)
@@ -827,7 +849,6 @@ def characterize(
     nonaffine = tuple(
         f"{lab}[{i}, {j}] has {coeff:.6g}·{phi}" for phi, uses in nonlin.items() for (lab, i, j, coeff) in uses
     )
-    notes: list[str] = []
     if not affine:
         msg = (
             "A(θ), B(θ) are not affine in θ (" + "; ".join(nonaffine[:4]) + ("; …" if len(nonaffine) > 4 else "")
@@ -879,7 +900,7 @@ def characterize(
         verts_B = [fB(t) for t in pts]
         theta_box = None
         names = []
-        A0_out = B0_out = None
+        A0_out = B0_out = None  # type: ignore[assignment]
         Ak_out = Bk_out = ()
         note = (
             f"multimodel: {len(pts)} models at the corners of Θ and a {grid}^{p} grid; their hull is sampled, "
@@ -902,8 +923,14 @@ def characterize(
     argmax: list[dict[str, Any]] = []
     if W_d is None:
         bounds, argmax, input_bound = _w_d(rest_fn, r, m, box_x, Theta, vb, int(samples), int(seed), int(starts))
+        bounds = bounds * (1.0 + float(W_d_margin))
         Wd = np.diag(bounds)
         W_d_bound: np.ndarray | None = bounds
+        notes.append(
+            f"W_d: the largest |d_i| found by {2 ** max(int(math.ceil(math.log2(max(int(samples), 2)))), 1)} Sobol "
+            f"samples of region × Θ and {int(starts)} local maximizations per channel"
+            + (f", times 1 + {float(W_d_margin):g}" if W_d_margin else " (no margin)")
+        )
     else:
         Wd_arr = np.asarray(W_d, dtype=float)
         Wd = np.diag(Wd_arr) if Wd_arr.ndim == 1 else Wd_arr
