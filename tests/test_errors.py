@@ -369,3 +369,21 @@ def test_compile_closed_loop_unsupported_function():
     from robustiol import compile_closed_loop
 
     _raises("asin", lambda: compile_closed_loop(**{**_LOOP, "f": [sp.asin(_x)]}), UnsupportedExpression)
+
+
+def test_unaligned_arrays_are_refused_not_misread():
+    """A contiguous but unaligned float64 view (as Dask/pickle buffers can deliver) must raise,
+    never be read as an empty or shifted array."""
+    from robustiol import _core
+    from robustiol.compile import compile_tape
+    import sympy as sp
+
+    x = sp.Symbol("x")
+    prog = compile_tape([2 * x], [x]).program
+    raw = np.zeros(8 * 4 + 1, dtype=np.uint8)
+    unaligned = np.frombuffer(raw[1:].data, dtype=np.float64).reshape(4, 1)
+    assert unaligned.flags["C_CONTIGUOUS"] and not unaligned.flags["ALIGNED"]
+    _raises(["inputs", "aligned"], lambda: prog.evaluate(unaligned))
+    aligned = np.require(unaligned, dtype=float, requirements="CA")
+    np.testing.assert_array_equal(prog.evaluate(aligned), 2 * aligned)
+    assert isinstance(_core.Program(prog.to_bytes()), _core.Program)

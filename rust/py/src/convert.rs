@@ -13,7 +13,8 @@ pub struct F64Array<'py> {
 
 impl F64Array<'_> {
     pub fn as_slice(&self) -> &[f64] {
-        // Contiguity was checked in `f64_array`.
+        // `f64_array` checked that the view is a slice (contiguous and aligned); the fallback
+        // is unreachable.
         self.array.as_slice().unwrap_or(&[])
     }
 }
@@ -35,6 +36,13 @@ pub fn f64_array<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<F64Array<
     if !ro.is_c_contiguous() {
         return Err(invalid_input(format!(
             "{name} must be C-contiguous (use numpy.ascontiguousarray({name}))"
+        )));
+    }
+    // A contiguous array can still be unaligned (e.g. a view into a received buffer); never
+    // read it as anything but its data.
+    if ro.as_slice().is_err() {
+        return Err(invalid_input(format!(
+            "{name} must be an aligned float64 array (use numpy.require({name}, dtype=float, requirements='CA'))"
         )));
     }
     let shape = ro.shape().to_vec();
