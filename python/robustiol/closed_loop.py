@@ -254,12 +254,13 @@ class Trajectory:
         try:
             import matplotlib.pyplot as plt
         except ImportError:  # pragma: no cover - depends on the environment
-            raise ImportError("Trajectory.plot needs matplotlib: pip install 'robustiol[plot]'") from None
+            raise ImportError("Trajectory.plot needs matplotlib: pip install matplotlib") from None
         m = self.y.shape[1]
         k = m + (self.u.shape[1] if inputs else 0)
+        axes: list[Any]
         if ax is None:
-            fig, axes = plt.subplots(k, 1, sharex=True, figsize=(6, 1.8 * k), squeeze=False)
-            axes = list(axes[:, 0])
+            fig, grid = plt.subplots(k, 1, sharex=True, figsize=(6, 1.8 * k), squeeze=False)
+            axes = list(grid[:, 0])
         else:
             axes = list(np.ravel(ax))
             fig = axes[0].figure
@@ -780,12 +781,10 @@ class ClosedLoop:
                 lo[keys.index(name)], hi[keys.index(name)] = (float(v) for v in pair)
             return lo, hi
         try:
-            lo, hi = spec
+            low, high = spec
         except (TypeError, ValueError):
             raise InvalidInput(f"{what} must be a (low, high) pair or a mapping name → (low, high)") from None
-        lo = None if lo is None else lo
-        hi = None if hi is None else hi
-        return lo, hi
+        return low, high
 
     @classmethod
     def conventional(cls, lin: Any, op: Any, poles: Any = -1.5, **kwargs: Any) -> "ClosedLoop":

@@ -192,7 +192,7 @@ class IOLinearization:
                 self.F[k + j, k + j + 1] = 1.0
             self.B[k + ri - 1, i] = 1.0
             k += ri
-        self._num: dict[str, Callable[..., Any]] = {}
+        self._num: dict[str, Any] = {}  # lazily built numeric evaluators (not pickled)
         self._zd: sp.ImmutableMatrix | None = None
 
     # --- plain data (the numeric evaluators are rebuilt on demand) -----------------------
