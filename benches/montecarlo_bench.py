@@ -56,6 +56,12 @@ if case == "compare":
     out["engine_wall_s"], out["engine_cpu_s"] = min(e[0] for e in eng), min(e[1] for e in eng)
     out["study_wall_s"], out["study_cpu_s"] = min(e[0] for e in study), min(e[1] for e in study)
     out["wall_s"] = out["study_wall_s"]
+    # The Python layer's own pieces: drawing and checking the samples (plan), and assembling
+    # the shards' outputs (the rest of study − engine).
+    from robustiol.montecarlo import plan
+    t = time.perf_counter()
+    plan(sim, n, box=box, x0=cstr.X0_FIG3, t_final=10.0, metrics=metrics)
+    out["plan_s"] = time.perf_counter() - t
 elif case in ("study", "parquet"):
     t = time.perf_counter()
     res = montecarlo(sim, n, box=box, x0=cstr.X0_FIG3, t_final=10.0, metrics=metrics, progress=False)
@@ -114,7 +120,7 @@ def main() -> None:
     ew, sw = cmp["engine_wall_s"], cmp["study_wall_s"]
     ec, sc = cmp["engine_cpu_s"], cmp["study_cpu_s"]
     print(f"Python layer over the engine: wall {100 * (sw - ew) / ew:+.1f} % ({sw:.2f} s vs {ew:.2f} s), "
-          f"CPU {100 * (sc - ec) / ec:+.1f} % ({sc:.2f} s vs {ec:.2f} s)")
+          f"CPU {100 * (sc - ec) / ec:+.1f} % ({sc:.2f} s vs {ec:.2f} s); sampling {cmp['plan_s']:.3f} s")
     print(f"{a.n} samples to Parquet: {pq['wall_s']:.2f} s wall (write {pq['write_s']:.2f} s, "
           f"{pq['file_mb']:.0f} MB file), peak RSS {pq['peak_rss_mb']:.0f} MB")
     try:

@@ -182,8 +182,8 @@ def test_ctrl_c_keeps_finished_shards_and_resume_completes(sim, tmp_path):
     kw = dict(box=BOX, x0=X0, t_final=T, shard_size=100, checkpoint=ck, seed=4)
 
     def interrupt(done, n):
-        # Called while shards run: the first count past 200 comes from shard 2, before it is
-        # written (shards 0 and 1 are on disk).
+        # The first count past 200 comes from shard 2: while it runs (shards 0, 1 on disk) or
+        # once it is written (0, 1, 2 on disk).
         if done > 200:
             raise KeyboardInterrupt
 
@@ -191,9 +191,11 @@ def test_ctrl_c_keeps_finished_shards_and_resume_completes(sim, tmp_path):
         part = montecarlo(sim, 1000, progress=interrupt, **kw)
     assert not part.complete and "INCOMPLETE" in repr(part)
     finished = part.status != STATUS["cancelled"]
-    assert finished[:200].all() and not finished[300:].any()
+    on_disk = sorted(p.name for p in ck.glob("shard-*.parquet"))
+    j = len(on_disk)
+    assert j in (2, 3) and on_disk == [f"shard-{i:06d}.parquet" for i in range(j)]
+    assert finished[: 100 * j].all() and not finished[100 * (j + 1) :].any()
     assert np.isnan(part.metrics["ise"][~finished]).all()
-    assert sorted(p.name for p in ck.glob("shard-*.parquet")) == ["shard-000000.parquet", "shard-000001.parquet"]
     full = montecarlo(sim, 1000, **kw)
     assert full.complete and full.identical(montecarlo(sim, 1000, box=BOX, x0=X0, t_final=T, seed=4))
 
@@ -347,3 +349,41 @@ def test_shards_accept_unaligned_arrays(sim, reference):
     st, ms = run_shard("k", pickle.dumps(sim), th, x0, T, dict(rtol=1e-6, atol=1e-9), ["ise"], 1)
     np.testing.assert_array_equal(st, reference.status[:100])
     np.testing.assert_array_equal(ms["ise"], reference.metrics["ise"][:100])
+
+
+SIGINT_RUN = """
+import sys, time, os
+from robustiol import montecarlo
+from robustiol.examples import cstr
+
+def started(done, n):
+    if done and not os.environ.get("STARTED"):
+        os.environ["STARTED"] = "1"
+        print("started", flush=True)
+
+res = montecarlo(cstr.simulator(), 1_000_000, box={"A2": cstr.A2_RANGE}, x0=cstr.X0_FIG3, t_final=10.0,
+                 metrics=["ise"], progress=started)
+print("returned", time.monotonic(), res.complete, int(res.ok.sum()), res.status_counts().get("cancelled", 0), flush=True)
+"""
+
+
+def test_a_real_ctrl_c_returns_promptly_with_the_finished_samples(tmp_path):
+    script = tmp_path / "run.py"
+    script.write_text(SIGINT_RUN)
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "started"
+        time.sleep(0.3)
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    word, at, complete, n_ok, n_cancelled = out.split()
+    assert word == "returned" and complete == "False"
+    assert float(at) - sent < 2.0  # prompt: lanes check the cancel flag every step
+    assert int(n_ok) > 0 and int(n_cancelled) > 0 and int(n_ok) + int(n_cancelled) == 1_000_000
+    assert "interrupted" in err

@@ -595,13 +595,42 @@ def run(
     )
 
 
+def _sweep_in_thread(study: Study, k: int, threads: Any) -> tuple[threading.Event, dict[str, Any], Any]:
+    # Like Simulator.sweep_in_thread, but finishing is signalled by an Event: a Thread.join
+    # interrupted by Ctrl-C can report the thread finished while it still runs (CPython
+    # gh-90882), and the results must not be read before the engine has returned.
+    th, x0 = study.shard_args(k)
+    ctl = _core.Control()
+    finished = threading.Event()
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["result"] = study.sim.sweep(th, x0, study.t_final, threads=threads, control=ctl, **study.solver)
+        except BaseException as exc:  # handed to the caller
+            box["error"] = exc
+        finally:
+            finished.set()
+
+    threading.Thread(target=target, daemon=True, name=f"robustiol-shard-{k}").start()
+    return finished, box, ctl
+
+
+def _wait_uninterrupted(finished: threading.Event) -> None:
+    while True:
+        try:
+            if finished.wait(0.1):
+                return
+        except KeyboardInterrupt:  # a second Ctrl-C: the cancelled sweep is about to return
+            continue
+
+
 def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, done: int, store: Any, ckpt: Any) -> bool:
     for k in pending:
-        th, x0 = study.shard_args(k)
-        thread, box, ctl = study.sim.sweep_in_thread(th, x0, study.t_final, threads=threads, **study.solver)
+        a, b = study.shard_range(k)
+        finished, box, ctl = _sweep_in_thread(study, k, threads)
         try:
-            while thread.is_alive():
-                thread.join(0.05)
+            while not finished.wait(0.05):
                 bar.update(done + ctl.done)
             if "error" in box:
                 raise box["error"]
@@ -609,11 +638,11 @@ def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, d
             store(k, res.status, res.metrics)
             if ckpt is not None:
                 ckpt.write(k, res.status, res.metrics)
-            done += th.shape[0]
+            done += b - a
             bar.update(done)
         except KeyboardInterrupt:
             ctl.cancel()
-            thread.join()
+            _wait_uninterrupted(finished)
             if "result" in box:  # the finished samples of the interrupted shard are kept
                 store(k, box["result"].status, box["result"].metrics)
             _warn_interrupted()
