@@ -71,8 +71,8 @@ def time_case(name: str, setup, repeat: int, samples: int) -> tuple[float, float
         setups.append(t1 - t0)
         chars.append(t2 - t1)
     s, c = statistics.median(setups), statistics.median(chars)
-    print(f"{name:<28} setup {s:7.3f} s   characterize {c:7.3f} s   ({repeat} runs, median; "
-          f"{samples} Sobol samples, {res.n_vertices} vertices)")
+    print(f"{name:<28} setup {s:7.3f} s   characterize {c:7.3f} s median, {chars[0]:7.3f} s first "
+          f"({repeat} runs; {samples} Sobol samples, {res.n_vertices} vertices)")
     return s, c, res
 
 

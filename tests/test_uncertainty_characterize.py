@@ -427,3 +427,17 @@ def test_relative_degree_two_W_d_known_maximum(chain_case):
     padded = characterize(lin, op, region=res.region, samples=256, W_d_margin=0.1)
     np.testing.assert_allclose(padded.W_d_bound, 1.1 * res.W_d_bound, rtol=1e-9)
     assert any("times 1 + 0.1" in n for n in padded.notes)
+
+
+def test_cstr_heat_sign_flips_row_2_and_vertices_convert_to_control(cstr_case):
+    _, op, _, res = cstr_case
+    M = cstr.model({"heat_sign": -1.0})  # the physically exothermic form (ANCHORS.md)
+    op2 = M.steady_state(outputs={M.states[2]: op.x[2]}, inputs={M.inputs[0]: 0.1})
+    np.testing.assert_allclose(op2.x, op.x, rtol=1e-9)  # the mass balances do not see the sign
+    flipped = characterize(M.io_linearize(op2), op2, region=res.region, W_d=res.W_d_bound)
+    np.testing.assert_allclose(flipped.A_k[0][0], res.A_k[0][0], rtol=1e-9)
+    np.testing.assert_allclose(flipped.A_k[0][1], -res.A_k[0][1], rtol=1e-9)
+    control = pytest.importorskip("control")
+    systems = res.to_control()
+    assert len(systems) == 2 and all(isinstance(s, control.StateSpace) for s in systems)
+    np.testing.assert_allclose(systems[1].A, res.A(0.85), rtol=1e-12)
