@@ -59,3 +59,25 @@ def test_robustness_margin_of_the_linear_loop():
     # A design with margin beyond s_max reports s_max and no failure.
     big = robustiol.robustness_margin(lin.simulator(10.0), {"theta": (-0.5, 1.5)}, x0=[1.0], t_final=5.0, n=16, s_max=2.0)
     assert big.s == 2.0 and big.s_fail is None
+
+
+@pytest.mark.parametrize(
+    "func",
+    [robustiol.montecarlo, robustiol.compare, robustiol.worst_case, robustiol.robustness_margin,
+     robustiol.sampling.sample_box, robustiol.sampling.sample_unit, robustiol.plots.robustness_map,
+     robustiol.plots.histogram, robustiol.plots.envelope],
+)
+def test_every_parameter_is_documented(func):
+    """numpydoc: each argument appears in the docstring's Parameters section (as python-control checks)."""
+    import inspect
+    import re
+
+    doc = func.__doc__ or ""
+    params = doc.split("Parameters\n", 1)[1] if "Parameters\n" in doc else ""
+    params = params.split("Returns\n", 1)[0]
+    names = set(re.findall(r"^\s{4}(\w+(?:,\s*\w+)*)\s*(?::|$)", params, re.M))
+    documented = {n.strip() for group in names for n in group.split(",")}
+    if "**kwargs" in params or "n, **kwargs" in params:
+        documented |= {"kwargs", "n"}
+    missing = [p for p in inspect.signature(func).parameters if p not in documented]
+    assert not missing, f"{func.__qualname__}: undocumented {missing}"

@@ -62,6 +62,8 @@ def robustness_map(
     heatmap : bool, optional
         For two parameters, a heat map of ``statistic`` of the metric over a ``bins``×``bins``
         grid (default True for exactly two parameters); else one scatter axes per parameter.
+    bins : int
+        Heat-map cells per parameter.
     statistic : {"max", "mean", "median", "min"}
         What each heat-map cell shows.
     log : bool
@@ -133,6 +135,22 @@ def histogram(
     result: Any, metric: str = "ise", *, ecdf: bool = False, bins: int = 50, ax: Any = None, label: str | None = None, log: bool = False
 ) -> Any:
     """Histogram (or empirical CDF, ``ecdf=True``) of ``metric`` over the ``ok`` samples.
+
+    Parameters
+    ----------
+    result : MonteCarloResult
+    metric : str
+        A metric (per-output: the largest over outputs) or a column (``"ise[1]"``).
+    ecdf : bool
+        Draw the empirical CDF instead of the histogram.
+    bins : int
+        Histogram bins.
+    ax : matplotlib Axes, optional
+        Draw there (e.g. several results on one axes).
+    label : str, optional
+        Legend label.
+    log : bool
+        Logarithmic metric axis.
 
     Returns
     -------

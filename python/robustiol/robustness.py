@@ -100,6 +100,10 @@ def worst_case(
         ``updating="deferred"``: one engine sweep per generation).
     vertices : bool
         Also score the 2**d corners of the search box (d ≤ 12) and keep the worst overall.
+    x0 : (n,) array_like, optional
+        A fixed initial state (instead of ``x0_box``).
+    rtol, atol, threads
+        As :func:`robustiol.montecarlo`.
 
     Returns
     -------
@@ -245,6 +249,28 @@ def robustness_margin(
     mapped into each scaled box :func:`robustiol.sampling.scaled_box`, so the answer is
     monotone in the samples; s is bisected on [0, ``s_max``] to ``tol``. Scaled boxes may leave
     the physical range of a parameter (s > 1): choose ``s_max`` accordingly.
+
+    Parameters
+    ----------
+    sim : Simulator (or a closed loop with one)
+    box : mapping name → (low, high), or (p, 2) array_like
+        The θ box at s = 1 (default: the closed loop's model box).
+    nominal : (p,) array_like, optional
+        The centre of the scaling (default the simulator's θ_o).
+    x0, x0_box
+        A fixed initial state, or a box of initial states sampled once (uniform).
+    t_final : float
+    n : int
+        Samples of the unit box (the corners come on top when ``vertices``).
+    theta : str
+        Sampler of the unit box (:data:`robustiol.sampling.SAMPLERS`).
+    vertices : bool
+        Add the 2**p corners (p ≤ 12).
+    s_max, tol : float
+        Search interval [0, s_max] and bisection tolerance.
+    seed : int
+    rtol, atol, threads
+        As :func:`robustiol.montecarlo`.
 
     Returns
     -------

@@ -222,6 +222,16 @@ def sample_box(box: Box, n: Any = None, method: str = "uniform", seed: Any = 0) 
     """Samples of ``box`` in physical units, shape (N, d); see :func:`sample_unit` for N.
 
     Coordinates with ``low == high`` are returned exactly as that value.
+
+    Parameters
+    ----------
+    box : Box
+    n : int or None
+        Samples (points per coordinate for ``grid``; None or 2**d for ``vertices``).
+    method : str
+        One of :data:`SAMPLERS`.
+    seed : int or numpy.random.SeedSequence
+        Seed of the random samplers.
     """
     u = sample_unit(n, box.d, method, seed)
     return _map_unit(u, box)
