@@ -441,3 +441,50 @@ def test_cstr_heat_sign_flips_row_2_and_vertices_convert_to_control(cstr_case):
     systems = res.to_control()
     assert len(systems) == 2 and all(isinstance(s, control.StateSpace) for s in systems)
     np.testing.assert_allclose(systems[1].A, res.A(0.85), rtol=1e-12)
+
+
+# --- a larger model: A(θ) against the exact dynamics' derivative --------------------------------
+
+
+def _A_by_differences(res: CharacterizedModel, th: np.ndarray, eps: float = 1e-4) -> np.ndarray:
+    """∂ż/∂z at (z_s, η_s) with η held: central differences of the exact dynamics (v = 0) along
+    ∂x/∂z_k, Richardson-extrapolated (error O(eps⁴))."""
+    lin, x_s = res.lin, np.asarray(res.op.x, dtype=float)
+    D = np.linalg.inv(lin.transform_jacobian(x_s))[:, : lin.r]  # ∂x/∂z at fixed η
+    params = res.parameters_of(th)
+    v0 = np.zeros(lin.model.m)
+
+    def central(k: int, h: float) -> np.ndarray:
+        plus = _exact_zdot(lin, params, x_s + h * D[:, k], v0)
+        return (plus - _exact_zdot(lin, params, x_s - h * D[:, k], v0)) / (2 * h)
+
+    # Steps of eps in x (∂x/∂z_k may be long: 370 for the ten-state model).
+    hs = [eps / max(1.0, float(np.linalg.norm(D[:, k]))) for k in range(lin.r)]
+    return np.stack([(4 * central(k, h / 2) - central(k, h)) / 3 for k, h in enumerate(hs)], axis=1)
+
+
+def test_ten_state_chain_perturbation_through_eta():
+    import iolin_models
+
+    M = iolin_models.ten_state()
+    op = M.steady_state(outputs=[0.5, 0.2])
+    lin = M.io_linearize(op)
+    assert lin.relative_degrees == (3, 3) and lin.eta.shape == (4, 1)
+    region = [(v - 0.1, v + 0.1) for v in op.x]
+    res = characterize(lin, op, region=region, samples=512, starts=1)
+    assert res.affine and res.n_vertices == 2
+    P = res.perturbations
+    # θ sits in f1 only, so Δ on the first chain row is (θ_o − θ) x1 e^{−x1/(1+x7²)} (x7 in η).
+    x = M.states
+    assert sp.simplify(P.Delta[0] - (1.0 - M.parameter("theta")) * x[0] * sp.exp(-x[0] / (1 + x[6] ** 2))) == 0
+    assert P.Delta_alpha.shape == (4, 1)
+    for th in (res.Theta[0, 0], 0.3, res.Theta[0, 1]):
+        np.testing.assert_allclose(res.A([th]), _A_by_differences(res, np.array([th])), rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(res.B([0.3]), lin.B, atol=1e-12)
+    _check_identity(res, points=4)
+
+
+def test_cstr_A_matches_the_exact_dynamics_derivative(cstr_case):
+    res = cstr_case[3]
+    for th in (-0.8, 0.85):
+        np.testing.assert_allclose(res.A([th]), _A_by_differences(res, np.array([th]), eps=1e-3), rtol=1e-6, atol=1e-12)
