@@ -175,6 +175,7 @@ def test_cstr_absolute_parametrization_and_user_W_d(cstr_case):
     np.testing.assert_allclose(ab.A_k[0], -res.A_k[0] / 1.2e6, rtol=1e-9)
     np.testing.assert_allclose(ab.W_d, np.diag([1e-3, 0.1]))
     assert ab.W_d_argmax == () and ab.W_d_bound is None
+    assert "W_d given by the user" in ab.summary() and "(absolute)" in ab.summary()
     # A(θ) at the physical A2 = 1.8e5 agrees between the parametrizations.
     np.testing.assert_allclose(ab.A(ab.theta_of({"A2": 1.8e5})), res.A(res.theta_of({"A2": 1.8e5})), rtol=1e-9)
 
@@ -488,3 +489,20 @@ def test_cstr_A_matches_the_exact_dynamics_derivative(cstr_case):
     res = cstr_case[3]
     for th in (-0.8, 0.85):
         np.testing.assert_allclose(res.A([th]), _A_by_differences(res, np.array([th]), eps=1e-3), rtol=1e-6, atol=1e-12)
+
+
+def test_mixed_parametrization_per_parameter(chain_case):
+    M, op, lin, rel = chain_case
+    res = characterize(lin, op, region=rel.region, parametrization={"b": "absolute"}, samples=256, starts=0)
+    assert res.parametrization == {"a": "relative", "b": "absolute"}
+    np.testing.assert_allclose(res.Theta, [[-0.5, 0.5], [-0.5, 1.0]])
+    # θ_b,abs = b − 1 = −θ_b,rel, so A_b flips sign; A_a is unchanged.
+    np.testing.assert_allclose(res.A_k[0], rel.A_k[0], atol=1e-15)
+    np.testing.assert_allclose(res.A_k[1], -rel.A_k[1], atol=1e-15)
+    np.testing.assert_allclose(res.theta_of({"a": 0.4, "b": 1.5}), [0.2, 0.5])
+    assert res.parameters_of([0.2, 0.5]) == pytest.approx({"a": 0.4, "b": 1.5})
+    assert "theta_b ∈ [-0.5, 1] (absolute)" in res.summary()
+    with pytest.raises(InvalidInput, match="unknown parameter"):
+        characterize(lin, op, region=rel.region, parametrization={"c": "absolute"})
+    with pytest.raises(InvalidInput, match="theta_b = 1.5 is outside"):
+        res.A([0.0, 1.5])

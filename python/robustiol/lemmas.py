@@ -268,17 +268,39 @@ def _region(model: Any, op: "OperatingPoint", region: Any) -> np.ndarray:
     return box
 
 
-def _theta_setup(model: Any, parametrization: str) -> tuple[list[sp.Symbol], dict[sp.Symbol, sp.Expr], np.ndarray, list[str]]:
-    if parametrization not in ("relative", "absolute"):
-        raise InvalidInput(f"parametrization must be 'relative' or 'absolute', got {parametrization!r}")
+def _kinds(model: Any, parametrization: Any) -> tuple[str, ...]:
+    """One of "relative"/"absolute" per parameter, from a str or a mapping parameter → str."""
+    ok = ("relative", "absolute")
+    if isinstance(parametrization, str):
+        if parametrization not in ok:
+            raise InvalidInput(f"parametrization must be 'relative' or 'absolute', got {parametrization!r}")
+        return (parametrization,) * model.p
+    if not isinstance(parametrization, Mapping):
+        raise InvalidInput(
+            f"parametrization must be 'relative', 'absolute' or a mapping parameter → one of them, got {parametrization!r}"
+        )
+    kinds = {s: "relative" for s in model.parameters}
+    for key, val in parametrization.items():
+        try:
+            sym = model.parameter(key)
+        except InvalidModel as exc:
+            raise InvalidInput(f"parametrization: {exc}") from None
+        if val not in ok:
+            raise InvalidInput(f"parametrization[{sym}] must be 'relative' or 'absolute', got {val!r}")
+        kinds[sym] = val
+    return tuple(kinds[s] for s in model.parameters)
+
+
+def _theta_setup(model: Any, parametrization: Any) -> tuple[list[sp.Symbol], dict[sp.Symbol, sp.Expr], np.ndarray, list[str]]:
+    kinds = _kinds(model, parametrization)
     taken = {s.name for s in (*model.states, *model.inputs, *model.parameters, *model.constants)}
     thetas, subs, box, names = [], {}, [], []
-    for s, u in model.parameters.items():
+    for (s, u), kind in zip(model.parameters.items(), kinds):
         name = f"theta_{s.name}"
         while name in taken:
             name += "_"
         th = sp.Symbol(name, real=True)
-        if parametrization == "relative":
+        if kind == "relative":
             if u.nominal == 0:
                 raise InvalidInput(
                     f"parameter {s} has nominal value 0, so the relative θ = (p_nominal − p)/p_nominal "
@@ -382,9 +404,9 @@ class CharacterizedModel(UncertainLinearModel):
         Lemma 1's Δ as sympy expressions.
     method : str
         ``"affine"``, ``"overbound"`` or ``"multimodel"``.
-    parametrization : str
+    parametrization : str or dict
         ``"relative"`` (θ_k = (p_k,nominal − p_k)/p_k,nominal, eq. 67) or ``"absolute"``
-        (θ_k = p_k − p_k,nominal).
+        (θ_k = p_k − p_k,nominal), or a dict parameter name → one of them.
     theta : tuple of Symbol
         θ_1 … θ_p (``theta_<parameter>``).
     Theta : (p, 2) ndarray
@@ -427,7 +449,7 @@ class CharacterizedModel(UncertainLinearModel):
     op: Any = None
     perturbations: Any = None
     method: str = "affine"
-    parametrization: str = "relative"
+    parametrization: Any = "relative"
     theta: tuple = ()
     Theta: Any = None
     A_theta: Any = None
@@ -475,9 +497,14 @@ class CharacterizedModel(UncertainLinearModel):
             i = int(out[0])
             raise InvalidInput(
                 f"theta: {self._theta_names[i]} = {th[i]:g} is outside Θ = [{box[i, 0]:g}, {box[i, 1]:g}]"
-                f" ({self.parametrization} parametrization)"
+                f" ({self._kind(i)} parametrization)"
             )
         return th
+
+    def _kind(self, k: int) -> str:
+        if isinstance(self.parametrization, str):
+            return self.parametrization
+        return self.parametrization[list(self.lin.model.parameters)[k].name]
 
     @property
     def _theta_names(self) -> tuple[str, ...]:
@@ -491,7 +518,7 @@ class CharacterizedModel(UncertainLinearModel):
             s = M.parameter(key)
             k = list(M.parameters).index(s)
             nom = M.parameters[s].nominal
-            out[k] = (nom - float(val)) / nom if self.parametrization == "relative" else float(val) - nom
+            out[k] = (nom - float(val)) / nom if self._kind(k) == "relative" else float(val) - nom
         return out
 
     def parameters_of(self, theta: Any) -> dict[str, float]:
@@ -500,7 +527,7 @@ class CharacterizedModel(UncertainLinearModel):
         M = self.lin.model
         out = {}
         for k, (s, u) in enumerate(M.parameters.items()):
-            out[s.name] = u.nominal * (1 - th[k]) if self.parametrization == "relative" else u.nominal + th[k]
+            out[s.name] = u.nominal * (1 - th[k]) if self._kind(k) == "relative" else u.nominal + th[k]
         return out
 
     def _fn(self, key: str) -> Callable[..., Any]:
@@ -574,8 +601,8 @@ class CharacterizedModel(UncertainLinearModel):
         names = self._theta_names
         box = np.asarray(self.Theta)
         lines.append(
-            f"  θ ({self.parametrization}): "
-            + ", ".join(f"{nm} ∈ [{lo:.6g}, {hi:.6g}]" for nm, (lo, hi) in zip(names, box))
+            "  θ: "
+            + ", ".join(f"{nm} ∈ [{lo:.6g}, {hi:.6g}] ({self._kind(k)})" for k, (nm, (lo, hi)) in enumerate(zip(names, box)))
         )
         lines.append(f"  operating point x_s = {np.array2string(np.asarray(self.op.x), precision=6)}")
         if self.A0 is not None:
@@ -707,7 +734,7 @@ def characterize(
     op: "OperatingPoint | None" = None,
     *,
     region: Any,
-    parametrization: str = "relative",
+    parametrization: str | Mapping[Any, str] = "relative",
     method: str = "auto",
     W_d: Any = None,
     v_bound: Any = None,
@@ -727,8 +754,9 @@ def characterize(
         The steady state to expand about (default ``lin.op``); z is measured from z(x_s).
     region : (n, 2) array_like or mapping state → (low, high)
         The box in x, containing x_s, over which W_d bounds the higher-order rest (eq. 34).
-    parametrization : {"relative", "absolute"}
-        θ_k = (p_k,nominal − p_k)/p_k,nominal (eq. 67) or θ_k = p_k − p_k,nominal.
+    parametrization : {"relative", "absolute"} or mapping parameter → one of them
+        θ_k = (p_k,nominal − p_k)/p_k,nominal (eq. 67) or θ_k = p_k − p_k,nominal; a mapping
+        chooses per parameter (unnamed ones are relative).
     method : {"auto", "affine", "overbound", "multimodel"}
         ``"affine"``: the 2^p box vertices of the exactly extracted A_0 + Σ θ_k A_k (eq. 37);
         an error when A(θ), B(θ) are not affine. ``"overbound"``: each nonlinear function ψ_j(θ)
@@ -800,6 +828,8 @@ def characterize(
         if not np.all(np.isfinite(vb)) or np.any(vb < 0):
             raise InvalidInput(f"v_bound must be finite and ≥ 0, got {v_bound!r}")
     thetas, p_subs, Theta, theta_names = _theta_setup(M, parametrization)
+    kinds = _kinds(M, parametrization)
+    param_out: Any = kinds[0] if len(set(kinds)) == 1 else {s.name: k for s, k in zip(M.parameters, kinds)}
     P = perturbations(lin)
     notes: list[str] = []
     op_theta = getattr(op, "theta", None) or {}
@@ -852,7 +882,7 @@ def characterize(
     if not affine:
         msg = (
             "A(θ), B(θ) are not affine in θ (" + "; ".join(nonaffine[:4]) + ("; …" if len(nonaffine) > 4 else "")
-            + f") with the {parametrization} parametrization, so the box vertices do not bound them (eq. 37)"
+            + f") with the {param_out} parametrization, so the box vertices do not bound them (eq. 37)"
         )
         if method == "affine":
             raise InvalidModel(
@@ -953,7 +983,7 @@ def characterize(
         op=op,
         perturbations=P,
         method=method,
-        parametrization=parametrization,
+        parametrization=param_out,
         theta=tuple(thetas),
         Theta=Theta,
         A_theta=A_theta,
