@@ -7,8 +7,8 @@ Measures, each case in a fresh subprocess (so peak RSS is that case's own):
   ``Simulator.sweep`` call on the same samples (the engine's own time), interleaved, best of
   ``--repeat``, wall and CPU time;
 * ``parquet``  — ``montecarlo`` then ``to_parquet`` (wall time includes the write);
-* ``dask``     — Dask LocalCluster (in-process workers) over many small shards vs. the same
-  shards run locally: overhead per shard.
+* ``dask``     — Dask LocalCluster (2 workers: threads, then processes) over many small shards
+  vs. the same shards run locally on one thread: overhead per shard.
 
 Usage::
 
@@ -76,12 +76,12 @@ elif case in ("study", "parquet"):
     out["ok"] = res.fraction_ok()
 elif case == "dask":
     import distributed
-    shard = int(sys.argv[4])
+    shard, processes = int(sys.argv[4]), sys.argv[5] == "processes"
     kw = dict(box=box, x0=cstr.X0_FIG3, t_final=10.0, metrics=metrics, progress=False, shard_size=shard, threads=1)
     t = time.perf_counter()
     local = montecarlo(sim, n, **kw)
     out["local_s"] = time.perf_counter() - t
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl, distributed.Client(cl) as client:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=processes, dashboard_address=None) as cl, distributed.Client(cl) as client:
         ex = client.get_executor()
         montecarlo(sim, 2 * shard, executor=ex, **kw)  # warm-up: workers unpickle the simulator
         t = time.perf_counter()
@@ -128,9 +128,11 @@ def main() -> None:
     except ImportError:
         print("dask not installed: pip install 'robustiol[distributed]'")
         return
-    d = run_case("dask", str(a.dask_n), a.metrics, str(a.dask_shard))
-    print(json.dumps(d))
-    print(f"Dask overhead per shard: {d['overhead_per_shard_ms']:.2f} ms ({d['shards']} shards of {a.dask_shard})")
+    for workers in ("threads", "processes"):
+        d = run_case("dask", str(a.dask_n), a.metrics, str(a.dask_shard), workers)
+        print(json.dumps(d))
+        print(f"Dask overhead per shard, 2 worker {workers}: {d['overhead_per_shard_ms']:.2f} ms "
+              f"({d['shards']} shards of {a.dask_shard}; local {d['local_s']:.2f} s, Dask {d['dask_s']:.2f} s)")
 
 
 if __name__ == "__main__":

@@ -387,3 +387,10 @@ def test_a_real_ctrl_c_returns_promptly_with_the_finished_samples(tmp_path):
     assert float(at) - sent < 2.0  # prompt: lanes check the cancel flag every step
     assert int(n_ok) > 0 and int(n_cancelled) > 0 and int(n_ok) + int(n_cancelled) == 1_000_000
     assert "interrupted" in err
+
+
+def test_seed_none_draws_a_fresh_seed_that_reproduces(sim):
+    a = montecarlo(sim, 20, box=BOX, x0=X0, t_final=T, seed=None)
+    assert isinstance(a.settings["seed"], int) and a.settings["seed"] >= 0
+    b = montecarlo(sim, 20, box=BOX, x0=X0, t_final=T, seed=a.settings["seed"])
+    _same(a, b)

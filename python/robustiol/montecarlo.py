@@ -262,7 +262,7 @@ def plan(
     sim, metric_names = _pick_metrics(sim, metrics)
 
     if seed is None:
-        seed = int(np.random.SeedSequence().entropy % (2**63))
+        seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0]) % (2**63)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InvalidInput(f"seed must be a non-negative integer (or None for a fresh one), got {seed!r}")
     seed = int(seed)

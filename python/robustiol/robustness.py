@@ -135,7 +135,7 @@ def worst_case(
         raise InvalidInput(f"x0 must have shape ({c.n},), got {fixed_x0.shape}")
     count = [0]
 
-    def points(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def points(u: np.ndarray) -> tuple[np.ndarray, Any]:
         parts, col = [], 0
         for b, f in zip(boxes, free):
             ub = np.zeros((u.shape[0], b.d))
