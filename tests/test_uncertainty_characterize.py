@@ -113,6 +113,7 @@ def test_cstr_lemma1_perturbations_are_readable(cstr_case):
     s = {n: sp.Symbol(n) for n in ("A2", "E2", "R", "dH2", "heat_sign", "rho", "Cp")}
     P = perturbations(lin)
     assert P.Delta == res.perturbations.Delta and P.drift == res.perturbations.drift
+    assert lin.perturbations().Delta == P.Delta  # also reachable from the linearization
     # Δ_1 = L_δf C_B = (A2_o − A2) e^{−E2/RT} C_B; Δ_2 = heat_sign ΔH2 (A2 − A2_o) e^{−E2/RT} C_B/(ρ C_p).
     k = sp.exp(-s["E2"] / (s["R"] * T)) * CB
     assert sp.simplify(P.Delta[0] - (1.2e6 - s["A2"]) * k) == 0

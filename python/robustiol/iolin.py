@@ -269,6 +269,13 @@ class IOLinearization:
         vs = sp.Matrix(v if v is not None else sp.symbols(f"v1:{m + 1}"))
         return self._solve_beta(vs - sp.Matrix(self.alpha))
 
+    def perturbations(self) -> Any:
+        """Lemma 1 (eqs. 9–22): the perturbations Δ this nominal loop leaves in the true plant,
+        as sympy expressions — a :class:`robustiol.lemmas.Perturbations`."""
+        from .lemmas import perturbations
+
+        return perturbations(self)
+
     # --- zero dynamics -------------------------------------------------------------------
 
     @property
