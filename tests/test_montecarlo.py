@@ -394,3 +394,33 @@ def test_seed_none_draws_a_fresh_seed_that_reproduces(sim):
     assert isinstance(a.settings["seed"], int) and a.settings["seed"] >= 0
     b = montecarlo(sim, 20, box=BOX, x0=X0, t_final=T, seed=a.settings["seed"])
     _same(a, b)
+
+
+def test_checkpoint_written_through_an_executor_resumes_locally(sim, reference, tmp_path):
+    ck = tmp_path / "ck"
+    kw = dict(box=BOX, x0_box={"x": (-2.0, 2.0)}, theta="lhs", t_final=T, seed=11, shard_size=150, checkpoint=ck)
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        first = montecarlo(sim, 1000, executor=ex, threads=1, **kw)
+    _same(reference, first)
+    (ck / "shard-000003.parquet").unlink()
+    again = montecarlo(sim, 1000, **kw)  # local this time; the other six shards are read back
+    _same(reference, again)
+
+
+def test_executor_with_many_small_shards_and_ctrl_c(sim, reference):
+    kw = dict(box=BOX, x0_box={"x": (-2.0, 2.0)}, theta="lhs", t_final=T, seed=11, shard_size=7, threads=1)
+    with ThreadPoolExecutor(max_workers=2) as ex:  # 143 shards through a window of 8
+        _same(reference, montecarlo(sim, 1000, executor=ex, **kw))
+
+        def interrupt(done, n):
+            if done >= 300:
+                raise KeyboardInterrupt
+
+        with pytest.warns(RuntimeWarning, match="interrupted"):
+            part = montecarlo(sim, 1000, executor=ex, progress=interrupt, **kw)
+    assert not part.complete
+    finished = part.status != STATUS["cancelled"]
+    assert 300 <= finished.sum() < 1000
+    # Whatever finished is exactly the uninterrupted result.
+    for name in part.metrics:
+        np.testing.assert_array_equal(part.metrics[name][finished], reference.metrics[name][finished])

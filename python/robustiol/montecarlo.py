@@ -655,17 +655,21 @@ def _run_executor(
 ) -> bool:
     payload = pickle.dumps(study.sim, protocol=pickle.HIGHEST_PROTOCOL)
     key = study.settings["model"]
+    # A bounded window of shards in flight: memory stays O(window) however many shards there
+    # are, and Ctrl-C has little to cancel.
+    window = 4 * (getattr(executor, "_max_workers", 0) or 16)
+    todo = list(reversed(pending))
     futures: dict[Any, int] = {}
     try:
-        for k in pending:
-            th, x0 = study.shard_args(k)
-            f = executor.submit(run_shard, key, payload, th, x0, study.t_final, study.solver, study.metric_names, threads)
-            futures[f] = k
-        remaining = set(futures)
-        while remaining:
-            finished, remaining = wait(remaining, timeout=0.1, return_when=FIRST_COMPLETED)
+        while todo or futures:
+            while todo and len(futures) < window:
+                k = todo.pop()
+                th, x0 = study.shard_args(k)
+                f = executor.submit(run_shard, key, payload, th, x0, study.t_final, study.solver, study.metric_names, threads)
+                futures[f] = k
+            finished, _ = wait(list(futures), timeout=0.1, return_when=FIRST_COMPLETED)
             for f in finished:
-                k = futures[f]
+                k = futures.pop(f)
                 st, ms = f.result()
                 store(k, st, ms)
                 if ckpt is not None:
