@@ -242,6 +242,9 @@ def test_g_uncertainty_identity_and_v_bound(g_case):
     wider = characterize(lin, op, region=res.region, v_bound=2.0, samples=1024)
     assert wider.W_d_bound[0] > res.W_d_bound[0]
     assert wider.W_d_bound[0] <= res.W_d_bound[0] + 2.0 * wider.input_rest_bound[0, 0] * (1 + 1e-9)
+    am = wider.W_d_argmax[0]
+    assert np.all(np.abs(am["v"]) == 2.0)  # the worst v sits on the bound
+    assert abs(wider.rest_at(am["x"], am["theta"], am["v"])[0]) == pytest.approx(am["value"], rel=1e-12)
 
 
 # --- relative degree 2, two parameters: chain perturbations, 4 vertices --------------------------

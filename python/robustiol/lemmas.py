@@ -436,8 +436,9 @@ class CharacterizedModel(UncertainLinearModel):
         as found by sampling and local maximization (times 1 + ``W_d_margin``); None when the
         user passed W_d.
     W_d_argmax : tuple of dict
-        Per channel: ``{"x": (n,) array, "theta": (p,) array, "value": float}`` where the bound
-        was attained; empty when the user passed W_d.
+        Per channel: ``{"x": (n,) array, "theta": (p,) array, "v": (m,) array, "value": float}``
+        where the largest |d_i| was found (v is 0 without ``v_bound``; ``value`` is before
+        ``W_d_margin``); empty when the user passed W_d.
     input_rest_bound : (r, m) ndarray
         max over region × Θ of |Γ(x, θ) − Γ(x_s, θ)|, what multiplies v in the rest.
     v_bound : (m,) ndarray or None
@@ -632,6 +633,7 @@ class CharacterizedModel(UncertainLinearModel):
             lines.append(
                 f"    channel {i + 1} ({self.lin.z_flat[i]}): {am['value']:.6g} at x = "
                 f"{np.array2string(am['x'], precision=6)}, θ = {np.array2string(am['theta'], precision=6)}"
+                + (f", v = {np.array2string(am['v'], precision=6)}" if self.v_bound is not None else "")
             )
         if self.input_rest_bound is not None and np.any(self.input_rest_bound > 0):
             lines.append(f"  input rest |Γ(x,θ) − Γ(x_s,θ)| ≤\n{_fmt(self.input_rest_bound)}")
@@ -725,7 +727,11 @@ def _w_d(rest_fn: Callable[..., Any], r: int, m: int, region: np.ndarray, Theta:
                     best_u[free] = res.x
         P = lo + w * best_u
         bounds[i] = best_val
-        argmax.append({"x": P[:n].copy(), "theta": P[n:].copy(), "value": best_val})
+        with np.errstate(all="ignore"):
+            a, g = parts(best_u[None, :])
+        sgn = 1.0 if a[0, i] >= 0 else -1.0
+        v_worst = vb * np.where(g[0, i] >= 0, sgn, -sgn)  # the v, |v_k| ≤ v_bound_k, that attains it
+        argmax.append({"x": P[:n].copy(), "theta": P[n:].copy(), "v": v_worst, "value": best_val})
     return bounds, argmax, input_bound
 
 
