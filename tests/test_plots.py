@@ -120,6 +120,23 @@ def test_compare_runs_designs_on_the_same_samples():
     assert "slow: 100.00 % ok" in repr(cmp)
 
 
+def test_compare_with_a_fresh_seed_uses_one_draw():
+    designs = {"a": lin.simulator(1.0), "b": lin.simulator(2.0)}
+    cmp = robustiol.compare(designs, 50, box={"theta": (0.0, 1.0)}, x0=[1.0], t_final=1.0, seed=None)
+    np.testing.assert_array_equal(cmp["a"].theta, cmp["b"].theta)
+    assert cmp["a"].settings["seed"] == cmp["b"].settings["seed"]
+
+
 def test_compare_refuses_an_empty_mapping():
     with pytest.raises(InvalidInput, match="non-empty mapping"):
         robustiol.compare({}, 10, box={"theta": (0, 1)}, x0=[1.0], t_final=1.0)
+
+
+def test_compare_checkpoints_each_design_in_its_own_directory(tmp_path):
+    designs = {"a": lin.simulator(1.0), "b": lin.simulator(2.0)}
+    kw = dict(box={"theta": (0.0, 1.0)}, x0=[1.0], t_final=1.0, checkpoint=tmp_path, shard_size=20)
+    first = robustiol.compare(designs, 50, **kw)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b"]
+    again = robustiol.compare(designs, 50, **kw)
+    assert all(first[k].identical(again[k]) for k in designs)
+    assert robustiol.MonteCarloResult.from_parquet(tmp_path / "b").identical(first["b"])

@@ -944,6 +944,8 @@ def compare(designs: Mapping[str, Any], n: int | None = None, **kwargs: Any) -> 
     if not isinstance(designs, Mapping) or not designs:
         raise InvalidInput("designs must be a non-empty mapping name → simulator")
     ckpt = kwargs.pop("checkpoint", None)
+    if "seed" in kwargs and kwargs["seed"] is None:  # one fresh seed for all designs
+        kwargs["seed"] = int(np.random.SeedSequence().generate_state(1, np.uint64)[0]) % (2**63)
     results: dict[str, MonteCarloResult] = {}
     first: MonteCarloResult | None = None
     for name, design in designs.items():
