@@ -1,4 +1,7 @@
-"""Command line: ``robustiol demo`` (also ``python -m robustiol demo``).
+"""Command line: ``robustiol reproduce`` and ``robustiol demo`` (also ``python -m robustiol …``).
+
+``reproduce`` runs the paper's §4 CSTR example from model to report (every stage, its numbers
+beside the paper's, figures and results.json; see :mod:`robustiol.examples.cstr_report`).
 
 ``demo`` runs a Monte Carlo robustness study of the paper's CSTR through the public API:
 A_2 uniform over [1.8e5, 2.2e6] 1/min, x0 = (0.15, 0.7, 390) (Fig. 3), 10 min, Dormand–Prince
@@ -80,7 +83,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--samples", type=int, default=200_000, help="number of A2 samples (default 200000)")
     p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     p.add_argument("--seed", type=int, default=0, help="seed of the A2 sample (default 0)")
+    p = sub.add_parser("reproduce", help="the paper's CSTR from model to report (report.md, figures, results.json)")
+    p.add_argument("--out", default="robustiol-reproduce", help="output folder (default ./robustiol-reproduce)")
+    p.add_argument("--samples", type=int, default=200_000, help="Monte Carlo samples per design (default 200000)")
+    p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the Sobol samples (default 0)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     args = parser.parse_args(argv)
+    if args.command == "reproduce":
+        if args.samples < 1:
+            parser.error("--samples must be at least 1")
+        if args.threads is not None and args.threads < 1:
+            parser.error("--threads must be at least 1")
+        from .examples.cstr_report import reproduce
+
+        reproduce(args.out, samples=args.samples, threads=args.threads, seed=args.seed, figures=not args.no_figures)
+        return 0
     if args.command == "demo":
         if args.samples < 1:
             parser.error("--samples must be at least 1")
