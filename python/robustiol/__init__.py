@@ -20,6 +20,9 @@ characterize, CharacterizedModel, perturbations, Perturbations
 UncertainLinearModel, synthesize, Design, regions
     polytopic models → multi-model mixed H2/H∞ state feedback with LMI pole regions
     (paper Theorem 1), verified by true norms and poles at every vertex.
+montecarlo, MonteCarloResult, compare, worst_case, robustness_margin, sampling, plots
+    Monte Carlo robustness studies over θ ∈ Θ and x0 (sharded, checkpointed, on any
+    executor), their results, pictures, worst cases and margins.
 errors
     the exception classes.
 """

@@ -80,6 +80,11 @@ class Summary:
         Quantiles of each metric column over the ``ok`` samples.
     worst : dict metric → (k,) int ndarray
         Indices of the worst samples per metric (see :meth:`MonteCarloResult.worst`).
+    worst_theta : dict metric → (k, p) ndarray
+        Their parameter values.
+    parameter_names : tuple of str
+    worst_status : dict metric → list of str
+        Their statuses.
     """
 
     n: int
@@ -87,6 +92,9 @@ class Summary:
     status_counts: dict[str, int]
     quantiles: dict[str, dict[float, float]]
     worst: dict[str, np.ndarray]
+    worst_theta: dict[str, np.ndarray] = field(default_factory=dict)
+    parameter_names: tuple[str, ...] = ()
+    worst_status: dict[str, list[str]] = field(default_factory=dict)
 
     def __repr__(self) -> str:
         counts = ", ".join(f"{k} {v}" for k, v in self.status_counts.items())
@@ -98,7 +106,18 @@ class Summary:
             for col, vals in self.quantiles.items():
                 lines.append(f"{col:<{w}}  " + "".join(f"{vals[q]:>12.5g}" for q in qs))
         for name, idx in self.worst.items():
-            lines.append(f"worst by {name}: samples {idx.tolist()}")
+            th = self.worst_theta.get(name)
+            if th is not None and self.parameter_names:
+                sts = self.worst_status.get(name, ["ok"] * len(idx))
+                where = ", ".join(
+                    f"#{i} ("
+                    + ", ".join([f"{p}={v:.4g}" for p, v in zip(self.parameter_names, row)] + ([st] if st != "ok" else []))
+                    + ")"
+                    for i, row, st in zip(idx.tolist(), th, sts)
+                )
+            else:
+                where = f"samples {idx.tolist()}"
+            lines.append(f"worst by {name}: {where}")
         return "\n".join(lines)
 
 
@@ -224,7 +243,11 @@ class MonteCarloResult:
                 qv = np.full(len(qs), np.nan)
             table[col] = dict(zip(qs, (float(x) for x in qv)))
         worst = {name: self.worst(k, name) for name in self.metrics}
-        return Summary(self.n, self.fraction_ok(), self.status_counts(), table, worst)
+        worst_theta = {name: self.theta[idx] for name, idx in worst.items()}
+        worst_status = {name: [STATUS_NAMES[c] for c in self.status[idx]] for name, idx in worst.items()}
+        return Summary(
+            self.n, self.fraction_ok(), self.status_counts(), table, worst, worst_theta, self.parameter_names, worst_status
+        )
 
     def __repr__(self) -> str:
         p = ", ".join(self.parameter_names)
