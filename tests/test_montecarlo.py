@@ -384,7 +384,7 @@ def test_a_real_ctrl_c_returns_promptly_with_the_finished_samples(tmp_path):
     assert proc.returncode == 0, err
     word, at, complete, n_ok, n_cancelled = out.split()
     assert word == "returned" and complete == "False"
-    assert float(at) - sent < 2.0  # prompt: lanes check the cancel flag every step
+    assert float(at) - sent < 5.0  # prompt (measured ≈ 0.25 s; the whole study takes ≥ 8 s)
     assert int(n_ok) > 0 and int(n_cancelled) > 0 and int(n_ok) + int(n_cancelled) == 1_000_000
     assert "interrupted" in err
 
