@@ -273,13 +273,21 @@ def test_bad_arguments():
         synthesize(p, a=-1.0)
 
 
-def test_missing_optional_solver_names_the_package():
+def test_missing_optional_solver_names_the_package(monkeypatch):
     import cvxpy as cp
 
-    if "CVXOPT" in cp.installed_solvers():
-        pytest.skip("cvxopt is installed here")
+    monkeypatch.setattr(cp, "installed_solvers", lambda: ["CLARABEL", "SCS"])
     with pytest.raises(ImportError, match="pip install cvxopt"):
         synthesize(_eq67_plant(), solver="CVXOPT")
+
+
+def test_cvxopt_agrees_on_eq67():
+    pytest.importorskip("cvxopt")
+    c = synthesize(_eq67_plant(), region=R.HalfPlane(11.0))
+    x = synthesize(_eq67_plant(), region=R.HalfPlane(11.0), solver="CVXOPT")
+    assert x.gamma == pytest.approx(c.gamma, rel=1e-5) and x.nu == pytest.approx(c.nu, rel=1e-5)
+    # K is flat at the optimum (the cost is quadratic in K there): agree to 2e-5 absolute
+    np.testing.assert_allclose(x.K, c.K, rtol=1e-5, atol=2e-5)
 
 
 # --------------------------------------------------------------------- the model class

@@ -43,6 +43,24 @@ certifies a level at most ≈ δ·(1 + ‖X⁻¹‖·…) relative above g, and 
 it in well-posed problems; 1e-6 leaves room for ill-conditioned X while still catching any
 real error (a wrong sign or channel changes the norms at O(1)). The norms themselves are
 computed to 2e-10.
+
+Reproducing the paper's eq. (69)
+--------------------------------
+The paper does not state the weights, W_d or the pole region behind K of eq. (69). With the
+eq. (67) matrices as printed (A(θ) = θ·[[0.0013, 5.2e-5], [0.0155, 6.2e-4]], B = I,
+θ ∈ [−0.8333, 0.85]) and the default channels, these settings give eq. (69) to its printed
+digits (tests/test_synthesis.py)::
+
+    plant = UncertainLinearModel.from_affine(np.zeros((2, 2)), [A1], np.eye(2),
+                                             theta_box=[[-0.8333, 0.85]])      # W_d = I
+    synthesize(plant, objective="mixed", a=1.0, b=1.0, region=HalfPlane(11.0))
+    # K = [[-11.0066, -0.00087], [-0.00087, -11.0065]],  γ = 0.3945, ν = 3.355
+
+The H2 term (which penalizes v) pulls the poles onto the region's edge Re s = −11; the
+off-diagonal −0.00087 comes from the coupling in A(θ). Without a region the weights alone do
+it for a/b ≈ 650–660 (a = 655, b = 1: K = [[−11.016, −0.00095], [−0.00095, −11.007]]);
+a = b = 1 without a region gives K ≈ −1.7 I. A scalar W_d = w·I changes nothing (γ and ν
+scale by w, the argmin does not).
 """
 
 from __future__ import annotations
@@ -74,7 +92,8 @@ _VERIFY_RTOL = 1e-6
 _SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
     "CLARABEL": {},
     "SCS": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200_000, "acceleration_lookback": 10},
-    "CVXOPT": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10, "max_iters": 200},
+    # CVXOPT fails ("singular KKT matrix") when asked for more than its defaults (1e-7)
+    "CVXOPT": {},
 }
 
 
@@ -626,9 +645,13 @@ def _diagnose(cp, build, layers, solver, status, reg, hinf_cap, h2_cap) -> str:
                 prob.solve(solver=solver)
             st = prob.status
         except cp.error.SolverError:
-            st = "error"
-        if st not in ("optimal", "optimal_inaccurate"):
+            return (f"{head}: the solver failed numerically already on the constraint layer "
+                    f"{sorted(lay)} (it could not decide: {msg.split(':')[0]}); try another "
+                    "solver, a larger margin, a looser region or a smaller parameter box")
+        if st in ("infeasible", "infeasible_inaccurate"):
             return f"{head}: {msg}"
+        if st not in ("optimal", "optimal_inaccurate"):
+            return f"{head}: the solver returned {st!r} on the constraint layer {sorted(lay)}: {msg}"
     return f"{head}; every constraint layer is feasible on its own, so the solver failed numerically: try another solver or a larger margin"
 
 
