@@ -273,6 +273,15 @@ def test_bad_arguments():
         synthesize(p, a=-1.0)
 
 
+def test_failed_verification_is_never_returned(monkeypatch):
+    # demand that the true norms be half the bounds: the check must fail and say why
+    import robustiol.synthesis as synthesis
+
+    monkeypatch.setattr(synthesis, "_VERIFY_RTOL", -0.5)
+    with pytest.raises(InfeasibleDesign, match="failed its own verification: .*exceeds the bound"):
+        synthesize(_eq67_plant(), region=R.HalfPlane(11.0))
+
+
 def test_missing_optional_solver_names_the_package(monkeypatch):
     import cvxpy as cp
 

@@ -58,7 +58,7 @@ digits (tests/test_synthesis.py)::
 
 The H2 term (which penalizes v) pulls the poles onto the region's edge Re s = −11; the
 off-diagonal −0.00087 comes from the coupling in A(θ). Without a region the weights alone do
-it for a/b ≈ 650–660 (a = 655, b = 1: K = [[−11.016, −0.00095], [−0.00095, −11.007]]);
+it for a/b ≈ 645–660 (a = 655, b = 1: K = [[−11.016, −0.00095], [−0.00095, −11.007]]);
 a = b = 1 without a region gives K ≈ −1.7 I. A scalar W_d = w·I changes nothing (γ and ν
 scale by w, the argmin does not).
 """
