@@ -156,3 +156,17 @@ def test_ten_state_relative_degrees_3_3_exactly_linear():
     assert lin.is_minimum_phase(op)
     cl = ClosedLoop(lin, op, chain_gains(lin, [-1, -2, -3, -1.5, -2.5, -3.5]))
     _check_exact_linear(cl, op.x + 0.05, 4.0, atol=1e-9)
+
+
+def test_montecarlo_method_is_the_study_function(cstr_loop):
+    """ClosedLoop.montecarlo delegates to robustiol.montecarlo with the model's box."""
+    import robustiol
+
+    cl = cstr_loop[-1]
+    kw = dict(x0=cstr.X0_FIG3, t_final=2.0, seed=3, metrics=["ise"], progress=False)
+    a = cl.montecarlo(40, **kw)
+    b = robustiol.montecarlo(cl, 40, **kw)
+    np.testing.assert_array_equal(a.status, b.status)
+    np.testing.assert_array_equal(a.metrics["ise"], b.metrics["ise"])
+    lo, hi = cstr.A2_RANGE
+    assert np.all((a.theta >= lo) & (a.theta <= hi))

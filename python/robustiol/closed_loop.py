@@ -565,17 +565,22 @@ class Simulator:
         """Starts :meth:`sweep` on a background thread.
 
         Returns ``(thread, box, control)``: poll ``control.done``, cancel with
-        ``control.cancel()``; after ``thread.join()``, ``box["result"]`` holds the
-        :class:`SweepResult` (or ``box["error"]`` the exception).
+        ``control.cancel()``; wait with ``box["done"].wait()`` (a ``threading.Event``, set
+        when the sweep has returned: unlike ``thread.join()``, an Event interrupted by Ctrl-C
+        never reports an unfinished sweep as finished, CPython gh-90882); then
+        ``box["result"]`` holds the :class:`SweepResult` (or ``box["error"]`` the exception).
         """
         control = kwargs.pop("control", None) or _core.Control()
-        box: dict[str, Any] = {}
+        done = threading.Event()
+        box: dict[str, Any] = {"done": done}
 
         def run() -> None:
             try:
                 box["result"] = self.sweep(*args, control=control, **kwargs)
             except BaseException as exc:  # handed to the caller
                 box["error"] = exc
+            finally:
+                done.set()
 
         th = threading.Thread(target=run, daemon=True)
         th.start()
@@ -846,6 +851,13 @@ class ClosedLoop:
                 th[:, j] = col if col is not None else self.lin.model.parameters[s].nominal
             theta = th
         return self.simulator.sweep(theta, x0, t_final, **kwargs)
+
+    def montecarlo(self, n: int | None = None, **kwargs: Any) -> Any:
+        """A Monte Carlo robustness study of this loop; see :func:`robustiol.montecarlo`
+        (the parameter box defaults to the model's :class:`~robustiol.Uncertain` bounds)."""
+        from .montecarlo import montecarlo
+
+        return montecarlo(self, n, **kwargs)
 
 
 def _rebuild_closed_loop(lin: Any, op: Any, K: Any, compiled: ClosedLoopTape, args: dict[str, Any]) -> ClosedLoop:

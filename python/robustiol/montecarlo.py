@@ -596,24 +596,11 @@ def run(
 
 
 def _sweep_in_thread(study: Study, k: int, threads: Any) -> tuple[threading.Event, dict[str, Any], Any]:
-    # Like Simulator.sweep_in_thread, but finishing is signalled by an Event: a Thread.join
-    # interrupted by Ctrl-C can report the thread finished while it still runs (CPython
-    # gh-90882), and the results must not be read before the engine has returned.
+    # Simulator.sweep_in_thread signals the end with an Event (a Thread.join interrupted by
+    # Ctrl-C can report a running thread finished, CPython gh-90882).
     th, x0 = study.shard_args(k)
-    ctl = _core.Control()
-    finished = threading.Event()
-    box: dict[str, Any] = {}
-
-    def target() -> None:
-        try:
-            box["result"] = study.sim.sweep(th, x0, study.t_final, threads=threads, control=ctl, **study.solver)
-        except BaseException as exc:  # handed to the caller
-            box["error"] = exc
-        finally:
-            finished.set()
-
-    threading.Thread(target=target, daemon=True, name=f"robustiol-shard-{k}").start()
-    return finished, box, ctl
+    _, box, ctl = study.sim.sweep_in_thread(th, x0, study.t_final, threads=threads, **study.solver)
+    return box["done"], box, ctl
 
 
 def _wait_uninterrupted(finished: threading.Event) -> None:
