@@ -6,6 +6,10 @@ from __future__ import annotations
 
 import json
 import math
+import re
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -44,14 +48,23 @@ def run(tmp_path_factory):
     return out, json.loads((out / "results.json").read_text(encoding="utf-8"))
 
 
-def test_stage_lines(run, capsys):
-    # the fixture printed before capsys existed; run the report quickly without figures to see the lines
-    out, _ = run
-    assert main(["reproduce", "--out", str(out / "again"), "--samples", "64", "--no-figures"]) == 0
-    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[")]
-    stages = [ln.split()[1] for ln in lines]
+def test_python_m_robustiol_reproduce(tmp_path):
+    """The README's main-job command, in a subprocess: a progress line per stage, in order."""
+    proc = subprocess.run([sys.executable, "-m", "robustiol", "reproduce", "--out", str(tmp_path), "--samples", "64",
+                           "--no-figures"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    stages = [ln.split()[1] for ln in proc.stdout.splitlines() if ln.startswith("[")]
     assert stages == ["model", "io_linearize", "steady_state", "characterize", "synthesize", "verification",
                       "simulations", "montecarlo", "figures", "report"]
+    assert (tmp_path / "report.md").is_file() and json.loads((tmp_path / "results.json").read_text())["figures"] == []
+
+
+def test_readme_main_job_is_reproduce():
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    section = text.split("## The two commands", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```bash\n(.*?)\n```", section, flags=re.S)
+    assert blocks == ["python -m pip install . && python -m robustiol reproduce",
+                      "python -m pip install '.[test]' && cargo test -p robustiol-core && python -m pytest"]
 
 
 def test_metadata(run):
