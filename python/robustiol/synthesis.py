@@ -493,47 +493,59 @@ def synthesize(
     g = cp.Variable(nonneg=True, name="g") if use_hinf else None
     Q = cp.Variable((p2, p2), symmetric=True, name="Q") if use_h2 else None
 
+    # Each LMI is affine in (X, Y, g, Q): S = S0 + Σ X_ij S(E_ij) + … . The coefficient
+    # matrices come from evaluating the numpy block builder on a batch of unit inputs, and each
+    # LMI enters cvxpy as one sparse matrix times the stacked variables — a handful of atoms
+    # instead of hundreds of bmat pieces (canonicalization was most of the time on small
+    # problems).
+    nQ = p2 * p2 if use_h2 else 0
+    sizes = (n * n, m * n, 1 if use_hinf else 0, nQ)
+    nb = sum(sizes)
+    idx = np.arange(nb)
+    Xb = np.zeros((nb + 1, n, n))
+    Yb = np.zeros((nb + 1, m, n))
+    gb = np.zeros(nb + 1)
+    Qb = np.zeros((nb + 1, p2, p2))
+    o = 1
+    q = np.arange(sizes[0])
+    Xb[o + q, q % n, q // n] = 1.0  # column-major (order "F") unit matrices
+    o += sizes[0]
+    q = np.arange(sizes[1])
+    Yb[o + q, q % m, q // m] = 1.0
+    o += sizes[1]
+    if use_hinf:
+        gb[o] = 1.0
+        o += 1
+    if use_h2:
+        q = np.arange(nQ)
+        Qb[o + q, q % p2, q // p2] = 1.0
+    del idx
+    vec_parts = [cp.reshape(X, (n * n,), order="F"), cp.reshape(Y, (m * n,), order="F")]
+    if use_hinf:
+        vec_parts.append(cp.reshape(g, (1,), order="F"))
+    if use_h2:
+        vec_parts.append(cp.reshape(Q, (nQ,), order="F"))
+    xvec = cp.hstack(vec_parts)
+
     def build(layers: set[str]):
+        import scipy.sparse as sparse
+
         cons: list[Any] = []
         fam: list[tuple[str, int, Any, int]] = []  # (family, vertex, expression, sign)
-
-        def lmi(family: str, k: int, expr, sign: int):
-            S = _sym(cp, expr)
-            size = S.shape[0]
+        cons.append(X >> eps * np.eye(n))
+        fam.append(("X", -1, X, +1))
+        for family, k, Sb, sign in _np_blocks(sc, layers, reg, Xb, Yb, gb, Qb, nw, p1):
+            dd = Sb.shape[1]
+            flat = Sb.transpose(0, 2, 1).reshape(nb + 1, dd * dd)  # order "F" per item
+            F = sparse.csr_matrix((flat[1:] - flat[0]).T)
+            F.eliminate_zeros()
+            S = cp.reshape(flat[0] + F @ xvec, (dd, dd), order="F")
+            S = _sym(cp, S)
             if sign < 0:
-                cons.append(S << -eps * np.eye(size))
+                cons.append(S << -eps * np.eye(dd))
             else:
-                cons.append(S >> eps * np.eye(size))
+                cons.append(S >> eps * np.eye(dd))
             fam.append((family, k, S, sign))
-
-        lmi("X", -1, X, +1)
-        need_stab = "stab" in layers
-        for k, s in enumerate(sc):
-            Mk = s["A"] @ X + s["B2"] @ Y
-            if "hinf" in layers:
-                E = s["C1"] @ X + s["D12"] @ Y
-                blk = cp.bmat(
-                    [
-                        [Mk + Mk.T, s["B1"], E.T],
-                        [s["B1"].T, -np.eye(nw), s["D11"].T],
-                        [E, s["D11"], -g * np.eye(p1)],
-                    ]
-                )
-                lmi("hinf", k, blk, -1)
-            if "h2" in layers:
-                F = s["C2"] @ X + s["D22"] @ Y
-                lmi("h2", k, cp.bmat([[Q, F], [F.T, X]]), +1)
-                if "hinf" not in layers:
-                    lmi("lyap", k, Mk + Mk.T + s["B1"] @ s["B1"].T, -1)
-            if need_stab and "hinf" not in layers and "h2" not in layers:
-                lmi("stab", k, Mk + Mk.T, -1)
-            if "region" in layers and reg is not None:
-                Lr, Mr = reg.L, reg.M
-                dr = Lr.shape[0]
-                rows = [
-                    [Lr[i, j] * X + Mr[i, j] * Mk + Mr[j, i] * Mk.T for j in range(dr)] for i in range(dr)
-                ]
-                lmi("region", k, cp.bmat(rows), -1)
         if "caps" in layers:
             if hinf_cap is not None:
                 cons.append(g <= (hinf_cap**2 / g_unit) * (1 - 1e-9))
@@ -615,6 +627,44 @@ def synthesize(
             "or try another solver.\n" + design.summary()
         )
     return design
+
+
+def _np_blocks(sc, layers, reg, X, Y, g, Q, nw, p1):
+    """The LMI blocks for a batch of (X, Y, g, Q) — X (B, n, n), Y (B, m, n), g (B,),
+    Q (B, p2, p2) — as numpy arrays (B, d, d): a list of (family, vertex, S, sign) with
+    sign −1 for S ≺ 0 and +1 for S ≻ 0 (the standard form of the module docstring)."""
+    Bn = X.shape[0]
+
+    def bc(M):
+        M = np.asarray(M, dtype=float)
+        return np.broadcast_to(M, (Bn,) + M.shape[-2:]) if M.ndim == 2 else M
+
+    def bm(rows):
+        return np.concatenate([np.concatenate([bc(b) for b in row], axis=2) for row in rows], axis=1)
+
+    T = lambda M: np.swapaxes(M, 1, 2)  # noqa: E731
+    out = []
+    for k, s in enumerate(sc):
+        Mk = s["A"] @ X + s["B2"] @ Y
+        He = Mk + T(Mk)
+        if "hinf" in layers:
+            E = s["C1"] @ X + s["D12"] @ Y
+            gI = g[:, None, None] * np.eye(p1)
+            blk = bm([[He, s["B1"], T(E)], [s["B1"].T, -np.eye(nw), s["D11"].T], [E, s["D11"], -gI]])
+            out.append(("hinf", k, blk, -1))
+        if "h2" in layers:
+            F = s["C2"] @ X + s["D22"] @ Y
+            out.append(("h2", k, bm([[Q, F], [T(F), X]]), +1))
+            if "hinf" not in layers:
+                out.append(("lyap", k, He + s["B1"] @ s["B1"].T, -1))
+        if "stab" in layers and "hinf" not in layers and "h2" not in layers:
+            out.append(("stab", k, He, -1))
+        if "region" in layers and reg is not None:
+            Lr, Mr = reg.L, reg.M
+            dr = Lr.shape[0]
+            rows = [[Lr[i, j] * X + Mr[i, j] * Mk + Mr[j, i] * T(Mk) for j in range(dr)] for i in range(dr)]
+            out.append(("region", k, bm(rows), -1))
+    return out
 
 
 def _diagnose(cp, build, layers, solver, status, reg, hinf_cap, h2_cap) -> str:
