@@ -232,7 +232,7 @@ def reproduce(
         "rest_constant_per_theta": rest0,
     }
     done("characterize", f"A_1 derived {_m(A1)} vs printed {_m(EQ67_PRINTED)} "
-         f"(row 2 × {ratio[1, 0]:.2f}), W_d = diag{tuple(np.round(plant.W_d_bound, 6).tolist())}")
+         f"(row 2 × {ratio[1, 0]:.2f}), W_d = diag({plant.W_d_bound[0]:.4g}, {plant.W_d_bound[1]:.4g})")
 
     # ---------------------------------------------------------------- 4. synthesize (Theorem 1)
     printed = UncertainLinearModel.from_affine(np.zeros((2, 2)), [EQ67_PRINTED], np.eye(2), theta_box=EQ67_THETA_BOX)
@@ -423,22 +423,26 @@ def _figures(out: Path, op: Any, trajs: dict, studies: dict, t: np.ndarray) -> l
     save(fig, "robustness_map_A2.png")
 
     # ISE over x0 (C_B0, T0), max over the rest of the box, both designs
+    from matplotlib.colors import LogNorm
     from scipy.stats import binned_statistic_2d
 
-    fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.0), sharey=True)
-    from matplotlib.colors import LogNorm
-
-    for ax, (design, (_, res_x0)) in zip(axes, studies.items()):
+    fig, axes = plt.subplots(2, 2, figsize=(10.0, 7.2), sharex=True, sharey=True)
+    for col, (design, (_, res_x0)) in enumerate(studies.items()):
         ok = res_x0.ok
-        stat, xe, ye, _ = binned_statistic_2d(res_x0.x0[ok, 1], res_x0.x0[ok, 2], res_x0.metrics["ise"][ok, 1],
-                                              statistic="max", bins=20,
-                                              range=[list(X0_BOX["C_B"]), list(X0_BOX["T"])])
-        mesh = ax.pcolormesh(xe, ye, stat.T, norm=LogNorm(), shading="flat")
-        fig.colorbar(mesh, ax=ax, label="max ISE of T")
-        ax.set_xlabel("C_B(0) [kmol/m³]")
-        ax.set_title(f"{design}: {100 * res_x0.fraction_ok():.1f} % ok")
-    axes[0].set_ylabel("T(0) [K]")
-    fig.suptitle("robustness map over x0 (A2 and C_A(0) sampled too)", fontsize="medium")
+        bins = int(np.clip(np.sqrt(ok.sum() / 10.0), 4, 20))  # ≥ ~10 samples per cell
+        for row, (j, lab) in enumerate(((0, "C_B"), (1, "T"))):
+            ax = axes[row, col]
+            stat, xe, ye, _ = binned_statistic_2d(res_x0.x0[ok, 1], res_x0.x0[ok, 2], res_x0.metrics["ise"][ok, j],
+                                                  statistic="max", bins=bins,
+                                                  range=[list(X0_BOX["C_B"]), list(X0_BOX["T"])])
+            mesh = ax.pcolormesh(xe, ye, stat.T, norm=LogNorm(), shading="flat")
+            fig.colorbar(mesh, ax=ax, label=f"max ISE of {lab}")
+            ax.set_title(f"{design}: ISE of {lab} ({100 * res_x0.fraction_ok():.1f} % ok)", fontsize="medium")
+            if row == 1:
+                ax.set_xlabel("C_B(0) [kmol/m³]")
+            if col == 0:
+                ax.set_ylabel("T(0) [K]")
+    fig.suptitle("robustness map over x0 (A2 and C_A(0) sampled too; max per cell)", fontsize="medium")
     fig.tight_layout()
     save(fig, "robustness_map_x0.png")
     return names
