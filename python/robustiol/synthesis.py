@@ -184,7 +184,10 @@ class Design:
         The matrices B1, C1, D11, D12, C2, D22 used at each vertex.
     solver : str
     status : str
-        The solver's status string.
+        The solver's status string. Clarabel often ends "optimal_inaccurate" (AlmostSolved: its
+        dual residual stalls at ≈ 2e-8, just above its 1e-8 tolerance) on these problems; the
+        γ, ν it returns agree with CVXOPT's to ≈ 1e-7, and :attr:`verification` — not the
+        status — decides whether a design is returned.
     solver_time : float
         Seconds in ``problem.solve`` (cvxpy canonicalization + solver).
     verification : Verification
@@ -501,7 +504,6 @@ def synthesize(
     nQ = p2 * p2 if use_h2 else 0
     sizes = (n * n, m * n, 1 if use_hinf else 0, nQ)
     nb = sum(sizes)
-    idx = np.arange(nb)
     Xb = np.zeros((nb + 1, n, n))
     Yb = np.zeros((nb + 1, m, n))
     gb = np.zeros(nb + 1)
@@ -519,7 +521,6 @@ def synthesize(
     if use_h2:
         q = np.arange(nQ)
         Qb[o + q, q % p2, q // p2] = 1.0
-    del idx
     vec_parts = [cp.reshape(X, (n * n,), order="F"), cp.reshape(Y, (m * n,), order="F")]
     if use_hinf:
         vec_parts.append(cp.reshape(g, (1,), order="F"))
