@@ -471,6 +471,26 @@ def _report(R_: dict) -> str:
       "(eq. 62 as printed, ΔH_i negative). The paper prints no steady state, no weights, no W_d and no pole "
       "region; where the reproduction differs from the paper, it says so.\n")
 
+    sims_ = R_["simulations"]
+    c85 = next(x for x in sims_ if x["design"] == "conventional" and x["x0"] == "fig3" and x["A2"] == 1.8e5)
+    r_max = max(abs(x["final_offset"][1]) for x in sims_ if x["design"] == "robust")
+    reg = sy["eq67_printed_region"]
+    w("## At a glance: paper vs robustiol\n")
+    w("| item | paper | robustiol |\n|---|---|---|")
+    w(f"| relative degrees | (1, 1) | {tuple(mo['relative_degrees'])} |")
+    w(f"| steady state T_S, C_AS, C_BS, Q_S | not printed | {op['x'][2]:.2f} K, {op['x'][0]:.4f}, {op['x'][1]:.4f} kmol/m³, "
+      f"{op['u'][1]:.1f} kJ/min |")
+    w(f"| eq. (67) row 1 of A₁ | [0.0013, 5.2e-5] | [{A1[0, 0]:.4g}, {A1[0, 1]:.3g}] |")
+    w(f"| eq. (67) row 2 of A₁ | [0.0155, 6.2e-4] | [{A1[1, 0]:.4g}, {A1[1, 1]:.3g}] (× {ratio[1, 0]:.1f}) |")
+    w(f"| W_d, weights, pole region | not printed | W_d = diag({ch['W_d_bound'][0]:.3g}, {ch['W_d_bound'][1]:.3g}); "
+      f"eq. (69) reproduced with a = b = 1, W_d = I, Re s < −{DECAY_RATE:g} (or a/b = {WEIGHT_RATIO:g}) |")
+    w(f"| eq. (69) K | [[−11.0, −0.001], [−0.001, −11.0]] | {_m(reg['K'], '{:.4g}')} |")
+    w(f"| Fig. 2 (conventional, 85 % perturbation) | \"loss of performance\" | stable; T offset {c85['final_offset'][1]:+.3g} K, "
+      f"ISE(T) {c85['ise'][1]:.3g} |")
+    w(f"| Figs. 3–4 (robust, three A2, two x0) | set-points held | largest T offset {r_max:.3g} K (from the rest's constant term) |")
+    w(f"| whole box ({mc['robust']['samples']} samples) | — | fraction ok {mc['conventional']['fraction_ok']:.4f} "
+      f"(conventional), {mc['robust']['fraction_ok']:.4f} (robust) |\n")
+
     w("## Model, I/O linearization, operating point\n")
     w(f"* Relative degrees {tuple(mo['relative_degrees'])} (paper: both 1); β(x_s) = {_m(mo['beta_at_op'])} "
       "(eq. 68 prints the first row with the opposite sign).")
@@ -499,7 +519,7 @@ def _report(R_: dict) -> str:
 
     w("## Eq. (69): the robust gain\n")
     w("| design | settings | K | γ bound | ‖T_zw‖∞ verified | ν bound | ‖T_zw‖₂ verified | printed digits |\n|---|---|---|---|---|---|---|---|")
-    w(f"| paper, eq. (69) | not stated | {_m(sy['K_printed'])} | — | — | — | — | — |")
+    w("| paper, eq. (69) | not stated | [[−11.0, −0.001], [−0.001, −11.0]] | — | — | — | — | — |")
     for key in ("eq67_printed_region", "eq67_printed_weights", "eq67_printed_unit_weights", "derived"):
         d = sy[key]
         g = "—" if d["gamma_bound"] is None else f"{d['gamma_bound']:.4g}"
