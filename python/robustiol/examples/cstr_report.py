@@ -581,7 +581,7 @@ def _report(R_: dict) -> str:
     w(f"| x0 study ({c['x0_study']['samples']} samples, A2 × x0 box): fraction ok | {c['x0_study']['fraction_ok']:.4f} | "
       f"{r['x0_study']['fraction_ok']:.4f} |")
     w(f"| max \\|Q\\| [kJ/min] (effort) | {c['max_abs_u_max'][1]:.4g} | {r['max_abs_u_max'][1]:.4g} |")
-    w(f"| engine time per trajectory [µs] | {c['us_per_trajectory']:.1f} | {r['us_per_trajectory']:.1f} |")
+    w(f"| Monte Carlo wall time per trajectory, all threads [µs] | {c['us_per_trajectory']:.1f} | {r['us_per_trajectory']:.1f} |")
     w("")
     s_phys = R_["settings"]["A2_nominal"] / (R_["settings"]["A2_nominal"] - R_["settings"]["A2_range"][0])
     w(f"Both designs keep every sampled trajectory ok over the whole box, and the margin search finds no failure "
