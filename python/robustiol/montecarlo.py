@@ -37,7 +37,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from . import _core
-from .closed_loop import QUADRATURES, STATUS_NAMES, Simulator
+from .closed_loop import QUADRATURES, STATUS_NAMES, ClosedLoop, Simulator
 from .errors import InvalidInput
 from .results import (
     MonteCarloResult,
@@ -224,7 +224,7 @@ def _draw(how: str, n: int | None, boxes: Sequence[Box], seed: int) -> list[np.n
 
 
 def plan(
-    sim: Simulator,
+    sim: Simulator | ClosedLoop,
     n: Any = None,
     *,
     box: Any = None,
@@ -442,7 +442,7 @@ class _Progress:
 
 
 def montecarlo(
-    sim: Simulator,
+    sim: Simulator | ClosedLoop,
     n: int | None = None,
     *,
     box: Any = None,
@@ -469,8 +469,9 @@ def montecarlo(
 
     Parameters
     ----------
-    sim : Simulator
-        The closed loop (plant, nominal inner loop, outer gain).
+    sim : Simulator or ClosedLoop
+        The closed loop (plant, nominal inner loop, outer gain); for a ClosedLoop the box
+        defaults to the model's ``Uncertain`` bounds.
     n : int, optional
         Samples (points per coordinate for ``theta="grid"``; omitted for ``"vertices"`` or
         user arrays).
