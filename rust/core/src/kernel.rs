@@ -167,18 +167,22 @@ impl Kernel {
         }
         let mut out_vals: Vec<Val> = program.outputs().iter().map(|&r| reg_val[r as usize]).collect();
         fold_negations(&mut tmps, &mut out_vals, varying);
-        // 2. Which temporaries are needed (backwards from the outputs).
+        // 2. Which temporaries are needed: everything reachable from the outputs. (A worklist,
+        // not one backward sweep: the negations `fold_negations` appends at the end are read
+        // by earlier temporaries.)
         let mut needed = vec![false; tmps.len()];
-        for v in &out_vals {
-            if let Val::Tmp(t) = v {
-                needed[*t] = true;
+        let mut work: Vec<usize> = out_vals
+            .iter()
+            .filter_map(|v| if let Val::Tmp(t) = v { Some(*t) } else { None })
+            .collect();
+        while let Some(t) = work.pop() {
+            if std::mem::replace(&mut needed[t], true) {
+                continue;
             }
-        }
-        for t in (0..tmps.len()).rev() {
-            if needed[t] {
-                for v in [tmps[t].a, tmps[t].b] {
-                    if let Val::Tmp(u) = v {
-                        needed[u] = true;
+            for v in [tmps[t].a, tmps[t].b] {
+                if let Val::Tmp(u) = v {
+                    if !needed[u] {
+                        work.push(u);
                     }
                 }
             }
@@ -359,6 +363,37 @@ fn exec<const L: usize>(code: &[KInstr], regs: &mut Vec<[f64; L]>, n_regs: usize
 mod tests {
     use super::*;
     use crate::tape::Instr;
+
+    #[test]
+    fn a_folded_negation_keeps_its_operand() {
+        // Found by the property test: −((c + c)·(x + x)) folds to (−(c + c))·(x + x); the
+        // appended negation reads c + c, which must stay in the prelude.
+        let p = Program::new(
+            2,
+            5,
+            vec![0.5],
+            vec![
+                Instr::new(Op::Load, 0, 1, 0),
+                Instr::new(Op::Const, 1, 0, 0),
+                Instr::new(Op::Add, 0, 0, 0),
+                Instr::new(Op::Add, 2, 1, 1),
+                Instr::new(Op::Mul, 3, 2, 0),
+                Instr::new(Op::Neg, 4, 3, 0),
+                Instr::new(Op::Add, 3, 4, 4),
+            ],
+            vec![3],
+        )
+        .unwrap();
+        let k = Kernel::new(&p, &[false, true]).unwrap();
+        let mut ws = k.lanes::<1>();
+        ws.regs[1] = [3.0];
+        k.run_prelude(&mut ws);
+        k.run_body(&mut ws);
+        let mut want = [0.0];
+        p.eval_point(&[0.0, 3.0], &mut want).unwrap();
+        assert_eq!(ws.regs[k.outputs()[0]][0].to_bits(), want[0].to_bits());
+        assert_eq!(want[0], -12.0);
+    }
 
     #[test]
     fn hoists_invariants_and_matches_the_program() {
