@@ -9,7 +9,9 @@ separately. Run: ``python benches/symbolic_bench.py [--repeat N]``.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import sympy as sp
@@ -17,31 +19,9 @@ import sympy as sp
 from robustiol import ClosedLoop, Model, Uncertain, chain_gains
 from robustiol.examples import cstr
 
-
-def ten_state() -> Model:
-    """n = 10, m = 2, r = (3, 3): two triple chains x1→x2→x3 ← u and x4→x5→x6 ← u, nonlinear
-    couplings (exp, sin, cos, tanh, products) and four further states in the zero dynamics."""
-    x = sp.symbols("x1:11")
-    u1, u2 = sp.symbols("u1 u2")
-    th = sp.Symbol("theta")
-    x1, x2, x3, x4, x5, x6, x7, x8, x9, x10 = x
-    f = [
-        -th * x1 * sp.exp(-x1 / (1 + x7**2)) + x2,
-        -x2 + x3 + x1 * x7,
-        -x3 + sp.sin(x1 + x8) + sp.Rational(1, 2) * x9 * x10,
-        x5 + sp.Rational(1, 10) * x1 * x8,
-        -x4 - x5 + (1 + x7**2) * x6 + sp.Rational(1, 5) * sp.cos(x2),
-        -x6 + sp.tanh(x4 * x5),
-        -x7 + sp.Rational(1, 10) * x1 * x4,
-        -2 * x8 + x2 * x5,
-        -x9 + sp.tanh(x3),
-        -x10 + sp.Rational(1, 10) * x6 * x9,
-    ]
-    g = [[0, 0]] * 10
-    g = [list(r) for r in g]
-    g[2] = [1 + sp.Rational(1, 10) * x9**2, sp.Rational(1, 10)]
-    g[5] = [0, 2 + sp.sin(x10)]
-    return Model(list(x), [u1, u2], [x1, x4], f=f, g=g, parameters={th: Uncertain(1.0, 0.5, 1.5)}, name="ten_state")
+# The 10-state r = (3, 3) model is the one tests/test_closed_loop_api.py checks: time that one.
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from iolin_models import ten_state  # noqa: E402
 
 
 def deep_chain() -> Model:
