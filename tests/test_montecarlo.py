@@ -68,10 +68,10 @@ def test_ise_at_nominal_is_the_textbook_formula(sim):
 def test_metric_selection_carries_only_the_chosen_integrals(sim):
     res = montecarlo(sim, 50, box=BOX, x0=X0, t_final=T, metrics=["ise", "settling_time"], rtol=1e-10, atol=1e-12)
     assert list(res.metrics) == ["ise", "settling_time"]
-    assert res.simulator._init_args["quadratures"] == ("ise",)
+    assert res.simulator.quadratures == ("ise",)
     np.testing.assert_allclose(res.metrics["ise"][:, 0], lin.ise_exact(1.5, res.theta[:, 0], K, T), rtol=1e-7)
     none = montecarlo(sim, 50, box=BOX, x0=X0, t_final=T, metrics=["max_dev", "steps"])
-    assert none.simulator._init_args["quadratures"] == ()
+    assert none.simulator.quadratures == ()
     assert list(none.metrics) == ["max_dev", "steps"]
     np.testing.assert_array_equal(none.metrics["max_dev"][:, 0], 1.5)  # |x| decays from x0
     assert none.settings["model"] != res.settings["model"]  # step sequences differ
@@ -346,7 +346,7 @@ def test_shards_accept_unaligned_arrays(sim, reference):
         return out
 
     th, x0 = unaligned(reference.theta[:100]), unaligned(reference.x0[:100])
-    st, ms = run_shard("k", pickle.dumps(sim), th, x0, T, dict(rtol=1e-6, atol=1e-9), ["ise"], 1)
+    st, ms = run_shard("k", pickle.dumps(sim), th, x0, T, robustiol.SolverOptions(rtol=1e-6, atol=1e-9), ["ise"], 1)
     np.testing.assert_array_equal(st, reference.status[:100])
     np.testing.assert_array_equal(ms["ise"], reference.metrics["ise"][:100])
 

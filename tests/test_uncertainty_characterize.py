@@ -27,7 +27,7 @@ import robustiol
 from robustiol import CharacterizedModel, Model, Uncertain, UncertainLinearModel, characterize, perturbations
 from robustiol.errors import InvalidInput, InvalidModel
 from robustiol.examples import cstr
-from robustiol.lemmas import CharacterizationWarning
+from robustiol.uncertainty import CharacterizationWarning
 
 R = 8.314
 
@@ -338,7 +338,7 @@ def test_non_affine_overbound_contains_every_A(square_case):
         exact = res.A([th])[0, 0]
         assert exact == pytest.approx(8 * th - 4 * th**2, abs=1e-12)
         assert verts.min() - 1e-12 <= exact <= verts.max() + 1e-12
-        np.testing.assert_allclose(res.A([th, th**2]), res.A([th]), atol=1e-12)  # (θ, ψ(θ)) in the box
+        np.testing.assert_allclose(res.polytope.A([th, th**2]), res.A([th]), atol=1e-12)  # (θ, ψ(θ)) in the box
     _check_identity(res, points=6)
 
 
@@ -411,7 +411,7 @@ def test_uncertain_activation_energy_is_overbounded(cstr_case):
         ext = [th] + [float(expr.subs(th_sym, th)) for _, expr, _ in res.psi]
         assert all(lo <= e <= hi for e, (lo, hi) in zip(ext[1:], (b for _, _, b in res.psi)))
         np.testing.assert_allclose(UncertainLinearModel.A(res, ext), res.A([th]), rtol=1e-9, atol=1e-15)
-        np.testing.assert_allclose(res.A(ext), res.A([th]), rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(res.polytope.A(ext), res.A([th]), rtol=1e-9, atol=1e-15)
     # Row 2 is still −ΔH2/(ρ C_p) × row 1 (only k2 depends on E2).
     A = res.A([0.02])
     np.testing.assert_allclose(A[1], 5.0e5 / 4200 * A[0], rtol=1e-9)

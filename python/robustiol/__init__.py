@@ -5,70 +5,77 @@ nonlinear systems via multi-model H2/H∞ synthesis": an I/O-linearizing inner l
 the nominal parameters, an outer gain designed for the uncertainty it leaves behind, and a
 Rust engine that simulates the nonlinear closed loop over thousands to millions of samples.
 
-Public API
-----------
-compile_tape, Tape
+Public API, stage by stage (each stage imports only the ones before it)
+--------------------------------------------------------------------------
+Model, Uncertain, ParameterSpace
+    a symbolic model ẋ = f(x, θ) + g(x, θ) u, y = h(x) (paper eq. 1) and its parameters θ.
+steady_state, OperatingPoint
+    an operating point from set-points and input values.
+io_linearize, IOLinearization
+    the nominal I/O linearization (paper §2: relative degrees, β, α, z, η, zero dynamics).
+perturbations, Perturbations, characterize, CharacterizedModel, UncertainLinearModel
+    Lemma 1 (the perturbations Δ a nominal inner loop leaves) and Lemma 2 (their first-order
+    part as a polytope A(θ), B(θ), the rest bounded by W_d).
+synthesize, Design, regions
+    multi-model mixed H2/H∞ state feedback with LMI pole regions (paper Theorem 1), verified by
+    true norms and poles at every vertex.
+compile_tape, Tape, compile_closed_loop, ClosedLoopTape
     sympy expressions → the engine's register program.
-compile_closed_loop, ClosedLoopTape, Simulator, Trajectory, SweepResult
-    the compiled two-loop structure (paper eq. 21) and its simulation.
-Model, Uncertain, IOLinearization, OperatingPoint, ClosedLoop, chain_gains
-    a symbolic model → its nominal I/O linearization (paper §2) → an operating point → the
-    compiled two-loop closed loop.
-characterize, CharacterizedModel, perturbations, Perturbations
-    the paper's Lemma 1 (the perturbations Δ a nominal inner loop leaves) and Lemma 2 (their
-    first-order part as a polytope A(θ), B(θ), the rest bounded by W_d).
-UncertainLinearModel, synthesize, Design, regions
-    polytopic models → multi-model mixed H2/H∞ state feedback with LMI pole regions
-    (paper Theorem 1), verified by true norms and poles at every vertex.
+Simulator, Trajectory, SweepResult, SolverOptions, STATUS_NAMES
+    the compiled closed loop bound to its numbers and simulated by the engine.
+ClosedLoop, chain_gains
+    a model's two-loop closed loop (paper eq. 21, Fig. 1).
 montecarlo, MonteCarloResult, compare, worst_case, robustness_margin, sampling, plots
     Monte Carlo robustness studies over θ ∈ Θ and x0 (sharded, checkpointed, on any
     executor), their results, pictures, worst cases and margins.
 errors
     the exception classes.
+
+For convenience ``Model.io_linearize``, ``Model.steady_state``, ``IOLinearization.perturbations``
+and ``ClosedLoop.montecarlo`` call the stage functions above; they are attached here, by the
+package, so that no early stage imports a later one.
 """
+
+from typing import Any
 
 from . import errors
 from ._core import __version__
-from .closed_loop import (
-    STATUS_NAMES,
-    ClosedLoopTape,
-    Simulator,
-    SweepResult,
-    Trajectory,
-    compile_closed_loop,
-)
-from .compile import Tape, compile_tape
-from . import plots, sampling
-from .montecarlo import compare, montecarlo
-from .results import MonteCarloResult
-from .robustness import robustness_margin, worst_case
-from .closed_loop import ClosedLoop, chain_gains
-from .iolin import IOLinearization
-from .model import Model, Uncertain
-from .operating_point import OperatingPoint
+from .parameters import ParameterSpace, Uncertain
+from .model import Model
+from .operating_point import OperatingPoint, steady_state
+from .iolin import IOLinearization, io_linearize
+from .polytope import UncertainLinearModel
+from .perturbations import Perturbations, perturbations
+from .uncertainty import CharacterizedModel, characterize
 from . import regions
 from .synthesis import Design, synthesize
-from .uncertainty import UncertainLinearModel
-from .lemmas import CharacterizedModel, Perturbations, characterize, perturbations
+from .compile import ClosedLoopTape, Tape, compile_closed_loop, compile_tape
+from .engine import STATUS_NAMES, Simulator, SolverOptions, SweepResult, Trajectory
+from .closed_loop import ClosedLoop, chain_gains
+from . import sampling
+from .results import MonteCarloResult
+from . import plots
+from .montecarlo import compare, montecarlo
+from .robustness import robustness_margin, worst_case
 
 __all__ = [
-    "sampling",
-    "plots",
-    "montecarlo",
-    "MonteCarloResult",
-    "compare",
-    "worst_case",
-    "robustness_margin",
-    "regions",
-    "synthesize",
-    "Design",
-    "UncertainLinearModel",
-    "characterize",
-    "CharacterizedModel",
-    "perturbations",
-    "Perturbations",
     "__version__",
     "errors",
+    "ParameterSpace",
+    "Uncertain",
+    "Model",
+    "OperatingPoint",
+    "steady_state",
+    "IOLinearization",
+    "io_linearize",
+    "UncertainLinearModel",
+    "Perturbations",
+    "perturbations",
+    "CharacterizedModel",
+    "characterize",
+    "regions",
+    "Design",
+    "synthesize",
     "Tape",
     "compile_tape",
     "ClosedLoopTape",
@@ -76,11 +83,53 @@ __all__ = [
     "Simulator",
     "Trajectory",
     "SweepResult",
+    "SolverOptions",
     "STATUS_NAMES",
-    "Model",
-    "Uncertain",
-    "IOLinearization",
-    "OperatingPoint",
     "ClosedLoop",
     "chain_gains",
+    "sampling",
+    "MonteCarloResult",
+    "plots",
+    "montecarlo",
+    "compare",
+    "worst_case",
+    "robustness_margin",
 ]
+
+
+# --- conveniences on early-stage objects ---------------------------------------------------------
+
+
+def _model_io_linearize(self: Model, op: OperatingPoint | None = None, **kwargs: Any) -> IOLinearization:
+    """The nominal I/O linearization (paper §2): :func:`robustiol.io_linearize` of this model."""
+    return io_linearize(self, op, **kwargs)
+
+
+def _model_steady_state(
+    self: Model, outputs: Any = None, inputs: Any = None, guess: Any = None, theta: Any = None, **kwargs: Any
+) -> OperatingPoint:
+    """A steady state from output set-points and/or input values: :func:`robustiol.steady_state`."""
+    return steady_state(self, outputs=outputs, inputs=inputs, guess=guess, theta=theta, **kwargs)
+
+
+def _lin_perturbations(self: IOLinearization) -> Perturbations:
+    """Lemma 1 (eqs. 9–22): the perturbations Δ this nominal loop leaves in the true plant, as
+    sympy expressions — :func:`robustiol.perturbations`."""
+    return perturbations(self)
+
+
+def _loop_montecarlo(self: ClosedLoop, n: int | None = None, **kwargs: Any) -> MonteCarloResult:
+    """A Monte Carlo robustness study of this loop: :func:`robustiol.montecarlo` (the parameter
+    box defaults to the model's :class:`~robustiol.Uncertain` bounds)."""
+    return montecarlo(self, n, **kwargs)
+
+
+Model.io_linearize = _model_io_linearize  # type: ignore[attr-defined]
+Model.steady_state = _model_steady_state  # type: ignore[attr-defined]
+IOLinearization.perturbations = _lin_perturbations  # type: ignore[attr-defined]
+ClosedLoop.montecarlo = _loop_montecarlo  # type: ignore[attr-defined]
+for _name, _fn in (("io_linearize", _model_io_linearize), ("steady_state", _model_steady_state),
+                   ("perturbations", _lin_perturbations), ("montecarlo", _loop_montecarlo)):
+    _fn.__name__ = _name
+    _fn.__qualname__ = _name
+del _name, _fn

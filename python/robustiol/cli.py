@@ -1,7 +1,7 @@
 """Command line: ``robustiol reproduce`` and ``robustiol demo`` (also ``python -m robustiol …``).
 
 ``reproduce`` runs the paper's §4 CSTR example from model to report (every stage, its numbers
-beside the paper's, figures and results.json; see :mod:`robustiol.examples.cstr_report`).
+beside the paper's, figures and results.json; see :mod:`robustiol.reproduce`).
 
 ``demo`` runs a Monte Carlo robustness study of the paper's CSTR through the public API:
 A_2 uniform over [1.8e5, 2.2e6] 1/min, x0 = (0.15, 0.7, 390) (Fig. 3), 10 min, Dormand–Prince
@@ -20,8 +20,6 @@ import numpy as np
 
 
 def _summary(name: str, res, seconds: float) -> str:  # type: ignore[no-untyped-def]
-    from .closed_loop import STATUS_NAMES
-
     ok = res.status == 0
     lines = [f"{name}: {res.n} samples in {seconds:.2f} s ({1e6 * seconds / max(res.n, 1):.1f} µs/trajectory)"]
     counts = ", ".join(f"{k} {v}" for k, v in res.status_counts().items())
@@ -45,7 +43,6 @@ def _summary(name: str, res, seconds: float) -> str:  # type: ignore[no-untyped-
     worst = int(np.nanargmax(np.where(ok, m["ise"].sum(axis=1), -np.inf))) if ok.any() else None
     if worst is not None:
         lines.append(f"  worst total ISE {m['ise'][worst].sum():.4g} at sample {worst}")
-    del STATUS_NAMES
     return "\n".join(lines)
 
 
@@ -95,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error("--samples must be at least 1")
         if args.threads is not None and args.threads < 1:
             parser.error("--threads must be at least 1")
-        from .examples.cstr_report import reproduce
+        from .reproduce import reproduce
 
         reproduce(args.out, samples=args.samples, threads=args.threads, seed=args.seed, figures=not args.no_figures)
         return 0

@@ -1,5 +1,9 @@
 """Compile sympy expressions into a tape: the register program the Rust engine evaluates.
 
+* :func:`compile_tape` — any list of expressions → a :class:`Tape`;
+* :func:`compile_closed_loop` — the paper's two-loop structure (plant f, g, h and the nominal
+  α_o, β_o, z of eq. 21) → one :class:`ClosedLoopTape` in the layout the engine's closed loop reads.
+
 The compiler runs :func:`sympy.cse` over all expressions together, walks the reduced
 expressions once (identical subtrees are emitted once), lowers each node to one or a few tape
 instructions, and then allocates registers by liveness so that the register file stays small
@@ -22,7 +26,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 import sympy as sp
@@ -30,7 +34,7 @@ import sympy as sp
 from . import _core
 from .errors import InvalidInput, UnsupportedExpression
 
-__all__ = ["Tape", "compile_tape"]
+__all__ = ["Tape", "compile_tape", "ClosedLoopTape", "compile_closed_loop"]
 
 _MAGIC = b"RBTP"
 _HEADER = struct.Struct("<4sHHIIIII")
@@ -65,11 +69,14 @@ class Tape:
     code: bytes
     slots: tuple[str, ...] = field(default=())
     outputs: tuple[str, ...] = field(default=())
+    #: The engine's program, parsed and validated once (rebuilt from ``code`` after unpickling).
+    _program: "_core.Program | None" = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.code, bytes):
             raise InvalidInput(f"Tape.code must be bytes, got {type(self.code).__name__}")
         prog = _core.Program(self.code)  # raises InvalidProgram
+        object.__setattr__(self, "_program", prog)
         if self.slots and len(self.slots) != prog.n_slots:
             raise InvalidInput(f"{len(self.slots)} slot names for a program with {prog.n_slots} slots")
         if self.outputs and len(self.outputs) != prog.n_outputs:
@@ -90,8 +97,20 @@ class Tape:
 
     @property
     def program(self) -> _core.Program:
-        """The engine's validated program object."""
-        return _core.Program(self.code)
+        """The engine's validated program object (parsed once, when the tape was made)."""
+        prog = self._program
+        if prog is None:  # pragma: no cover - __post_init__ and __setstate__ set it
+            prog = _core.Program(self.code)
+            object.__setattr__(self, "_program", prog)
+        return prog
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"code": self.code, "slots": self.slots, "outputs": self.outputs}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+        object.__setattr__(self, "_program", _core.Program(self.code))
 
     @property
     def n_slots(self) -> int:
@@ -403,3 +422,136 @@ def compile_tape(
     for o in outputs:
         code += struct.pack("<I", o)
     return Tape(bytes(code), tuple(s.name for s in slots), tuple(output_names))
+
+
+# --- the closed loop of the paper (eqs. 21, 35) -------------------------------------------------
+
+
+def _as_matrix(obj: Any, rows: int, cols: int, name: str) -> sp.Matrix:
+    M = sp.Matrix(obj)
+    if M.shape == (rows * cols, 1) and cols > 1:
+        M = M.reshape(rows, cols)
+    if M.shape != (rows, cols):
+        raise InvalidInput(f"{name} must be {rows}×{cols}, got {M.shape[0]}×{M.shape[1]}")
+    return M
+
+
+@dataclass(frozen=True)
+class ClosedLoopTape:
+    """The closed loop compiled for the engine (plain data; pickles).
+
+    Attributes
+    ----------
+    tape : Tape
+        Inputs ``x`` (n), ``θ`` (p), constants (n_const); outputs ``f`` (n), ``g`` (n×m
+        row-major), ``h`` (m), ``α_o`` (m), ``β_o`` (m×m row-major), ``z`` (r).
+    n, m, p, r : int
+        States, inputs (= outputs), uncertain parameters, normal-form coordinates.
+    states, parameters, constants : tuple of str
+        Slot names.
+    constant_values : tuple of float
+        Default values of the constants (overridable per :class:`Simulator`).
+    """
+
+    tape: Tape
+    n: int
+    m: int
+    p: int
+    r: int
+    states: tuple[str, ...]
+    parameters: tuple[str, ...]
+    constants: tuple[str, ...]
+    constant_values: tuple[float, ...] = field(default=())
+
+
+def compile_closed_loop(
+    *,
+    states: Sequence[sp.Symbol],
+    parameters: Sequence[sp.Symbol],
+    constants: Mapping[sp.Symbol, float],
+    f: Any,
+    g: Any,
+    h: Any,
+    alpha: Any,
+    beta: Any,
+    z: Any,
+) -> ClosedLoopTape:
+    """Compiles the two-loop structure of the paper (eqs. 21, 35) into one tape.
+
+    Parameters
+    ----------
+    states : sequence of n Symbols
+    parameters : sequence of p Symbols
+        The uncertain parameters θ, supplied per sample at run time (physical values).
+    constants : mapping Symbol → float
+        Fixed numbers, supplied at run time (so they can be changed without recompiling).
+    f : n expressions
+        Drift f(x, θ).
+    g : n×m expressions
+        Input matrix g(x, θ).
+    h : m expressions
+        Outputs y = h(x).
+    alpha : m expressions
+        α_o(x) (eq. 8) at the nominal θ_o; only states and constants may appear.
+    beta : m×m expressions
+        β_o(x) (eq. 3) at the nominal θ_o.
+    z : r expressions
+        Normal-form coordinates h_i, L_f h_i, … (eq. 4), nominal.
+
+    Returns
+    -------
+    ClosedLoopTape
+    """
+    states = list(states)
+    parameters = list(parameters)
+    n = len(states)
+    if n == 0:
+        raise InvalidInput("at least one state is needed")
+    F = _as_matrix(f, n, 1, "f")
+    H = sp.Matrix(h)
+    m = H.shape[0]
+    if H.shape[1] != 1 or m == 0:
+        raise InvalidInput(f"h must be a column of m ≥ 1 expressions, got shape {H.shape}")
+    G = _as_matrix(g, n, m, "g")
+    A = _as_matrix(alpha, m, 1, "alpha")
+    B = _as_matrix(beta, m, m, "beta")
+    Z = sp.Matrix(z)
+    if Z.shape[1] != 1 or Z.shape[0] == 0:
+        raise InvalidInput(f"z must be a column of r ≥ 1 expressions, got shape {Z.shape}")
+    r = Z.shape[0]
+    const_syms = list(constants)
+    theta_set = set(parameters)
+    for name, M in (("alpha", A), ("beta", B), ("z", Z), ("h", H)):
+        bad = M.free_symbols & theta_set
+        if bad:
+            raise InvalidInput(
+                f"{name} must not depend on the uncertain parameters (the controller is built on "
+                f"the nominal θ_o): found {sorted(map(str, bad))}"
+            )
+    exprs = list(F) + list(G) + list(H) + list(A) + list(B) + list(Z)
+    names = (
+        [f"f[{i}]" for i in range(n)]
+        + [f"g[{i},{j}]" for i in range(n) for j in range(m)]
+        + [f"h[{j}]" for j in range(m)]
+        + [f"alpha[{j}]" for j in range(m)]
+        + [f"beta[{i},{j}]" for i in range(m) for j in range(m)]
+        + [f"z[{k}]" for k in range(r)]
+    )
+    tape = compile_tape(exprs, states + parameters + const_syms, output_names=names)
+    values = []
+    for c in const_syms:
+        v = float(constants[c])
+        if not np.isfinite(v):
+            raise InvalidInput(f"constant {c} = {v} is not finite")
+        values.append(v)
+    return ClosedLoopTape(
+        tape=tape,
+        n=n,
+        m=m,
+        p=len(parameters),
+        r=r,
+        states=tuple(s.name for s in states),
+        parameters=tuple(s.name for s in parameters),
+        constants=tuple(c.name for c in const_syms),
+        constant_values=tuple(values),
+    )

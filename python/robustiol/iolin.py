@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 import sympy as sp
 
+from ._symbolic import lie_derivative, magnitude
 from .errors import InvalidModel, RelativeDegreeError, SingularDecouplingMatrix
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -41,11 +42,6 @@ __all__ = ["IOLinearization", "MinimumPhase", "io_linearize", "lie_derivative"]
 
 _ZERO_REL = 1e-9  # |value| ≤ _ZERO_REL · Σ|terms| counts as zero (roundoff of a cancellation)
 _SIMPLIFY_OPS = 400  # larger expressions are not handed to sympy.simplify
-
-
-def lie_derivative(phi: sp.Expr, field: sp.MatrixBase, states: Sequence[sp.Symbol]) -> sp.Expr:
-    """L_field φ = ∂φ/∂x · field (no simplification)."""
-    return sp.Add(*[sp.diff(phi, x) * field[i] for i, x in enumerate(states) if field[i] != 0])
 
 
 @dataclass(frozen=True)
@@ -70,20 +66,6 @@ class MinimumPhase:
         return f"MinimumPhase({self.minimum_phase}, eigenvalues=[{ev}])"
 
 
-def _magnitude(e: sp.Expr) -> sp.Expr:
-    """The size of the numbers that cancel in e: Σ over the terms of sums and Π over the
-    factors of products, recursively through positive integer powers, so that a zero hidden
-    inside a product (exp(x)·(sin²x + cos²x − 1)) is measured against its terms, not against
-    its own roundoff."""
-    if e.is_Add:
-        return sp.Add(*[_magnitude(a) for a in e.args])
-    if e.is_Mul:
-        return sp.Mul(*[_magnitude(a) for a in e.args])
-    if e.is_Pow and e.exp.is_Integer and e.exp > 0:
-        return _magnitude(e.base) ** e.exp
-    return sp.Abs(e)
-
-
 class _ZeroTest:
     """Decides whether expressions in x vanish identically (see the module docstring)."""
 
@@ -95,9 +77,9 @@ class _ZeroTest:
         self.points = lo + (hi - lo) * rng.uniform(size=(points, len(self.states)))
 
     def _eval(self, e: sp.Expr) -> tuple[np.ndarray, np.ndarray]:
-        """e and its magnitude (see :func:`_magnitude`) at every sample point (one cse'd
+        """e and its magnitude (see :func:`robustiol._symbolic.magnitude`) at every sample point (one cse'd
         function)."""
-        fn = sp.lambdify([self.states], [e, _magnitude(e)], "numpy", cse=True)
+        fn = sp.lambdify([self.states], [e, magnitude(e)], "numpy", cse=True)
         N = self.points.shape[0]
         with np.errstate(all="ignore"):
             out = [np.broadcast_to(np.asarray(v, dtype=float), (N,)) for v in fn(self.points.T)]
@@ -126,7 +108,7 @@ class _ZeroTest:
         for pt in self.points[:6]:
             subs = dict(zip(self.states, (sp.Float(c, 30) for c in pt)))
             v = sp.Abs(e.evalf(30, subs=subs))
-            scale = sp.Abs(_magnitude(e).evalf(30, subs=subs))
+            scale = sp.Abs(magnitude(e).evalf(30, subs=subs))
             if not (v.is_number and scale.is_number) or v.has(sp.nan, sp.zoo, sp.oo):
                 continue
             if (v - sp.Float("1e-20", 30) * scale).is_positive:  # mpmath: no underflow
@@ -137,7 +119,7 @@ class _ZeroTest:
 class IOLinearization:
     """The nominal I/O linearization of a model (paper §2, eqs. 2–8 and 21).
 
-    Build it with :meth:`robustiol.Model.io_linearize`.
+    Build it with :func:`io_linearize` (or :meth:`robustiol.Model.io_linearize`).
 
     Attributes
     ----------
@@ -251,7 +233,7 @@ class IOLinearization:
         vv = np.asarray(v, dtype=float).reshape(-1)
         return np.linalg.solve(self.beta_at(x), vv - self.alpha_at(x))
 
-    def _solve_beta(self, rhs: sp.Matrix) -> sp.Matrix:
+    def solve_beta(self, rhs: sp.Matrix) -> sp.Matrix:
         """β_o⁻¹ rhs symbolically: adjugate over determinant for m ≤ 3 (no pivot that
         vanishes somewhere, as LU's can), fraction-free LU beyond."""
         B = sp.Matrix(self.beta)
@@ -267,14 +249,7 @@ class IOLinearization:
         """
         m = self.model.m
         vs = sp.Matrix(v if v is not None else sp.symbols(f"v1:{m + 1}"))
-        return self._solve_beta(vs - sp.Matrix(self.alpha))
-
-    def perturbations(self) -> Any:
-        """Lemma 1 (eqs. 9–22): the perturbations Δ this nominal loop leaves in the true plant,
-        as sympy expressions — a :class:`robustiol.lemmas.Perturbations`."""
-        from .lemmas import perturbations
-
-        return perturbations(self)
+        return self.solve_beta(vs - sp.Matrix(self.alpha))
 
     # --- zero dynamics -------------------------------------------------------------------
 
@@ -285,7 +260,7 @@ class IOLinearization:
             if not self.eta.shape[0]:
                 self._zd = sp.ImmutableMatrix(sp.zeros(0, 1))
             else:
-                ustar = self._solve_beta(-sp.Matrix(self.alpha))
+                ustar = self.solve_beta(-sp.Matrix(self.alpha))
                 fo, go = self.model.f_nominal, self.model.g_nominal
                 field = sp.Matrix(fo) + sp.Matrix(go) * ustar
                 self._zd = sp.ImmutableMatrix([lie_derivative(e, field, self.model.states) for e in self.eta])

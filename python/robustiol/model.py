@@ -20,62 +20,16 @@ Matrix([[x2, -0.5*x2 - sin(x1)]])
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import sympy as sp
 
 from .errors import InvalidModel
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .iolin import IOLinearization
-    from .operating_point import OperatingPoint
+from .parameters import ParameterSpace, Uncertain, finite_float
 
 __all__ = ["Uncertain", "Model"]
 
 _NONFINITE = (sp.oo, -sp.oo, sp.zoo, sp.nan)
-
-
-def _finite_float(value: Any, what: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InvalidModel(f"{what} must be a real number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise InvalidModel(f"{what} must be finite, got {v}")
-    return v
-
-
-@dataclass(frozen=True)
-class Uncertain:
-    """An uncertain parameter: nominal value θ_o and the interval [low, high] of the box Θ.
-
-    Parameters
-    ----------
-    nominal : float
-        The value the inner loop is built on (θ_o of eq. 21).
-    low, high : float
-        Bounds, ``low ≤ nominal ≤ high``, all finite.
-    """
-
-    nominal: float
-    low: float
-    high: float
-
-    def __post_init__(self) -> None:
-        nominal = _finite_float(self.nominal, "Uncertain: nominal")
-        low = _finite_float(self.low, "Uncertain: low")
-        high = _finite_float(self.high, "Uncertain: high")
-        if low > high:
-            raise InvalidModel(f"Uncertain: low = {low} > high = {high}")
-        if not low <= nominal <= high:
-            raise InvalidModel(f"Uncertain: nominal = {nominal} is outside [low, high] = [{low}, {high}]")
-        object.__setattr__(self, "nominal", nominal)
-        object.__setattr__(self, "low", low)
-        object.__setattr__(self, "high", high)
-
-    def __repr__(self) -> str:
-        return f"Uncertain({self.nominal:g}, {self.low:g}, {self.high:g})"
 
 
 def _symbol_list(obj: Any, what: str) -> tuple[sp.Symbol, ...]:
@@ -139,6 +93,8 @@ class Model:
         (n, 1), (n, m), (m, 1).
     theta_nominal : dict Symbol → float
         θ_o.
+    theta : ParameterSpace
+        The parameters' names, symbols, θ_o and box Θ: how every later stage reads θ.
     """
 
     def __init__(
@@ -180,7 +136,7 @@ class Model:
         for s, v in constants.items():
             if not isinstance(s, sp.Symbol):
                 raise InvalidModel(f"constants: keys must be sympy Symbols, got {s!r}")
-            self.constants[s] = _finite_float(v, f"constant {s}")
+            self.constants[s] = finite_float(v, f"constant {s}")
         groups = {
             "states": set(self.states),
             "inputs": set(self.inputs),
@@ -253,6 +209,7 @@ class Model:
             if bad:
                 raise InvalidModel(f"outputs[{i}] contains {sorted(map(str, bad))}, which is none of the states or constants")
         self.n, self.m, self.p = n, m, len(self.parameters)
+        self.theta = ParameterSpace.from_uncertain(self.parameters)
 
     # --- plain data ---------------------------------------------------------------------
 
@@ -287,59 +244,28 @@ class Model:
         """θ_o: each uncertain parameter's nominal value."""
         return {s: u.nominal for s, u in self.parameters.items()}
 
-    def _theta_subs(self, theta: Mapping[Any, float] | None = None) -> dict[sp.Symbol, sp.Float]:
-        values = self.theta_nominal
-        for key, val in (theta or {}).items():
-            sym = self.parameter(key)
-            values[sym] = _finite_float(val, f"theta[{sym}]")
-        return {s: sp.Float(v) for s, v in values.items()}
-
     def parameter(self, key: Any) -> sp.Symbol:
         """The parameter Symbol for ``key`` (a Symbol or its name)."""
-        for s in self.parameters:
-            if key == s or str(key) == s.name:
-                return s
-        raise InvalidModel(f"unknown parameter {key!r}; the parameters are {[s.name for s in self.parameters]}")
+        return self.theta.symbol(key)
 
     @property
     def f_nominal(self) -> sp.ImmutableMatrix:
         """f(x, θ_o): the drift with each uncertain parameter at its nominal value."""
         if "_cache_f_nominal" not in self.__dict__:
-            self._cache_f_nominal = self.f.subs(self._theta_subs()) if self.parameters else self.f
+            self._cache_f_nominal = self.f.subs(self.theta.subs()) if self.parameters else self.f
         return self._cache_f_nominal
 
     @property
     def g_nominal(self) -> sp.ImmutableMatrix:
         """g(x, θ_o): the input matrix with each uncertain parameter at its nominal value."""
         if "_cache_g_nominal" not in self.__dict__:
-            self._cache_g_nominal = self.g.subs(self._theta_subs()) if self.parameters else self.g
+            self._cache_g_nominal = self.g.subs(self.theta.subs()) if self.parameters else self.g
         return self._cache_g_nominal
 
     def f_at(self, theta: Mapping[Any, float] | None = None) -> sp.ImmutableMatrix:
         """f(x, θ) with the given parameter values (others nominal)."""
-        return self.f.subs(self._theta_subs(theta)) if self.parameters else self.f
+        return self.f.subs(self.theta.subs(theta)) if self.parameters else self.f
 
     def g_at(self, theta: Mapping[Any, float] | None = None) -> sp.ImmutableMatrix:
         """g(x, θ) with the given parameter values (others nominal)."""
-        return self.g.subs(self._theta_subs(theta)) if self.parameters else self.g
-
-    # --- the stages -----------------------------------------------------------------------
-
-    def io_linearize(self, op: "OperatingPoint | None" = None, **kwargs: Any) -> "IOLinearization":
-        """The nominal I/O linearization (paper §2): see :func:`robustiol.iolin.io_linearize`."""
-        from .iolin import io_linearize
-
-        return io_linearize(self, op, **kwargs)
-
-    def steady_state(
-        self,
-        outputs: Any = None,
-        inputs: Any = None,
-        guess: Any = None,
-        theta: Mapping[Any, float] | None = None,
-    ) -> "OperatingPoint":
-        """A steady state from output set-points and/or input values: see
-        :func:`robustiol.operating_point.steady_state`."""
-        from .operating_point import steady_state
-
-        return steady_state(self, outputs=outputs, inputs=inputs, guess=guess, theta=theta)
+        return self.g.subs(self.theta.subs(theta)) if self.parameters else self.g

@@ -1,373 +1,43 @@
 """Monte Carlo robustness studies: many closed-loop trajectories over θ ∈ Θ and x0, scored.
 
-:func:`montecarlo` samples θ over a parameter box (and optionally x0 over a box of initial
-states), runs the samples through :meth:`robustiol.Simulator.sweep` in *shards* (contiguous
-sample ranges), and returns a :class:`~robustiol.results.MonteCarloResult`.
+:func:`montecarlo` plans a study (:func:`robustiol.study.plan`: θ sampled over a parameter box,
+optionally x0 over a box of initial states), runs the samples through
+:meth:`robustiol.engine.Simulator.sweep` in *shards* (contiguous sample ranges), and returns a
+:class:`~robustiol.results.MonteCarloResult`; :func:`compare` runs several designs on the same
+samples.
 
 Guarantees, inherited from the engine (``rust/core/src/sweep.rs``): a trajectory's bits do not
 depend on its thread, lane, or on how the samples are split, so the result is bitwise the same
 for any ``threads``, any ``shard_size``, and any ``executor`` (a thread or process pool, or a Dask
 cluster through ``distributed.Client(...).get_executor()``); and a study stopped at any moment
-(Ctrl-C, ``kill -9``) and run again with ``checkpoint=`` resumes from the shards on disk to the
-same numbers as an uninterrupted run.
+(Ctrl-C, ``kill -9``) and run again with ``checkpoint=`` resumes from the shards on disk
+(:class:`robustiol.store.Checkpoint`) to the same numbers as an uninterrupted run.
 
-Checkpoint layout (a Parquet dataset directory)::
-
-    path/manifest.json            the study's settings and fingerprints (written first)
-    path/shard-000000.parquet     samples [0, shard_size)
-    path/shard-000001.parquet     samples [shard_size, 2·shard_size)  …
-
-Every file is written to a temporary name, fsynced and renamed, so a file that exists is whole.
+Every metric is a simulated **estimate** at the samples drawn; a status says how a
+trajectory's integration ended.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import math
 import os
 import pickle
 import sys
 import threading
-import time
+import warnings
 from collections import OrderedDict
 from concurrent.futures import Executor, FIRST_COMPLETED, wait
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from . import _core
-from .closed_loop import QUADRATURES, STATUS_NAMES, ClosedLoop, Simulator
+from .engine import CANCELLED, METRICS, SCALAR_METRICS, Simulator, SolverOptions
 from .errors import InvalidInput
-from .results import (
-    MonteCarloResult,
-    _arrow_table,
-    _fsync_dir,
-    _read_meta,
-    _require,
-    _write_parquet_atomic,
-)
-from .sampling import SAMPLERS, Box, as_box, sample_unit, scaled_box, _map_unit
+from .plots import compare_ecdf
+from .results import MonteCarloResult
+from .store import Checkpoint, require
+from .study import Study, model_fingerprint, plan
 
-__all__ = ["montecarlo", "compare", "Comparison", "METRICS", "model_fingerprint", "Study"]
-
-#: Every metric the engine reports (per-output ones have m columns).
-METRICS: tuple[str, ...] = tuple(name for name, _ in _core.metric_columns(1))
-
-_CANCELLED = STATUS_NAMES.index("cancelled")
-_FORMAT = 1
-#: Default shard size when shards are needed (checkpoint, executor) and none is given.
-DEFAULT_SHARD = 65_536
-
-
-# --- fingerprints ------------------------------------------------------------------------
-
-
-def _hash_array(h: "hashlib._Hash", name: str, a: Any) -> None:
-    h.update(name.encode() + b"\0")
-    if a is None:
-        h.update(b"None\0")
-        return
-    arr = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
-    h.update(repr(arr.shape).encode() + arr.tobytes())
-
-
-def model_fingerprint(sim: Simulator) -> str:
-    """A SHA-256 of everything in ``sim`` that can change a trajectory: the tape bytes, the
-    sizes, the constants, K, the references, θ_o, K_i, limits, settling band and the carried
-    quadratures."""
-    c = sim.compiled
-    args = sim._init_args
-    h = hashlib.sha256()
-    h.update(b"robustiol-model-1\0")
-    h.update(c.tape.code)
-    h.update(json.dumps([c.n, c.m, c.p, c.r, list(c.states), list(c.parameters), list(c.constants)]).encode())
-    _hash_array(h, "constants", sim.constants)
-    _hash_array(h, "K", sim.K)
-    _hash_array(h, "z_ref", sim.z_ref)
-    _hash_array(h, "y_ref", sim.y_ref)
-    _hash_array(h, "u_ref", sim.u_ref)
-    _hash_array(h, "theta_nominal", sim.theta_nominal)
-    _hash_array(h, "Ki", sim.Ki)
-    for key in ("u_min", "u_max", "x_min", "x_max", "settle_rel", "settle_abs"):
-        _hash_array(h, key, args.get(key))
-    h.update(json.dumps(sorted(args.get("quadratures", QUADRATURES))).encode())
-    return h.hexdigest()
-
-
-def _array_digest(a: np.ndarray) -> str:
-    h = hashlib.sha256()
-    _hash_array(h, "a", a)
-    return h.hexdigest()[:32]
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.ndarray):
-        return [float(x) for x in v.reshape(-1)]
-    if isinstance(v, (np.floating, float)):
-        return float(v)
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    return v
-
-
-def _study_fingerprint(settings: Mapping[str, Any]) -> str:
-    # Everything that decides the numbers; the shard size does not (a checkpoint compares it
-    # separately, since its files are shards).
-    core = {k: v for k, v in settings.items() if k != "shard_size"}
-    return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()
-
-
-# --- the study plan ----------------------------------------------------------------------
-
-
-class Study:
-    """A planned study: the simulator, the samples, the shards and the settings (internal; also
-    what :func:`robustiol.compare` and :func:`robustiol.worst_case` share)."""
-
-    def __init__(
-        self,
-        sim: Simulator,
-        theta: np.ndarray,
-        x0: np.ndarray,
-        x0_shared: bool,
-        t_final: float,
-        solver: dict[str, Any],
-        metric_names: list[str],
-        settings: dict[str, Any],
-        shard_size: int,
-    ):
-        self.sim = sim
-        self.theta = theta
-        self.x0 = x0
-        self.x0_shared = x0_shared
-        self.t_final = t_final
-        self.solver = solver
-        self.metric_names = metric_names
-        self.settings = settings
-        self.fingerprint = _study_fingerprint(settings)
-        self.shard_size = shard_size
-        self.N = int(theta.shape[0])
-        self.widths = {name: w for name, w in sim.engine.metric_columns if name in metric_names}
-
-    @property
-    def n_shards(self) -> int:
-        return max(1, math.ceil(self.N / self.shard_size)) if self.N else 0
-
-    def shard_range(self, k: int) -> tuple[int, int]:
-        a = k * self.shard_size
-        return a, min(self.N, a + self.shard_size)
-
-    def shard_args(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        a, b = self.shard_range(k)
-        return self.theta[a:b], (self.x0[0] if self.x0_shared else self.x0[a:b])
-
-
-def as_simulator(obj: Any) -> tuple[Simulator, dict[str, tuple[float, float]] | None]:
-    """The :class:`Simulator` behind ``obj`` (a Simulator, or a closed loop with a
-    ``simulator`` attribute) and, when ``obj`` knows its model, the model's parameter box."""
-    if isinstance(obj, Simulator):
-        return obj, None
-    sim = getattr(obj, "simulator", None)
-    if not isinstance(sim, Simulator):
-        raise InvalidInput(f"sim must be a robustiol.Simulator (or a closed loop that has one), got {type(obj).__name__}")
-    box = None
-    params = getattr(getattr(getattr(obj, "lin", None), "model", None), "parameters", None)
-    if isinstance(params, Mapping) and params:
-        try:
-            box = {getattr(k, "name", str(k)): (float(u.low), float(u.high)) for k, u in params.items()}
-        except AttributeError:
-            box = None
-    return sim, box
-
-
-def _pick_metrics(sim: Simulator, metrics: Any) -> tuple[Simulator, list[str]]:
-    carried = [q for q in QUADRATURES if q in tuple(sim._init_args.get("quadratures", QUADRATURES))]
-    if metrics is None:
-        names = [m for m in METRICS if m not in QUADRATURES or m in carried]
-        return sim, names
-    if isinstance(metrics, str):
-        metrics = [metrics]
-    names = [str(m) for m in metrics]
-    unknown = [m for m in names if m not in METRICS]
-    if unknown:
-        raise InvalidInput(f"unknown metrics {unknown}; the engine reports {list(METRICS)}")
-    if len(set(names)) != len(names):
-        raise InvalidInput(f"metrics lists a name twice: {names}")
-    names = [m for m in METRICS if m in names]  # canonical order
-    need = [q for q in QUADRATURES if q in names]
-    if need != carried:
-        # Integrals not asked for are not carried (they cost nothing); the step sequence then
-        # differs from a simulator carrying them, which the model fingerprint records.
-        sim = Simulator(sim.compiled, **{**sim._init_args, "quadratures": tuple(need)})
-    return sim, names
-
-
-def _positive_int(v: Any, name: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
-        raise InvalidInput(f"{name} must be a positive integer, got {v!r}")
-    return int(v)
-
-
-def _draw(how: str, n: int | None, boxes: Sequence[Box], seed: int) -> list[np.ndarray]:
-    """One joint design of ``how`` over the free coordinates (low < high) of ``boxes``,
-    mapped back to each box (fixed coordinates exactly at their value)."""
-    free = [np.flatnonzero(b.high > b.low) for b in boxes]
-    u = sample_unit(n, int(sum(f.size for f in free)), how, np.random.SeedSequence(seed))
-    parts, col = [], 0
-    for b, f in zip(boxes, free):
-        ub = np.zeros((u.shape[0], b.d))
-        ub[:, f] = u[:, col : col + f.size]
-        col += f.size
-        parts.append(_map_unit(ub, b))
-    return parts
-
-
-def plan(
-    sim: Simulator | ClosedLoop,
-    n: Any = None,
-    *,
-    box: Any = None,
-    theta: Any = "uniform",
-    x0: Any = None,
-    x0_box: Any = None,
-    t_final: Any,
-    metrics: Any = None,
-    rtol: Any = 1e-6,
-    atol: Any = 1e-9,
-    seed: Any = 0,
-    shard_size: Any = None,
-    parameter_names: Sequence[str] | None = None,
-    method: str = "dopri5",
-    dt: float | None = None,
-    max_steps: int = 100_000,
-    sharded: bool = False,
-    scale: float | None = None,
-) -> Study:
-    """Validates the arguments of :func:`montecarlo` and draws the samples."""
-    sim, default_box = as_simulator(sim)
-    if box is None:
-        box = default_box
-    c = sim.compiled
-    pnames = tuple(parameter_names) if parameter_names is not None else tuple(c.parameters)
-    if len(pnames) != c.p:
-        raise InvalidInput(f"parameter_names must name the {c.p} parameters, got {list(pnames)}")
-    snames = tuple(c.states)
-    try:
-        T = float(t_final)
-    except (TypeError, ValueError):
-        raise InvalidInput(f"t_final must be a number, got {t_final!r}") from None
-    if not (np.isfinite(T) and T > 0):
-        raise InvalidInput(f"t_final must be finite and > 0, got {t_final!r}")
-    sim, metric_names = _pick_metrics(sim, metrics)
-
-    if seed is None:
-        seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0]) % (2**63)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InvalidInput(f"seed must be a non-negative integer (or None for a fresh one), got {seed!r}")
-    seed = int(seed)
-
-    pbox = None if box is None else as_box(box, pnames, what="box")
-    if scale is not None:
-        if pbox is None:
-            raise InvalidInput("scale= needs a box to scale")
-        pbox = scaled_box(pbox, sim.theta_nominal, scale)
-    xbox = None if x0_box is None else as_box(x0_box, snames, what="x0_box")
-    if x0 is not None and xbox is not None:
-        raise InvalidInput("give x0 (fixed or per-sample initial states) or x0_box (sampled), not both")
-    if x0 is None and xbox is None:
-        raise InvalidInput(f"x0 is required: an initial state ({c.n},), one per sample (N, {c.n}), or x0_box")
-
-    settings: dict[str, Any] = {"format": _FORMAT}
-    # θ: a sampler over the box, or user values.
-    if isinstance(theta, str):
-        if theta not in SAMPLERS:
-            raise InvalidInput(f"unknown sampler {theta!r}; choose one of {list(SAMPLERS)} or pass an array")
-        if pbox is None:
-            raise InvalidInput(f"box is required to sample θ with {theta!r}: (low, high) for {list(pnames)}")
-        if n is not None:
-            n = _positive_int(n, "n")
-        # One joint design over the free coordinates of θ and x0 (so LHS and Sobol stratify
-        # both); fixed coordinates (low == high) are not dimensions.
-        parts = _draw(theta, n, [pbox] + ([xbox] if xbox is not None else []), seed)
-        th = parts[0]
-        x0_arr = parts[1] if xbox is not None else None
-        settings.update(theta=theta, n=None if n is None else int(n))
-    else:
-        if isinstance(theta, Mapping):
-            missing = [p for p in pnames if p not in theta]
-            if missing or len(theta) != len(pnames):
-                raise InvalidInput(f"theta mapping must give arrays for exactly {list(pnames)}")
-            theta = np.column_stack([np.asarray(theta[p], dtype=np.float64).reshape(-1) for p in pnames])
-        try:
-            th = np.array(theta, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InvalidInput(f"theta must be a sampler name or numeric (N, {c.p}) values: {exc}") from None
-        if th.ndim == 1 and c.p == 1:
-            th = th.reshape(-1, 1)
-        if th.ndim != 2 or th.shape[1] != c.p or th.shape[0] == 0:
-            raise InvalidInput(f"theta must have shape (N, {c.p}) with N ≥ 1, got {th.shape}")
-        if not np.isfinite(th).all():
-            raise InvalidInput("theta has non-finite values")
-        if n is not None and _positive_int(n, "n") != th.shape[0]:
-            raise InvalidInput(f"n = {n} but theta holds {th.shape[0]} samples")
-        if pbox is not None and not pbox.contains(th).all():
-            bad = int(np.flatnonzero(~pbox.contains(th))[0])
-            raise InvalidInput(f"theta sample {bad} = {th[bad].tolist()} lies outside {pbox!r}")
-        x0_arr = None
-        if xbox is not None:
-            x0_arr = _draw("uniform", th.shape[0], [xbox], seed)[0]
-        settings.update(theta="array:" + _array_digest(th), n=int(th.shape[0]))
-    th = np.ascontiguousarray(th)
-    N = int(th.shape[0])
-
-    if x0_arr is None:
-        try:
-            xv = np.array(x0, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InvalidInput(f"x0 must be numeric: {exc}") from None
-        if xv.shape == (c.n,):
-            if not np.isfinite(xv).all():
-                raise InvalidInput("x0 has non-finite entries")
-            x0_full = np.broadcast_to(xv, (N, c.n))
-            shared = True
-            settings["x0"] = [float(v) for v in xv]
-        elif xv.shape == (N, c.n):
-            if not np.isfinite(xv).all():
-                raise InvalidInput("x0 has non-finite entries")
-            x0_full = np.ascontiguousarray(xv)
-            shared = False
-            settings["x0"] = "array:" + _array_digest(xv)
-        else:
-            raise InvalidInput(f"x0 must have shape ({c.n},) or ({N}, {c.n}), got {xv.shape}")
-    else:
-        x0_full = np.ascontiguousarray(x0_arr)
-        shared = False
-        settings["x0"] = None
-
-    if shard_size is None:
-        ss = DEFAULT_SHARD if sharded else max(N, 1)
-    else:
-        ss = _positive_int(shard_size, "shard_size")
-    solver = dict(method=str(method), rtol=rtol, atol=atol, dt=dt, max_steps=int(max_steps))
-    settings.update(
-        model=model_fingerprint(sim),
-        parameters=list(pnames),
-        states=list(snames),
-        box=None if pbox is None else pbox.to_dict(),
-        x0_box=None if xbox is None else xbox.to_dict(),
-        seed=seed,
-        n_samples=N,
-        shard_size=None if shard_size is None and not sharded else ss,
-        t_final=T,
-        metrics=metric_names,
-        method=str(method),
-        rtol=_jsonable(np.asarray(rtol, dtype=np.float64)) if np.ndim(rtol) else float(rtol),
-        atol=_jsonable(np.asarray(atol, dtype=np.float64)) if np.ndim(atol) else float(atol),
-        dt=None if dt is None else float(dt),
-        max_steps=int(max_steps),
-    )
-    return Study(sim, th, x0_full, shared, T, solver, metric_names, settings, ss)
+__all__ = ["montecarlo", "compare", "Comparison", "METRICS", "model_fingerprint", "Study", "run", "run_shard"]
 
 
 # --- running shards ----------------------------------------------------------------------
@@ -396,7 +66,7 @@ def run_shard(
     theta: np.ndarray,
     x0: np.ndarray,
     t_final: float,
-    solver: dict[str, Any],
+    solver: SolverOptions,
     metric_names: Sequence[str],
     threads: int | None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -410,7 +80,7 @@ def run_shard(
     if threads is None:
         # A pool of its own per call (not rayon's global pool, which does not survive fork()).
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    res = sim.sweep(theta, x0, t_final, threads=threads, **solver)
+    res = sim.sweep(theta, x0, t_final, threads=threads, solver=solver)
     return res.status, {k: res.metrics[k] for k in metric_names}
 
 
@@ -442,7 +112,7 @@ class _Progress:
 
 
 def montecarlo(
-    sim: Simulator | ClosedLoop,
+    sim: Any,
     n: int | None = None,
     *,
     box: Any = None,
@@ -451,8 +121,8 @@ def montecarlo(
     x0_box: Any = None,
     t_final: float,
     metrics: Sequence[str] | str | None = None,
-    rtol: Any = 1e-6,
-    atol: Any = 1e-9,
+    rtol: Any = None,
+    atol: Any = None,
     seed: int | None = 0,
     threads: int | None = None,
     progress: bool | Callable[[int, int], Any] | None = None,
@@ -460,9 +130,10 @@ def montecarlo(
     shard_size: int | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
     parameter_names: Sequence[str] | None = None,
-    method: str = "dopri5",
+    method: str | None = None,
     dt: float | None = None,
-    max_steps: int = 100_000,
+    max_steps: int | None = None,
+    solver: SolverOptions | None = None,
     scale: float | None = None,
 ) -> MonteCarloResult:
     """A Monte Carlo robustness study of a closed loop over θ ∈ Θ (and x0).
@@ -470,16 +141,18 @@ def montecarlo(
     Parameters
     ----------
     sim : Simulator or ClosedLoop
-        The closed loop (plant, nominal inner loop, outer gain); for a ClosedLoop the box
-        defaults to the model's ``Uncertain`` bounds.
+        The closed loop (plant, nominal inner loop, outer gain); the box defaults to its
+        parameter space's (for a ClosedLoop, the model's ``Uncertain`` bounds).
     n : int, optional
         Samples (points per coordinate for ``theta="grid"``; omitted for ``"vertices"`` or
         user arrays).
     box : mapping name → (low, high), or (p, 2) array_like
         The parameter box Θ, physical units (e.g. ``{"A2": (1.8e5, 2.2e6)}``). Required for a
-        sampler; with user ``theta`` it is checked and recorded.
-    theta : {"uniform", "lhs", "sobol", "grid", "vertices"} or (N, p) array_like or mapping
-        How θ is sampled (:mod:`robustiol.sampling`), or the values themselves.
+        sampler when the simulator's parameter space has none; with user ``theta`` it is
+        checked and recorded.
+    theta : {"uniform", "lhs", "sobol", "grid", "vertices"}, (N, p) array_like, or mapping
+        How θ is sampled (:mod:`robustiol.sampling`), or the values themselves: an array, or a
+        mapping parameter (Symbol or name) → (N,) array, parameters left out nominal.
     x0 : (n,) or (N, n) array_like, optional
         One initial state for all samples, or one per sample.
     x0_box : mapping state → (low, high), or (n, 2) array_like, optional
@@ -491,7 +164,8 @@ def montecarlo(
         Engine metrics to keep (:data:`METRICS`); integrals not selected (``ise``, ``iae``,
         ``effort``) are not carried by the engine and cost nothing. Default: all the simulator
         carries.
-    rtol, atol : float or (n,) array_like
+    rtol, atol : float or (n,) array_like, optional
+        Tolerances (:class:`robustiol.SolverOptions` has the defaults).
     seed : int or None
         Seed of the random samplers (None draws a fresh seed, recorded in the settings).
     threads : int, optional
@@ -509,8 +183,10 @@ def montecarlo(
         arguments. A checkpoint of a different study is refused.
     parameter_names : sequence of str, optional
         Names for θ's columns (default: the tape's parameter names).
-    method, dt, max_steps
-        Passed to :meth:`Simulator.sweep`.
+    method, dt, max_steps : optional
+        Passed to :meth:`Simulator.sweep` (defaults: :class:`robustiol.SolverOptions`).
+    solver : SolverOptions, optional
+        Integrator settings to start from; the arguments above that are given override it.
     scale : float, optional
         Sample the box scaled by this factor about the nominal θ_o
         (:func:`robustiol.sampling.scaled_box`; 2 doubles the uncertainty).
@@ -524,7 +200,7 @@ def montecarlo(
     study = plan(
         sim, n, box=box, theta=theta, x0=x0, x0_box=x0_box, t_final=t_final, metrics=metrics,
         rtol=rtol, atol=atol, seed=seed, shard_size=shard_size, parameter_names=parameter_names,
-        method=method, dt=dt, max_steps=max_steps,
+        method=method, dt=dt, max_steps=max_steps, solver=solver,
         sharded=checkpoint is not None or executor is not None, scale=scale,
     )
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
@@ -533,15 +209,12 @@ def montecarlo(
 
 
 def _empty_outputs(study: Study) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    status = np.full(study.N, _CANCELLED, dtype=np.uint8)
+    status = np.full(study.N, CANCELLED, dtype=np.uint8)
     metrics = {
-        k: np.full((study.N,) if (w == 1 and k in _SCALAR) else (study.N, w), np.nan)
+        k: np.full((study.N,) if (w == 1 and k in SCALAR_METRICS) else (study.N, w), np.nan)
         for k, w in study.widths.items()
     }
     return status, metrics
-
-
-_SCALAR = {"effort", "t_end", "steps", "rejected", "nfev"}
 
 
 def run(
@@ -557,7 +230,7 @@ def run(
     done_shards: set[int] = set()
     ckpt = None
     if checkpoint is not None:
-        ckpt = _Checkpoint(os.fspath(checkpoint), study)
+        ckpt = Checkpoint(os.fspath(checkpoint), study)
         for k, (st, ms) in ckpt.load().items():
             a, b = study.shard_range(k)
             status[a:b] = st
@@ -600,7 +273,7 @@ def _sweep_in_thread(study: Study, k: int, threads: Any) -> tuple[threading.Even
     # Simulator.sweep_in_thread signals the end with an Event (a Thread.join interrupted by
     # Ctrl-C can report a running thread finished, CPython gh-90882).
     th, x0 = study.shard_args(k)
-    _, box, ctl = study.sim.sweep_in_thread(th, x0, study.t_final, threads=threads, **study.solver)
+    _, box, ctl = study.sim.sweep_in_thread(th, x0, study.t_final, threads=threads, solver=study.solver)
     return box["done"], box, ctl
 
 
@@ -674,192 +347,11 @@ def _run_executor(
 
 
 def _warn_interrupted() -> None:
-    import warnings
-
     warnings.warn(
         "Monte Carlo study interrupted: the finished samples are kept (result.complete is False; "
         "unfinished samples are 'cancelled'); rerun with the same checkpoint= to resume",
         RuntimeWarning,
         stacklevel=4,
-    )
-
-
-# --- checkpoints -------------------------------------------------------------------------
-
-
-def _describe(v: Any) -> str:
-    s = json.dumps(v, sort_keys=True)
-    return s if len(s) <= 80 else s[:77] + "..."
-
-
-class _Checkpoint:
-    """A checkpoint directory of one study (see the module docstring)."""
-
-    def __init__(self, path: str, study: Study):
-        self.path, self.study = path, study
-        if study.settings.get("shard_size") is None:
-            raise InvalidInput("checkpoint needs shards (internal: plan with sharded=True)")
-        manifest = os.path.join(path, "manifest.json")
-        mine = {
-            "format": _FORMAT,
-            "settings": study.settings,
-            "fingerprint": study.fingerprint,
-            "metric_widths": [[k, w] for k, w in study.widths.items()],
-            "n_shards": study.n_shards,
-        }
-        if os.path.exists(manifest):
-            with open(manifest) as f:
-                theirs = json.load(f)
-            if theirs.get("fingerprint") != study.fingerprint or theirs.get("settings", {}).get(
-                "shard_size"
-            ) != study.settings["shard_size"]:
-                raise InvalidInput(_mismatch(path, theirs.get("settings", {}), study.settings))
-        else:
-            if os.path.exists(path) and not os.path.isdir(path):
-                raise InvalidInput(f"checkpoint {path!r} exists and is not a directory")
-            os.makedirs(path, exist_ok=True)
-            foreign = [f for f in os.listdir(path) if not f.startswith(".")]
-            if foreign:
-                raise InvalidInput(
-                    f"checkpoint directory {path!r} has no manifest.json but is not empty "
-                    f"({foreign[:3]}…): refusing to mix a study into it"
-                )
-            tmp = os.path.join(path, f".manifest.json.tmp-{os.getpid()}")
-            with open(tmp, "w") as f:
-                json.dump(mine, f, sort_keys=True, indent=1)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, manifest)
-            _fsync_dir(path)
-        self._clean_temporaries()
-
-    def _clean_temporaries(self) -> None:
-        for f in os.listdir(self.path):
-            if f.startswith(".") and ".tmp-" in f:
-                try:
-                    os.unlink(os.path.join(self.path, f))
-                except OSError:
-                    pass
-
-    def shard_path(self, k: int) -> str:
-        return os.path.join(self.path, f"shard-{k:06d}.parquet")
-
-    def write(self, k: int, status: np.ndarray, metrics: Mapping[str, np.ndarray]) -> None:
-        pa = _require("pyarrow", "checkpoint=")
-        study = self.study
-        a, b = study.shard_range(k)
-        cols: dict[str, np.ndarray] = {"sample": np.arange(a, b, dtype=np.int64)}
-        for j, name in enumerate(study.settings["parameters"]):
-            cols[f"theta.{name}"] = study.theta[a:b, j]
-        for j, name in enumerate(study.settings["states"]):
-            cols[f"x0.{name}"] = study.x0[a:b, j]
-        cols["status"] = status
-        for name, arr in metrics.items():
-            if arr.ndim == 1:
-                cols[name] = arr
-            else:
-                for j in range(arr.shape[1]):
-                    cols[f"{name}[{j}]"] = arr[:, j]
-        meta = {"fingerprint": study.fingerprint, "shard": k, "start": a, "stop": b}
-        _write_parquet_atomic(pa, _arrow_table(pa, cols, meta), self.shard_path(k))
-
-    def load(self) -> dict[int, tuple[np.ndarray, dict[str, np.ndarray]]]:
-        s = self.study
-        shards = _read_shards(self.path, s.fingerprint, s.n_shards, s.widths, s.shard_range, s.settings)
-        out = {}
-        for k, (th, x0, st, ms) in shards.items():
-            a, b = s.shard_range(k)
-            if not (np.array_equal(th.view(np.uint64), np.ascontiguousarray(s.theta[a:b]).view(np.uint64))
-                    and np.array_equal(x0.view(np.uint64), np.ascontiguousarray(s.x0[a:b]).view(np.uint64))):
-                raise InvalidInput(f"checkpoint shard {self.shard_path(k)!r} holds other samples than this study draws")
-            out[k] = (st, ms)
-        return out
-
-
-def _read_shards(
-    path: str, fingerprint: str, n_shards: int, widths: Mapping[str, int], shard_range: Any, settings: Mapping[str, Any]
-) -> dict[int, Any]:
-    pq = _require("pyarrow.parquet", "checkpoint=")
-    out: dict[int, Any] = {}
-    for k in range(n_shards):
-        p = os.path.join(path, f"shard-{k:06d}.parquet")
-        if not os.path.exists(p):
-            continue
-        table = pq.read_table(p)
-        meta = _read_meta(table.schema.metadata, p)
-        a, b = shard_range(k)
-        if meta.get("fingerprint") != fingerprint or (meta.get("start"), meta.get("stop")) != (a, b) or table.num_rows != b - a:
-            raise InvalidInput(f"checkpoint shard {p!r} does not belong to this study (fingerprint or range differs)")
-
-        def col(name: str) -> np.ndarray:
-            return np.ascontiguousarray(table.column(name).to_numpy(), dtype=np.float64)
-
-        th = np.column_stack([col(f"theta.{q}") for q in settings["parameters"]]).reshape(b - a, -1)
-        x0 = np.column_stack([col(f"x0.{q}") for q in settings["states"]]).reshape(b - a, -1)
-        st = table.column("status").to_numpy().astype(np.uint8)
-        ms: dict[str, np.ndarray] = {}
-        for name, w in widths.items():
-            if w == 1 and name in _SCALAR:
-                ms[name] = col(name)
-            else:
-                ms[name] = np.column_stack([col(f"{name}[{j}]") for j in range(w)])
-        out[k] = (np.ascontiguousarray(th), np.ascontiguousarray(x0), st, ms)
-    return out
-
-
-def _mismatch(path: str, theirs: Mapping[str, Any], mine: Mapping[str, Any]) -> str:
-    keys = sorted(set(theirs) | set(mine))
-    diffs = []
-    for key in keys:
-        if theirs.get(key) != mine.get(key):
-            if key == "model":
-                diffs.append("model (the simulator's fingerprint: tape, K, references, limits, constants or quadratures changed)")
-            else:
-                diffs.append(f"{key}: {_describe(theirs.get(key))} in the checkpoint, {_describe(mine.get(key))} now")
-    return (
-        f"checkpoint {path!r} belongs to a different study; refusing to mix results. Differing settings: "
-        + "; ".join(diffs)
-        + ". Use another directory, or delete this one to start over."
-    )
-
-
-def _load_checkpoint_dir(path: str) -> MonteCarloResult:
-    """A :class:`MonteCarloResult` from a checkpoint directory (samples of shards not on disk
-    read as NaN θ and x0, status ``cancelled``)."""
-    manifest = os.path.join(path, "manifest.json")
-    if not os.path.exists(manifest):
-        raise InvalidInput(f"{path!r} is not a robustiol checkpoint (no manifest.json)")
-    with open(manifest) as f:
-        man = json.load(f)
-    s = man["settings"]
-    N, ss = int(s["n_samples"]), int(s["shard_size"])
-    n_shards = int(man["n_shards"])
-    widths = {str(k): int(v) for k, v in man["metric_widths"]}
-
-    def shard_range(k: int) -> tuple[int, int]:
-        return k * ss, min(N, (k + 1) * ss)
-
-    shards = _read_shards(path, man["fingerprint"], n_shards, widths, shard_range, s)
-    status = np.full(N, _CANCELLED, dtype=np.uint8)
-    metrics = {k: np.full((N,) if (w == 1 and k in _SCALAR) else (N, w), np.nan) for k, w in widths.items()}
-    # Samples of shards not on disk are unknown: NaN θ and x0, status cancelled.
-    theta = np.full((N, len(s["parameters"])), np.nan)
-    x0 = np.full((N, len(s["states"])), np.nan)
-    for k, (th, xk, st, ms) in shards.items():
-        a, b = shard_range(k)
-        theta[a:b], x0[a:b], status[a:b] = th, xk, st
-        for name in metrics:
-            metrics[name][a:b] = ms[name]
-    return MonteCarloResult(
-        theta=theta,
-        x0=x0,
-        status=status,
-        metrics=metrics,
-        parameter_names=tuple(s["parameters"]),
-        state_names=tuple(s["states"]),
-        settings=s,
-        fingerprint=man["fingerprint"],
-        complete=len(shards) == n_shards,
     )
 
 
@@ -884,7 +376,7 @@ class Comparison:
     def table(self, metrics: Sequence[str] | None = None, quantiles: Sequence[float] = (0.5, 0.95, 1.0)) -> Any:
         """A pandas DataFrame, one row per design: fraction ok, failures, and the quantiles of
         each metric column over that design's ``ok`` samples (columns ``"ise[0] q0.95"``, …)."""
-        pd = _require("pandas", "Comparison.table")
+        pd = require("pandas", "Comparison.table")
         rows = {}
         for name, res in self.results.items():
             s = res.summary(quantiles=quantiles, k=0)
@@ -902,8 +394,6 @@ class Comparison:
 
     def plot(self, metric: str = "ise", **kwargs: Any) -> Any:
         """ECDFs of ``metric`` for every design on one axes (see :func:`robustiol.plots.compare_ecdf`)."""
-        from .plots import compare_ecdf
-
         return compare_ecdf(self, metric, **kwargs)
 
     def __repr__(self) -> str:

@@ -17,6 +17,7 @@ import numpy as np
 import sympy as sp
 from scipy.optimize import root
 
+from ._symbolic import magnitude
 from .errors import InvalidInput, NoSteadyState
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -91,12 +92,6 @@ def _specs(model: "Model", spec: Any, kind: str) -> dict[int, float]:
     return out
 
 
-def _term_scale(e: sp.Expr) -> sp.Expr:
-    from .iolin import _magnitude
-
-    return _magnitude(e)
-
-
 def steady_state(
     model: "Model",
     outputs: Any = None,
@@ -122,8 +117,8 @@ def steady_state(
     guess : (n,) or (n + m,) array_like, or mapping Symbol/name → value, optional
         Starting states (and inputs). Default: 1 for every state, except states that are
         themselves outputs with a set-point, which start there.
-    theta : mapping parameter → value, optional
-        Parameter values (default nominal θ_o).
+    theta : mapping parameter (Symbol or name) → value, or (p,) array_like, optional
+        Physical parameter values (default nominal θ_o; see :class:`robustiol.parameters.ParameterSpace`).
     tol : float
         Accepted relative residual.
     tries : int
@@ -157,7 +152,7 @@ def steady_state(
             f"needs exactly m = {m} output set-points and/or input values; got {k} "
             f"({', '.join(given) or 'none'}): {detail}"
         )
-    theta_subs = model._theta_subs(theta)
+    theta_subs = model.theta.subs(theta)
     f = model.f.subs(theta_subs)
     g = model.g.subs(theta_subs)
     const_subs = {s: sp.Float(v) for s, v in model.constants.items()}
@@ -168,7 +163,7 @@ def steady_state(
     outs = [(model.h[i] - ys[i]).subs(const_subs) for i in ys]
     eqs = dyn + outs
     unknowns = list(model.states) + [model.inputs[j] for j in free_u]
-    scales = [_term_scale(e) for e in dyn] + [sp.Abs(model.h[i].subs(const_subs)) + abs(ys[i]) for i in ys]
+    scales = [magnitude(e) for e in dyn] + [sp.Abs(model.h[i].subs(const_subs)) + abs(ys[i]) for i in ys]
     F = sp.lambdify([unknowns], eqs, "numpy", cse=True)
     J = sp.lambdify([unknowns], sp.Matrix(eqs).jacobian(unknowns), "numpy", cse=True)
     S = sp.lambdify([unknowns], scales, "numpy", cse=True)

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .closed_loop import STATUS_NAMES
+from .engine import STATUS_NAMES
 from .errors import InvalidInput
 
 __all__ = ["robustness_map", "histogram", "envelope", "compare_ecdf"]

@@ -5,37 +5,28 @@ ranks the worst samples, re-simulates chosen samples with dense output
 (:meth:`~MonteCarloResult.trajectories`), and persists itself to Parquet with the study's settings
 and the model fingerprint in the file's metadata, so a file says exactly how it was made.
 
-Column layout (pandas and Parquet): ``theta.<parameter>`` per parameter, ``x0.<state>`` per state,
-``status`` (the name, one of :data:`robustiol.STATUS_NAMES`), then one column per metric, with
-``[j]`` appended for per-output metrics (``ise[0]``, ``ise[1]``, …).
+Column layout (pandas and Parquet, :mod:`robustiol.store`): ``theta.<parameter>`` per
+parameter, ``x0.<state>`` per state, ``status`` (in pandas the name, one of
+:data:`robustiol.STATUS_NAMES`), then one column per metric, with ``[j]`` appended for per-output
+metrics (``ise[0]``, ``ise[1]``, …).
+
+The metrics are simulated **estimates** of how the nonlinear loop behaves at the samples drawn;
+a status says how a trajectory's integration ended.
 """
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .closed_loop import STATUS_NAMES, Simulator
+from .engine import STATUS_NAMES, Simulator, SolverOptions
 from .errors import InvalidInput
+from .store import arrow_table, metric_columns, read_checkpoint, read_columns, read_meta, require, table_columns, write_parquet_atomic
 
 __all__ = ["MonteCarloResult", "Summary", "TrajectorySet"]
-
-_META_KEY = b"robustiol"
-_CANCELLED = STATUS_NAMES.index("cancelled")
-
-
-def _require(module: str, purpose: str) -> Any:
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError:
-        pkg = {"pyarrow.parquet": "pyarrow", "pyarrow": "pyarrow"}.get(module, module.split(".")[0])
-        raise ImportError(f"{purpose} needs the package {pkg!r}: pip install {pkg}") from None
 
 
 @dataclass
@@ -189,14 +180,7 @@ class MonteCarloResult:
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every metric as (N,) columns, per-output metrics split as ``name[j]``."""
-        out: dict[str, np.ndarray] = {}
-        for name, a in self.metrics.items():
-            if a.ndim == 1:
-                out[name] = a
-            else:
-                for j in range(a.shape[1]):
-                    out[f"{name}[{j}]"] = a[:, j]
-        return out
+        return metric_columns(self.metrics)
 
     def values(self, metric: str) -> np.ndarray:
         """(N,) values of ``metric``: a column name (``"ise[1]"``, ``"effort"``) or a per-output
@@ -274,15 +258,8 @@ class MonteCarloResult:
         index = np.atleast_1d(np.asarray(idx)).astype(np.int64, copy=False)
         if index.ndim != 1 or ((index < 0) | (index >= self.n)).any():
             raise InvalidInput(f"idx must be sample indices in [0, {self.n}), got {np.asarray(idx).tolist()}")
-        s = self.settings
-        opts = dict(
-            method=s.get("method", "dopri5"),
-            rtol=s.get("rtol", 1e-6),
-            atol=s.get("atol", 1e-9),
-            dt=s.get("dt"),
-            max_steps=s.get("max_steps", 100_000),
-        )
-        trs = [sim.simulate(self.x0[i], t, self.theta[i], **opts) for i in index]
+        solver = SolverOptions.from_settings(self.settings)
+        trs = [sim.simulate(self.x0[i], t, self.theta[i], solver=solver) for i in index]
         tv = trs[0].t if trs else np.asarray(t, dtype=np.float64)
         def stack(attr: str, width: int) -> np.ndarray:
             return np.stack([getattr(tr, attr) for tr in trs]) if trs else np.zeros((0, tv.size, width))
@@ -301,18 +278,11 @@ class MonteCarloResult:
     # --- tables and files -----------------------------------------------------------------
 
     def _table_columns(self) -> dict[str, np.ndarray]:
-        cols: dict[str, np.ndarray] = {}
-        for j, name in enumerate(self.parameter_names):
-            cols[f"theta.{name}"] = self.theta[:, j]
-        for j, name in enumerate(self.state_names):
-            cols[f"x0.{name}"] = self.x0[:, j]
-        cols["status"] = self.status
-        cols.update(self.columns())
-        return cols
+        return table_columns(self.theta, self.x0, self.status, self.metrics, self.parameter_names, self.state_names)
 
     def to_pandas(self) -> Any:
         """A pandas DataFrame, one row per sample (``status`` as a categorical of names)."""
-        pd = _require("pandas", "MonteCarloResult.to_pandas")
+        pd = require("pandas", "MonteCarloResult.to_pandas")
         cols = self._table_columns()
         cols["status"] = pd.Categorical.from_codes(self.status.astype(np.int64), categories=list(STATUS_NAMES))
         df = pd.DataFrame(cols)
@@ -333,14 +303,14 @@ class MonteCarloResult:
 
     def to_arrow(self) -> Any:
         """A pyarrow Table with the study's settings and fingerprint in its schema metadata."""
-        pa = _require("pyarrow", "MonteCarloResult.to_arrow")
-        return _arrow_table(pa, self._table_columns(), self._metadata())
+        pa = require("pyarrow", "MonteCarloResult.to_arrow")
+        return arrow_table(pa, self._table_columns(), self._metadata())
 
     def to_parquet(self, path: str | os.PathLike[str], *, compression: str = "snappy") -> None:
         """Writes one Parquet file (atomically: temporary file, fsync, rename); ``compression``
         as :func:`pyarrow.parquet.write_table` (``"zstd"`` is smaller and slower)."""
-        pa = _require("pyarrow", "MonteCarloResult.to_parquet")
-        _write_parquet_atomic(pa, self.to_arrow(), os.fspath(path), compression=compression)
+        pa = require("pyarrow", "MonteCarloResult.to_parquet")
+        write_parquet_atomic(pa, self.to_arrow(), os.fspath(path), compression=compression)
 
     @classmethod
     def from_parquet(cls, path: str | os.PathLike[str]) -> "MonteCarloResult":
@@ -348,35 +318,21 @@ class MonteCarloResult:
         :func:`robustiol.montecarlo` (unfinished shards read as ``cancelled``)."""
         path = os.fspath(path)
         if os.path.isdir(path):
-            from .montecarlo import _load_checkpoint_dir
-
-            return _load_checkpoint_dir(path)
-        pq = _require("pyarrow.parquet", "MonteCarloResult.from_parquet")
+            return cls(**read_checkpoint(path))
+        pq = require("pyarrow.parquet", "MonteCarloResult.from_parquet")
         table = pq.read_table(path)
-        meta = _read_meta(table.schema.metadata, path)
+        meta = read_meta(table.schema.metadata, path)
         return cls._from_table(table, meta)
 
     @classmethod
     def _from_table(cls, table: Any, meta: Mapping[str, Any]) -> "MonteCarloResult":
         pnames = tuple(meta["parameter_names"])
         snames = tuple(meta["state_names"])
-        n = table.num_rows
-
-        def col(name: str) -> np.ndarray:
-            return table.column(name).to_numpy()
-
-        theta = np.column_stack([col(f"theta.{p}") for p in pnames]) if pnames else np.zeros((n, 0))
-        x0 = np.column_stack([col(f"x0.{s}") for s in snames]) if snames else np.zeros((n, 0))
-        metrics: dict[str, np.ndarray] = {}
-        for name, width in meta["metrics"]:
-            if width == 1 and name in table.column_names:
-                metrics[name] = np.ascontiguousarray(col(name), dtype=np.float64)
-            else:
-                metrics[name] = np.column_stack([col(f"{name}[{j}]") for j in range(width)]).astype(np.float64)
+        theta, x0, status, metrics = read_columns(table, pnames, snames, {str(k): int(w) for k, w in meta["metrics"]})
         return cls(
-            theta=np.ascontiguousarray(theta, dtype=np.float64),
-            x0=np.ascontiguousarray(x0, dtype=np.float64),
-            status=np.ascontiguousarray(col("status"), dtype=np.uint8),
+            theta=theta,
+            x0=x0,
+            status=status,
             metrics=metrics,
             parameter_names=pnames,
             state_names=snames,
@@ -399,47 +355,3 @@ class MonteCarloResult:
 
 def _bits(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
-
-
-def _read_meta(metadata: Mapping[bytes, bytes] | None, path: str) -> dict[str, Any]:
-    if not metadata or _META_KEY not in metadata:
-        raise InvalidInput(f"{path} was not written by robustiol (no {_META_KEY.decode()!r} metadata)")
-    return json.loads(metadata[_META_KEY])
-
-
-def _arrow_table(pa: Any, cols: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> Any:
-    table = pa.table({k: pa.array(np.ascontiguousarray(v)) for k, v in cols.items()})
-    return table.replace_schema_metadata({_META_KEY: json.dumps(meta, sort_keys=True).encode()})
-
-
-def _write_parquet_atomic(pa: Any, table: Any, path: str, compression: str = "snappy") -> None:
-    import pyarrow.parquet as pq
-
-    directory = os.path.dirname(os.path.abspath(path))
-    tmp = os.path.join(directory, f".{os.path.basename(path)}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            pq.write_table(table, f, compression=compression)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _fsync_dir(directory)
-
-
-def _fsync_dir(directory: str) -> None:
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)

@@ -16,11 +16,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .closed_loop import STATUS_NAMES, Simulator, Trajectory
+from .engine import METRICS, STATUS_NAMES, Trajectory
 from .errors import InvalidInput
-from .montecarlo import METRICS, as_simulator, montecarlo, _pick_metrics
+from .montecarlo import montecarlo
 from .results import MonteCarloResult
-from .sampling import Box, as_box, sample_unit, scaled_box, _map_unit
+from .sampling import Box, as_box, map_unit, sample_unit, scaled_box
+from .study import as_simulator, pick_metrics
 
 __all__ = ["worst_case", "WorstCase", "robustness_margin", "Margin"]
 
@@ -76,8 +77,8 @@ def worst_case(
     tol: float = 1e-3,
     seed: int = 0,
     vertices: bool = True,
-    rtol: Any = 1e-6,
-    atol: Any = 1e-9,
+    rtol: Any = None,
+    atol: Any = None,
     threads: int | None = None,
 ) -> WorstCase:
     """The θ ∈ Θ (and x0 in ``x0_box``) that maximize ``metric``, by differential evolution.
@@ -103,7 +104,7 @@ def worst_case(
     x0 : (n,) array_like, optional
         A fixed initial state (instead of ``x0_box``).
     rtol, atol, threads
-        As :func:`robustiol.montecarlo`.
+        As :func:`robustiol.montecarlo` (default tolerances: :class:`robustiol.SolverOptions`).
 
     Returns
     -------
@@ -119,7 +120,7 @@ def worst_case(
     base = metric.split("[")[0]
     if base not in METRICS:
         raise InvalidInput(f"unknown metric {metric!r}; the engine reports {list(METRICS)}")
-    sim, _ = _pick_metrics(sim, [base])
+    sim, _ = pick_metrics(sim, [base])
     pbox = as_box(box, c.parameters, what="box")
     boxes = [pbox]
     if x0_box is not None:
@@ -141,7 +142,7 @@ def worst_case(
             ub = np.zeros((u.shape[0], b.d))
             ub[:, f] = u[:, col : col + f.size]
             col += f.size
-            parts.append(_map_unit(ub, b))
+            parts.append(map_unit(ub, b))
         return parts[0], (parts[1] if len(parts) > 1 else fixed_x0)
 
     def score(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -239,8 +240,8 @@ def robustness_margin(
     s_max: float = 4.0,
     tol: float = 1e-3,
     seed: int = 0,
-    rtol: Any = 1e-6,
-    atol: Any = 1e-9,
+    rtol: Any = None,
+    atol: Any = None,
     threads: int | None = None,
 ) -> Margin:
     """The largest s for which every sample of the box scaled by s about θ_o stays ok.
@@ -270,7 +271,7 @@ def robustness_margin(
         Search interval [0, s_max] and bisection tolerance.
     seed : int
     rtol, atol, threads
-        As :func:`robustiol.montecarlo`.
+        As :func:`robustiol.montecarlo` (default tolerances: :class:`robustiol.SolverOptions`).
 
     Returns
     -------
@@ -289,14 +290,14 @@ def robustness_margin(
         u = np.vstack([u, sample_unit(None, pbox.d, "vertices")])
     x0_arr = None
     if x0_box is not None:
-        x0_arr = _map_unit(sample_unit(u.shape[0], c.n, "uniform", np.random.SeedSequence(seed + 1)), as_box(x0_box, c.states, what="x0_box"))
+        x0_arr = map_unit(sample_unit(u.shape[0], c.n, "uniform", np.random.SeedSequence(seed + 1)), as_box(x0_box, c.states, what="x0_box"))
     runs = [0]
 
     def study(s: float) -> MonteCarloResult:
         b = scaled_box(pbox, th_o, s)
         runs[0] += 1
         return montecarlo(
-            sim, theta=_map_unit(u, b), box=b, x0=x0 if x0_arr is None else x0_arr, t_final=t_final,
+            sim, theta=map_unit(u, b), box=b, x0=x0 if x0_arr is None else x0_arr, t_final=t_final,
             metrics=["t_end"], rtol=rtol, atol=atol, threads=threads, progress=False,
         )
 

@@ -16,7 +16,7 @@ points from it with one of :data:`SAMPLERS`:
 
 Values are physical (the box's own units); the same ``seed`` gives the same samples on every
 machine. :func:`scaled_box` shrinks or grows a box about the nominal θ_o, as the robustness
-margin does.
+margin does. :class:`~robustiol.parameters.Box` is the box type (re-exported here).
 """
 
 from __future__ import annotations
@@ -28,67 +28,12 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .errors import InvalidInput
+from .parameters import Box
 
-__all__ = ["SAMPLERS", "Box", "as_box", "scaled_box", "sample_unit", "sample_box"]
+__all__ = ["SAMPLERS", "Box", "as_box", "scaled_box", "sample_unit", "sample_box", "map_unit"]
 
 #: The sampler names :func:`sample_box` accepts.
 SAMPLERS: tuple[str, ...] = ("uniform", "lhs", "sobol", "grid", "vertices")
-
-
-class Box:
-    """An axis-aligned box of named coordinates (plain data; pickles).
-
-    Parameters
-    ----------
-    low, high : (d,) array_like
-        Bounds, finite, ``low <= high`` (equal bounds fix a coordinate).
-    names : sequence of d str
-        Coordinate names (parameters or states).
-    """
-
-    def __init__(self, low: Any, high: Any, names: Sequence[str], *, what: str = "box"):
-        lo = np.array(low, dtype=np.float64).reshape(-1)
-        hi = np.array(high, dtype=np.float64).reshape(-1)
-        names = tuple(str(s) for s in names)
-        if lo.shape != hi.shape or lo.shape != (len(names),):
-            raise InvalidInput(
-                f"{what} needs one (low, high) pair per coordinate {list(names)}, got "
-                f"{lo.size} lows and {hi.size} highs"
-            )
-        bad = ~(np.isfinite(lo) & np.isfinite(hi))
-        if bad.any():
-            raise InvalidInput(f"{what} has non-finite bounds for {[names[i] for i in np.flatnonzero(bad)]}")
-        inv = lo > hi
-        if inv.any():
-            detail = ", ".join(f"{names[i]}: low {float(lo[i])!r} > high {float(hi[i])!r}" for i in np.flatnonzero(inv))
-            raise InvalidInput(f"{what} has low > high ({detail})")
-        self.low, self.high, self.names = lo, hi, names
-
-    @property
-    def d(self) -> int:
-        """Number of coordinates."""
-        return int(self.low.size)
-
-    def to_dict(self) -> dict[str, list[float]]:
-        """``{name: [low, high]}`` (JSON-friendly; exact float round trip)."""
-        return {n: [float(a), float(b)] for n, a, b in zip(self.names, self.low, self.high)}
-
-    def contains(self, points: np.ndarray) -> np.ndarray:
-        """Whether each row of ``points`` (N, d) lies in the box."""
-        p = np.asarray(points, dtype=np.float64)
-        return np.all((p >= self.low) & (p <= self.high), axis=-1)
-
-    def __eq__(self, other: object) -> bool:
-        return (
-            isinstance(other, Box)
-            and self.names == other.names
-            and np.array_equal(self.low, other.low)
-            and np.array_equal(self.high, other.high)
-        )
-
-    def __repr__(self) -> str:
-        inner = ", ".join(f"{n}=[{a:.6g}, {b:.6g}]" for n, a, b in zip(self.names, self.low, self.high))
-        return f"Box({inner})"
 
 
 def as_box(box: Any, names: Sequence[str], *, what: str = "box") -> Box:
@@ -234,10 +179,12 @@ def sample_box(box: Box, n: Any = None, method: str = "uniform", seed: Any = 0) 
         Seed of the random samplers.
     """
     u = sample_unit(n, box.d, method, seed)
-    return _map_unit(u, box)
+    return map_unit(u, box)
 
 
-def _map_unit(u: np.ndarray, box: Box) -> np.ndarray:
+def map_unit(u: np.ndarray, box: Box) -> np.ndarray:
+    """Points ``u`` (N, d) of the unit cube mapped into ``box``, with the unit cube's faces
+    landing exactly on the box's bounds."""
     out = box.low + u * (box.high - box.low)
     # Exact endpoints (and fixed coordinates), whatever the rounding of low + 1·(high − low).
     out = np.where(u == 1.0, box.high, out)

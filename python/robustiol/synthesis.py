@@ -7,7 +7,7 @@ For the polytope of plants (vertex k = 1..N)
     z2  = C2_k z + D22_k v
 
 :func:`synthesize` finds v = K z with one Lyapunov matrix X shared by every vertex and every
-objective (the standard form of ``../shared/ANCHORS.md``, as MATLAB's ``msfsyn`` solves it;
+objective (the standard form of ``docs/lmi.md``, as MATLAB's ``msfsyn`` solves it;
 the printed eq. 42 has typesetting errors). With M_k = A_k X + B2_k Y:
 
 * H∞ (γ² = g): [[M_k + M_kᵀ, B1_k, (C1_k X + D12_k Y)ᵀ], [B1_kᵀ, −I, D11_kᵀ],
@@ -76,7 +76,7 @@ import numpy as np
 from .analysis import h2_norm, hinf_norm
 from .errors import InfeasibleDesign, InvalidInput
 from .regions import Region, as_region
-from .uncertainty import UncertainLinearModel
+from .polytope import UncertainLinearModel
 
 __all__ = ["synthesize", "Design", "Verification", "VertexCheck", "OBJECTIVES", "SOLVERS"]
 

@@ -1,319 +1,753 @@
-"""Uncertain linear models: the polytopic z-subsystem of Lemma 2 (paper eqs. 35, 37–38).
+"""Uncertainty characterization, Lemma 2 (paper §3, eqs. 23–37): what the nominal loop leaves, as a polytope.
 
-ż = A(θ) z + B(θ) v + W_d d̃, with (A(θ), B(θ)) in the convex hull of N vertices (A_k, B_k).
-:class:`UncertainLinearModel` holds the vertices, the disturbance weight W_d and, optionally,
-the parameter box Θ the vertices came from; :func:`robustiol.synthesize` designs v = K z for it.
+Lemma 1 (:mod:`robustiol.perturbations`) gives the exact perturbed z-subsystem
+ż = F z + B_o v + Δ(x, θ) + Γ(x, θ) v (eq. 22). Lemma 2 splits it about the operating point: the
+first-order part in z (η held at η_s, eqs. 27–28) and Γ at x_s (eq. 29) give
 
-The characterization of a nonlinear model (Lemma 1 and 2) lives in :mod:`robustiol.lemmas`
-(which builds on this module); ``robustiol.uncertainty.characterize`` reaches it too.
+    ż − z_s' = A(θ) (z − z_s) + B(θ) v + d(x, θ, v),     A(θ) = F + δ(θ),  B(θ) = B_o + Γ(x_s, θ)
+
+(eqs. 30, 32, 53); the rest d (eq. 33) — the higher-order terms, the constant term Δ(x_s, θ)
+and the input rest (Γ(x, θ) − Γ(x_s, θ)) v — is bounded component-wise over a region
+(eq. 34) to give W_d. :func:`characterize` returns a :class:`CharacterizedModel`, an
+:class:`~robustiol.polytope.UncertainLinearModel` (so :func:`robustiol.synthesize` takes it
+as is) that also carries the symbolic A(θ), B(θ), the rest, and the points that attain W_d.
+
+θ are the coordinates of :class:`robustiol.parameters.Coordinates` (relative, eq. 67, or
+absolute, per parameter). When A(θ), B(θ) are affine in them (eq. 37) the 2^p box vertices are
+exact. When they are not (an uncertain activation energy puts θ inside an exponential),
+``method="overbound"`` makes each nonlinear function ψ_j(θ) a parameter of its own with its
+range over Θ — the polytope then contains every A(θ), B(θ) whose ψ lie in those ranges, which
+are estimated numerically (:func:`robustiol.bounds.range_over_box`) — and
+``method="multimodel"`` takes the models at the box corners and a grid, whose hull is sampled,
+not guaranteed. W_d is likewise an estimate found by sampling (:func:`robustiol.bounds.rest_bound`).
 """
 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
-from typing import Any, Sequence
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+import sympy as sp
 
-from .errors import InvalidInput
+from .bounds import range_over_box, rest_bound
+from .errors import InvalidInput, InvalidModel
+from .iolin import IOLinearization
+from .operating_point import OperatingPoint
+from .parameters import Coordinates
+from .perturbations import Perturbations, perturbations
+from .polytope import UncertainLinearModel
 
-__all__ = ["UncertainLinearModel"]
+__all__ = [
+    "Perturbations",
+    "perturbations",
+    "UncertainLinearModel",
+    "CharacterizedModel",
+    "CharacterizationWarning",
+    "characterize",
+    "METHODS",
+]
 
-
-def _matrix(obj: Any, name: str, shape: tuple[int | None, int | None] | None = None) -> np.ndarray:
-    try:
-        M = np.array(obj, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{name} must be a real matrix: {exc}") from None
-    if M.ndim == 1 and shape is not None and shape[1] == 1:
-        M = M.reshape(-1, 1)
-    if M.ndim != 2:
-        raise InvalidInput(f"{name} must be a 2-D matrix, got an array of shape {M.shape}")
-    if not np.all(np.isfinite(M)):
-        raise InvalidInput(f"{name} has non-finite entries (NaN or inf)")
-    if shape is not None:
-        for axis, want in enumerate(shape):
-            if want is not None and M.shape[axis] != want:
-                raise InvalidInput(
-                    f"{name} must have shape ({shape[0] if shape[0] is not None else 'any'}, "
-                    f"{shape[1] if shape[1] is not None else 'any'}), got {M.shape}"
-                )
-    return M
+#: The ways :func:`characterize` turns A(θ), B(θ) into vertices.
+METHODS: tuple[str, ...] = ("auto", "affine", "overbound", "multimodel")
 
 
-@dataclass(frozen=True, eq=False)
-class UncertainLinearModel:
-    """A polytope of linear models ż = A_k z + B_k v + W_d d̃, k = 1..N.
+class CharacterizationWarning(UserWarning):
+    """A characterization result that holds with a caveat (non-affine θ, a sampled hull)."""
 
-    Build with :meth:`from_vertices` or :meth:`from_affine`.
+
+# ============================================================================= helpers
+
+
+def _region(model: Any, op: OperatingPoint, region: Any) -> np.ndarray:
+    n = model.n
+    names = [s.name for s in model.states]
+    if region is None:
+        raise InvalidInput(
+            "region is required: a box around the operating point in x, as an (n, 2) array of "
+            f"(low, high) or a mapping state → (low, high) for every state {names}"
+        )
+    if isinstance(region, Mapping):
+        box = np.full((n, 2), np.nan)
+        for key, val in region.items():
+            name = key.name if isinstance(key, sp.Symbol) else str(key)
+            if name not in names:
+                raise InvalidInput(f"region: {key!r} is not a state; the states are {names}")
+            try:
+                lo, hi = (float(v) for v in val)
+            except (TypeError, ValueError):
+                raise InvalidInput(f"region[{name}] must be a (low, high) pair, got {val!r}") from None
+            box[names.index(name)] = (lo, hi)
+        missing = [names[i] for i in range(n) if np.isnan(box[i, 0])]
+        if missing:
+            raise InvalidInput(
+                f"region gives no interval for the state(s) {missing}; W_d is a bound over a box in "
+                f"every state (give (x_s, x_s) to hold one fixed)"
+            )
+    else:
+        try:
+            box = np.array(region, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidInput(f"region must be an (n, 2) array of (low, high) pairs, got {region!r}") from None
+        if box.shape != (n, 2):
+            raise InvalidInput(f"region must have shape (n, 2) = ({n}, 2), got {box.shape}")
+    if not np.all(np.isfinite(box)):
+        raise InvalidInput("region must be finite")
+    bad = np.nonzero(box[:, 0] > box[:, 1])[0]
+    if bad.size:
+        i = int(bad[0])
+        raise InvalidInput(f"region[{names[i]}] = ({box[i, 0]:g}, {box[i, 1]:g}) has low > high")
+    x = np.asarray(op.x, dtype=float)
+    out = np.nonzero((x < box[:, 0]) | (x > box[:, 1]))[0]
+    if out.size:
+        i = int(out[0])
+        raise InvalidInput(
+            f"region does not contain the operating point: {names[i]}_s = {x[i]:.6g} is outside "
+            f"[{box[i, 0]:.6g}, {box[i, 1]:.6g}]; Lemma 2 expands about x_s, so the region must hold it"
+        )
+    return box
+
+
+def _split_affine(e: sp.Expr, thetas: Sequence[sp.Symbol]) -> tuple[float, list[float], list[tuple[float, sp.Expr]]]:
+    """e(θ) = c + Σ a_k θ_k + Σ b_j φ_j(θ): the affine part and the nonlinear terms."""
+    e = sp.expand(e)
+    tset = set(thetas)
+    c = 0.0
+    a = [0.0] * len(thetas)
+    rest: list[tuple[float, sp.Expr]] = []
+    for t in sp.Add.make_args(e):
+        coeff, rem = t.as_coeff_Mul()
+        if not (rem.free_symbols & tset):
+            val = complex(sp.N(t))
+            c += val.real
+            continue
+        if rem in tset:
+            a[list(thetas).index(rem)] += float(coeff)
+            continue
+        # split a numeric factor out of rem (e.g. 2*x -> 2, x): as_coeff_Mul did it already
+        rest.append((float(coeff), rem))
+    return c, a, rest
+
+
+def _lambdify_theta(exprs: sp.MatrixBase, thetas: Sequence[sp.Symbol]) -> Callable[[np.ndarray], np.ndarray]:
+    raw = sp.lambdify([list(thetas)], exprs, "numpy", cse=True)
+    shape = exprs.shape
+
+    def fn(th: Any) -> np.ndarray:
+        return np.asarray(raw(np.asarray(th, dtype=float).reshape(-1)), dtype=float).reshape(shape)
+
+    return fn
+
+
+# ============================================================================= the result
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class CharacterizedModel(UncertainLinearModel):
+    """The uncertain linear z-subsystem of Lemma 2 (eq. 35) for a nonlinear model.
+
+    An :class:`~robustiol.polytope.UncertainLinearModel` (vertices, W_d, θ box — what
+    :func:`robustiol.synthesize` reads) that also carries where it came from. Build with
+    :func:`characterize`.
 
     Attributes
     ----------
-    A_vertices : (N, n, n) ndarray
-    B_vertices : (N, n, m) ndarray
-    W_d : (n, n_d) ndarray
-        Disturbance weight (eq. 35): d = W_d d̃ with ‖d̃_i‖₂ ≤ 1.
-    theta_box : (p, 2) ndarray or None
-        Lower and upper bound of each uncertain parameter, when the vertices are the 2^p
-        corners of that box (first parameter varying slowest: ``itertools.product``).
-    parameter_names : tuple of str
-        Names of the p parameters (``theta0``, ``theta1``, … by default; empty without a box).
+    lin : IOLinearization
+    op : OperatingPoint
+    perturbations : Perturbations
+        Lemma 1's Δ as sympy expressions.
+    method : str
+        ``"affine"``, ``"overbound"`` or ``"multimodel"``.
+    parametrization : str or dict
+        ``"relative"`` (θ_k = (p_k,nominal − p_k)/p_k,nominal, eq. 67) or ``"absolute"``
+        (θ_k = p_k − p_k,nominal), or a dict parameter name → one of them.
+    coordinates : Coordinates
+        The map between θ and the physical parameters (:mod:`robustiol.parameters`).
+    theta : tuple of Symbol
+        θ_1 … θ_p (``theta_<parameter>``).
+    Theta : (p, 2) ndarray
+        The box Θ in θ. (``theta_box`` is Θ for ``"affine"``, the box of (θ, ψ) for
+        ``"overbound"``, and None for ``"multimodel"``.)
+    A_theta, B_theta : sympy Matrix (r, r), (r, m)
+        A(θ) = F + δ(θ) (eqs. 27–28, 53) and B(θ) = B_o + Γ(x_s, θ) (eqs. 29, 32), exact.
+    affine : bool
+        Whether A(θ), B(θ) are affine in θ.
+    nonaffine : tuple of str
+        The entries that are not (e.g. ``"A[0, 1]"``) with their nonlinear functions.
+    A0, A_k, B0, B_k : ndarray, tuple of ndarrays
+        A(θ) = A0 + Σ θ_k A_k, B likewise (eq. 37) — for ``"overbound"`` over the extended
+        parameters (θ, ψ); None for ``"multimodel"``.
+    psi : tuple of (str, sympy Expr, (float, float))
+        The overbounding parameters ψ_j = φ_j(θ) and their ranges over Θ (estimates).
+    rest : (r, 1) sympy Matrix
+        The higher-order rest d(x, θ, v) = ż − A(θ)(z − z_s) − B(θ) v (eq. 33), in the states,
+        θ and ``v1 … vm``, constants as numbers.
+    rest_constant : (r, 1) sympy Matrix
+        d at x = x_s, v = 0: Δ(x_s, θ), nonzero under mismatch (the offset a pure state
+        feedback leaves).
+    region : (n, 2) ndarray
+        The box in x that W_d bounds the rest over.
+    W_d_bound : (r,) ndarray
+        max over region × Θ of |d_i| (with ``v_bound``: of |d_i| for every |v_k| ≤ v_bound_k),
+        an estimate found by sampling and local maximization (times 1 + ``W_d_margin``); None
+        when the user passed W_d.
+    W_d_argmax : tuple of dict
+        Per channel: ``{"x": (n,) array, "theta": (p,) array, "v": (m,) array, "value": float}``
+        where the largest |d_i| was found (v is 0 without ``v_bound``; ``value`` is before
+        ``W_d_margin``); empty when the user passed W_d.
+    input_rest_bound : (r, m) ndarray
+        max over region × Θ of |Γ(x, θ) − Γ(x_s, θ)|, what multiplies v in the rest (an estimate).
+    v_bound : (m,) ndarray or None
+    notes : tuple of str
+        Caveats (a sampled hull, a non-affine θ, a user-given W_d).
     """
 
-    A_vertices: np.ndarray
-    B_vertices: np.ndarray
-    W_d: np.ndarray
-    theta_box: np.ndarray | None = None
-    parameter_names: tuple[str, ...] = ()
+    lin: Any = None
+    op: Any = None
+    perturbations: Any = None
+    method: str = "affine"
+    parametrization: Any = "relative"
+    coordinates: Any = None
+    theta: tuple = ()
+    Theta: Any = None
+    A_theta: Any = None
+    B_theta: Any = None
+    affine: bool = True
+    nonaffine: tuple = ()
+    A0: Any = None
+    A_k: tuple = ()
+    B0: Any = None
+    B_k: tuple = ()
+    psi: tuple = ()
+    rest: Any = None
+    rest_constant: Any = None
+    region: Any = None
+    W_d_bound: Any = None
+    W_d_argmax: tuple = ()
+    input_rest_bound: Any = None
+    v_bound: Any = None
+    notes: tuple = ()
+    _fns: dict = field(default_factory=dict, repr=False)
+    _zs: Any = None
 
-    # ----------------------------------------------------------------- constructors
-    @classmethod
-    def from_vertices(
-        cls,
-        A: Sequence[Any],
-        B: Sequence[Any] | Any,
-        W_d: Any = None,
-        theta_box: Any = None,
-        parameter_names: Sequence[str] | None = None,
-    ) -> "UncertainLinearModel":
-        """Build from explicit vertices.
+    # ----------------------------------------------------------------- plain data
+    def __getstate__(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["_fns"] = {}
+        return d
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+    @property
+    def polytope(self) -> UncertainLinearModel:
+        """The polytope alone (vertices, W_d and the box of its own coordinates: θ for
+        ``"affine"``, (θ, ψ) for ``"overbound"``, vertex weights for ``"multimodel"``), whose
+        :meth:`~robustiol.polytope.UncertainLinearModel.A` interpolates between the vertices."""
+        return UncertainLinearModel(self.A_vertices, self.B_vertices, self.W_d, self.theta_box, self.parameter_names)
+
+    # ----------------------------------------------------------------- θ
+    def _check_theta(self, theta: Any) -> np.ndarray:
+        box = np.asarray(self.Theta, dtype=float)
+        p = box.shape[0]
+        names = self.coordinates.names
+        if isinstance(theta, Mapping):
+            th = np.array([float(theta.get(nm, theta.get(s, 0.0))) for nm, s in zip(names, self.theta)])
+        else:
+            th = np.atleast_1d(np.asarray(theta, dtype=float)).reshape(-1)
+        if th.shape != (p,) or not np.all(np.isfinite(th)):
+            hint = (
+                "; the polytope's own coordinates (θ, ψ) or vertex weights go to .polytope.A(...)"
+                if self.method != "affine" else ""
+            )
+            raise InvalidInput(f"theta must be {p} finite numbers ({list(names)}), got {theta!r}{hint}")
+        tol = 1e-12 * np.maximum(1.0, np.abs(box))
+        out = np.nonzero((th < box[:, 0] - tol[:, 0]) | (th > box[:, 1] + tol[:, 1]))[0]
+        if out.size:
+            i = int(out[0])
+            raise InvalidInput(
+                f"theta: {names[i]} = {th[i]:g} is outside Θ = [{box[i, 0]:g}, {box[i, 1]:g}]"
+                f" ({self.coordinates.kind(i)} parametrization)"
+            )
+        return th
+
+    def theta_of(self, parameters: Any) -> np.ndarray:
+        """θ for physical parameter values (a mapping parameter → value, others nominal, or a
+        (p,) array): :meth:`robustiol.parameters.Coordinates.to_theta`."""
+        return self.coordinates.to_theta(parameters)
+
+    def parameters_of(self, theta: Any) -> dict[str, float]:
+        """Physical parameter values {name: value} for θ:
+        :meth:`robustiol.parameters.Coordinates.to_physical`."""
+        values = self.coordinates.to_physical(theta)
+        return {name: float(v) for name, v in zip(self.coordinates.space.names, values)}
+
+    def _fn(self, key: str) -> Callable[..., Any]:
+        if key not in self._fns:
+            if key == "A":
+                self._fns[key] = _lambdify_theta(self.A_theta, self.theta)
+            elif key == "B":
+                self._fns[key] = _lambdify_theta(self.B_theta, self.theta)
+            elif key == "rest":
+                M = self.lin.model
+                vs = list(sp.symbols(f"v1:{M.m + 1}"))
+                self._fns[key] = sp.lambdify([list(M.states), list(self.theta), vs], list(self.rest), "numpy", cse=True)
+            else:  # pragma: no cover
+                raise KeyError(key)
+        return self._fns[key]
+
+    def A(self, theta: Any) -> np.ndarray:
+        """A(θ) (eq. 53), an (r, r) array: the exact first-order A(θ), which the vertices' hull
+        contains for ``"affine"`` (and for ``"overbound"`` where the ψ ranges hold).
 
         Parameters
         ----------
-        A : sequence of N (n, n) array_like
-            State matrices at the vertices.
-        B : (n, m) array_like or sequence of N (n, m) array_like
-            Input matrices (one matrix: the same at every vertex).
-        W_d : (n, n_d) array_like, optional
-            Disturbance weight; default the identity (n_d = n). A 1-D array is taken as a
-            diagonal.
-        theta_box : (p, 2) array_like, optional
-            The parameter box whose 2^p corners the vertices are, in ``itertools.product``
-            order over (low, high) per parameter. Then :meth:`A` and :meth:`B` accept θ.
-        parameter_names : sequence of p str, optional
+        theta : (p,) array_like or mapping θ name (or Symbol) → value
+            θ in the characterization's coordinates (:attr:`coordinates`; use
+            :meth:`theta_of` for physical values). For the polytope's own coordinates use
+            ``.polytope.A(...)``.
 
         Raises
         ------
         InvalidInput
-            Shapes differ between vertices, non-finite entries, a box that does not match
-            the number of vertices, or low > high.
+            θ outside Θ, or of the wrong length.
         """
-        if isinstance(A, np.ndarray) and A.ndim == 2:
-            A = [A]
-        A_list = list(A)
-        if not A_list:
-            raise InvalidInput("A needs at least one vertex")
-        A0 = _matrix(A_list[0], "A[0]")
-        n = A0.shape[0]
-        if A0.shape != (n, n):
-            raise InvalidInput(f"A[0] must be square, got shape {A0.shape}")
-        As = np.stack([_matrix(a, f"A[{k}]", (n, n)) for k, a in enumerate(A_list)])
-        N = As.shape[0]
-        if isinstance(B, (list, tuple)) and len(B) > 0 and np.ndim(B[0]) == 2:
-            if len(B) != N:
-                raise InvalidInput(f"B has {len(B)} vertices but A has {N}")
-            B0 = _matrix(B[0], "B[0]", (n, None))
-            Bs = np.stack([_matrix(b, f"B[{k}]", (n, B0.shape[1])) for k, b in enumerate(B)])
-        else:
-            B0 = _matrix(B, "B", (n, None))
-            Bs = np.broadcast_to(B0, (N,) + B0.shape).copy()
-        if W_d is None:
-            Wd = np.eye(n)
-        else:
-            Wd_arr = np.asarray(W_d, dtype=float)
-            Wd = np.diag(Wd_arr) if Wd_arr.ndim == 1 else _matrix(Wd_arr, "W_d", (n, None))
-            if not np.all(np.isfinite(Wd)):
-                raise InvalidInput("W_d has non-finite entries (NaN or inf)")
-            if Wd.shape[0] != n:
-                raise InvalidInput(f"W_d must have {n} rows, got shape {Wd.shape}")
-        box = None
-        names: tuple[str, ...] = ()
-        if theta_box is not None:
-            box = _matrix(theta_box, "theta_box", (None, 2))
-            p = box.shape[0]
-            if np.any(box[:, 0] > box[:, 1]):
-                raise InvalidInput("theta_box rows must be (low, high) with low ≤ high")
-            if N != 2**p:
-                raise InvalidInput(
-                    f"a {p}-parameter box has {2**p} corners, but {N} vertices were given"
-                )
-            names = tuple(parameter_names) if parameter_names is not None else tuple(
-                f"theta{i}" for i in range(p)
-            )
-            if len(names) != p:
-                raise InvalidInput(f"parameter_names has {len(names)} names for {p} parameters")
-        elif parameter_names is not None:
-            raise InvalidInput("parameter_names needs theta_box")
-        return cls(As, Bs, Wd, box, names)
-
-    @classmethod
-    def from_affine(
-        cls,
-        A0: Any,
-        A_theta: Sequence[Any],
-        B0: Any,
-        B_theta: Sequence[Any] | None = None,
-        *,
-        theta_box: Any,
-        W_d: Any = None,
-        parameter_names: Sequence[str] | None = None,
-    ) -> "UncertainLinearModel":
-        """Build from an affine parametrization A(θ) = A0 + Σ θ_i A_i, B(θ) = B0 + Σ θ_i B_i
-        (eq. 37) over a box: the vertices are the box's 2^p corners.
-
-        Parameters
-        ----------
-        A0 : (n, n) array_like
-        A_theta : sequence of p (n, n) array_like
-        B0 : (n, m) array_like
-        B_theta : sequence of p (n, m) array_like, optional (default: B does not depend on θ)
-        theta_box : (p, 2) array_like
-        W_d, parameter_names : see :meth:`from_vertices`
-        """
-        A0m = _matrix(A0, "A0")
-        n = A0m.shape[0]
-        box = _matrix(theta_box, "theta_box", (None, 2))
-        p = box.shape[0]
-        Ai = [_matrix(a, f"A_theta[{i}]", (n, n)) for i, a in enumerate(A_theta)]
-        if len(Ai) != p:
-            raise InvalidInput(f"A_theta has {len(Ai)} matrices for {p} parameters")
-        B0m = _matrix(B0, "B0", (n, None))
-        Bi = (
-            [np.zeros_like(B0m)] * p
-            if B_theta is None
-            else [_matrix(b, f"B_theta[{i}]", B0m.shape) for i, b in enumerate(B_theta)]
-        )
-        if len(Bi) != p:
-            raise InvalidInput(f"B_theta has {len(Bi)} matrices for {p} parameters")
-        As, Bs = [], []
-        for corner in itertools.product(*[(lo, hi) for lo, hi in box]):
-            As.append(A0m + sum((t * a for t, a in zip(corner, Ai)), np.zeros((n, n))))
-            Bs.append(B0m + sum((t * b for t, b in zip(corner, Bi)), np.zeros_like(B0m)))
-        return cls.from_vertices(As, Bs, W_d=W_d, theta_box=box, parameter_names=parameter_names)
-
-    # ----------------------------------------------------------------- properties
-    @property
-    def n(self) -> int:
-        """Number of states."""
-        return int(self.A_vertices.shape[1])
-
-    @property
-    def m(self) -> int:
-        """Number of inputs."""
-        return int(self.B_vertices.shape[2])
-
-    @property
-    def n_vertices(self) -> int:
-        return int(self.A_vertices.shape[0])
-
-    @property
-    def n_d(self) -> int:
-        """Number of disturbance inputs (columns of W_d)."""
-        return int(self.W_d.shape[1])
-
-    @property
-    def vertices(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """[(A_k, B_k)] for k = 1..N (copies)."""
-        return [(a.copy(), b.copy()) for a, b in zip(self.A_vertices, self.B_vertices)]
-
-    # ----------------------------------------------------------------- evaluation
-    def weights(self, theta: Any) -> np.ndarray:
-        """Convex weights of the vertices at θ.
-
-        With a box: multilinear interpolation between the corners, which reproduces an affine
-        A(θ), B(θ) exactly and whose weights are ≥ 0 and sum to 1 inside the box — so every
-        θ in the box gives a model inside the polytope the design covers. Without a box, θ
-        *is* the vector of N weights (≥ 0, summing to 1).
-
-        Parameters
-        ----------
-        theta : (p,) array_like (with a box) or (N,) array_like (without)
-
-        Returns
-        -------
-        (N,) ndarray
-        """
-        th = np.atleast_1d(np.asarray(theta, dtype=float))
-        N = self.n_vertices
-        if self.theta_box is None:
-            if th.shape != (N,):
-                raise InvalidInput(
-                    f"this model has no parameter box: theta must be {N} vertex weights, got shape {th.shape}"
-                )
-            if np.any(th < -1e-12) or abs(th.sum() - 1.0) > 1e-9:
-                raise InvalidInput("vertex weights must be ≥ 0 and sum to 1")
-            return th
-        box = self.theta_box
-        p = box.shape[0]
-        if th.shape != (p,) or not np.all(np.isfinite(th)):
-            raise InvalidInput(f"theta must be {p} finite numbers, got {theta!r}")
-        width = box[:, 1] - box[:, 0]
-        if np.any(th < box[:, 0] - 1e-12 * np.maximum(1, abs(box[:, 0]))) or np.any(
-            th > box[:, 1] + 1e-12 * np.maximum(1, abs(box[:, 1]))
-        ):
-            raise InvalidInput(f"theta {th} lies outside the box {box.tolist()}")
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t = np.where(width > 0, (th - box[:, 0]) / np.where(width > 0, width, 1), 0.0)
-        t = np.clip(t, 0.0, 1.0)
-        w = np.empty(N)
-        for k, bits in enumerate(itertools.product((0, 1), repeat=p)):
-            w[k] = np.prod([t[i] if b else 1.0 - t[i] for i, b in enumerate(bits)])
-        return w
-
-    def A(self, theta: Any) -> np.ndarray:
-        """A(θ), an (n, n) array (see :meth:`weights` for what θ is)."""
-        return np.tensordot(self.weights(theta), self.A_vertices, axes=1)
+        return self._fn("A")(self._check_theta(theta))
 
     def B(self, theta: Any) -> np.ndarray:
-        """B(θ), an (n, m) array (see :meth:`weights` for what θ is)."""
-        return np.tensordot(self.weights(theta), self.B_vertices, axes=1)
+        """B(θ) (eq. 32), an (r, m) array; θ as in :meth:`A`."""
+        return self._fn("B")(self._check_theta(theta))
 
-    def to_control(self, C: Any = None, D: Any = None) -> list[Any]:
-        """One python-control ``StateSpace`` per vertex, inputs [v; d̃], outputs z.
+    def rest_at(self, x: Any, theta: Any, v: Any = None) -> np.ndarray:
+        """The higher-order rest d(x, θ, v) of Lemma 2, vectorized.
 
         Parameters
         ----------
-        C : (q, n) array_like, optional (default identity)
-        D : (q, m + n_d) array_like, optional (default zero)
+        x : (n,) or (N, n) array_like
+        theta : (p,) or (N, p) array_like
+        v : (m,) or (N, m) array_like, optional (default 0)
 
         Returns
         -------
-        list of N control.StateSpace
+        (r,) or (N, r) ndarray
         """
-        try:
-            import control
-        except ImportError:  # pragma: no cover - depends on the environment
-            raise ImportError(
-                "UncertainLinearModel.to_control needs python-control: pip install control"
-            ) from None
-        n = self.n
-        Cm = np.eye(n) if C is None else _matrix(C, "C", (None, n))
-        Dm = np.zeros((Cm.shape[0], self.m + self.n_d)) if D is None else _matrix(
-            D, "D", (Cm.shape[0], self.m + self.n_d)
+        M = self.lin.model
+        X = np.asarray(x, dtype=float)
+        single = X.ndim == 1
+        X = np.atleast_2d(X)
+        N = X.shape[0]
+        TH = np.broadcast_to(np.atleast_2d(np.asarray(theta, dtype=float)), (N, len(self.theta)))
+        V = np.zeros((N, M.m)) if v is None else np.broadcast_to(np.atleast_2d(np.asarray(v, dtype=float)), (N, M.m))
+        if X.shape[1] != M.n:
+            raise InvalidInput(f"x must have {M.n} entries per point, got shape {np.shape(x)}")
+        out = self._fn("rest")(X.T, TH.T, V.T)
+        D = np.stack([np.broadcast_to(np.asarray(o, dtype=float), (N,)) for o in out], axis=1)
+        return D[0] if single else D
+
+    # ----------------------------------------------------------------- reading
+    def summary(self) -> str:
+        """A readable account: A(θ), B(θ), the vertices, W_d and where it is attained."""
+        M = self.lin.model
+        lines = [repr(self)]
+        names = self.coordinates.names
+        box = np.asarray(self.Theta)
+        lines.append(
+            "  θ: "
+            + ", ".join(
+                f"{nm} ∈ [{lo:.6g}, {hi:.6g}] ({self.coordinates.kind(k)})"
+                for k, (nm, (lo, hi)) in enumerate(zip(names, box))
+            )
         )
-        return [
-            control.ss(a, np.hstack([b, self.W_d]), Cm, Dm)
-            for a, b in zip(self.A_vertices, self.B_vertices)
-        ]
+        lines.append(f"  operating point x_s = {np.array2string(np.asarray(self.op.x), precision=6)}")
+        if self.A0 is not None:
+            lines.append(f"  A(θ) = A0 + Σ θ_k A_k (eq. 37), A0 =\n{_fmt(self.A0)}")
+            labels = list(names) + [p[0] for p in self.psi]
+            for lab, Ak in zip(labels, self.A_k):
+                lines.append(f"  A_k for {lab}:\n{_fmt(Ak)}")
+            lines.append(f"  B0 =\n{_fmt(self.B0)}")
+            for lab, Bk in zip(labels, self.B_k):
+                if np.any(Bk != 0):
+                    lines.append(f"  B_k for {lab}:\n{_fmt(Bk)}")
+        if self.psi:
+            for nm, expr, (lo, hi) in self.psi:
+                lines.append(f"  overbounding parameter {nm} = {expr} ∈ [{lo:.6g}, {hi:.6g}]")
+        if self.nonaffine:
+            more = f"; … ({len(self.nonaffine)} in all)" if len(self.nonaffine) > 6 else ""
+            lines.append("  not affine in θ: " + "; ".join(self.nonaffine[:6]) + more)
+        lines.append("  higher-order rest at x_s, v = 0 (the constant term): "
+                     + ", ".join(str(sp.N(e, 6)) for e in self.rest_constant))
+        states = [s.name for s in M.states]
+        lines.append(
+            "  region: " + ", ".join(f"{s} ∈ [{lo:.6g}, {hi:.6g}]" for s, (lo, hi) in zip(states, self.region))
+        )
+        lines.append(f"  W_d = diag({', '.join(f'{w:.6g}' for w in self.W_d_bound)})"
+                     if self.W_d_bound is not None else f"  W_d =\n{_fmt(self.W_d)}")
+        for i, am in enumerate(self.W_d_argmax):
+            lines.append(
+                f"    channel {i + 1} ({self.lin.z_flat[i]}): {am['value']:.6g} at x = "
+                f"{np.array2string(am['x'], precision=6)}, θ = {np.array2string(am['theta'], precision=6)}"
+                + (f", v = {np.array2string(am['v'], precision=6)}" if self.v_bound is not None else "")
+            )
+        if self.input_rest_bound is not None and np.any(self.input_rest_bound > 0):
+            lines.append(f"  input rest |Γ(x,θ) − Γ(x_s,θ)| ≤\n{_fmt(self.input_rest_bound)}")
+        for note in self.notes:
+            lines.append(f"  note: {note}")
+        return "\n".join(lines)
 
     def __repr__(self) -> str:
-        box = ""
-        if self.theta_box is not None:
-            box = ", " + ", ".join(
-                f"{nm} ∈ [{lo:g}, {hi:g}]" for nm, (lo, hi) in zip(self.parameter_names, self.theta_box)
-            )
+        name = f" of {self.lin.model.name!r}" if self.lin is not None and self.lin.model.name else ""
+        box = ", ".join(
+            f"{nm} ∈ [{lo:.4g}, {hi:.4g}]" for nm, (lo, hi) in zip(self.coordinates.names, np.asarray(self.Theta))
+        )
         return (
-            f"UncertainLinearModel(n={self.n}, m={self.m}, vertices={self.n_vertices}, "
-            f"n_d={self.n_d}{box})"
+            f"CharacterizedModel{name}(method={self.method!r}, n={self.n}, m={self.m}, "
+            f"vertices={self.n_vertices}, {box})"
         )
 
 
-def __getattr__(name: str) -> Any:
-    """Lemma 1–2 (:mod:`robustiol.lemmas`) under this stage's name, imported on first use
-    (lemmas imports this module, so a top-level import here would be circular)."""
-    if name in ("characterize", "perturbations", "CharacterizedModel", "Perturbations"):
-        from . import lemmas
+def _fmt(A: np.ndarray) -> str:
+    text = np.array2string(np.asarray(A), precision=6, max_line_width=110)
+    return "\n".join("    " + line for line in text.splitlines())
 
-        return getattr(lemmas, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+# ============================================================================= Lemma 2, step by step
+
+
+@dataclass
+class _FirstOrder:
+    """Lemma 2's expansion about x_s in the coordinates θ (eqs. 27–32)."""
+
+    drift: sp.Matrix  # Δ(x, θ), constants substituted
+    Gamma: sp.Matrix  # Γ(x, θ)
+    delta: sp.Matrix  # ∂Δ/∂z at (z_s, η_s), in θ
+    Gamma_s: sp.Matrix  # Γ(x_s, θ)
+    A_theta: sp.ImmutableMatrix  # F + δ(θ)
+    B_theta: sp.ImmutableMatrix  # B_o + Γ(x_s, θ)
+
+
+def _first_order(lin: IOLinearization, P: Perturbations, coords: Coordinates, x_s: np.ndarray) -> _FirstOrder:
+    M = lin.model
+    r = lin.r
+    states = list(M.states)
+    csubs = {s: sp.Float(v) for s, v in M.constants.items()}
+    xsubs = {s: sp.Float(v) for s, v in zip(states, x_s)}
+    p_subs = coords.substitution()
+    drift = sp.Matrix(P.drift).subs(csubs).subs(p_subs)
+    Gamma = sp.Matrix(P.input).subs(csubs).subs(p_subs)
+    # ∂Δ/∂z at (z_s, η_s): ∂Δ/∂x · ∂x/∂(z, η)[:, :r], the latter numeric at x_s.
+    Tx = lin.transform_jacobian(x_s)
+    dxdz = np.linalg.inv(Tx)[:, :r]
+    Jx = drift.jacobian(states).subs(xsubs)
+    delta = sp.Matrix(Jx) * sp.Matrix(dxdz.tolist())
+    delta = delta.applyfunc(lambda e: sp.expand(e))
+    Gamma_s = Gamma.subs(xsubs).applyfunc(lambda e: sp.expand(e))
+    F = sp.Matrix(lin.F.tolist())
+    Bo = sp.Matrix(lin.B.tolist())
+    return _FirstOrder(drift, Gamma, delta, Gamma_s, sp.ImmutableMatrix(F + delta), sp.ImmutableMatrix(Bo + Gamma_s))
+
+
+@dataclass
+class _AffineSplit:
+    """A(θ) = A0 + Σ θ_k A_k + Σ_j c_j ψ_j(θ) (eq. 37 and its nonlinear rest), B likewise."""
+
+    A0: np.ndarray
+    Ak: list[np.ndarray]
+    B0: np.ndarray
+    Bk: list[np.ndarray]
+    nonlin: dict[sp.Expr, list[tuple[str, int, int, float]]]
+
+    @property
+    def affine(self) -> bool:
+        return not self.nonlin
+
+    def describe(self) -> tuple[str, ...]:
+        return tuple(
+            f"{lab}[{i}, {j}] has {coeff:.6g}·{phi}" for phi, uses in self.nonlin.items() for (lab, i, j, coeff) in uses
+        )
+
+
+def _affine_split(first: _FirstOrder, thetas: Sequence[sp.Symbol], r: int, m: int) -> _AffineSplit:
+    p = len(thetas)
+    A0 = np.zeros((r, r)); Ak = [np.zeros((r, r)) for _ in range(p)]
+    B0 = np.zeros((r, m)); Bk = [np.zeros((r, m)) for _ in range(p)]
+    nonlin: dict[sp.Expr, list[tuple[str, int, int, float]]] = {}
+    for label, Msym, Z0, Zk in (("A", first.A_theta, A0, Ak), ("B", first.B_theta, B0, Bk)):
+        for i in range(Msym.shape[0]):
+            for j in range(Msym.shape[1]):
+                c, a, rest_terms = _split_affine(Msym[i, j], thetas)
+                Z0[i, j] = c
+                for kk in range(p):
+                    Zk[kk][i, j] = a[kk]
+                for coeff, phi in rest_terms:
+                    nonlin.setdefault(phi, []).append((label, i, j, coeff))
+    return _AffineSplit(A0, Ak, B0, Bk, nonlin)
+
+
+def _box_vertices(split: _AffineSplit, coords: Coordinates, Theta: np.ndarray, r: int, m: int, seed: int) -> dict[str, Any]:
+    """Vertices of A0 + Σ θ_k A_k (+ Σ ψ_j A_j) over the corners of Θ (× the ψ ranges)."""
+    ext_box = [tuple(b) for b in Theta]
+    names = list(coords.names)
+    A_list, B_list = list(split.Ak), list(split.Bk)
+    psi: list[tuple[str, sp.Expr, tuple[float, float]]] = []
+    for q, (phi, uses) in enumerate(split.nonlin.items()):
+        lo, hi = range_over_box(phi, coords.symbols, Theta, seed + q)
+        name = f"psi{q + 1}"
+        psi.append((name, phi, (lo, hi)))
+        Aq, Bq = np.zeros((r, r)), np.zeros((r, m))
+        for lab, i, j, coeff in uses:
+            (Aq if lab == "A" else Bq)[i, j] += coeff
+        A_list.append(Aq); B_list.append(Bq)
+        ext_box.append((lo, hi)); names.append(name)
+    verts_A, verts_B = [], []
+    for corner in itertools.product(*ext_box):
+        verts_A.append(split.A0 + sum((t * a for t, a in zip(corner, A_list)), np.zeros((r, r))))
+        verts_B.append(split.B0 + sum((t * b for t, b in zip(corner, B_list)), np.zeros((r, m))))
+    return dict(
+        verts_A=verts_A, verts_B=verts_B, theta_box=np.array(ext_box, dtype=float), names=names, psi=psi,
+        A0=split.A0, A_k=tuple(A_list), B0=split.B0, B_k=tuple(B_list),
+    )
+
+
+def _grid_vertices(first: _FirstOrder, coords: Coordinates, Theta: np.ndarray, grid: int) -> dict[str, Any]:
+    """The models A(θ), B(θ) at a grid^p grid over Θ (corners included): a sampled hull."""
+    fA, fB = _lambdify_theta(first.A_theta, coords.symbols), _lambdify_theta(first.B_theta, coords.symbols)
+    axes = [np.linspace(lo, hi, int(grid)) for lo, hi in Theta]
+    pts = np.array(list(itertools.product(*axes)), dtype=float)
+    return dict(
+        verts_A=[fA(t) for t in pts], verts_B=[fB(t) for t in pts], theta_box=None, names=[], psi=[],
+        A0=None, A_k=(), B0=None, B_k=(), n_models=len(pts),
+    )
+
+
+def _rest(lin: IOLinearization, first: _FirstOrder, coords: Coordinates, x_s: np.ndarray) -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix, np.ndarray]:
+    """The rest d(x, θ, v) of eq. 33, its value at x_s, v = 0, and z_s."""
+    M = lin.model
+    m = M.m
+    csubs = {s: sp.Float(v) for s, v in M.constants.items()}
+    xsubs = {s: sp.Float(v) for s, v in zip(M.states, x_s)}
+    F = sp.Matrix(lin.F.tolist())
+    vs = sp.Matrix(sp.symbols(f"v1:{m + 1}"))
+    zs_num = lin.z_at(x_s)
+    z = sp.Matrix(lin.z_flat).subs(csubs)
+    zbar = z - sp.Matrix([sp.Float(v) for v in zs_num])
+    Fzs = F * sp.Matrix([sp.Float(v) for v in zs_num])
+    rest = first.drift + Fzs - sp.Matrix(first.delta) * zbar + (first.Gamma - first.Gamma_s) * vs
+    rest_constant = sp.ImmutableMatrix((first.drift.subs(xsubs) + Fzs).applyfunc(sp.expand))
+    return sp.ImmutableMatrix(rest), rest_constant, zs_num
+
+
+def characterize(
+    lin: IOLinearization,
+    op: OperatingPoint | None = None,
+    *,
+    region: Any,
+    parametrization: str | Mapping[Any, str] = "relative",
+    method: str = "auto",
+    W_d: Any = None,
+    v_bound: Any = None,
+    W_d_margin: float = 0.0,
+    samples: int = 8192,
+    starts: int = 4,
+    grid: int = 5,
+    seed: int = 0,
+) -> CharacterizedModel:
+    """The uncertain linear z-subsystem ż = A(θ) z + B(θ) v + W_d d̃ (Lemmas 1–2, eqs. 9–37).
+
+    Parameters
+    ----------
+    lin : IOLinearization
+        The nominal I/O linearization (:func:`robustiol.iolin.io_linearize`).
+    op : OperatingPoint, optional
+        The steady state to expand about (default ``lin.op``); z is measured from z(x_s).
+    region : (n, 2) array_like or mapping state → (low, high)
+        The box in x, containing x_s, over which W_d bounds the higher-order rest (eq. 34).
+    parametrization : {"relative", "absolute"} or mapping parameter → one of them
+        θ_k = (p_k,nominal − p_k)/p_k,nominal (eq. 67) or θ_k = p_k − p_k,nominal; a mapping
+        chooses per parameter (unnamed ones are relative). See :mod:`robustiol.parameters`.
+    method : {"auto", "affine", "overbound", "multimodel"}
+        ``"affine"``: the 2^p box vertices of the exactly extracted A_0 + Σ θ_k A_k (eq. 37);
+        an error when A(θ), B(θ) are not affine. ``"overbound"``: each nonlinear function ψ_j(θ)
+        in A(θ), B(θ) becomes a parameter with its range over Θ (2^(p+q) vertices whose hull
+        contains every A(θ), B(θ) whose ψ lie in the ranges; the ranges are estimated
+        numerically). ``"multimodel"``: the models at the box corners and a ``grid``^p grid (a
+        :class:`CharacterizationWarning`: the hull is sampled, not guaranteed). ``"auto"``:
+        affine when it is, else overbound, with a warning.
+    W_d : (r,) or (r, n_d) array_like, optional
+        The disturbance weight, when you have one; then the rest is not sampled.
+    v_bound : float or (m,) array_like, optional
+        A bound on |v_k|; when given, W_d also covers the input rest (Γ(x, θ) − Γ(x_s, θ)) v
+        (else that part is reported as ``input_rest_bound``).
+    W_d_margin : float
+        Relative safety margin: W_d = (1 + W_d_margin) × the largest |d_i| found. The search
+        (samples, then local maximization) finds the supremum from below; a margin covers what
+        it may miss between samples.
+    samples : int
+        Sobol points in region × Θ (rounded up to a power of two; the box corners are added
+        when n + p ≤ 12).
+    starts : int
+        Local maximizations (L-BFGS-B) per channel, from the worst samples.
+    grid : int
+        Points per parameter for ``"multimodel"`` (endpoints included).
+    seed : int
+        Seed of the scrambled Sobol sequence.
+
+    Returns
+    -------
+    CharacterizedModel
+        An UncertainLinearModel (vertices, W_d = diag(bounds), θ box) with the symbolic
+        A(θ), B(θ), the rest, the bound's maximizing (x, θ) per channel, and Lemma 1's
+        :class:`Perturbations`.
+
+    Raises
+    ------
+    InvalidInput
+        A region that does not contain x_s, bad shapes, an unknown method or parametrization,
+        a rest that is not finite in the region.
+    InvalidModel
+        ``method="affine"`` when A(θ) or B(θ) is not affine in θ (the message names the
+        entries and offers ``"overbound"`` / ``"multimodel"``); a model without uncertain
+        parameters.
+    """
+    if not isinstance(lin, IOLinearization):
+        raise InvalidInput(f"lin must be an IOLinearization (io_linearize(model, op)), got {type(lin).__name__}")
+    op = op if op is not None else lin.op
+    if op is None:
+        raise InvalidInput("an operating point is needed: pass op (see steady_state)")
+    M = lin.model
+    n, m, r = M.n, M.m, lin.r
+    x_s = np.asarray(op.x, dtype=float).reshape(-1)
+    if x_s.shape != (n,):
+        raise InvalidInput(f"op.x must have {n} entries, got {x_s.size}")
+    if method not in METHODS:
+        raise InvalidInput(f"method must be 'auto', 'affine', 'overbound' or 'multimodel', got {method!r}")
+    if M.p == 0:
+        raise InvalidModel("the model has no uncertain parameters: there is nothing to characterize (Lemma 1)")
+    if isinstance(samples, bool) or int(samples) < 1 or int(starts) < 0 or int(grid) < 2:
+        raise InvalidInput("samples must be ≥ 1, starts ≥ 0 and grid ≥ 2")
+    if not (math.isfinite(float(W_d_margin)) and float(W_d_margin) >= 0):
+        raise InvalidInput(f"W_d_margin must be finite and ≥ 0, got {W_d_margin!r}")
+    box_x = _region(M, op, region)
+    vb = None
+    if v_bound is not None:
+        vb = np.broadcast_to(np.asarray(v_bound, dtype=float), (m,)).copy()
+        if not np.all(np.isfinite(vb)) or np.any(vb < 0):
+            raise InvalidInput(f"v_bound must be finite and ≥ 0, got {v_bound!r}")
+    reserved = [s.name for s in (*M.states, *M.inputs, *M.parameters, *M.constants)]
+    coords = M.theta.coordinates(parametrization, reserved=reserved)
+    thetas, Theta = coords.symbols, coords.box
+    P = perturbations(lin)
+    notes: list[str] = []
+    op_theta = getattr(op, "theta", None) or {}
+    off = {k: v for k, v in op_theta.items() if k in set(M.theta.names)
+           and not math.isclose(v, M.theta.nominal[M.theta.index(k)], rel_tol=1e-12, abs_tol=0.0)}
+    if off:
+        notes.append(f"op is a steady state at non-nominal {off}; the expansion is about it all the same")
+    if any(e != 0 for e in P.chain_input):
+        notes.append(
+            "L_δg L_fo^(i−1) h ≠ 0 on a chain row (Lemma 1 assumes the relative degrees hold for every θ): "
+            "carried into B(θ) and the input rest"
+        )
+
+    # --- Lemma 2: A(θ), B(θ) (eqs. 27–32) and their affine part (eq. 37) -----------------
+    first = _first_order(lin, P, coords, x_s)
+    split = _affine_split(first, thetas, r, m)
+    nonaffine = split.describe()
+    if not split.affine:
+        msg = (
+            "A(θ), B(θ) are not affine in θ (" + "; ".join(nonaffine[:4]) + ("; …" if len(nonaffine) > 4 else "")
+            + f") with the {coords.description} parametrization, so the box vertices do not bound them (eq. 37)"
+        )
+        if method == "affine":
+            raise InvalidModel(
+                msg + ". Use method='overbound' (each nonlinear function of θ becomes a parameter with its range: "
+                "a larger polytope) or method='multimodel' (models at the corners and a grid: a sampled "
+                "hull), or another parametrization"
+            )
+        if method == "auto":
+            method = "overbound"
+            warnings.warn(msg + "; overbounding them (method='overbound')", CharacterizationWarning, stacklevel=2)
+            notes.append(msg + "; overbounded")
+    elif method == "auto":
+        method = "affine"
+
+    # --- the vertices ----------------------------------------------------------------------
+    if method in ("affine", "overbound"):
+        poly = _box_vertices(split, coords, Theta, r, m, seed)
+        if poly["psi"]:
+            notes.append(
+                "overbound: the ψ ranges are estimated numerically (samples and local optimization over Θ); "
+                f"{2 ** len(poly['theta_box'])} vertices instead of {2 ** len(thetas)}"
+            )
+    else:
+        poly = _grid_vertices(first, coords, Theta, grid)
+        note = (
+            f"multimodel: {poly['n_models']} models at the corners of Θ and a {grid}^{len(thetas)} grid; their hull is "
+            f"sampled, not guaranteed to contain every A(θ), B(θ)"
+        )
+        warnings.warn(note, CharacterizationWarning, stacklevel=2)
+        notes.append(note)
+
+    # --- the rest (eq. 33) and its bound W_d (eq. 34) ------------------------------------------
+    rest, rest_constant, zs_num = _rest(lin, first, coords, x_s)
+    argmax: list[dict[str, Any]] = []
+    if W_d is None:
+        vs = list(sp.symbols(f"v1:{m + 1}"))
+        rest_fn = sp.lambdify([list(M.states), list(thetas), vs], list(rest), "numpy", cse=True)
+        bounds, argmax, input_bound = rest_bound(rest_fn, r, m, box_x, Theta, vb, int(samples), int(seed), int(starts))
+        bounds = bounds * (1.0 + float(W_d_margin))
+        Wd = np.diag(bounds)
+        W_d_bound: np.ndarray | None = bounds
+        notes.append(
+            f"W_d: the largest |d_i| found by {2 ** max(int(math.ceil(math.log2(max(int(samples), 2)))), 1)} Sobol "
+            f"samples of region × Θ and {int(starts)} local maximizations per channel (an estimate from below)"
+            + (f", times 1 + {float(W_d_margin):g}" if W_d_margin else " (no margin)")
+        )
+    else:
+        Wd_arr = np.asarray(W_d, dtype=float)
+        Wd = np.diag(Wd_arr) if Wd_arr.ndim == 1 else Wd_arr
+        if Wd.ndim != 2 or Wd.shape[0] != r or not np.all(np.isfinite(Wd)):
+            raise InvalidInput(f"W_d must be (r,) or (r, n_d) with r = {r} and finite, got shape {Wd_arr.shape}")
+        W_d_bound = None
+        input_bound = None
+        notes.append("W_d given by the user (the rest was not sampled)")
+
+    base = UncertainLinearModel.from_vertices(
+        poly["verts_A"], poly["verts_B"], W_d=Wd, theta_box=poly["theta_box"],
+        parameter_names=poly["names"] if poly["theta_box"] is not None else None,
+    )
+    return CharacterizedModel(
+        A_vertices=base.A_vertices,
+        B_vertices=base.B_vertices,
+        W_d=base.W_d,
+        theta_box=base.theta_box,
+        parameter_names=base.parameter_names,
+        lin=lin,
+        op=op,
+        perturbations=P,
+        method=method,
+        parametrization=coords.description,
+        coordinates=coords,
+        theta=tuple(thetas),
+        Theta=Theta,
+        A_theta=first.A_theta,
+        B_theta=first.B_theta,
+        affine=split.affine,
+        nonaffine=nonaffine,
+        A0=poly["A0"],
+        A_k=poly["A_k"],
+        B0=poly["B0"],
+        B_k=poly["B_k"],
+        psi=tuple(poly["psi"]),
+        rest=rest,
+        rest_constant=rest_constant,
+        region=box_x,
+        W_d_bound=W_d_bound,
+        W_d_argmax=tuple(argmax),
+        input_rest_bound=input_bound,
+        v_bound=vb,
+        notes=tuple(notes),
+        _zs=zs_num,
+    )

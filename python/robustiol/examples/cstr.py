@@ -9,7 +9,7 @@ Eq. (62) is used as printed, with ΔH_i negative as Table 1 gives them; the cons
 ``heat_sign`` (default +1) multiplies the heat-of-reaction terms so that the physically
 exothermic form (−ΔH_i heating the reactor) is ``heat_sign = -1``.
 
-Steady state (``../shared/ANCHORS.md``): the paper gives none. Eq. (67)'s entry 0.0013 is
+Steady state (``docs/paper-notes.md``): the paper gives none. Eq. (67)'s entry 0.0013 is
 k_2(T_S) at the nominal A_2, which fixes T_S = E_2 / (R ln(A_2/0.0013)) ≈ 378.73 K; the mass
 balances at F/V = 0.1 then give C_AS ≈ 0.2789, C_BS ≈ 0.6992 and the energy balance
 Q_S ≈ 331.0 kJ/min.
@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from ..closed_loop import ClosedLoopTape, Simulator, compile_closed_loop
+from ..compile import ClosedLoopTape, compile_closed_loop
+from ..engine import Simulator
 from ..model import Model, Uncertain
 
 __all__ = [
@@ -92,7 +93,7 @@ class SteadyState:
 
 
 def steady_state(constants: dict[str, float] | None = None) -> SteadyState:
-    """The operating point of ANCHORS.md, in closed form.
+    """The operating point of ``docs/paper-notes.md``, in closed form.
 
     T_S from k_2(T_S) = 0.0013 at the nominal A_2; C_A from the quadratic mass balance
     k_3 C_A² + (k_1 + F/V) C_A − (F/V) C_A0 = 0; C_B = k_1 C_A / (k_2 + F/V); Q from the
@@ -156,7 +157,7 @@ def compile_cstr() -> ClosedLoopTape:
 
 
 def simulator(K: np.ndarray = K_ROBUST, compiled: ClosedLoopTape | None = None, **kwargs: object) -> Simulator:
-    """A :class:`~robustiol.closed_loop.Simulator` of the CSTR with outer gain ``K``,
+    """A :class:`~robustiol.engine.Simulator` of the CSTR with outer gain ``K``,
     regulating to the steady state (z_ref = y_ref = (C_BS, T_S), u_ref = u_s)."""
     ss = steady_state()
     return Simulator(

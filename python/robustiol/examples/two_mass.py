@@ -22,13 +22,21 @@ robustiol.examples.two_mass`` prints a summary.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import sympy as sp
 
+from .. import regions as R
+from ..closed_loop import ClosedLoop
+from ..iolin import io_linearize
 from ..model import Model, Uncertain
+from ..montecarlo import montecarlo
+from ..operating_point import steady_state
+from ..synthesis import synthesize
+from ..uncertainty import characterize
 
 __all__ = ["CONSTANTS", "SET_POINT", "X0", "B_RANGES", "model", "run", "Result"]
 
@@ -118,16 +126,11 @@ def run(samples: int = 4096, *, t_final: float = 15.0, threads: int | None = Non
     -------
     Result
     """
-    import warnings
-
-    from .. import ClosedLoop, characterize, montecarlo, synthesize
-    from .. import regions as R
-
     M = model()
     x1, v1, x2, v2 = M.states
-    lin = M.io_linearize()                                        # r = (2, 2), β(θ) (eq. 3)
-    op = M.steady_state(outputs={x1: SET_POINT[0], x2: SET_POINT[1]})
-    lin = M.io_linearize(op)
+    lin = io_linearize(M)                                         # r = (2, 2), β(θ) (eq. 3)
+    op = steady_state(M, outputs={x1: SET_POINT[0], x2: SET_POINT[1]})
+    lin = io_linearize(M, op)
     region = {"x1": (op.x[0] - 0.3, op.x[0] + 0.3), "v1": (-0.5, 0.5),
               "x2": (op.x[2] - 0.3, op.x[2] + 0.3), "v2": (-0.5, 0.5)}
     with warnings.catch_warnings():

@@ -21,6 +21,19 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import plots
+from . import regions as R
+from ._core import __version__
+from .closed_loop import ClosedLoop
+from .examples import cstr
+from .iolin import io_linearize
+from .montecarlo import montecarlo
+from .operating_point import steady_state
+from .polytope import UncertainLinearModel
+from .robustness import robustness_margin, worst_case
+from .synthesis import synthesize
+from .uncertainty import characterize
+
 __all__ = [
     "EQ67_PRINTED",
     "EQ67_THETA_BOX",
@@ -145,14 +158,9 @@ def reproduce(
         state["i"] += 1
         say(f"[{state['i']}/{stages}] {name:<16} {timings[name]:6.2f} s  {line}")
 
-    import robustiol
-    from robustiol import ClosedLoop, UncertainLinearModel, characterize, montecarlo, robustness_margin, synthesize, worst_case
-    from robustiol import regions as R
-    from robustiol.examples import cstr
-
     R_: dict[str, Any] = {
         "package": "robustiol",
-        "version": robustiol.__version__,
+        "version": __version__,
         "python": platform.python_version(),
         "settings": {
             "samples": samples,
@@ -184,15 +192,15 @@ def reproduce(
          f"A2 ∈ [{cstr.A2_RANGE[0]:.3g}, {cstr.A2_RANGE[1]:.3g}] 1/min")
 
     # ---------------------------------------------------------------- 2. I/O linearization (eqs. 3–8)
-    lin = M.io_linearize()
+    lin = io_linearize(M)
     R_["model"]["relative_degrees"] = list(lin.relative_degrees)
     R_["model"]["beta"] = [[str(e) for e in row] for row in lin.beta.tolist()]
     done("io_linearize", f"relative degrees {tuple(lin.relative_degrees)}, β(x) = {R_['model']['beta']}")
 
     # ---------------------------------------------------------------- 3. steady state
-    ref = cstr.steady_state()  # closed form (ANCHORS.md), T_S from k2(T_S) = 0.0013
-    op = M.steady_state(outputs={T: float(ref.x[2])}, inputs={M.inputs[0]: cstr.FV_STEADY})
-    lin = M.io_linearize(op)
+    ref = cstr.steady_state()  # closed form (docs/paper-notes.md), T_S from k2(T_S) = 0.0013
+    op = steady_state(M, outputs={T: float(ref.x[2])}, inputs={M.inputs[0]: cstr.FV_STEADY})
+    lin = io_linearize(M, op)
     mp = lin.is_minimum_phase(op)
     beta = lin.beta_at(op.x)
     R_["model"].update(beta_at_op=beta, zero_dynamics_eigenvalues=mp.eigenvalues, minimum_phase=bool(mp.minimum_phase))
@@ -372,7 +380,6 @@ def _figures(out: Path, op: Any, trajs: dict, studies: dict, t: np.ndarray) -> l
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from robustiol import plots
 
     names: list[str] = []
 
@@ -500,7 +507,7 @@ def _report(R_: dict) -> str:
     w("* Operating point (not printed in the paper; T_S fixed by eq. 67's k₂(T_S) = 0.0013):\n")
     w("| | C_A [kmol/m³] | C_B [kmol/m³] | T [K] | F/V [1/min] | Q [kJ/min] |\n|---|---|---|---|---|---|")
     w("| robustiol (Newton on the model) | " + " | ".join(f"{v:.5g}" for v in [*op["x"], *op["u"]]) + " |")
-    w("| closed form (ANCHORS.md) | " + " | ".join(f"{v:.5g}" for v in [*op["closed_form_x"], *op["closed_form_u"]]) + " |")
+    w("| closed form (docs/paper-notes.md) | " + " | ".join(f"{v:.5g}" for v in [*op["closed_form_x"], *op["closed_form_u"]]) + " |")
     w("| paper | — | — | — | 0.1 (implied) | — |\n")
 
     w("## Eq. (67): A(θ) = θ A₁, θ = (A2ₒ − A2)/A2ₒ ∈ [−0.8333, 0.85], B = I\n")

@@ -1,0 +1,609 @@
+"""The engine's face: a compiled closed loop bound to run-time numbers, simulated in Rust.
+
+:class:`Simulator` binds a :class:`~robustiol.compile.ClosedLoopTape` to the numbers of one
+design — the gain K, set-points, limits, the parameter space — and runs it in the Rust engine:
+:meth:`Simulator.simulate` for one trajectory (a :class:`Trajectory`), :meth:`Simulator.sweep`
+for many (a :class:`SweepResult`). :class:`SolverOptions` holds the integrator settings every
+entry point shares.
+
+What the engine reports is described once, in the Rust core, and read here:
+
+* :data:`STATUS_NAMES` — how a trajectory's integration ended (``ok`` means it reached the final
+  time with finite states; whether it *passed* is for a specification to judge);
+* :data:`METRICS` — the per-trajectory metrics, in column order, with :data:`QUADRATURES` (the
+  integrals carried as extra integrated states, exact to the integrator's tolerance) and
+  :data:`SCALAR_METRICS` (one value per trajectory, the others have one per output or input).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, replace
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from . import _core
+from .compile import ClosedLoopTape
+from .errors import InvalidInput
+from .parameters import ParameterSpace
+
+__all__ = [
+    "Simulator",
+    "Trajectory",
+    "SweepResult",
+    "SolverOptions",
+    "STATUS_NAMES",
+    "METRICS",
+    "QUADRATURES",
+    "SCALAR_METRICS",
+    "CANCELLED",
+]
+
+#: Names of the per-trajectory status codes, indexed by code (from the engine).
+STATUS_NAMES: tuple[str, ...] = tuple(_core.STATUS_NAMES)
+#: The status code of a sample that was not run to its end (an interrupted sweep).
+CANCELLED: int = STATUS_NAMES.index("cancelled")
+#: Every metric the engine reports, in column order (per-output ones have m columns).
+METRICS: tuple[str, ...] = tuple(name for name, _ in _core.metric_columns(1))
+#: The metric integrals the engine can carry as extra integrated states.
+QUADRATURES: tuple[str, ...] = ("ise", "iae", "effort")
+#: Metrics with one value per trajectory (the others have one per output or input).
+SCALAR_METRICS: frozenset[str] = frozenset(name for name, w in _core.metric_columns(2) if w == 1)
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Integrator settings shared by :meth:`Simulator.simulate`, :meth:`Simulator.sweep`,
+    :func:`robustiol.montecarlo` and the searches built on them.
+
+    Attributes
+    ----------
+    method : str
+        ``"dopri5"`` (Dormand–Prince 5(4), adaptive) or ``"rk4"`` (classic RK4, fixed step).
+    rtol, atol : float or tuple of float
+        Tolerances of the adaptive method, one value or one per state (integral and metric
+        states use the smallest).
+    dt : float or None
+        Step of a fixed-step method.
+    first_step : float or None
+        First step of an adaptive method (None: Hairer's starting-step heuristic).
+    max_steps : int
+        Attempted steps per trajectory before it ends with status ``step_limit``.
+    """
+
+    method: str = "dopri5"
+    rtol: Any = 1e-6
+    atol: Any = 1e-9
+    dt: float | None = None
+    first_step: float | None = None
+    max_steps: int = 100_000
+
+    @classmethod
+    def resolve(
+        cls,
+        solver: "SolverOptions | None" = None,
+        *,
+        method: str | None = None,
+        rtol: Any = None,
+        atol: Any = None,
+        dt: float | None = None,
+        first_step: float | None = None,
+        max_steps: int | None = None,
+    ) -> "SolverOptions":
+        """``solver`` (default: the defaults) with every argument that is not None replacing
+        its field."""
+        base = solver if solver is not None else cls()
+        if not isinstance(base, SolverOptions):
+            raise InvalidInput(f"solver must be a robustiol.SolverOptions, got {type(base).__name__}")
+        given = dict(method=method, rtol=rtol, atol=atol, dt=dt, first_step=first_step, max_steps=max_steps)
+        return replace(base, **{k: v for k, v in given.items() if v is not None})
+
+    def engine_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of the engine's ``simulate`` and ``sweep``."""
+        return dict(
+            method=str(self.method),
+            rtol=_tol(self.rtol),
+            atol=_tol(self.atol),
+            dt=self.dt,
+            first_step=self.first_step,
+            max_steps=int(self.max_steps),
+        )
+
+    def as_settings(self) -> dict[str, Any]:
+        """The JSON form recorded in a study's settings (``first_step`` only when set)."""
+        out: dict[str, Any] = dict(
+            method=str(self.method),
+            rtol=[float(v) for v in np.asarray(self.rtol, dtype=np.float64).reshape(-1)] if np.ndim(self.rtol) else float(self.rtol),
+            atol=[float(v) for v in np.asarray(self.atol, dtype=np.float64).reshape(-1)] if np.ndim(self.atol) else float(self.atol),
+            dt=None if self.dt is None else float(self.dt),
+            max_steps=int(self.max_steps),
+        )
+        if self.first_step is not None:
+            out["first_step"] = float(self.first_step)
+        return out
+
+    @classmethod
+    def from_settings(cls, settings: Mapping[str, Any]) -> "SolverOptions":
+        """The options a study's ``settings`` record (defaults for keys not there)."""
+        keys = ("method", "rtol", "atol", "dt", "first_step", "max_steps")
+        return cls.resolve(**{k: settings.get(k) for k in keys})
+
+
+def _tol(v: Any) -> Any:
+    if np.ndim(v) == 0:
+        return float(v)
+    return np.ascontiguousarray(np.asarray(v, dtype=np.float64).reshape(-1))
+
+
+def _vector(x: Any, length: int, name: str, *, allow_inf: bool = False) -> np.ndarray:
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"{name} must be numeric: {exc}") from None
+    if a.ndim == 0:
+        a = np.full(length, float(a))
+    if a.shape != (length,):
+        raise InvalidInput(f"{name} must have shape ({length},), got {a.shape}")
+    bad = np.isnan(a) if allow_inf else ~np.isfinite(a)
+    if bad.any():
+        raise InvalidInput(f"{name} has non-finite entries at {np.flatnonzero(bad).tolist()}")
+    return np.ascontiguousarray(a)
+
+
+def _matrix(x: Any, rows: int, cols: int, name: str) -> np.ndarray:
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"{name} must be numeric: {exc}") from None
+    if a.ndim == 0:
+        a = float(a) * np.eye(rows, cols)
+    if a.shape != (rows, cols):
+        raise InvalidInput(f"{name} must have shape ({rows}, {cols}), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise InvalidInput(f"{name} has non-finite entries")
+    return np.ascontiguousarray(a)
+
+
+@dataclass
+class Trajectory:
+    """One simulated trajectory on a time grid (rows are times; NaN after an early stop).
+
+    Attributes
+    ----------
+    t : (T,) ndarray
+    x : (T, n) ndarray
+        States.
+    y : (T, m) ndarray
+        Outputs h(x).
+    u : (T, m) ndarray
+        Plant inputs (after limits).
+    v : (T, m) ndarray
+        Outer-loop inputs.
+    z : (T, r) ndarray
+        Normal-form coordinates.
+    xi : (T, m or 0) ndarray
+        Integral states.
+    status : str
+        One of :data:`STATUS_NAMES`.
+    metrics : dict of str → float or (m,) ndarray
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    z: np.ndarray
+    xi: np.ndarray
+    status: str
+    metrics: dict[str, Any]
+
+    def plot(self, *, ax: Any = None, inputs: bool = True, labels: Sequence[str] | None = None) -> Any:
+        """Plots the outputs (and inputs) against time with matplotlib (imported here).
+
+        Parameters
+        ----------
+        ax : matplotlib Axes or sequence of Axes, optional
+            Where to draw (one per output, then one per input); new ones by default.
+        inputs : bool
+            Also plot the plant inputs u.
+        labels : sequence of str, optional
+            Names of the outputs then the inputs.
+
+        Returns
+        -------
+        matplotlib Figure
+        """
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError:  # pragma: no cover - depends on the environment
+            raise ImportError("Trajectory.plot needs matplotlib: pip install matplotlib") from None
+        m = self.y.shape[1]
+        k = m + (self.u.shape[1] if inputs else 0)
+        axes: list[Any]
+        if ax is None:
+            fig, grid = plt.subplots(k, 1, sharex=True, figsize=(6, 1.8 * k), squeeze=False)
+            axes = list(grid[:, 0])
+        else:
+            axes = list(np.ravel(ax))
+            fig = axes[0].figure
+        names = list(labels) if labels is not None else [f"y{i + 1}" for i in range(m)] + [
+            f"u{j + 1}" for j in range(self.u.shape[1])
+        ]
+        series = [self.y[:, i] for i in range(m)] + ([self.u[:, j] for j in range(self.u.shape[1])] if inputs else [])
+        for a, data, name in zip(axes, series, names):
+            a.plot(self.t, data)
+            a.set_ylabel(name)
+        axes[min(len(axes), len(series)) - 1].set_xlabel("t")
+        if self.status != "ok":
+            axes[0].set_title(f"status: {self.status}")
+        return fig
+
+
+@dataclass
+class SweepResult:
+    """Per-sample results of :meth:`Simulator.sweep`.
+
+    Attributes
+    ----------
+    status : (N,) uint8 ndarray
+        Status codes; names in :data:`STATUS_NAMES`.
+    metrics : dict of str → (N,) or (N, m) ndarray
+        ``ise``, ``iae`` (per output), ``effort``, ``max_dev``, ``final_dev``,
+        ``settling_time`` (per output), ``max_abs_u`` (per input), ``t_end``, ``steps``,
+        ``rejected``, ``nfev`` (:data:`METRICS`).
+    """
+
+    status: np.ndarray
+    metrics: dict[str, np.ndarray]
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.status.shape[0])
+
+    def status_counts(self) -> dict[str, int]:
+        """Number of samples per status name."""
+        counts = np.bincount(self.status, minlength=len(STATUS_NAMES))
+        return {name: int(c) for name, c in zip(STATUS_NAMES, counts) if c}
+
+    def fraction_ok(self) -> float:
+        """Fraction of samples with status ``ok`` (NaN for an empty sweep)."""
+        return float(np.mean(self.status == 0)) if self.n else float("nan")
+
+
+def split_metrics(columns: Sequence[tuple[str, int]], row: np.ndarray) -> dict[str, np.ndarray]:
+    """The engine's metric row(s) (..., width) cut into named blocks per :data:`METRICS`:
+    (...,) for :data:`SCALAR_METRICS`, (..., width) for the others."""
+    out: dict[str, np.ndarray] = {}
+    c = 0
+    for name, width in columns:
+        block = row[..., c : c + width]
+        out[name] = block[..., 0] if width == 1 and name in SCALAR_METRICS else block
+        c += width
+    return out
+
+
+def _quadratures(names: Any) -> tuple[str, ...]:
+    if isinstance(names, str):
+        names = [names]
+    out = [str(q) for q in names]
+    bad = [q for q in out if q not in QUADRATURES]
+    if bad:
+        raise InvalidInput(f"unknown quadratures {bad}; choose from {list(QUADRATURES)}")
+    return tuple(out)
+
+
+def _times(t: Any) -> np.ndarray:
+    """The output grid of :meth:`Simulator.simulate`, checked with messages that name ``t``."""
+    try:
+        tv = np.asarray(t, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"t must be a sequence of times: {exc}") from None
+    if tv.size == 0:
+        raise InvalidInput("t must hold at least one time (the integration runs from 0 to t[-1])")
+    if not np.isfinite(tv).all():
+        raise InvalidInput(f"t has non-finite entries at {np.flatnonzero(~np.isfinite(tv)).tolist()}")
+    if (np.diff(tv) < 0).any():
+        i = int(np.flatnonzero(np.diff(tv) < 0)[0])
+        raise InvalidInput(f"t must be sorted: t[{i}] = {tv[i]} > t[{i + 1}] = {tv[i + 1]}")
+    if tv[0] < 0:
+        raise InvalidInput(f"t must start at or after 0 (the integration starts at t = 0), got t[0] = {tv[0]}")
+    if tv[-1] <= 0:
+        raise InvalidInput(f"t[-1] is the final time and must be > 0, got {tv[-1]}")
+    return np.ascontiguousarray(tv)
+
+
+class Simulator:
+    """A :class:`~robustiol.compile.ClosedLoopTape` bound to run-time numbers, ready for the engine.
+
+    Parameters
+    ----------
+    compiled : ClosedLoopTape
+    K : (m, r) array_like
+        Outer gain, v = K (z − z_ref) (+ K_i ξ).
+    z_ref : (r,) array_like
+        Set-point of the normal-form coordinates.
+    y_ref : (m,) array_like
+        Output set-point (metrics, integral action).
+    u_ref : (m,) array_like
+        Steady-state input (control effort ∫‖u − u_ref‖² dt).
+    theta_nominal : (p,) array_like, optional
+        Nominal parameter values, used when ``theta`` is not given (default: those of
+        ``parameters``, else 0).
+    parameters : ParameterSpace, optional
+        The parameters' names, θ_o and box (a :class:`~robustiol.ClosedLoop` passes its model's);
+        studies take their default box from it.
+    Ki : (m, m) array_like, optional
+        Integral gain on ξ̇ = y − y_ref.
+    u_min, u_max : (m,) array_like, optional
+        Input limits (saturation).
+    x_min, x_max : (n,) array_like, optional
+        State box: leaving it ends a trajectory with status ``diverged``.
+    settle_rel : float
+        Settling band relative to the initial deviation (default 2 %).
+    settle_abs : float or (m,) array_like
+        Absolute floor of the settling band, in output units.
+    constants : mapping str → float, optional
+        Overrides of the tape's constant values.
+    quadratures : iterable of {"ise", "iae", "effort"}, optional
+        The metric integrals carried as extra integrated states (default all three). Those
+        left out are reported as NaN and cost nothing; they take part in error control when
+        carried, so the step sequence depends on this choice.
+
+    Attributes
+    ----------
+    compiled : ClosedLoopTape
+    parameters : ParameterSpace
+    K, z_ref, y_ref, u_ref, theta_nominal, Ki, constants : ndarray
+        The validated numbers.
+    quadratures : tuple of str
+    arguments : dict
+        The keyword arguments as given (what the simulator is rebuilt from, and what its
+        fingerprint hashes).
+    """
+
+    def __init__(
+        self,
+        compiled: ClosedLoopTape,
+        K: Any,
+        *,
+        z_ref: Any,
+        y_ref: Any,
+        u_ref: Any,
+        theta_nominal: Any = None,
+        parameters: ParameterSpace | None = None,
+        Ki: Any = None,
+        u_min: Any = None,
+        u_max: Any = None,
+        x_min: Any = None,
+        x_max: Any = None,
+        settle_rel: float = 0.02,
+        settle_abs: Any = 0.0,
+        constants: Mapping[str, float] | None = None,
+        quadratures: Sequence[str] = QUADRATURES,
+    ):
+        c = compiled
+        self.arguments: dict[str, Any] = dict(
+            K=K, z_ref=z_ref, y_ref=y_ref, u_ref=u_ref, theta_nominal=theta_nominal, parameters=parameters, Ki=Ki,
+            u_min=u_min, u_max=u_max, x_min=x_min, x_max=x_max, settle_rel=settle_rel,
+            settle_abs=settle_abs, constants=dict(constants or {}), quadratures=tuple(quadratures),
+        )
+        self.compiled = c
+        self.K = _matrix(K, c.m, c.r, "K")
+        self.z_ref = _vector(z_ref, c.r, "z_ref")
+        self.y_ref = _vector(y_ref, c.m, "y_ref")
+        self.u_ref = _vector(u_ref, c.m, "u_ref")
+        if parameters is not None:
+            if not isinstance(parameters, ParameterSpace) or parameters.names != tuple(c.parameters):
+                got = parameters.names if isinstance(parameters, ParameterSpace) else type(parameters).__name__
+                raise InvalidInput(f"parameters must be a ParameterSpace over the tape's {list(c.parameters)}, got {got}")
+            if theta_nominal is not None:
+                raise InvalidInput("give theta_nominal or parameters (which holds θ_o), not both")
+            self.parameters = parameters
+        else:
+            nominal = np.zeros(c.p) if theta_nominal is None else _vector(theta_nominal, c.p, "theta_nominal")
+            self.parameters = ParameterSpace.from_names(c.parameters, nominal)
+        self.theta_nominal = self.parameters.nominal.copy()
+        self.Ki = None if Ki is None else _matrix(Ki, c.m, c.m, "Ki")
+        self._limits: dict[str, np.ndarray | None] = {}
+        for name, val, length in (("u_min", u_min, c.m), ("u_max", u_max, c.m), ("x_min", x_min, c.n), ("x_max", x_max, c.n)):
+            self._limits[name] = None if val is None else _vector(val, length, name, allow_inf=True)
+        values = dict(zip(c.constants, c.constant_values))
+        for key, val in (constants or {}).items():
+            if key not in values:
+                raise InvalidInput(f"unknown constant {key!r}; the tape's constants are {list(values)}")
+            values[key] = float(val)
+        self.constants = _vector([values[k] for k in c.constants], len(c.constants), "constants")
+        self.settle_rel = float(settle_rel)
+        self._settle_abs = settle_abs if np.ndim(settle_abs) == 0 else _vector(settle_abs, c.m, "settle_abs")
+        self.quadratures = _quadratures(quadratures)
+        self._engine = self._build_engine(self.quadratures)
+        self._columns = list(self._engine.metric_columns)
+
+    def _build_engine(self, quadratures: Sequence[str]) -> _core.ClosedLoopEngine:
+        c = self.compiled
+        return _core.ClosedLoopEngine(
+            c.tape.program,
+            n=c.n,
+            m=c.m,
+            p=c.p,
+            r=c.r,
+            constants=self.constants,
+            k=self.K,
+            z_ref=self.z_ref,
+            y_ref=self.y_ref,
+            u_ref=self.u_ref,
+            ki=self.Ki,
+            settle_rel=self.settle_rel,
+            settle_abs=self._settle_abs,
+            quadratures=list(quadratures),
+            **self._limits,
+        )
+
+    def with_quadratures(self, quadratures: Sequence[str]) -> "Simulator":
+        """The same simulator carrying other metric integrals (the validated numbers are
+        shared, not checked again)."""
+        q = _quadratures(quadratures)
+        if q == self.quadratures:
+            return self
+        other = object.__new__(Simulator)
+        other.__dict__.update(self.__dict__)
+        other.arguments = dict(self.arguments, quadratures=q)
+        other.quadratures = q
+        other._engine = other._build_engine(q)
+        other._columns = list(other._engine.metric_columns)
+        return other
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Plain data travels (to Dask workers, say); the engine object is rebuilt there.
+        return (_rebuild_simulator, (self.compiled, self.arguments))
+
+    @property
+    def engine(self) -> _core.ClosedLoopEngine:
+        """The engine object (for advanced use)."""
+        return self._engine
+
+    @property
+    def metric_widths(self) -> dict[str, int]:
+        """Columns of each metric in the engine's rows (1 or the number of outputs/inputs)."""
+        return dict(self._columns)
+
+    def simulate(
+        self,
+        x0: Any,
+        t: Any,
+        theta: Any = None,
+        *,
+        method: str | None = None,
+        rtol: Any = None,
+        atol: Any = None,
+        dt: float | None = None,
+        first_step: float | None = None,
+        max_steps: int | None = None,
+        solver: SolverOptions | None = None,
+    ) -> Trajectory:
+        """Simulates one trajectory.
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
+            Initial state.
+        t : (T,) array_like
+            Output times, sorted, starting at or after 0 (the integration starts at t = 0
+            and ends at ``t[-1]``).
+        theta : (p,) array_like or mapping parameter (Symbol or name) → value, optional
+            Physical parameter values (default nominal; see :class:`~robustiol.parameters.ParameterSpace`).
+        method : {"dopri5", "rk4"}, optional
+        rtol, atol : float or (n,) array_like, optional
+            Tolerances of the adaptive method (integral and metric states use the smallest).
+        dt : float, optional
+            Step of the fixed-step method ``rk4``.
+        first_step, max_steps : optional
+            See :class:`SolverOptions` (whose defaults apply to every argument left None).
+        solver : SolverOptions, optional
+            Settings to start from.
+
+        Returns
+        -------
+        Trajectory
+        """
+        c = self.compiled
+        opts = SolverOptions.resolve(solver, method=method, rtol=rtol, atol=atol, dt=dt, first_step=first_step, max_steps=max_steps)
+        x0v = _vector(x0, c.n, "x0")
+        tv = _times(t)
+        out = self._engine.simulate(x0v, self.parameters.vector(theta), tv, t0=0.0, **opts.engine_kwargs())
+        return Trajectory(
+            t=tv,
+            x=out["x"],
+            y=out["y"],
+            u=out["u"],
+            v=out["v"],
+            z=out["z"],
+            xi=out["xi"],
+            status=out["status"],
+            metrics=split_metrics(self._columns, out["metrics"]),
+        )
+
+    def sweep(
+        self,
+        theta: Any,
+        x0: Any,
+        t_final: float,
+        *,
+        method: str | None = None,
+        rtol: Any = None,
+        atol: Any = None,
+        dt: float | None = None,
+        first_step: float | None = None,
+        max_steps: int | None = None,
+        solver: SolverOptions | None = None,
+        threads: int | None = None,
+        control: _core.Control | None = None,
+    ) -> SweepResult:
+        """Metrics of many trajectories, in parallel in the engine (the GIL is released).
+
+        Parameters
+        ----------
+        theta : (N, p) array_like, or mapping parameter (Symbol or name) → (N,) array_like
+            Physical parameter values per sample (parameters a mapping leaves out are nominal).
+        x0 : (n,) or (N, n) array_like
+            One initial state for all samples, or one per sample.
+        t_final : float
+            Horizon, in the model's time unit.
+        method, rtol, atol, dt, first_step, max_steps, solver
+            As :meth:`simulate`.
+        threads : int, optional
+            Worker threads (default: all cores). Results do not depend on it.
+        control : robustiol._core.Control, optional
+            Progress counter (``control.done``) and cancellation (``control.cancel()``),
+            for use from another thread.
+
+        Returns
+        -------
+        SweepResult
+        """
+        opts = SolverOptions.resolve(solver, method=method, rtol=rtol, atol=atol, dt=dt, first_step=first_step, max_steps=max_steps)
+        th = self.parameters.matrix(theta)
+        x = np.asarray(x0, dtype=np.float64)
+        if threads is not None and (not isinstance(threads, (int, np.integer)) or threads < 1):
+            raise InvalidInput(f"threads must be a positive integer or None, got {threads!r}")
+        status, metrics = self._engine.sweep(
+            th,
+            np.ascontiguousarray(x),
+            float(t_final),
+            threads=None if threads is None else int(threads),
+            control=control,
+            **opts.engine_kwargs(),
+        )
+        return SweepResult(status=status, metrics=split_metrics(self._columns, metrics))
+
+    def sweep_in_thread(self, *args: Any, **kwargs: Any) -> tuple[threading.Thread, dict[str, Any], _core.Control]:
+        """Starts :meth:`sweep` on a background thread.
+
+        Returns ``(thread, box, control)``: poll ``control.done``, cancel with
+        ``control.cancel()``; wait with ``box["done"].wait()`` (a ``threading.Event``, set
+        when the sweep has returned: unlike ``thread.join()``, an Event interrupted by Ctrl-C
+        never reports an unfinished sweep as finished, CPython gh-90882); then
+        ``box["result"]`` holds the :class:`SweepResult` (or ``box["error"]`` the exception).
+        """
+        control = kwargs.pop("control", None) or _core.Control()
+        done = threading.Event()
+        box: dict[str, Any] = {"done": done}
+
+        def run() -> None:
+            try:
+                box["result"] = self.sweep(*args, control=control, **kwargs)
+            except BaseException as exc:  # handed to the caller
+                box["error"] = exc
+            finally:
+                done.set()
+
+        th = threading.Thread(target=run, daemon=True)
+        th.start()
+        return th, box, control
+
+
+def _rebuild_simulator(compiled: ClosedLoopTape, kwargs: dict[str, Any]) -> Simulator:
+    return Simulator(compiled, **kwargs)
