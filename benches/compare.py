@@ -1,6 +1,6 @@
 """Peer comparison: the CSTR benchmark case through robustiol's public API, SciPy and numba.
 
-The case (``../shared/ANCHORS.md``): the paper's CSTR with inner loop + gain (69), A2 uniform
+The case (``docs/benchmarks.md``): the paper's CSTR with inner loop + gain (69), A2 uniform
 over [1.8e5, 2.2e6], x0 = (0.15, 0.7, 390), t in [0, 10] min, Dormand–Prince 5(4) at rtol 1e-6,
 atol 1e-9, ISE carried as an extra state. Every implementation integrates the same samples
 and the script checks that they agree before it prints µs per trajectory and the ratios::
@@ -63,7 +63,7 @@ def run_scipy(a2: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def numba_sweep():  # type: ignore[no-untyped-def]
-    """A numba-compiled Dormand–Prince loop with the RHS coded by hand (the ANCHORS row)."""
+    """A numba-compiled Dormand–Prince loop with the RHS coded by hand (the numba row of docs/benchmarks.md)."""
     import numba
 
     from robustiol import _core

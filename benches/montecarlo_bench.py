@@ -31,7 +31,7 @@ import json, os, resource, sys, time, tempfile
 import numpy as np
 from robustiol import montecarlo
 from robustiol.examples import cstr
-from robustiol.montecarlo import _pick_metrics
+from robustiol.study import pick_metrics
 
 case, n, metrics = sys.argv[1], int(sys.argv[2]), sys.argv[3].split(",") if sys.argv[3] else None
 sim = cstr.simulator(cstr.K_ROBUST)
@@ -41,7 +41,7 @@ if case == "compare":
     # Interleaved in one process, best of `repeat`: the engine alone (one sweep of the
     # study's own samples) and the whole montecarlo() call; wall and CPU time.
     repeat = int(sys.argv[4])
-    s2, _ = _pick_metrics(sim, metrics)
+    s2, _ = pick_metrics(sim, metrics)
     eng, study = [], []
     for _ in range(repeat):
         t, c = time.perf_counter(), time.process_time()
@@ -58,7 +58,7 @@ if case == "compare":
     out["wall_s"] = out["study_wall_s"]
     # The Python layer's own pieces: drawing and checking the samples (plan), and assembling
     # the shards' outputs (the rest of study − engine).
-    from robustiol.montecarlo import plan
+    from robustiol.study import plan
     t = time.perf_counter()
     plan(sim, n, box=box, x0=cstr.X0_FIG3, t_final=10.0, metrics=metrics)
     out["plan_s"] = time.perf_counter() - t

@@ -20,7 +20,7 @@ def test_demo_runs_and_summarizes_both_designs():
     fractions = [float(f) for f in re.findall(r"fraction ok (\d\.\d+)", out)]
     assert len(fractions) == 2
     assert all(0.0 <= f <= 1.0 for f in fractions)
-    # The operating point printed is the one of ANCHORS.md.
+    # The operating point printed is the one of docs/paper-notes.md.
     assert "C_A = 0.2789" in out and "C_B = 0.6992" in out and "T = 378.73 K" in out
     assert out.count("ISE min/median/p95/max") == 4  # two outputs per design
 

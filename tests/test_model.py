@@ -123,7 +123,7 @@ def test_cstr_nominal_substitutes_theta_only():
     A2 = M.parameter("A2")
     assert A2 in M.f.free_symbols and A2 not in M.f_nominal.free_symbols
     assert sp.Symbol("E2") in M.f_nominal.free_symbols  # constants stay symbolic
-    assert M.g_nominal == M.g  # g does not depend on A2 (Δ_β = 0, ANCHORS.md)
+    assert M.g_nominal == M.g  # g does not depend on A2 (Δ_β = 0, docs/paper-notes.md)
 
 
 # --- steady states ------------------------------------------------------------------------------
@@ -133,7 +133,7 @@ def test_cstr_steady_state_matches_anchors():
     M = cstr.model()
     CA, CB, T = M.states
     FV, Q = M.inputs
-    ref = cstr.steady_state()  # closed form of ANCHORS.md
+    ref = cstr.steady_state()  # closed form of docs/paper-notes.md
     for outputs in ({T: ref.x[2]}, {CB: ref.x[1]}):
         op = M.steady_state(outputs=outputs, inputs={FV: 0.1}, guess=[0.3, 0.7, 380.0])
         np.testing.assert_allclose(op.x, ref.x, rtol=1e-10)

@@ -80,7 +80,7 @@ def test_operating_point_is_the_closed_form(run):
     x, Q = _closed_form()
     np.testing.assert_allclose(r["operating_point"]["x"], x, rtol=1e-9)
     np.testing.assert_allclose(r["operating_point"]["u"], [FV, Q], rtol=1e-8)
-    assert np.all(np.abs(x - [0.2789, 0.6992, 378.73]) < [1e-4, 1e-4, 1e-2])  # ANCHORS.md
+    assert np.all(np.abs(x - [0.2789, 0.6992, 378.73]) < [1e-4, 1e-4, 1e-2])  # docs/paper-notes.md
     assert abs(Q - 331.0) < 0.1
     assert r["model"]["relative_degrees"] == [1, 1]
 

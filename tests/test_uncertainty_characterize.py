@@ -1,6 +1,6 @@
 """robustiol.characterize (Lemmas 1 and 2, paper eqs. 9–37) against answers derived by hand.
 
-* The paper's CSTR (eqs. 62–67) at the operating point of ANCHORS.md, θ relative (eq. 67):
+* The paper's CSTR (eqs. 62–67) at the operating point of docs/paper-notes.md, θ relative (eq. 67):
   B(θ) = I, A(θ) = θ A_1 with row 1 of A_1 = [k2(T_S), k2(T_S) C_BS E2/(R T_S²)] ≈ [0.0013,
   4.95e-5] and row 2 = −ΔH2/(ρ C_p) × row 1 (the derived values; the paper prints row 2 ten
   times smaller), and the constant term θ k2(T_S) C_BS of the higher-order rest.
@@ -436,7 +436,7 @@ def test_relative_degree_two_W_d_known_maximum(chain_case):
 
 def test_cstr_heat_sign_flips_row_2_and_vertices_convert_to_control(cstr_case):
     _, op, _, res = cstr_case
-    M = cstr.model({"heat_sign": -1.0})  # the physically exothermic form (ANCHORS.md)
+    M = cstr.model({"heat_sign": -1.0})  # the physically exothermic form (docs/paper-notes.md)
     op2 = M.steady_state(outputs={M.states[2]: op.x[2]}, inputs={M.inputs[0]: 0.1})
     np.testing.assert_allclose(op2.x, op.x, rtol=1e-9)  # the mass balances do not see the sign
     flipped = characterize(M.io_linearize(op2), op2, region=res.region, W_d=res.W_d_bound)
