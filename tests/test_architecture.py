@@ -93,3 +93,20 @@ def test_no_module_imports_private_names_or_the_package_root():
                     if name == "robustiol" or (name.startswith("robustiol.") and name.split(".")[1].startswith("_") and name != "robustiol._core"):
                         problems.append(f"{rel}:{node.lineno} imports {name} absolutely")
     assert not problems, "\n".join(problems)
+
+
+def test_the_readme_lists_every_module():
+    """"How it is built" names each module of the package once, and only modules that exist."""
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## How it is built", 1)[1].split("```")[3]  # the second code block
+    lines = block.split("python/robustiol/", 1)[1].splitlines()[1:]
+    package = []
+    for line in lines:
+        if line and not line.startswith(" "):
+            break  # the next top-level entry (docs/, tests/, …)
+        package.append(line)
+    block = "\n".join(package)
+    listed = {w for line in package for w in line.replace(",", " ").split() if w.endswith(".py")}
+    examples = {p.name for p in (PACKAGE / "examples").glob("*.py")} - {"__init__.py"}
+    actual = {p.name for p in PACKAGE.glob("*.py")} | examples
+    assert listed == actual, f"README lists {sorted(listed - actual)} that do not exist; misses {sorted(actual - listed)}"

@@ -256,7 +256,7 @@ def robustness_margin(
     sim : Simulator (or a closed loop with one)
     box : mapping name → (low, high), or (p, 2) array_like
         The θ box at s = 1 (default: the closed loop's model box).
-    nominal : (p,) array_like, optional
+    nominal : (p,) array_like or mapping parameter → value, optional
         The centre of the scaling (default the simulator's θ_o).
     x0, x0_box
         A fixed initial state, or a box of initial states sampled once (uniform).
@@ -281,7 +281,7 @@ def robustness_margin(
     box = default_box if box is None else box
     c = sim.compiled
     pbox = as_box(box, c.parameters, what="box")
-    th_o = sim.theta_nominal if nominal is None else np.asarray(nominal, dtype=np.float64).reshape(-1)
+    th_o = sim.parameters.vector(nominal, what="nominal")
     if not (np.isfinite(s_max) and s_max > 0) or not (tol > 0):
         raise InvalidInput(f"s_max and tol must be > 0, got {s_max!r}, {tol!r}")
     scaled_box(pbox, th_o, 1.0)  # checks that θ_o lies in the box
