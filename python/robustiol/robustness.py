@@ -20,7 +20,7 @@ from .engine import METRICS, STATUS_NAMES, Trajectory
 from .errors import InvalidInput
 from .montecarlo import montecarlo
 from .results import MonteCarloResult
-from .sampling import Box, as_box, map_unit, sample_unit, scaled_box
+from .sampling import Box, as_box, free_dimensions, map_joint, map_unit, sample_unit, scaled_box
 from .study import as_simulator, pick_metrics
 
 __all__ = ["worst_case", "WorstCase", "robustness_margin", "Margin"]
@@ -129,20 +129,14 @@ def worst_case(
         boxes.append(as_box(x0_box, c.states, what="x0_box"))
     elif x0 is None:
         raise InvalidInput("x0 or x0_box is required")
-    free = [np.flatnonzero(b.high > b.low) for b in boxes]
-    d = int(sum(f.size for f in free))
+    d = free_dimensions(boxes)
     fixed_x0 = None if x0_box is not None else np.asarray(x0, dtype=np.float64).reshape(-1)
     if fixed_x0 is not None and fixed_x0.shape != (c.n,):
         raise InvalidInput(f"x0 must have shape ({c.n},), got {fixed_x0.shape}")
     count = [0]
 
     def points(u: np.ndarray) -> tuple[np.ndarray, Any]:
-        parts, col = [], 0
-        for b, f in zip(boxes, free):
-            ub = np.zeros((u.shape[0], b.d))
-            ub[:, f] = u[:, col : col + f.size]
-            col += f.size
-            parts.append(map_unit(ub, b))
+        parts = map_joint(u, boxes)
         return parts[0], (parts[1] if len(parts) > 1 else fixed_x0)
 
     def score(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -30,7 +30,7 @@ import numpy as np
 from .errors import InvalidInput
 from .parameters import Box
 
-__all__ = ["SAMPLERS", "Box", "as_box", "scaled_box", "sample_unit", "sample_box", "map_unit"]
+__all__ = ["SAMPLERS", "Box", "as_box", "scaled_box", "sample_unit", "sample_box", "map_unit", "free_dimensions", "map_joint"]
 
 #: The sampler names :func:`sample_box` accepts.
 SAMPLERS: tuple[str, ...] = ("uniform", "lhs", "sobol", "grid", "vertices")
@@ -189,3 +189,22 @@ def map_unit(u: np.ndarray, box: Box) -> np.ndarray:
     # Exact endpoints (and fixed coordinates), whatever the rounding of low + 1·(high − low).
     out = np.where(u == 1.0, box.high, out)
     return np.where(u == 0.0, box.low, out)
+
+
+def free_dimensions(boxes: Sequence[Box]) -> int:
+    """How many coordinates of ``boxes`` are free (low < high): the dimension of a joint design."""
+    return int(sum(np.count_nonzero(b.high > b.low) for b in boxes))
+
+
+def map_joint(u: np.ndarray, boxes: Sequence[Box]) -> list[np.ndarray]:
+    """One joint design ``u`` (N, :func:`free_dimensions`) of the unit cube over the free
+    coordinates of ``boxes``, mapped back to each box: a list of (N, box.d) arrays, the fixed
+    coordinates (low == high) exactly at their value."""
+    parts, col = [], 0
+    for b in boxes:
+        f = np.flatnonzero(b.high > b.low)
+        ub = np.zeros((u.shape[0], b.d))
+        ub[:, f] = u[:, col : col + f.size]
+        col += f.size
+        parts.append(map_unit(ub, b))
+    return parts

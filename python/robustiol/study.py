@@ -19,7 +19,7 @@ import numpy as np
 from .engine import METRICS, QUADRATURES, SolverOptions, Simulator
 from .errors import InvalidInput
 from .parameters import ParameterSpace
-from .sampling import SAMPLERS, Box, as_box, map_unit, sample_unit, scaled_box
+from .sampling import SAMPLERS, Box, as_box, free_dimensions, map_joint, sample_unit, scaled_box
 
 __all__ = [
     "Study",
@@ -174,15 +174,8 @@ def _positive_int(v: Any, name: str) -> int:
 def _draw(how: str, n: int | None, boxes: Sequence[Box], seed: int) -> list[np.ndarray]:
     """One joint design of ``how`` over the free coordinates (low < high) of ``boxes``,
     mapped back to each box (fixed coordinates exactly at their value)."""
-    free = [np.flatnonzero(b.high > b.low) for b in boxes]
-    u = sample_unit(n, int(sum(f.size for f in free)), how, np.random.SeedSequence(seed))
-    parts, col = [], 0
-    for b, f in zip(boxes, free):
-        ub = np.zeros((u.shape[0], b.d))
-        ub[:, f] = u[:, col : col + f.size]
-        col += f.size
-        parts.append(map_unit(ub, b))
-    return parts
+    u = sample_unit(n, free_dimensions(boxes), how, np.random.SeedSequence(seed))
+    return map_joint(u, boxes)
 
 
 def plan(
