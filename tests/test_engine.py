@@ -762,3 +762,52 @@ def test_ctrl_c_cancels_a_sweep():
     proc = subprocess.run([sys.executable, "-c", KEYBOARD_INTERRUPT], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.split() == ["interrupted", "True", "True"]
+
+
+def test_an_interrupted_sweep_hands_back_the_finished_samples(compiled):
+    """A KeyboardInterrupt from the progress callback (as from Ctrl-C) stops the sweep; the
+    Interrupted exception carries the samples that finished, bit for bit those of a full run."""
+    from robustiol.errors import Interrupted
+
+    sim = cstr.simulator(cstr.K_ROBUST, compiled)
+    N = 200_000
+    th = np.random.default_rng(9).uniform(*cstr.A2_RANGE, size=(N, 1))
+    seen = []
+
+    def progress(done):
+        seen.append(done)
+        if done > 0:
+            raise KeyboardInterrupt
+
+    with pytest.raises(Interrupted) as info:
+        sim.sweep(th, cstr.X0_FIG3, 10.0, threads=1, progress=progress)
+    res = info.value.result
+    assert isinstance(info.value, KeyboardInterrupt) and isinstance(info.value.__cause__, KeyboardInterrupt)
+    assert res.n == N and seen[-1] > 0
+    finished = np.flatnonzero(res.status == STATUS["ok"])
+    counts = res.status_counts()
+    assert set(counts) == {"ok", "cancelled"} and 0 < finished.size < N, counts
+    assert np.isnan(res.metrics["ise"][res.status == STATUS["cancelled"]]).all()
+    again = sim.sweep(th[finished], cstr.X0_FIG3, 10.0, threads=1)
+    for name in res.metrics:
+        assert np.array_equal(_bits(res.metrics[name][finished]), _bits(again.metrics[name])), name
+
+
+def test_progress_is_reported_and_its_errors_stop_the_sweep(compiled):
+    sim = cstr.simulator(cstr.K_ROBUST, compiled)
+    th = np.random.default_rng(10).uniform(*cstr.A2_RANGE, size=(100_000, 1))
+    seen = []
+    done = sim.sweep(th[:20_000], cstr.X0_FIG3, 10.0, threads=1, progress=seen.append)
+    assert done.fraction_ok() == 1.0 and seen == sorted(seen) and all(0 <= d <= 20_000 for d in seen)
+
+    def broken(d):
+        raise ValueError("the progress bar broke")
+
+    t0 = time.monotonic()
+    with pytest.raises(ValueError, match="progress bar broke"):
+        sim.sweep(th, cstr.X0_FIG3, 10.0, threads=1, progress=broken)
+    assert time.monotonic() - t0 < 5.0  # cancelled at the first report, not run to the end (≈ 1 s)
+    from robustiol.errors import InvalidInput
+
+    with pytest.raises(InvalidInput, match="progress must be callable"):
+        sim.sweep(th[:10], cstr.X0_FIG3, 10.0, progress=42)

@@ -72,7 +72,10 @@ def test_exception_hierarchy():
     assert issubclass(InfeasibleDesign, RuntimeError) and not issubclass(InfeasibleDesign, ValueError)
     assert issubclass(EngineError, RuntimeError)
     assert issubclass(errors.NoSteadyState, RuntimeError) and issubclass(errors.NoSteadyState, RobustiolError)
+    # Ctrl-C stays a KeyboardInterrupt that `except Exception` does not swallow.
+    assert issubclass(errors.Interrupted, KeyboardInterrupt) and not issubclass(errors.Interrupted, Exception)
     assert set(errors.__all__) == {
+        "Interrupted",
         "RobustiolError",
         "InvalidInput",
         "InvalidProgram",

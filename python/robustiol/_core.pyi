@@ -1,6 +1,6 @@
 """Type stubs of the compiled engine ``robustiol._core`` (checked by ``mypy.stubtest``)."""
 
-from typing import Any, final
+from typing import Any, Callable, final
 
 import numpy as np
 import numpy.typing as npt
@@ -120,6 +120,7 @@ class ClosedLoopEngine:
         max_steps: int = ...,
         threads: int | None = None,
         control: Control | None = None,
+        progress: Callable[[int], Any] | None = None,
     ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]: ...
 
 def tableau(name: str) -> dict[str, Any]: ...

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, replace
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from . import _core
 from .compile import ClosedLoopTape
-from .errors import InvalidInput
+from .errors import Interrupted, InvalidInput
 from .parameters import ParameterSpace
 
 __all__ = [
@@ -541,6 +541,7 @@ class Simulator:
         solver: SolverOptions | None = None,
         threads: int | None = None,
         control: _core.Control | None = None,
+        progress: Callable[[int], Any] | None = None,
     ) -> SweepResult:
         """Metrics of many trajectories, in parallel in the engine (the GIL is released).
 
@@ -558,29 +559,44 @@ class Simulator:
             Worker threads (default: all cores). Results do not depend on it.
         control : robustiol._core.Control, optional
             Progress counter (``control.done``) and cancellation (``control.cancel()``),
-            for use from another thread.
+            for use from another thread; a cancelled sweep returns with the unfinished
+            samples ``cancelled``.
+        progress : callable(done), optional
+            Called about every 50 ms with the number of samples finished so far.
 
         Returns
         -------
         SweepResult
+
+        Raises
+        ------
+        robustiol.errors.Interrupted
+            On Ctrl-C (or a KeyboardInterrupt from ``progress``): a KeyboardInterrupt whose
+            ``result`` is the SweepResult of the samples that finished.
         """
         opts = SolverOptions.resolve(solver, method=method, rtol=rtol, atol=atol, dt=dt, first_step=first_step, max_steps=max_steps)
         th = self.parameters.matrix(theta)
         x = np.asarray(x0, dtype=np.float64)
         if threads is not None and (not isinstance(threads, (int, np.integer)) or threads < 1):
             raise InvalidInput(f"threads must be a positive integer or None, got {threads!r}")
-        status, metrics = self._engine.sweep(
-            th,
-            np.ascontiguousarray(x),
-            float(t_final),
-            threads=None if threads is None else int(threads),
-            control=control,
-            **opts.engine_kwargs(),
-        )
+        try:
+            status, metrics = self._engine.sweep(
+                th,
+                np.ascontiguousarray(x),
+                float(t_final),
+                threads=None if threads is None else int(threads),
+                control=control,
+                progress=progress,
+                **opts.engine_kwargs(),
+            )
+        except Interrupted as exc:
+            exc.result = SweepResult(status=exc.status, metrics=split_metrics(self._columns, exc.metrics))
+            raise
         return SweepResult(status=status, metrics=split_metrics(self._columns, metrics))
 
     def sweep_in_thread(self, *args: Any, **kwargs: Any) -> tuple[threading.Thread, dict[str, Any], _core.Control]:
-        """Starts :meth:`sweep` on a background thread.
+        """Starts :meth:`sweep` on a background thread (for programs that go on working while
+        it runs; :meth:`sweep` itself already reports progress and handles Ctrl-C).
 
         Returns ``(thread, box, control)``: poll ``control.done``, cancel with
         ``control.cancel()``; wait with ``box["done"].wait()`` (a ``threading.Event``, set

@@ -14,10 +14,16 @@ python-control's ``ControlArgument`` does).
 ``NoSteadyState``              no steady state was found for the given set-points
 ``InfeasibleDesign``           the LMI synthesis found no (verified) solution
 ``EngineError``                the Rust engine failed internally (a bug: please report)
+``Interrupted``                Ctrl-C stopped a sweep; it carries the finished samples
 =============================  ==========================================================
+
+``Interrupted`` is the one exception that does not derive from :class:`RobustiolError`: it is a
+``KeyboardInterrupt``, so ``except Exception`` does not swallow a Ctrl-C.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 __all__ = [
     "RobustiolError",
@@ -30,6 +36,7 @@ __all__ = [
     "NoSteadyState",
     "InfeasibleDesign",
     "EngineError",
+    "Interrupted",
 ]
 
 
@@ -71,3 +78,22 @@ class InfeasibleDesign(RobustiolError, RuntimeError):
 
 class EngineError(RobustiolError, RuntimeError):
     """The Rust engine failed internally. This is a bug; please report it."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (or a KeyboardInterrupt raised by a progress callback) stopped a sweep.
+
+    Attributes
+    ----------
+    status : (N,) uint8 ndarray
+        The sweep's status codes: finished samples as computed, the others ``cancelled``.
+    metrics : (N, width) ndarray
+        Their metrics (NaN for the cancelled ones), as the engine reports them.
+    result : SweepResult or None
+        The same, as :meth:`robustiol.Simulator.sweep` would have returned it (set by the
+        simulator).
+    """
+
+    status: Any = None
+    metrics: Any = None
+    result: Any = None

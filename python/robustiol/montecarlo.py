@@ -31,7 +31,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .engine import CANCELLED, METRICS, SCALAR_METRICS, Simulator, SolverOptions
-from .errors import InvalidInput
+from .errors import Interrupted, InvalidInput
 from .plots import compare_ecdf
 from .results import MonteCarloResult
 from .store import Checkpoint, require
@@ -269,43 +269,27 @@ def run(
     )
 
 
-def _sweep_in_thread(study: Study, k: int, threads: Any) -> tuple[threading.Event, dict[str, Any], Any]:
-    # Simulator.sweep_in_thread signals the end with an Event (a Thread.join interrupted by
-    # Ctrl-C can report a running thread finished, CPython gh-90882).
-    th, x0 = study.shard_args(k)
-    _, box, ctl = study.sim.sweep_in_thread(th, x0, study.t_final, threads=threads, solver=study.solver)
-    return box["done"], box, ctl
-
-
-def _wait_uninterrupted(finished: threading.Event) -> None:
-    while True:
-        try:
-            if finished.wait(0.1):
-                return
-        except KeyboardInterrupt:  # a second Ctrl-C: the cancelled sweep is about to return
-            continue
-
-
 def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, done: int, store: Any, ckpt: Any) -> bool:
+    # The engine's binding watches each sweep (Ctrl-C, progress) and hands back the finished
+    # samples of an interrupted one (robustiol.errors.Interrupted).
     for k in pending:
         a, b = study.shard_range(k)
-        finished, box, ctl = _sweep_in_thread(study, k, threads)
+        th, x0 = study.shard_args(k)
         try:
-            while not finished.wait(0.05):
-                bar.update(done + ctl.done)
-            if "error" in box:
-                raise box["error"]
-            res = box["result"]
+            res = study.sim.sweep(
+                th, x0, study.t_final, threads=threads, solver=study.solver, progress=lambda d, base=done: bar.update(base + d)
+            )
+        except Interrupted as exc:
+            store(k, exc.result.status, exc.result.metrics)  # the finished samples of this shard
+            _warn_interrupted()
+            return False
+        try:
             store(k, res.status, res.metrics)
             if ckpt is not None:
                 ckpt.write(k, res.status, res.metrics)
             done += b - a
             bar.update(done)
-        except KeyboardInterrupt:
-            ctl.cancel()
-            _wait_uninterrupted(finished)
-            if "result" in box:  # the finished samples of the interrupted shard are kept
-                store(k, box["result"].status, box["result"].metrics)
+        except KeyboardInterrupt:  # between sweeps: the shard is kept in memory, maybe not on disk
             _warn_interrupted()
             return False
     return True

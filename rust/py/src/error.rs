@@ -48,3 +48,26 @@ pub fn raise(class: &str, msg: String) -> PyErr {
 pub fn invalid_input(msg: impl Into<String>) -> PyErr {
     raise("InvalidInput", msg.into())
 }
+
+/// `robustiol.errors.Interrupted` (a KeyboardInterrupt) carrying the partial results of a sweep
+/// as `status` and `metrics`, chained to the interrupt that caused it; the interrupt itself
+/// when that class cannot be made.
+pub fn interrupted<'py>(py: Python<'py>, status: Bound<'py, PyAny>, metrics: Bound<'py, PyAny>, cause: PyErr) -> PyErr {
+    let made = py
+        .import("robustiol.errors")
+        .and_then(|m| m.getattr("Interrupted"))
+        .and_then(|cls| cls.call1(("the sweep was interrupted; the finished samples are kept (the others are 'cancelled')",)))
+        .and_then(|exc| {
+            exc.setattr("status", status)?;
+            exc.setattr("metrics", metrics)?;
+            Ok(exc)
+        });
+    match made {
+        Ok(exc) => {
+            let err = PyErr::from_value(exc);
+            err.set_cause(py, Some(cause));
+            err
+        }
+        Err(_) => cause,
+    }
+}

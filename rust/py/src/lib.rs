@@ -10,13 +10,14 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use numpy::{PyArray1, PyArrayMethods};
+use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
 use robustiol_core as core;
 
 use convert::{f64_array, f64_array_nd, mat, opt_vec, vec1};
-use error::{invalid_input, raise, CoreError};
+use error::{interrupted, invalid_input, raise, CoreError};
 
 /// Default tolerances of `simulate` and `sweep` (SciPy's are 1e-3 and 1e-6; control studies
 /// want tighter).
@@ -325,12 +326,19 @@ impl ClosedLoopEngine {
     }
 
     /// Metrics of `N` trajectories: θ (N, p), x0 (n,) or (N, n). Returns (status (N,) uint8,
-    /// metrics (N, width) float64). The GIL is released; Ctrl-C cancels within ~50 ms and
-    /// raises KeyboardInterrupt; cancelling `control` from another thread returns partial
-    /// results with status "cancelled".
+    /// metrics (N, width) float64).
+    ///
+    /// The sweep runs on a worker thread with the GIL released while this thread watches it:
+    /// every ~50 ms it checks for signals and, when `progress` is given, calls
+    /// `progress(done)` with the samples finished so far. A Ctrl-C, or a KeyboardInterrupt
+    /// raised by `progress`, cancels the sweep and raises `robustiol.errors.Interrupted` (a
+    /// KeyboardInterrupt) whose `status` and `metrics` hold the samples that finished (the
+    /// others "cancelled", NaN); any other exception from `progress` cancels the sweep and is
+    /// raised as is. Cancelling `control` from another thread returns the partial results.
     #[pyo3(signature = (theta, x0, t_final, *, method="dopri5", rtol=None, atol=None, t0=0.0,
                         first_step=None, dt=None, min_step=0.0, max_step=f64::INFINITY,
-                        max_steps=core::integrate::DEFAULT_MAX_STEPS, threads=None, control=None))]
+                        max_steps=core::integrate::DEFAULT_MAX_STEPS, threads=None, control=None,
+                        progress=None))]
     #[allow(clippy::too_many_arguments)]
     fn sweep<'py>(
         &self,
@@ -349,6 +357,7 @@ impl ClosedLoopEngine {
         max_steps: u64,
         threads: Option<usize>,
         control: Option<PyRef<'py, Control>>,
+        progress: Option<Bound<'py, PyAny>>,
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
         let s = self.inner.spec();
         let theta = f64_array_nd("theta", theta, 2)?;
@@ -367,14 +376,21 @@ impl ClosedLoopEngine {
                 s.n, s.n, x0.shape
             )));
         }
+        if let Some(p) = &progress {
+            if !p.is_callable() {
+                return Err(invalid_input("progress must be callable (progress(done) -> None) or None"));
+            }
+        }
         let opts = solve_options(method, t0, t_final, rtol, atol, first_step, dt, min_step, max_step, max_steps)?;
         let ctl = control
             .map(|c| c.inner.clone())
             .unwrap_or_else(|| Arc::new(core::Control::new()));
         let cl = self.inner.clone();
+        let progress: Option<Py<PyAny>> = progress.map(Bound::unbind);
         let (th, xs) = (theta.as_slice(), x0.as_slice());
-        // Run the sweep on a scoped thread; this thread waits, polling for Ctrl-C.
-        let outcome = py.detach(|| {
+        // The one place a running sweep is watched: the sweep runs on a scoped thread, this
+        // thread polls for Ctrl-C and reports progress.
+        let outcome: Result<core::Result<core::SweepOutput>, (PyErr, Option<core::SweepOutput>)> = py.detach(|| {
             std::thread::scope(|scope| {
                 let (tx, rx) = mpsc::channel();
                 let (cl, opts, ctl) = (&cl, &opts, &ctl);
@@ -383,28 +399,55 @@ impl ClosedLoopEngine {
                     let _ = tx.send(());
                     r
                 });
+                let mut reported = usize::MAX;
                 loop {
                     match rx.recv_timeout(SIGNAL_POLL) {
                         Err(mpsc::RecvTimeoutError::Timeout) => {
-                            if let Err(e) = Python::attach(|py| py.check_signals()) {
+                            let watched = Python::attach(|py| -> PyResult<()> {
+                                py.check_signals()?;
+                                if let Some(cb) = &progress {
+                                    let done = ctl.done();
+                                    if done != reported {
+                                        reported = done;
+                                        cb.call1(py, (done,))?;
+                                    }
+                                }
+                                Ok(())
+                            });
+                            if let Err(e) = watched {
                                 ctl.cancel();
-                                let _ = worker.join();
-                                return Err(e);
+                                let partial = worker.join().ok().and_then(|r| r.ok());
+                                // A second Ctrl-C while the sweep winds down means the same.
+                                Python::attach(|py| while py.check_signals().is_err() {});
+                                return Err((e, partial));
                             }
                         }
                         _ => {
                             return worker
                                 .join()
-                                .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))
-                                .and_then(|r| r.map_err(|e| CoreError(e).into()));
+                                .map_err(|_| (raise("EngineError", "internal error: the engine panicked".into()), None));
                         }
                     }
                 }
             })
-        })?;
-        let w = outcome.width;
-        let status = PyArray1::from_vec(py, outcome.status).into_any();
-        let metrics = PyArray1::from_vec(py, outcome.metrics).reshape([n_samples, w])?.into_any();
+        });
+        let out = match outcome {
+            Ok(r) => r.map_err(CoreError)?,
+            Err((e, partial)) => {
+                return Err(match partial {
+                    Some(out) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
+                        let w = out.width;
+                        let status = PyArray1::from_vec(py, out.status).into_any();
+                        let metrics = PyArray1::from_vec(py, out.metrics).reshape([n_samples, w])?.into_any();
+                        interrupted(py, status, metrics, e)
+                    }
+                    _ => e,
+                })
+            }
+        };
+        let w = out.width;
+        let status = PyArray1::from_vec(py, out.status).into_any();
+        let metrics = PyArray1::from_vec(py, out.metrics).reshape([n_samples, w])?.into_any();
         Ok((status, metrics))
     }
 }
