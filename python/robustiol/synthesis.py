@@ -54,10 +54,10 @@ digits (tests/test_synthesis.py)::
     plant = UncertainLinearModel.from_affine(np.zeros((2, 2)), [A1], np.eye(2),
                                              theta_box=[[-0.8333, 0.85]])      # W_d = I
     synthesize(plant, objective="mixed", a=1.0, b=1.0, region=HalfPlane(11.0))
-    # K = [[-11.0066, -0.00087], [-0.00087, -11.0065]],  γ = 0.3945, ν = 3.355
+    # K = [[-11.0066, -0.00087], [-0.00088, -11.0065]],  γ = 0.3945, ν = 3.355
 
 The H2 term (which penalizes v) pulls the poles onto the region's edge Re s = −11; the
-off-diagonal −0.00087 comes from the coupling in A(θ). Without a region the weights alone do
+off-diagonals −0.00087, −0.00088 come from the coupling in A(θ). Without a region the weights alone do
 it for a/b ≈ 645–660 (a = 655, b = 1: K = [[−11.016, −0.00095], [−0.00095, −11.007]]);
 a = b = 1 without a region gives K ≈ −1.7 I. A scalar W_d = w·I changes nothing (γ and ν
 scale by w, the argmin does not).
