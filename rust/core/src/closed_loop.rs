@@ -18,8 +18,10 @@
 //!
 //! `[x (n), ξ (m, only with integral action), ISE (m), IAE (m), effort (1)]`.
 
+use crate::control::Control;
 use crate::error::{Error, Result};
-use crate::integrate::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
+use crate::integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
+use crate::status::Status;
 use crate::linalg::solve_lanes;
 use crate::kernel::{Kernel, KernelLanes};
 use crate::tape::Program;
@@ -399,10 +401,7 @@ impl ClosedLoop {
             u: vec![f64::NAN; tn * m],
             v: vec![f64::NAN; tn * m],
             z: vec![f64::NAN; tn * r],
-            status: Status::ALL
-                .into_iter()
-                .find(|s| *s as u8 == status[0])
-                .unwrap_or(Status::Cancelled),
+            status: Status::from_u8(status[0]).unwrap_or(Status::Cancelled),
             metrics,
         };
         let mut dummy_m = vec![0.0; self.width];

@@ -13,9 +13,10 @@
 //! after a rejection, and Hairer's starting-step heuristic when no first step is given.
 
 use std::ops::Range;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
+use crate::control::Control;
 use crate::error::{Error, Result};
+use crate::status::Status;
 use crate::tableau::Tableau;
 
 /// Safety factor of the step-size controller.
@@ -28,46 +29,6 @@ pub const MAX_FACTOR: f64 = 10.0;
 pub const DEFAULT_MAX_STEPS: u64 = 100_000;
 /// Most right-hand-side evaluations a step may use (stages + the new point).
 pub const MAX_EVALS: usize = 8;
-
-/// How a trajectory ended. The numeric values are what the sweep reports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Status {
-    /// Reached the final time.
-    Ok = 0,
-    /// A state became non-finite or left the state box.
-    Diverged = 1,
-    /// The step size fell below the minimum step.
-    StepUnderflow = 2,
-    /// More attempted steps than `max_steps`.
-    StepLimit = 3,
-    /// The nominal characteristic matrix β_o(x) was singular.
-    SingularBeta = 4,
-    /// The run was cancelled before this trajectory finished (or started).
-    Cancelled = 5,
-}
-
-impl Status {
-    pub const ALL: [Status; 6] = [
-        Status::Ok,
-        Status::Diverged,
-        Status::StepUnderflow,
-        Status::StepLimit,
-        Status::SingularBeta,
-        Status::Cancelled,
-    ];
-    /// The name Python uses for this status.
-    pub fn name(self) -> &'static str {
-        match self {
-            Status::Ok => "ok",
-            Status::Diverged => "diverged",
-            Status::StepUnderflow => "step_underflow",
-            Status::StepLimit => "step_limit",
-            Status::SingularBeta => "singular_beta",
-            Status::Cancelled => "cancelled",
-        }
-    }
-}
 
 /// Integration settings shared by all trajectories of a run.
 #[derive(Debug, Clone)]
@@ -196,33 +157,6 @@ impl SolveOptions {
         } else {
             v[i]
         }
-    }
-}
-
-/// Cancellation flag and progress counter shared between a run and whoever watches it.
-#[derive(Debug, Default)]
-pub struct Control {
-    cancel: AtomicBool,
-    done: AtomicUsize,
-}
-
-impl Control {
-    pub fn new() -> Self {
-        Self::default()
-    }
-    /// Asks the run to stop; trajectories not finished get [`Status::Cancelled`].
-    pub fn cancel(&self) {
-        self.cancel.store(true, Ordering::Relaxed);
-    }
-    pub fn is_cancelled(&self) -> bool {
-        self.cancel.load(Ordering::Relaxed)
-    }
-    /// Number of samples finished so far (any status).
-    pub fn done(&self) -> usize {
-        self.done.load(Ordering::Relaxed)
-    }
-    fn tick(&self) {
-        self.done.fetch_add(1, Ordering::Relaxed);
     }
 }
 

@@ -10,19 +10,23 @@
 //! No Python here: the binding crate `robustiol-py` only converts and forwards.
 
 pub mod closed_loop;
+pub mod control;
 pub mod error;
 pub mod integrate;
 pub mod kernel;
 pub mod linalg;
 pub mod math;
 pub mod simd;
+pub mod status;
 pub mod sweep;
 pub mod tableau;
 pub mod tape;
 
 pub use closed_loop::{metric_columns, ClosedLoop, ClosedLoopSpec, Quadratures, Trajectory};
 pub use error::{Error, ProgramError, Result};
-pub use integrate::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
+pub use control::Control;
+pub use integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
+pub use status::Status;
 pub use sweep::{sweep, SweepOutput, CHUNK, LANES};
 pub use kernel::{Kernel, KernelLanes};
 pub use tape::{Instr, Op, Program};

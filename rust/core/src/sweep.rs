@@ -9,7 +9,8 @@ use rayon::prelude::*;
 
 use crate::closed_loop::ClosedLoop;
 use crate::error::{Error, Result};
-use crate::integrate::{Control, SolveOptions};
+use crate::control::Control;
+use crate::integrate::SolveOptions;
 
 /// Lanes per batch in sweeps (chosen by `cargo bench --bench engine`, see the README).
 pub const LANES: usize = 8;
