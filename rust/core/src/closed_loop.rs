@@ -2,10 +2,10 @@
 //!
 //! Plant ẋ = f(x,θ) + g(x,θ)u; inner loop u = β_o(x)⁻¹(v − α_o(x)) built on the nominal θ_o;
 //! outer loop v = K(z − z_ref) + K_i ξ with optional integral states ξ̇ = y − y_ref; optional
-//! input limits u_min ≤ u ≤ u_max. The quadratures ISE, IAE (per output) and control effort
-//! ∫‖u − u_ref‖² are integrated as extra states, so they are exact to the integrator's
-//! tolerance; maximum and final deviation, settling time and max |u| are taken at every
-//! accepted step.
+//! input limits u_min ≤ u ≤ u_max. The metrics ([`crate::metrics`]) are computed along the
+//! way: the selected integrals (ISE, IAE per output, control effort ∫‖u − u_ref‖²) as extra
+//! integrated states, so they are exact to the integrator's tolerance, and the running ones
+//! (maximum and final deviation, settling time, max |u|) at every accepted step.
 //!
 //! # Tape layout
 //!
@@ -16,14 +16,17 @@
 //!
 //! # Integrated state
 //!
-//! `[x (n), ξ (m, only with integral action), ISE (m), IAE (m), effort (1)]`.
+//! `[x (n), ξ (m, only with integral action), ISE (m), IAE (m), effort (1)]`, the three
+//! integrals only when selected ([`Quadratures`]; their order is that of
+//! [`crate::metrics::METRICS`]).
 
 use crate::control::Control;
 use crate::error::{Error, Result};
 use crate::integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
 use crate::status::Status;
-use crate::linalg::solve_lanes;
 use crate::kernel::{Kernel, KernelLanes};
+use crate::linalg::solve_lanes;
+use crate::metrics::{self, Layout, Quadratures, Targets, Tracker};
 use crate::tape::Program;
 
 /// Everything the engine needs to know about one closed loop besides the tape.
@@ -64,28 +67,6 @@ pub struct ClosedLoopSpec {
     pub quadratures: Quadratures,
 }
 
-/// The metric integrals a closed loop carries as extra integrated states. They take part in
-/// error control like every state, so they are exact to the tolerance asked.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Quadratures {
-    /// ISE_i = ∫ (y_i − y_ref,i)² dt per output.
-    pub ise: bool,
-    /// IAE_i = ∫ |y_i − y_ref,i| dt per output.
-    pub iae: bool,
-    /// Control effort ∫ ‖u − u_ref‖² dt.
-    pub effort: bool,
-}
-
-impl Default for Quadratures {
-    fn default() -> Self {
-        Quadratures {
-            ise: true,
-            iae: true,
-            effort: true,
-        }
-    }
-}
-
 impl ClosedLoopSpec {
     /// A spec with no integral action, no limits, an unbounded state box, a 2 % settling
     /// band, and zero references (set them before use).
@@ -112,22 +93,11 @@ impl ClosedLoopSpec {
     }
 }
 
-/// Names and widths of the metric columns of a sweep, in the order of [`SweepOutput::metrics`].
-pub fn metric_columns(m: usize) -> Vec<(&'static str, usize)> {
-    vec![
-        ("ise", m),
-        ("iae", m),
-        ("effort", 1),
-        ("max_dev", m),
-        ("final_dev", m),
-        ("settling_time", m),
-        ("max_abs_u", m),
-        ("t_end", 1),
-        ("steps", 1),
-        ("rejected", 1),
-        ("nfev", 1),
-    ]
-}
+/// Names and widths of the metric columns of a sweep, in the order of [`SweepOutput::metrics`]
+/// (see [`crate::metrics::metric_columns`]).
+///
+/// [`SweepOutput::metrics`]: crate::SweepOutput::metrics
+pub use crate::metrics::metric_columns;
 
 /// A validated closed loop: the tape plus its [`ClosedLoopSpec`].
 #[derive(Debug, Clone)]
@@ -139,12 +109,8 @@ pub struct ClosedLoop {
     /// Offset of z in the program's output list.
     off_z: usize,
     n_int: usize,
-    /// Index of the first ISE, IAE and effort state (None when not carried).
-    i_ise: Option<usize>,
-    i_iae: Option<usize>,
-    i_eff: Option<usize>,
-    dim: usize,
-    width: usize,
+    /// Metric columns and the integrated states of the carried integrals.
+    layout: Layout,
     /// Register holding each output of the program.
     out_reg: Vec<usize>,
 }
@@ -248,20 +214,7 @@ impl ClosedLoop {
         }
         let off_z = s.n + s.n * s.m + s.m + s.m + s.m * s.m;
         let n_int = if s.ki.is_some() { s.m } else { 0 };
-        let q = s.quadratures;
-        let mut next = s.n + n_int;
-        let mut place = |on: bool, len: usize| {
-            let at = next;
-            if on {
-                next += len;
-            }
-            on.then_some(at)
-        };
-        let i_ise = place(q.ise, s.m);
-        let i_iae = place(q.iae, s.m);
-        let i_eff = place(q.effort, 1);
-        let dim = next;
-        let width = metric_columns(s.m).iter().map(|c| c.1).sum();
+        let layout = Layout::new(s.m, s.n + n_int, s.quadratures);
         let varying: Vec<bool> = (0..program.n_slots()).map(|i| i < s.n).collect();
         let kernel = Kernel::new(&program, &varying)?;
         let out_reg = kernel.outputs().to_vec();
@@ -271,11 +224,7 @@ impl ClosedLoop {
             spec,
             off_z,
             n_int,
-            i_ise,
-            i_iae,
-            i_eff,
-            dim,
-            width,
+            layout,
             out_reg,
         })
     }
@@ -289,7 +238,7 @@ impl ClosedLoop {
     /// Number of integrated states: n, then m integral states (with integral action), then
     /// the carried [`Quadratures`] (m ISE, m IAE, 1 effort).
     pub fn dim(&self) -> usize {
-        self.dim
+        self.layout.dim()
     }
     /// Number of integral states (0 or m).
     pub fn n_int(&self) -> usize {
@@ -297,7 +246,11 @@ impl ClosedLoop {
     }
     /// Width of one row of sweep metrics.
     pub fn width(&self) -> usize {
-        self.width
+        self.layout.width()
+    }
+    /// Where the metrics are: columns of a row and states of the carried integrals.
+    pub fn layout(&self) -> &Layout {
+        &self.layout
     }
 
     /// Per-plant-state tolerances (length 1 or n) expanded to every integrated state; the
@@ -371,7 +324,7 @@ impl ClosedLoop {
             )));
         }
         let dim = self.dim();
-        let mut metrics = vec![f64::NAN; self.width];
+        let mut metrics = vec![f64::NAN; self.width()];
         let mut status = [Status::Cancelled as u8];
         let mut rec = Recorder {
             t_eval: t_eval.to_vec(),
@@ -404,7 +357,7 @@ impl ClosedLoop {
             status: Status::from_u8(status[0]).unwrap_or(Status::Cancelled),
             metrics,
         };
-        let mut dummy_m = vec![0.0; self.width];
+        let mut dummy_m = vec![0.0; self.width()];
         let mut dummy_s = [0u8];
         let mut one = ClosedLoopLanes::<1>::new(self, theta, x0, &mut dummy_m, &mut dummy_s, 0);
         let mut y0 = vec![0.0; dim];
@@ -545,14 +498,8 @@ pub struct ClosedLoopLanes<'a, const L: usize> {
     y_out: Vec<[f64; L]>,
     u: Vec<[f64; L]>,
     v: Vec<[f64; L]>,
-    // Metric accumulators per lane.
-    band: Vec<[f64; L]>,
-    max_dev: Vec<[f64; L]>,
-    final_dev: Vec<[f64; L]>,
-    settle: Vec<[f64; L]>,
-    outside: Vec<[bool; L]>,
-    max_u: Vec<[f64; L]>,
-    first: [bool; L],
+    /// Running metrics per lane.
+    tracker: Tracker<L>,
     // Outputs of the latest evaluation, gathered (the β block is solved in place).
     outs: Vec<[f64; L]>,
     // Scratch for the m×m solve over lanes.
@@ -588,13 +535,7 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             y_out: vec![[0.0; L]; m],
             u: vec![[0.0; L]; m],
             v: vec![[0.0; L]; m],
-            band: vec![[0.0; L]; m],
-            max_dev: vec![[f64::NAN; L]; m],
-            final_dev: vec![[f64::NAN; L]; m],
-            settle: vec![[f64::NAN; L]; m],
-            outside: vec![[false; L]; m],
-            max_u: vec![[f64::NAN; L]; m],
-            first: [true; L],
+            tracker: Tracker::new(&cl.layout),
             outs: vec![[0.0; L]; cl.out_reg.len()],
             rhs: vec![[0.0; L]; m],
             col: vec![[0.0; L]; 2 * m],
@@ -626,14 +567,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             self.ws.regs[s.n + j][lane] = self.theta[sample * s.p + j];
         }
         self.dirty = true;
-        self.first[lane] = true;
-        for j in 0..s.m {
-            self.max_dev[j][lane] = f64::NAN;
-            self.final_dev[j][lane] = f64::NAN;
-            self.settle[j][lane] = f64::NAN;
-            self.max_u[j][lane] = f64::NAN;
-            self.outside[j][lane] = false;
-        }
+        self.tracker.reset(lane);
     }
 
     #[inline(always)]
@@ -683,8 +617,8 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         }
         let mut ok = [true; L];
         solve_lanes(m, beta, &mut self.rhs, &mut self.col, &mut ok);
-        // u within its limits, and the effort integrand.
-        let mut effort = [0.0; L];
+        // u within its limits, and the integrands Σ_j w(u_j − u_ref,j) of the input integrals.
+        let mut input_integrand = [[0.0; L]; metrics::N_INPUT_INTEGRALS];
         for (((uj, rj), (&lo, &hi)), &ur) in self
             .u
             .iter_mut()
@@ -696,7 +630,9 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             for l in 0..L {
                 u[l] = rj[l].max(lo).min(hi);
                 let du = u[l] - ur;
-                effort[l] += du * du;
+                for (acc, &(w, _)) in input_integrand.iter_mut().zip(&metrics::INPUT_INTEGRALS) {
+                    acc[l] += metrics::weight(w, du);
+                }
             }
             *uj = u;
         }
@@ -710,7 +646,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             }
             *di = acc;
         }
-        // Integral states and metric integrands.
+        // Integral states and the integrands of the carried metric integrals.
         for (j, ((hj, &yr), yo)) in h.iter().zip(&s.y_ref).zip(self.y_out.iter_mut()).enumerate() {
             *yo = *hj;
             let mut e = [0.0; L];
@@ -720,23 +656,16 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             if cl.n_int > 0 {
                 dy[n + j] = e;
             }
-            if let Some(i) = cl.i_ise {
-                let mut sq = [0.0; L];
-                for l in 0..L {
-                    sq[l] = e[l] * e[l];
+            for &(w, k) in &metrics::ERROR_INTEGRALS {
+                if let Some(i) = cl.layout.state(k) {
+                    dy[i + j] = metrics::weigh(w, &e);
                 }
-                dy[i + j] = sq;
-            }
-            if let Some(i) = cl.i_iae {
-                let mut ab = [0.0; L];
-                for l in 0..L {
-                    ab[l] = e[l].abs();
-                }
-                dy[i + j] = ab;
             }
         }
-        if let Some(i) = cl.i_eff {
-            dy[i] = effort;
+        for (v, &(_, k)) in input_integrand.iter().zip(&metrics::INPUT_INTEGRALS) {
+            if let Some(i) = cl.layout.state(k) {
+                dy[i] = *v;
+            }
         }
         for l in 0..L {
             if !ok[l] {
@@ -751,29 +680,12 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
     #[inline(always)]
     fn observe(&mut self, l: usize, t: f64, y: &[[f64; L]]) -> Option<Status> {
         let s = &self.cl.spec;
-        for j in 0..s.m {
-            let e = (self.y_out[j][l] - s.y_ref[j]).abs();
-            let ua = self.u[j][l].abs();
-            if self.first[l] {
-                let abs = if s.settle_abs.len() == 1 { s.settle_abs[0] } else { s.settle_abs[j] };
-                self.band[j][l] = (s.settle_rel * e).max(abs);
-                self.max_dev[j][l] = e;
-                self.max_u[j][l] = ua;
-                self.settle[j][l] = t;
-            } else {
-                self.max_dev[j][l] = self.max_dev[j][l].max(e);
-                self.max_u[j][l] = self.max_u[j][l].max(ua);
-            }
-            if e > self.band[j][l] {
-                self.outside[j][l] = true;
-                self.settle[j][l] = f64::INFINITY;
-            } else if self.outside[j][l] {
-                self.outside[j][l] = false;
-                self.settle[j][l] = t;
-            }
-            self.final_dev[j][l] = e;
-        }
-        self.first[l] = false;
+        let targets = Targets {
+            y_ref: &s.y_ref,
+            settle_rel: s.settle_rel,
+            settle_abs: &s.settle_abs,
+        };
+        self.tracker.observe(l, t, &self.y_out, &self.u, &targets);
         for i in 0..s.n {
             let x = y[i][l];
             if x < s.x_min[i] || x > s.x_max[i] {
@@ -784,44 +696,14 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
     }
 
     fn finish(&mut self, l: usize, sample: usize, o: &Outcome, y: &[[f64; L]]) {
-        let cl = self.cl;
-        let m = cl.spec.m;
-        let w = cl.width;
-        let row = &mut self.metrics[(sample - self.base) * w..(sample - self.base + 1) * w];
-        let mut c = 0;
-        let mut put = |v: f64| {
-            row[c] = v;
-            c += 1;
-        };
-        let integral = |at: Option<usize>, j: usize| at.map_or(f64::NAN, |i| y[i + j][l]);
-        for j in 0..m {
-            put(integral(cl.i_ise, j));
-        }
-        for j in 0..m {
-            put(integral(cl.i_iae, j));
-        }
-        put(integral(cl.i_eff, 0));
-        for j in 0..m {
-            put(self.max_dev[j][l]);
-        }
-        for j in 0..m {
-            put(self.final_dev[j][l]);
-        }
-        for j in 0..m {
-            put(self.settle[j][l]);
-        }
-        for j in 0..m {
-            put(self.max_u[j][l]);
-        }
-        put(o.t_end);
-        put(o.steps as f64);
-        put(o.rejected as f64);
-        put(o.nfev as f64);
-        self.status[sample - self.base] = o.status as u8;
+        let w = self.cl.width();
+        let i = sample - self.base;
+        self.tracker.write_row(&self.cl.layout, l, o, y, &mut self.metrics[i * w..(i + 1) * w]);
+        self.status[i] = o.status as u8;
     }
 
     fn skip(&mut self, sample: usize) {
-        let w = self.cl.width;
+        let w = self.cl.width();
         let i = sample - self.base;
         self.metrics[i * w..(i + 1) * w].iter_mut().for_each(|v| *v = f64::NAN);
         self.status[i] = Status::Cancelled as u8;

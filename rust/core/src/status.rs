@@ -53,7 +53,7 @@ impl Status {
             Status::Diverged => "a state became non-finite or left the state box",
             Status::StepUnderflow => "the step size fell below the minimum step (min_step, or 10 ulp of t)",
             Status::StepLimit => "more attempted steps (accepted + rejected) than max_steps",
-            Status::SingularBeta => "the nominal characteristic matrix beta_o(x) was singular (paper eq. 21)",
+            Status::SingularBeta => "the nominal characteristic matrix β_o(x) was singular (paper eq. 21)",
             Status::Cancelled => "the run was cancelled before this trajectory finished (or started)",
         }
     }

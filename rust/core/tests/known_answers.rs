@@ -152,7 +152,9 @@ fn per_state_tolerances_first_step_and_max_step() {
 
 /// The quadratures carried as extra states: ISE, IAE, effort.
 fn quadratures(ise: bool, iae: bool, effort: bool) -> Quadratures {
-    Quadratures { ise, iae, effort }
+    let names = [("ise", ise), ("iae", iae), ("effort", effort)];
+    let on: Vec<&str> = names.iter().filter(|n| n.1).map(|n| n.0).collect();
+    Quadratures::from_names(&on).expect("known names")
 }
 
 #[test]

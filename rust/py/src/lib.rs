@@ -243,20 +243,7 @@ impl ClosedLoopEngine {
             },
         };
         if let Some(names) = quadratures {
-            let mut q = core::Quadratures { ise: false, iae: false, effort: false };
-            for name in &names {
-                match name.as_str() {
-                    "ise" => q.ise = true,
-                    "iae" => q.iae = true,
-                    "effort" => q.effort = true,
-                    other => {
-                        return Err(invalid_input(format!(
-                            "unknown quadrature {other:?}; choose from \"ise\", \"iae\", \"effort\""
-                        )))
-                    }
-                }
-            }
-            spec.quadratures = q;
+            spec.quadratures = core::Quadratures::from_names(&names).map_err(CoreError)?;
         }
         let cl = core::ClosedLoop::new((*program.inner).clone(), spec).map_err(CoreError)?;
         Ok(ClosedLoopEngine { inner: Arc::new(cl) })
