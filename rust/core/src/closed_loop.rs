@@ -17,87 +17,18 @@
 //! # Integrated state
 //!
 //! `[x (n), ξ (m, only with integral action), ISE (m), IAE (m), effort (1)]`, the three
-//! integrals only when selected ([`Quadratures`]; their order is that of
+//! integrals only when selected ([`crate::Quadratures`]; their order is that of
 //! [`crate::metrics::METRICS`]).
 
 use crate::control::Control;
 use crate::error::{Error, Result};
 use crate::integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
-use crate::status::Status;
 use crate::kernel::{Kernel, KernelLanes};
 use crate::linalg::solve_lanes;
-use crate::metrics::{self, Layout, Quadratures, Targets, Tracker};
+use crate::metrics::{self, Layout, Targets, Tracker};
+use crate::spec::{check_finite, ClosedLoopSpec};
+use crate::status::Status;
 use crate::tape::Program;
-
-/// Everything the engine needs to know about one closed loop besides the tape.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ClosedLoopSpec {
-    /// States.
-    pub n: usize,
-    /// Inputs = outputs.
-    pub m: usize,
-    /// Uncertain parameters θ (set per sample).
-    pub p: usize,
-    /// Run-time constants of the tape.
-    pub constants: Vec<f64>,
-    /// Length of the normal-form coordinates z = (h_i, L_f h_i, …).
-    pub r: usize,
-    /// Outer gain K, m×r row-major (v = K(z − z_ref)).
-    pub k: Vec<f64>,
-    /// Set-point of z, length r.
-    pub z_ref: Vec<f64>,
-    /// Integral gain K_i, m×m row-major, on ξ̇ = y − y_ref; `None` for no integral action.
-    pub ki: Option<Vec<f64>>,
-    /// Output set-point, length m (metrics and integral action).
-    pub y_ref: Vec<f64>,
-    /// Steady-state input, length m (control effort ∫‖u − u_ref‖²).
-    pub u_ref: Vec<f64>,
-    /// Input limits, length m each (±∞ for none).
-    pub u_min: Vec<f64>,
-    pub u_max: Vec<f64>,
-    /// State box, length n each; leaving it ends a trajectory as diverged (±∞ for none).
-    pub x_min: Vec<f64>,
-    pub x_max: Vec<f64>,
-    /// Settling band per output: max(settle_rel·|y_i(t0) − y_ref,i|, settle_abs_i).
-    pub settle_rel: f64,
-    /// Absolute settling band, length 1 or m.
-    pub settle_abs: Vec<f64>,
-    /// Which metric integrals are carried as extra states (the others are reported as NaN
-    /// and cost nothing).
-    pub quadratures: Quadratures,
-}
-
-impl ClosedLoopSpec {
-    /// A spec with no integral action, no limits, an unbounded state box, a 2 % settling
-    /// band, and zero references (set them before use).
-    pub fn new(n: usize, m: usize, p: usize, constants: Vec<f64>, r: usize, k: Vec<f64>) -> Self {
-        ClosedLoopSpec {
-            n,
-            m,
-            p,
-            constants,
-            r,
-            k,
-            z_ref: vec![0.0; r],
-            ki: None,
-            y_ref: vec![0.0; m],
-            u_ref: vec![0.0; m],
-            u_min: vec![f64::NEG_INFINITY; m],
-            u_max: vec![f64::INFINITY; m],
-            x_min: vec![f64::NEG_INFINITY; n],
-            x_max: vec![f64::INFINITY; n],
-            settle_rel: 0.02,
-            settle_abs: vec![0.0],
-            quadratures: Quadratures::default(),
-        }
-    }
-}
-
-/// Names and widths of the metric columns of a sweep, in the order of [`SweepOutput::metrics`]
-/// (see [`crate::metrics::metric_columns`]).
-///
-/// [`SweepOutput::metrics`]: crate::SweepOutput::metrics
-pub use crate::metrics::metric_columns;
 
 /// A validated closed loop: the tape plus its [`ClosedLoopSpec`].
 #[derive(Debug, Clone)]
@@ -115,104 +46,13 @@ pub struct ClosedLoop {
     out_reg: Vec<usize>,
 }
 
-fn check_len(name: &str, v: &[f64], want: usize) -> Result<()> {
-    if v.len() != want {
-        return Err(Error::input(format!("{name} must have {want} entries, got {}", v.len())));
-    }
-    Ok(())
-}
-
-fn check_finite(name: &str, v: &[f64]) -> Result<()> {
-    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-        return Err(Error::input(format!("{name}[{i}] is not finite ({x})")));
-    }
-    Ok(())
-}
-
-fn check_not_nan(name: &str, v: &[f64]) -> Result<()> {
-    if let Some(i) = v.iter().position(|x| x.is_nan()) {
-        return Err(Error::input(format!("{name}[{i}] is NaN")));
-    }
-    Ok(())
-}
-
 impl ClosedLoop {
     /// Validates `spec` against `program` (slot count, output layout, every vector's length
     /// and values).
     pub fn new(program: Program, spec: ClosedLoopSpec) -> Result<ClosedLoop> {
+        spec.validate(&program)?;
         let s = &spec;
-        if s.n == 0 || s.m == 0 {
-            return Err(Error::input(format!(
-                "a closed loop needs n ≥ 1 states and m ≥ 1 inputs, got n = {}, m = {}",
-                s.n, s.m
-            )));
-        }
-        let slots = s.n + s.p + s.constants.len();
-        if program.n_slots() != slots {
-            return Err(Error::input(format!(
-                "the program reads {} slots but the closed loop supplies n + p + n_const = {} + {} + {} = {slots}",
-                program.n_slots(),
-                s.n,
-                s.p,
-                s.constants.len()
-            )));
-        }
-        let outs = s.n + s.n * s.m + s.m + s.m + s.m * s.m + s.r;
-        if program.n_outputs() != outs {
-            return Err(Error::input(format!(
-                "the program has {} outputs but f, g, h, alpha, beta, z need n + n·m + m + m + m·m + r = {outs}",
-                program.n_outputs()
-            )));
-        }
-        check_finite("constants", &s.constants)?;
-        check_len("K", &s.k, s.m * s.r)?;
-        check_finite("K", &s.k)?;
-        check_len("z_ref", &s.z_ref, s.r)?;
-        check_finite("z_ref", &s.z_ref)?;
-        if let Some(ki) = &s.ki {
-            check_len("Ki", ki, s.m * s.m)?;
-            check_finite("Ki", ki)?;
-        }
-        for (name, v, want) in [
-            ("y_ref", &s.y_ref, s.m),
-            ("u_ref", &s.u_ref, s.m),
-        ] {
-            check_len(name, v, want)?;
-            check_finite(name, v)?;
-        }
-        for (name, v, want) in [
-            ("u_min", &s.u_min, s.m),
-            ("u_max", &s.u_max, s.m),
-            ("x_min", &s.x_min, s.n),
-            ("x_max", &s.x_max, s.n),
-        ] {
-            check_len(name, v, want)?;
-            check_not_nan(name, v)?;
-        }
-        for (i, (lo, hi)) in s.u_min.iter().zip(&s.u_max).enumerate() {
-            if lo > hi {
-                return Err(Error::input(format!("u_min[{i}] = {lo} > u_max[{i}] = {hi}")));
-            }
-        }
-        for (i, (lo, hi)) in s.x_min.iter().zip(&s.x_max).enumerate() {
-            if lo >= hi {
-                return Err(Error::input(format!("x_min[{i}] = {lo} must be < x_max[{i}] = {hi}")));
-            }
-        }
-        if !(s.settle_rel.is_finite() && s.settle_rel >= 0.0) {
-            return Err(Error::input(format!("settle_rel must be finite and >= 0, got {}", s.settle_rel)));
-        }
-        if s.settle_abs.len() != 1 && s.settle_abs.len() != s.m {
-            return Err(Error::input(format!(
-                "settle_abs must have 1 or {} entries, got {}",
-                s.m,
-                s.settle_abs.len()
-            )));
-        }
-        if s.settle_abs.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
-            return Err(Error::input("settle_abs must be finite and >= 0"));
-        }
-        let off_z = s.n + s.n * s.m + s.m + s.m + s.m * s.m;
+        let off_z = s.z_offset();
         let n_int = if s.ki.is_some() { s.m } else { 0 };
         let layout = Layout::new(s.m, s.n + n_int, s.quadratures);
         let varying: Vec<bool> = (0..program.n_slots()).map(|i| i < s.n).collect();
@@ -236,7 +76,7 @@ impl ClosedLoop {
         &self.program
     }
     /// Number of integrated states: n, then m integral states (with integral action), then
-    /// the carried [`Quadratures`] (m ISE, m IAE, 1 effort).
+    /// the carried [`crate::Quadratures`] (m ISE, m IAE, 1 effort).
     pub fn dim(&self) -> usize {
         self.layout.dim()
     }
@@ -473,7 +313,7 @@ pub struct Trajectory {
     /// Normal-form coordinates, T×r.
     pub z: Vec<f64>,
     pub status: Status,
-    /// The trajectory's metrics row (see [`metric_columns`]).
+    /// The trajectory's metrics row (see [`crate::metric_columns`]).
     pub metrics: Vec<f64>,
 }
 

@@ -1,7 +1,7 @@
 //! Cancellation and progress of a running integration.
 //!
 //! One [`Control`] is shared (by reference or `Arc`) between a run — [`crate::run_lanes`],
-//! [`crate::sweep`] — and whoever watches it: every lane checks the flag once per step, and
+//! [`crate::sweep()`] — and whoever watches it: every lane checks the flag once per step, and
 //! every finished sample, whatever its [`crate::Status`], ticks the counter.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
