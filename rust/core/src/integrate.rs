@@ -7,10 +7,17 @@
 //! lane never depends on the other lanes, so a trajectory's result is bitwise the same whichever
 //! lane, thread or batch computed it.
 //!
-//! Step-size control follows SciPy's `RK45` (and Hairer, Nørsett & Wanner I, §II.4): error
-//! norm `‖err / (atol + rtol·max(|y|, |y_new|))‖_rms`, a step accepted when the norm is < 1,
-//! new step `h·min(MAX_FACTOR, max(MIN_FACTOR, SAFETY·norm^(−1/(q+1))))` with no growth right
-//! after a rejection, and Hairer's starting-step heuristic when no first step is given.
+//! The method is data, a [`Tableau`] of any number of stages (the stage storage is sized from
+//! it). One step is, in the manner of SciPy's `_ivp/rk.py`: the stage pass (`rk_step`), the
+//! error norm (`_estimate_error_norm`), then accept or reject; a new trajectory starts with
+//! its first evaluation and observation and, without a given first step, Hairer's heuristic
+//! (`select_initial_step`). Step-size control follows SciPy's `RK45` (and Hairer, Nørsett &
+//! Wanner I, §II.4): error norm `‖err / (atol + rtol·max(|y|, |y_new|))‖_rms`, a step accepted
+//! when the norm is < 1, new step `h·min(MAX_FACTOR, max(MIN_FACTOR, SAFETY·norm^(−1/(q+1))))`
+//! with no growth right after a rejection.
+//!
+//! The solver defaults ([`DEFAULT_METHOD`], [`DEFAULT_RTOL`], [`DEFAULT_ATOL`],
+//! [`DEFAULT_MAX_STEPS`]) are defined here once; the binding reads them.
 
 use std::ops::Range;
 
@@ -25,12 +32,17 @@ pub const SAFETY: f64 = 0.9;
 pub const MIN_FACTOR: f64 = 0.2;
 /// Largest allowed ratio of a new step to the last one.
 pub const MAX_FACTOR: f64 = 10.0;
+/// Default method of `simulate` and `sweep`: the name of a [`crate::tableau`] table.
+pub const DEFAULT_METHOD: &str = "dopri5";
+/// Default relative tolerance (SciPy's is 1e-3; control studies want tighter).
+pub const DEFAULT_RTOL: f64 = 1e-6;
+/// Default absolute tolerance (SciPy's is 1e-6).
+pub const DEFAULT_ATOL: f64 = 1e-9;
 /// Default limit on attempted steps per trajectory.
 pub const DEFAULT_MAX_STEPS: u64 = 100_000;
-/// Most right-hand-side evaluations a step may use (stages + the new point).
-pub const MAX_EVALS: usize = 8;
 
-/// Integration settings shared by all trajectories of a run.
+/// Integration settings shared by all trajectories of a run. Any [`Tableau`] that passes
+/// [`Tableau::check`] can be used, whatever its number of stages.
 #[derive(Debug, Clone)]
 pub struct SolveOptions {
     pub tableau: &'static Tableau,
@@ -56,6 +68,13 @@ pub struct SolveOptions {
 }
 
 impl SolveOptions {
+    /// The defaults on [t0, t_final]: [`DEFAULT_METHOD`] (Dormand–Prince 5(4)) with
+    /// [`DEFAULT_RTOL`], [`DEFAULT_ATOL`], [`DEFAULT_MAX_STEPS`], Hairer's first step, no
+    /// step bounds.
+    pub fn defaults(t0: f64, t_final: f64) -> Self {
+        SolveOptions::dopri5(t0, t_final, DEFAULT_RTOL, DEFAULT_ATOL)
+    }
+
     /// Dormand–Prince 5(4) on [t0, t_final] with scalar tolerances and the other defaults.
     pub fn dopri5(t0: f64, t_final: f64, rtol: f64, atol: f64) -> Self {
         SolveOptions {
@@ -77,7 +96,7 @@ impl SolveOptions {
         SolveOptions {
             tableau: &crate::tableau::RK4,
             dt: Some(dt),
-            ..SolveOptions::dopri5(t0, t_final, 1e-6, 1e-9)
+            ..SolveOptions::defaults(t0, t_final)
         }
     }
 
@@ -140,13 +159,8 @@ impl SolveOptions {
         if self.max_steps == 0 {
             return Err(Error::input("max_steps must be at least 1"));
         }
-        if self.tableau.stages() + 1 > MAX_EVALS {
-            return Err(Error::input(format!(
-                "tableau {} has {} stages; the engine supports at most {}",
-                self.tableau.name,
-                self.tableau.stages(),
-                MAX_EVALS - 1
-            )));
+        if let Err(why) = self.tableau.check() {
+            return Err(Error::input(format!("tableau {} is malformed: {why}", self.tableau.name)));
         }
         Ok(())
     }
@@ -181,18 +195,26 @@ pub struct StepView<'a, const L: usize> {
     pub h: f64,
     tableau: &'static Tableau,
     y: &'a [[f64; L]],
-    /// Stage derivatives per state: `k[i][j][lane]`.
-    k: &'a [[[f64; L]; MAX_EVALS]],
+    /// Stage derivatives, state-major: `k[i·(S + 1) + j][lane]` is k_j of state i.
+    k: &'a [[f64; L]],
 }
 
 impl<const L: usize> StepView<'_, L> {
     /// The continuous extension at time `t_out` ∈ [t, t + h], all states, into `out`.
     pub fn interpolate(&self, t_out: f64, out: &mut [f64]) {
         let theta = ((t_out - self.t) / self.h).clamp(0.0, 1.0);
-        let mut w = [0.0; MAX_EVALS];
-        let w = &mut w[..self.tableau.stages() + 1];
+        let evals = self.tableau.stages() + 1;
+        // The weights on the stack for any tableau of up to 15 stages, else on the heap.
+        let mut stack = [0.0; 16];
+        let mut heap = Vec::new();
+        let w: &mut [f64] = if evals <= stack.len() {
+            &mut stack[..evals]
+        } else {
+            heap.resize(evals, 0.0);
+            &mut heap
+        };
         self.tableau.dense_weights(theta, w);
-        for ((o, ki), yi) in out.iter_mut().zip(self.k).zip(self.y) {
+        for ((o, ki), yi) in out.iter_mut().zip(self.k.chunks_exact(evals)).zip(self.y) {
             let mut acc = 0.0;
             for (kij, wj) in ki.iter().zip(w.iter()) {
                 acc += wj * kij[self.lane];
@@ -262,9 +284,23 @@ impl Lane {
     };
 }
 
+/// The state of a run on `L` lanes: the lanes, their states and stage derivatives, and the
+/// scratch of one step. Its methods are the steps of [`run_lanes`], in the manner of SciPy's
+/// `_ivp/rk.py`: starting a trajectory (its first evaluation and observation), the initial
+/// step, the stage pass, the error norm, and accepting or rejecting the step. They are all
+/// `#[inline(always)]`, so that [`run_lanes`] compiles to the one loop it was when it was
+/// written as one function.
 struct Runner<'o, const L: usize> {
     opts: &'o SolveOptions,
+    tab: &'static Tableau,
+    /// Stages S.
+    s: usize,
+    /// Evaluations per state in `k`: S + 1.
+    evals: usize,
     dim: usize,
+    adaptive: bool,
+    /// The step-size exponent −1/(q + 1), q the error estimate's order.
+    err_exp: f64,
     lanes: [Lane; L],
     next: usize,
     end: usize,
@@ -272,9 +308,51 @@ struct Runner<'o, const L: usize> {
     y0: Vec<f64>,
     /// The first sample's initial state, parked on idle lanes so they compute harmless values.
     y_idle: Option<Vec<f64>>,
+    /// The new point y + h Σ b_j k_j.
+    ynew: Vec<[f64; L]>,
+    /// A stage's state (and scratch of the initial step).
+    ys: Vec<[f64; L]>,
+    /// Stage derivatives, state-major: `k[i·evals + j]` is k_j of state i; k_0 = f(t, y) and
+    /// k_S = f(t + h, y_new) (the next step's k_0).
+    k: Vec<[f64; L]>,
+    /// The evaluation buffer.
+    dy: Vec<[f64; L]>,
+    /// f at the initial step's trial point.
+    f1: Vec<[f64; L]>,
+    t_eval: [f64; L],
+    /// This step's size per lane.
+    h: [f64; L],
 }
 
-impl<const L: usize> Runner<'_, L> {
+impl<'o, const L: usize> Runner<'o, L> {
+    #[inline(always)]
+    fn new(opts: &'o SolveOptions, dim: usize, samples: &Range<usize>) -> Self {
+        let tab = opts.tableau;
+        let s = tab.stages();
+        Runner {
+            opts,
+            tab,
+            s,
+            evals: s + 1,
+            dim,
+            adaptive: tab.adaptive(),
+            err_exp: -1.0 / (tab.error_order as f64 + 1.0),
+            lanes: [Lane::IDLE; L],
+            next: samples.start,
+            end: samples.end.max(samples.start),
+            y: vec![[0.0; L]; dim],
+            y0: vec![0.0; dim],
+            y_idle: None,
+            ynew: vec![[0.0; L]; dim],
+            ys: vec![[0.0; L]; dim],
+            k: vec![[0.0; L]; dim * (s + 1)],
+            dy: vec![[0.0; L]; dim],
+            f1: vec![[0.0; L]; dim],
+            t_eval: [0.0; L],
+            h: [0.0; L],
+        }
+    }
+
     fn load_next<P: LaneProblem<L>>(&mut self, problem: &mut P, l: usize) {
         if self.next < self.end {
             let sample = self.next;
@@ -318,8 +396,12 @@ impl<const L: usize> Runner<'_, L> {
         self.load_next(problem, l);
     }
 
-    fn lane_finite(&self, v: &[[f64; L]], l: usize) -> bool {
+    fn lane_finite(v: &[[f64; L]], l: usize) -> bool {
         v.iter().all(|vi| vi[l].is_finite())
+    }
+
+    fn any_active(&self) -> bool {
+        self.lanes.iter().any(|ln| ln.active)
     }
 
     /// Weighted RMS norm of `v` (lane `l`) with scale atol + rtol·|y|.
@@ -334,96 +416,61 @@ impl<const L: usize> Runner<'_, L> {
         }
         (acc / self.dim as f64).sqrt()
     }
-}
 
-/// Integrates samples `samples` of `problem` with `opts` on `L` lanes. Returns early, with
-/// every unfinished sample reported as [`Status::Cancelled`], when `ctl` is cancelled.
-/// `opts` must have been validated for `problem.dim()`.
-#[inline(always)]
-pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
-    problem: &mut P,
-    samples: Range<usize>,
-    opts: &SolveOptions,
-    ctl: &Control,
-) {
-    let tab = opts.tableau;
-    let s = tab.stages();
-    let dim = problem.dim();
-    let adaptive = tab.adaptive();
-    let err_exp = -1.0 / (tab.error_order as f64 + 1.0);
-    let mut run = Runner::<L> {
-        opts,
-        dim,
-        lanes: [Lane::IDLE; L],
-        next: samples.start,
-        end: samples.end.max(samples.start),
-        y: vec![[0.0; L]; dim],
-        y0: vec![0.0; dim],
-        y_idle: None,
-    };
-    let mut ynew = vec![[0.0; L]; dim];
-    let mut ys = vec![[0.0; L]; dim];
-    // Stage derivatives per state (ks[i][j] = k_j for state i) and the evaluation buffer.
-    let mut ks: Vec<[[f64; L]; MAX_EVALS]> = vec![[[0.0; L]; MAX_EVALS]; dim];
-    let mut dy = vec![[0.0; L]; dim];
-    let mut t_eval = [0.0; L];
-    let mut h = [0.0; L];
-    let mut fail: [Option<Status>; L];
-    let mut stage_fail: [Option<Status>; L];
-    let mut f1 = vec![[0.0; L]; dim];
-    for l in 0..L {
-        run.load_next(problem, l);
+    /// Reports every unfinished sample, on a lane or not yet started, as skipped (status
+    /// cancelled, NaN metrics): partial integrals would look like results.
+    #[inline(always)]
+    fn cancel<P: LaneProblem<L>>(&mut self, problem: &mut P, ctl: &Control) {
+        for l in 0..L {
+            if self.lanes[l].active {
+                problem.skip(self.lanes[l].sample);
+                ctl.tick();
+                self.lanes[l] = Lane::IDLE;
+            }
+        }
+        for sample in self.next..self.end {
+            problem.skip(sample);
+            ctl.tick();
+        }
     }
 
-    loop {
-        if ctl.is_cancelled() {
-            // Unfinished samples, on a lane or not yet started, are reported as skipped (status
-            // cancelled, NaN metrics): partial integrals would look like results.
+    /// Starts the trajectories of newly loaded lanes: f(t0, y0), the first observation, the
+    /// first step. A trajectory that ends right there makes room for the next sample, which
+    /// is started in the same way.
+    #[inline(always)]
+    fn start_lanes<P: LaneProblem<L>>(&mut self, problem: &mut P, ctl: &Control) {
+        while self.lanes.iter().any(|ln| ln.need_init) {
             for l in 0..L {
-                if run.lanes[l].active {
-                    problem.skip(run.lanes[l].sample);
-                    ctl.tick();
-                    run.lanes[l] = Lane::IDLE;
-                }
+                self.t_eval[l] = self.lanes[l].t;
             }
-            for sample in run.next..samples.end {
-                problem.skip(sample);
-                ctl.tick();
-            }
-            return;
-        }
-
-        // Initialize newly loaded lanes: f(t0, y0), the first observation, the first step.
-        while run.lanes.iter().any(|ln| ln.need_init) {
-            for l in 0..L {
-                t_eval[l] = run.lanes[l].t;
-            }
-            fail = [None; L];
-            problem.eval(&t_eval, &run.y, &mut dy, &mut fail);
+            let mut fail = [None; L];
+            problem.eval(&self.t_eval, &self.y, &mut self.dy, &mut fail);
             let mut hairer = [false; L];
             for l in 0..L {
-                if !run.lanes[l].need_init {
+                if !self.lanes[l].need_init {
                     continue;
                 }
-                for (ki, d) in ks.iter_mut().zip(&dy) {
+                let evals = self.evals;
+                for (ki, d) in self.k.chunks_exact_mut(evals).zip(&self.dy) {
                     ki[0][l] = d[l];
                 }
-                run.lanes[l].need_init = false;
-                run.lanes[l].nfev += 1;
-                let t = run.lanes[l].t;
+                self.lanes[l].need_init = false;
+                self.lanes[l].nfev += 1;
+                let t = self.lanes[l].t;
                 if let Some(st) = fail[l] {
-                    run.finish(problem, ctl, l, st);
+                    self.finish(problem, ctl, l, st);
                     continue;
                 }
-                if !run.lane_finite(&run.y, l) || !run.lane_finite(&dy, l) {
-                    run.finish(problem, ctl, l, Status::Diverged);
+                if !Self::lane_finite(&self.y, l) || !Self::lane_finite(&self.dy, l) {
+                    self.finish(problem, ctl, l, Status::Diverged);
                     continue;
                 }
-                if let Some(st) = problem.observe(l, t, &run.y) {
-                    run.finish(problem, ctl, l, st);
+                if let Some(st) = problem.observe(l, t, &self.y) {
+                    self.finish(problem, ctl, l, st);
                     continue;
                 }
-                run.lanes[l].h = match (adaptive, opts.first_step) {
+                let opts = self.opts;
+                self.lanes[l].h = match (self.adaptive, opts.first_step) {
                     (true, Some(h0)) => h0,
                     (true, None) => {
                         hairer[l] = true;
@@ -433,83 +480,98 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                 };
             }
             if hairer.iter().any(|&b| b) {
-                // Hairer, Nørsett & Wanner I, §II.4: h0 from ‖y0‖, ‖f0‖, then one trial
-                // evaluation for ‖f'‖.
-                let mut h0 = [0.0; L];
-                let mut d1 = [0.0; L];
-                for l in 0..L {
-                    if !hairer[l] {
-                        h0[l] = 0.0;
-                        continue;
-                    }
-                    let d0 = run.scaled_norm(&run.y, l);
-                    d1[l] = run.scaled_norm(&dy, l);
-                    let guess = if d0 < 1e-5 || d1[l] < 1e-5 { 1e-6 } else { 0.01 * d0 / d1[l] };
-                    h0[l] = guess.min(opts.t_final - run.lanes[l].t);
-                }
-                for i in 0..dim {
-                    for l in 0..L {
-                        ys[i][l] = run.y[i][l] + h0[l] * dy[i][l];
-                    }
-                }
-                for l in 0..L {
-                    t_eval[l] = run.lanes[l].t + h0[l];
-                }
-                fail = [None; L];
-                problem.eval(&t_eval, &ys, &mut f1, &mut fail);
-                for l in 0..L {
-                    if !hairer[l] {
-                        continue;
-                    }
-                    run.lanes[l].nfev += 1;
-                    for i in 0..dim {
-                        ys[i][l] = (f1[i][l] - dy[i][l]) / h0[l];
-                    }
-                    let d2 = run.scaled_norm(&ys, l);
-                    let h1 = if d1[l] <= 1e-15 && d2 <= 1e-15 {
-                        (h0[l] * 1e-3).max(1e-6)
-                    } else {
-                        (0.01 / d1[l].max(d2)).powf(1.0 / (tab.error_order as f64 + 1.0))
-                    };
-                    let hl = (100.0 * h0[l]).min(h1);
-                    run.lanes[l].h = if fail[l].is_none() && hl.is_finite() && hl > 0.0 {
-                        hl
-                    } else {
-                        h0[l]
-                    };
-                }
+                self.initial_step(problem, &hairer);
             }
         }
-        if !run.lanes.iter().any(|ln| ln.active) {
-            return;
-        }
+    }
 
-        // One step on every lane.
-        let mut last = [false; L];
+    /// Hairer, Nørsett & Wanner I, §II.4 (SciPy's `select_initial_step`): h0 from ‖y0‖ and
+    /// ‖f0‖, then one trial evaluation for ‖f'‖, for the lanes marked in `hairer`; `dy` holds
+    /// f(t0, y0).
+    #[inline(always)]
+    fn initial_step<P: LaneProblem<L>>(&mut self, problem: &mut P, hairer: &[bool; L]) {
+        let opts = self.opts;
+        let mut h0 = [0.0; L];
+        let mut d1 = [0.0; L];
         for l in 0..L {
-            let ln = &run.lanes[l];
-            if !ln.active {
-                h[l] = 0.0;
+            if !hairer[l] {
+                h0[l] = 0.0;
                 continue;
             }
-            // As SciPy: a step is never smaller than the floor (min_step, 10 ulp of t); if the
-            // error control wants less, the rejection below ends the trajectory.
-            let floor = opts.min_step.max(10.0 * (next_up(ln.t.abs()) - ln.t.abs()));
-            let mut hl = ln.h.min(opts.max_step).max(floor);
+            let d0 = self.scaled_norm(&self.y, l);
+            d1[l] = self.scaled_norm(&self.dy, l);
+            let guess = if d0 < 1e-5 || d1[l] < 1e-5 { 1e-6 } else { 0.01 * d0 / d1[l] };
+            h0[l] = guess.min(opts.t_final - self.lanes[l].t);
+        }
+        for i in 0..self.dim {
+            for l in 0..L {
+                self.ys[i][l] = self.y[i][l] + h0[l] * self.dy[i][l];
+            }
+        }
+        for l in 0..L {
+            self.t_eval[l] = self.lanes[l].t + h0[l];
+        }
+        let mut fail = [None; L];
+        problem.eval(&self.t_eval, &self.ys, &mut self.f1, &mut fail);
+        for l in 0..L {
+            if !hairer[l] {
+                continue;
+            }
+            self.lanes[l].nfev += 1;
+            for i in 0..self.dim {
+                self.ys[i][l] = (self.f1[i][l] - self.dy[i][l]) / h0[l];
+            }
+            let d2 = self.scaled_norm(&self.ys, l);
+            let h1 = if d1[l] <= 1e-15 && d2 <= 1e-15 {
+                (h0[l] * 1e-3).max(1e-6)
+            } else {
+                (0.01 / d1[l].max(d2)).powf(1.0 / (self.tab.error_order as f64 + 1.0))
+            };
+            let hl = (100.0 * h0[l]).min(h1);
+            self.lanes[l].h = if fail[l].is_none() && hl.is_finite() && hl > 0.0 {
+                hl
+            } else {
+                h0[l]
+            };
+        }
+    }
+
+    /// This step's size on every lane (0 on idle lanes) into `h`; returns the lanes whose
+    /// step ends at t_final. As SciPy, a step is never smaller than the floor (min_step, 10 ulp
+    /// of t); if the error control wants less, the rejection ends the trajectory.
+    #[inline(always)]
+    fn step_sizes(&mut self) -> [bool; L] {
+        let opts = self.opts;
+        let mut last = [false; L];
+        for l in 0..L {
+            let ln = &self.lanes[l];
+            if !ln.active {
+                self.h[l] = 0.0;
+                continue;
+            }
+            let mut hl = ln.h.min(opts.max_step).max(step_floor(opts, ln.t));
             let rest = opts.t_final - ln.t;
             if hl >= rest || rest - hl <= 1e-10 * hl {
                 hl = rest;
                 last[l] = true;
             }
-            h[l] = hl;
+            self.h[l] = hl;
         }
-        stage_fail = [None; L];
+        last
+    }
+
+    /// The stages k_1 … k_{S−1} and the new point y_new with k_S = f(t + h, y_new), on all
+    /// lanes at once (SciPy's `rk_step`). Returns the first failure of an evaluation per lane.
+    #[inline(always)]
+    fn stages<P: LaneProblem<L>>(&mut self, problem: &mut P) -> [Option<Status>; L] {
+        let (tab, s, evals) = (self.tab, self.s, self.evals);
+        let mut stage_fail = [None; L];
         for st in 1..=s {
             // Stage `st` (st == s: the new point, weights b).
             let (coef, c): (&[f64], f64) = if st < s { (tab.a[st], tab.c[st]) } else { (tab.b, 1.0) };
-            let target = if st < s { &mut ys } else { &mut ynew };
+            let target = if st < s { &mut self.ys } else { &mut self.ynew };
             // target = y + h Σ_j coef_j k_j (zipped: no bounds checks; the sum in j order).
-            for ((t, ki), yi) in target.iter_mut().zip(&ks).zip(&run.y) {
+            for ((t, ki), yi) in target.iter_mut().zip(self.k.chunks_exact(evals)).zip(&self.y) {
                 let mut acc = [0.0; L];
                 for (kij, &aj) in ki.iter().zip(coef) {
                     if aj != 0.0 {
@@ -519,16 +581,16 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                     }
                 }
                 for l in 0..L {
-                    t[l] = yi[l] + h[l] * acc[l];
+                    t[l] = yi[l] + self.h[l] * acc[l];
                 }
             }
             for l in 0..L {
-                t_eval[l] = run.lanes[l].t + c * h[l];
+                self.t_eval[l] = self.lanes[l].t + c * self.h[l];
             }
-            fail = [None; L];
-            let state = if st < s { &ys } else { &ynew };
-            problem.eval(&t_eval, state, &mut dy, &mut fail);
-            for (ki, d) in ks.iter_mut().zip(&dy) {
+            let mut fail = [None; L];
+            let state = if st < s { &self.ys } else { &self.ynew };
+            problem.eval(&self.t_eval, state, &mut self.dy, &mut fail);
+            for (ki, d) in self.k.chunks_exact_mut(evals).zip(&self.dy) {
                 ki[st] = *d;
             }
             for l in 0..L {
@@ -537,46 +599,67 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                 }
             }
         }
-        // Error norm per lane (all lanes at once; idle lanes are ignored below).
+        stage_fail
+    }
+
+    /// The error norm of this step on every lane (SciPy's `_estimate_error_norm`): the RMS
+    /// over the states of h Σ_j e_j k_j / (atol + rtol·max(|y|, |y_new|)). Zero for a
+    /// fixed-step method; idle lanes are ignored by the caller.
+    #[inline(always)]
+    fn error_norms(&self) -> [f64; L] {
         let mut err = [0.0; L];
-        if adaptive {
-            // err_i = h Σ_j e_j k_j; the RMS of err_i / (atol + rtol·max(|y|, |y_new|)).
-            for (i, ((ki, yi), yn)) in ks.iter().zip(&run.y).zip(&ynew).enumerate() {
-                let mut e = [0.0; L];
-                for (kij, &ej) in ki.iter().zip(tab.e) {
-                    if ej != 0.0 {
-                        for l in 0..L {
-                            e[l] += ej * kij[l];
-                        }
+        if !self.adaptive {
+            return err;
+        }
+        let opts = self.opts;
+        for (i, ((ki, yi), yn)) in self.k.chunks_exact(self.evals).zip(&self.y).zip(&self.ynew).enumerate() {
+            let mut e = [0.0; L];
+            for (kij, &ej) in ki.iter().zip(self.tab.e) {
+                if ej != 0.0 {
+                    for l in 0..L {
+                        e[l] += ej * kij[l];
                     }
                 }
-                let at = SolveOptions::tol(&opts.atol, i);
-                let rt = SolveOptions::tol(&opts.rtol, i);
-                for l in 0..L {
-                    let sc = at + rt * yi[l].abs().max(yn[l].abs());
-                    let r = h[l] * e[l] / sc;
-                    err[l] += r * r;
-                }
             }
-            for e in err.iter_mut() {
-                *e = (*e / dim as f64).sqrt();
+            let at = SolveOptions::tol(&opts.atol, i);
+            let rt = SolveOptions::tol(&opts.rtol, i);
+            for l in 0..L {
+                let sc = at + rt * yi[l].abs().max(yn[l].abs());
+                let r = self.h[l] * e[l] / sc;
+                err[l] += r * r;
             }
         }
+        for e in err.iter_mut() {
+            *e = (*e / self.dim as f64).sqrt();
+        }
+        err
+    }
 
+    /// Accepts or rejects this step on every active lane, from its error norm `err`, its
+    /// evaluation failures and whether it was the `last` step; ends the trajectories that are
+    /// done and loads the next samples in their place.
+    #[inline(always)]
+    fn accept_or_reject<P: LaneProblem<L>>(
+        &mut self,
+        problem: &mut P,
+        ctl: &Control,
+        err: &[f64; L],
+        stage_fail: &[Option<Status>; L],
+        last: &[bool; L],
+    ) {
         // SAFETY·err^(−1/(q+1)) for all lanes at once (err^e = exp(e·ln err)).
         let mut grow = [0.0; L];
         for l in 0..L {
-            grow[l] = SAFETY * crate::math::exp(err_exp * crate::math::ln(err[l]));
+            grow[l] = SAFETY * crate::math::exp(self.err_exp * crate::math::ln(err[l]));
         }
         for l in 0..L {
-            if !run.lanes[l].active {
+            if !self.lanes[l].active {
                 continue;
             }
-            run.lanes[l].nfev += s as u64;
-            run.lanes[l].attempts += 1;
-            let t = run.lanes[l].t;
+            self.lanes[l].nfev += self.s as u64;
+            self.lanes[l].attempts += 1;
             let mut factor = 1.0;
-            if adaptive {
+            if self.adaptive {
                 let reject_with = if let Some(st) = stage_fail[l] {
                     Some((MIN_FACTOR, Some(st)))
                 } else if !err[l].is_finite() {
@@ -589,64 +672,124 @@ pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
                     } else {
                         grow[l].min(MAX_FACTOR)
                     };
-                    if run.lanes[l].after_reject {
+                    if self.lanes[l].after_reject {
                         factor = factor.min(1.0);
                     }
                     None
                 };
                 if let Some((fac, cause)) = reject_with {
-                    let ln = &mut run.lanes[l];
-                    ln.rejected += 1;
-                    ln.after_reject = true;
-                    ln.cause = cause;
-                    ln.h = h[l] * fac;
-                    let floor = opts.min_step.max(10.0 * (next_up(t.abs()) - t.abs()));
-                    if ln.attempts >= opts.max_steps {
-                        run.finish(problem, ctl, l, Status::StepLimit);
-                    } else if ln.h < floor {
-                        let st = ln.cause.unwrap_or(Status::StepUnderflow);
-                        run.finish(problem, ctl, l, st);
-                    }
+                    self.reject(problem, ctl, l, fac, cause);
                     continue;
                 }
             } else if let Some(st) = stage_fail[l] {
-                run.finish(problem, ctl, l, st);
+                self.finish(problem, ctl, l, st);
                 continue;
             }
-            // Accept.
-            problem.accepted(&StepView {
-                lane: l,
-                t,
-                h: h[l],
-                tableau: tab,
-                y: &run.y,
-                k: &ks,
-            });
-            for i in 0..dim {
-                run.y[i][l] = ynew[i][l];
-                ks[i][0][l] = ks[i][s][l];
-            }
-            let ln = &mut run.lanes[l];
-            ln.t = if last[l] { opts.t_final } else { t + h[l] };
-            ln.steps += 1;
-            ln.after_reject = false;
-            ln.cause = None;
-            if adaptive {
-                ln.h = h[l] * factor;
-            }
-            let t_new = ln.t;
-            let limit_hit = ln.attempts >= opts.max_steps;
-            if !run.lane_finite(&run.y, l) {
-                run.finish(problem, ctl, l, Status::Diverged);
-            } else if let Some(st) = problem.observe(l, t_new, &run.y) {
-                run.finish(problem, ctl, l, st);
-            } else if last[l] {
-                run.finish(problem, ctl, l, Status::Ok);
-            } else if limit_hit {
-                run.finish(problem, ctl, l, Status::StepLimit);
-            }
+            self.accept(problem, ctl, l, factor, last[l]);
         }
     }
+
+    /// Rejects lane `l`'s step: the next try is `fac` times shorter, unless the step limit is
+    /// reached or the step would fall below the floor; `cause` is a failure that, rather than
+    /// the error estimate, made the step fail.
+    #[inline(always)]
+    fn reject<P: LaneProblem<L>>(&mut self, problem: &mut P, ctl: &Control, l: usize, fac: f64, cause: Option<Status>) {
+        let opts = self.opts;
+        let h = self.h[l];
+        let ln = &mut self.lanes[l];
+        ln.rejected += 1;
+        ln.after_reject = true;
+        ln.cause = cause;
+        ln.h = h * fac;
+        let floor = step_floor(opts, ln.t);
+        if ln.attempts >= opts.max_steps {
+            self.finish(problem, ctl, l, Status::StepLimit);
+        } else if ln.h < floor {
+            let st = ln.cause.unwrap_or(Status::StepUnderflow);
+            self.finish(problem, ctl, l, st);
+        }
+    }
+
+    /// Accepts lane `l`'s step: dense output, then the lane moves to (t + h, y_new) with the
+    /// next step `factor` times this one; ends the trajectory there when it diverged, the
+    /// problem's observation says so, it reached t_final or the step limit.
+    #[inline(always)]
+    fn accept<P: LaneProblem<L>>(&mut self, problem: &mut P, ctl: &Control, l: usize, factor: f64, last: bool) {
+        let opts = self.opts;
+        let (t, h, s, evals) = (self.lanes[l].t, self.h[l], self.s, self.evals);
+        problem.accepted(&StepView {
+            lane: l,
+            t,
+            h,
+            tableau: self.tab,
+            y: &self.y,
+            k: &self.k,
+        });
+        for i in 0..self.dim {
+            self.y[i][l] = self.ynew[i][l];
+            self.k[i * evals][l] = self.k[i * evals + s][l];
+        }
+        let ln = &mut self.lanes[l];
+        ln.t = if last { opts.t_final } else { t + h };
+        ln.steps += 1;
+        ln.after_reject = false;
+        ln.cause = None;
+        if self.adaptive {
+            ln.h = h * factor;
+        }
+        let t_new = ln.t;
+        let limit_hit = ln.attempts >= opts.max_steps;
+        if !Self::lane_finite(&self.y, l) {
+            self.finish(problem, ctl, l, Status::Diverged);
+        } else if let Some(st) = problem.observe(l, t_new, &self.y) {
+            self.finish(problem, ctl, l, st);
+        } else if last {
+            self.finish(problem, ctl, l, Status::Ok);
+        } else if limit_hit {
+            self.finish(problem, ctl, l, Status::StepLimit);
+        }
+    }
+}
+
+/// Integrates samples `samples` of `problem` with `opts` on `L` lanes. Returns early, with
+/// every unfinished sample reported as [`Status::Cancelled`], when `ctl` is cancelled.
+/// `opts` must have been validated for `problem.dim()`.
+///
+/// Each pass of the loop is one step on every lane: start the lanes that took a new sample
+/// (`Runner::start_lanes`, with `Runner::initial_step`), choose the step sizes
+/// (`step_sizes`), run the stages (`stages`), estimate the errors (`error_norms`), accept or
+/// reject (`accept_or_reject`).
+#[inline(always)]
+pub fn run_lanes<const L: usize, P: LaneProblem<L>>(
+    problem: &mut P,
+    samples: Range<usize>,
+    opts: &SolveOptions,
+    ctl: &Control,
+) {
+    let mut run = Runner::<L>::new(opts, problem.dim(), &samples);
+    for l in 0..L {
+        run.load_next(problem, l);
+    }
+    loop {
+        if ctl.is_cancelled() {
+            run.cancel(problem, ctl);
+            return;
+        }
+        run.start_lanes(problem, ctl);
+        if !run.any_active() {
+            return;
+        }
+        let last = run.step_sizes();
+        let stage_fail = run.stages(problem);
+        let err = run.error_norms();
+        run.accept_or_reject(problem, ctl, &err, &stage_fail, &last);
+    }
+}
+
+/// The smallest step at time `t`: min_step, and never below 10 ulp of t.
+#[inline(always)]
+fn step_floor(opts: &SolveOptions, t: f64) -> f64 {
+    opts.min_step.max(10.0 * (next_up(t.abs()) - t.abs()))
 }
 
 /// The next double above a non-negative finite `x`.

@@ -39,6 +39,42 @@ impl Tableau {
     pub fn adaptive(&self) -> bool {
         !self.e.is_empty()
     }
+    /// Checks the shapes the integrator relies on: S ≥ 1 stages, c₀ = 0 (k₀ is f(t, y)), row
+    /// `i` of `a` with `i` entries, `b` with S, `e` with 0 or S + 1 (and then an error order
+    /// ≥ 1), `p` with S + 1 rows, every coefficient finite. Says what is wrong.
+    pub fn check(&self) -> Result<(), String> {
+        let s = self.stages();
+        if s == 0 {
+            return Err("no stages".into());
+        }
+        if self.c[0] != 0.0 {
+            return Err(format!("c[0] must be 0 (the first stage is f(t, y)), got {}", self.c[0]));
+        }
+        if self.a.len() != s {
+            return Err(format!("a has {} rows, expected S = {s}", self.a.len()));
+        }
+        if let Some(i) = (0..s).find(|&i| self.a[i].len() != i) {
+            return Err(format!("row {i} of a has {} entries, expected {i}", self.a[i].len()));
+        }
+        if self.b.len() != s {
+            return Err(format!("b has {} entries, expected S = {s}", self.b.len()));
+        }
+        if !self.e.is_empty() && self.e.len() != s + 1 {
+            return Err(format!("e has {} entries, expected 0 or S + 1 = {}", self.e.len(), s + 1));
+        }
+        if self.adaptive() && self.error_order == 0 {
+            return Err("an adaptive method needs error_order >= 1".into());
+        }
+        if self.p.len() != s + 1 {
+            return Err(format!("p has {} rows, expected S + 1 = {}", self.p.len(), s + 1));
+        }
+        let all = self.c.iter().chain(self.a.iter().flat_map(|r| r.iter())).chain(self.b).chain(self.e);
+        if !all.chain(self.p.iter().flatten()).all(|v| v.is_finite()) {
+            return Err("a coefficient is not finite".into());
+        }
+        Ok(())
+    }
+
     /// The dense-output weights of the `S + 1` evaluations at fraction `theta` of a step.
     pub fn dense_weights(&self, theta: f64, out: &mut [f64]) {
         let th = [theta, theta * theta, theta * theta * theta, theta * theta * theta * theta];

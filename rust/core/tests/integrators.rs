@@ -20,6 +20,7 @@ fn every_tableau_is_consistent() {
         assert_eq!(tab.b.len(), s, "{name}: b has S entries");
         assert_eq!(tab.p.len(), s + 1, "{name}: p has S + 1 rows");
         assert_eq!(tab.c[0], 0.0, "{name}: c0 = 0 (first stage is the FSAL evaluation)");
+        assert_eq!(tab.check(), Ok(()), "{name}");
         let found = tableau::by_name(name).expect("by_name finds every tableau of ALL");
         assert_eq!((found.name, found.b, found.order), (name, tab.b, tab.order));
         // Σb = 1.
@@ -973,3 +974,95 @@ fn validate_rejects_bad_options() {
     }
 }
 
+// ---------------------------------------------------------------------------------------------
+// Tableaus of any size
+
+const B4H: [f64; 4] = [1.0 / 12.0, 1.0 / 6.0, 1.0 / 6.0, 1.0 / 12.0];
+
+/// Two RK4 steps of h/2 written as one 8-stage method of step h (more stages than the engine
+/// once allowed): the second half's stages start from y + (h/2) Σ b_j k_j.
+static RK4_TWICE: Tableau = Tableau {
+    name: "rk4-twice",
+    reference: "two half steps of Kutta (1901)",
+    c: &[0.0, 0.25, 0.25, 0.5, 0.5, 0.75, 0.75, 1.0],
+    a: &[
+        &[],
+        &[0.25],
+        &[0.0, 0.25],
+        &[0.0, 0.0, 0.5],
+        &B4H,
+        &[B4H[0], B4H[1], B4H[2], B4H[3], 0.25],
+        &[B4H[0], B4H[1], B4H[2], B4H[3], 0.0, 0.25],
+        &[B4H[0], B4H[1], B4H[2], B4H[3], 0.0, 0.0, 0.5],
+    ],
+    b: &[B4H[0], B4H[1], B4H[2], B4H[3], B4H[0], B4H[1], B4H[2], B4H[3]],
+    e: &[],
+    // The cubic Hermite interpolant, as RK4's: row j = b_j (3θ² − 2θ³) + [j = 0](θ − 2θ² + θ³).
+    p: &[
+        [1.0, -2.0 + 3.0 * B4H[0], 1.0 - 2.0 * B4H[0], 0.0],
+        [0.0, 3.0 * B4H[1], -2.0 * B4H[1], 0.0],
+        [0.0, 3.0 * B4H[2], -2.0 * B4H[2], 0.0],
+        [0.0, 3.0 * B4H[3], -2.0 * B4H[3], 0.0],
+        [0.0, 3.0 * B4H[0], -2.0 * B4H[0], 0.0],
+        [0.0, 3.0 * B4H[1], -2.0 * B4H[1], 0.0],
+        [0.0, 3.0 * B4H[2], -2.0 * B4H[2], 0.0],
+        [0.0, 3.0 * B4H[3], -2.0 * B4H[3], 0.0],
+        [0.0, -1.0, 1.0, 0.0],
+    ],
+    order: 4,
+    error_order: 0,
+};
+
+#[test]
+fn a_tableau_of_eight_stages_integrates_as_its_parts() {
+    assert_eq!(RK4_TWICE.check(), Ok(()));
+    assert_eq!(RK4_TWICE.stages(), 8);
+    for (i, row) in RK4_TWICE.a.iter().enumerate() {
+        assert!((row.iter().sum::<f64>() - RK4_TWICE.c[i]).abs() <= 1e-15, "row {i}");
+    }
+    let mut w = [0.0; 9];
+    RK4_TWICE.dense_weights(1.0, &mut w);
+    assert!(w.iter().zip(RK4_TWICE.b.iter().chain([&0.0])).all(|(a, b)| (a - b).abs() <= 1e-15), "{w:?}");
+    // The rational problem with step h against RK4 with h/2: the same arithmetic up to the
+    // order of the sums.
+    for dt in [0.4, 0.2] {
+        let mut big = Ode::<4>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+        big.queries = vec![5.0 + 0.5 * dt, 7.0 + 0.25 * dt];
+        big.run(&fixed(&RK4_TWICE, 5.0, 9.0, dt));
+        let mut halves = Ode::<4>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+        halves.run(&fixed(&RK4, 5.0, 9.0, dt / 2.0));
+        let (ob, oh) = (big.outcome(0), halves.outcome(0));
+        assert_eq!((ob.status, oh.status), (Status::Ok, Status::Ok));
+        assert_eq!(2 * ob.steps, oh.steps);
+        assert_eq!(ob.nfev, 1 + 8 * ob.steps);
+        for j in 0..2 {
+            let (a, b) = (big.y_end(0)[j], halves.y_end(0)[j]);
+            assert!((a - b).abs() <= 1e-14, "dt = {dt}: {a} vs {b}");
+        }
+        // Dense output works for S + 1 = 9 evaluations: within the Hermite cubic's accuracy.
+        assert_eq!(big.dense[0].len(), 2);
+        for (q, v) in &big.dense[0] {
+            let ex = rational_exact(*q);
+            for j in 0..2 {
+                assert!((v[j] - ex[j]).abs() <= 1e-5, "dense at {q}: {v:?} vs {ex:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn validate_rejects_malformed_tableaus() {
+    static SHORT_P: Tableau = Tableau { name: "short-p", p: &RK4.p.split_at(4).0, ..RK4 };
+    static BAD_E: Tableau = Tableau { name: "bad-e", e: &[0.1, -0.1], error_order: 2, ..RK4 };
+    static NO_ORDER: Tableau = Tableau { name: "no-order", error_order: 0, ..DOPRI5 };
+    static RAGGED: Tableau = Tableau { name: "ragged", a: &[&[], &[0.5], &[0.5], &[0.0, 0.0, 1.0]], ..RK4 };
+    for (tab, want) in [(&SHORT_P, "p has 4 rows"), (&BAD_E, "e has 2 entries"), (&NO_ORDER, "error_order"), (&RAGGED, "row 2 of a")] {
+        let opts = SolveOptions { tableau: tab, ..SolveOptions::rk4(0.0, 1.0, 0.1) };
+        match opts.validate(1) {
+            Err(robustiol_core::Error::Input(msg)) => {
+                assert!(msg.contains(tab.name) && msg.contains(want), "{msg}")
+            }
+            other => panic!("{}: {other:?}", tab.name),
+        }
+    }
+}

@@ -18,10 +18,26 @@ use robustiol_core as core;
 use convert::{f64_array, f64_array_nd, mat, opt_vec, vec1};
 use error::{invalid_input, raise, CoreError};
 
-/// Default tolerances of `simulate` and `sweep` (SciPy's are 1e-3 and 1e-6; control studies
-/// want tighter).
-const DEFAULT_RTOL: f64 = 1e-6;
-const DEFAULT_ATOL: f64 = 1e-9;
+/// The `method="dopri5"` default written in the signatures of `simulate` and `sweep` (pyo3
+/// needs a literal there to show it in `__text_signature__`): the build fails here if the
+/// core's default changes and they are not changed with it.
+const METHOD_LITERAL: &str = "dopri5";
+const _: () = assert!(same_str(METHOD_LITERAL, core::integrate::DEFAULT_METHOD));
+
+const fn same_str(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
+}
 
 /// How often a running sweep polls for Ctrl-C.
 const SIGNAL_POLL: Duration = Duration::from_millis(50);
@@ -170,8 +186,8 @@ fn solve_options(
         tableau,
         t0,
         t_final,
-        rtol: tol("rtol", rtol, DEFAULT_RTOL)?,
-        atol: tol("atol", atol, DEFAULT_ATOL)?,
+        rtol: tol("rtol", rtol, core::integrate::DEFAULT_RTOL)?,
+        atol: tol("atol", atol, core::integrate::DEFAULT_ATOL)?,
         first_step,
         dt,
         min_step,
