@@ -20,7 +20,8 @@ pub struct Tableau {
     pub c: &'static [f64],
     pub a: &'static [&'static [f64]],
     pub b: &'static [f64],
-    /// b − b̂ over the `S + 1` evaluations; empty for a fixed-step method.
+    /// The error estimator b̂ − b over the `S + 1` evaluations (SciPy's `E`; only its norm is
+    /// used, so the sign is a convention); empty for a fixed-step method.
     pub e: &'static [f64],
     /// Dense output, `S + 1` rows of coefficients of θ, θ², θ³, θ⁴.
     pub p: &'static [[f64; 4]],
@@ -143,8 +144,79 @@ pub const RK4: Tableau = Tableau {
     error_order: 0,
 };
 
+/// Bogacki & Shampine (1989), "A 3(2) pair of Runge–Kutta formulas", Appl. Math. Lett.
+/// 2(4):321–325: third-order b, second-order b̂ over the four evaluations (first same as
+/// last: k₃ = f(t + h, y_new)), as SciPy's `RK23`. Dense output: the cubic Hermite interpolant
+/// through (y, f(y)) and (y_new, f(y_new)), SciPy's `RK23.P` (row j = b_j (3θ² − 2θ³) +
+/// [j = 0](θ − 2θ² + θ³), row S = θ³ − θ²).
+pub const BS32: Tableau = Tableau {
+    name: "bs32",
+    reference: "Bogacki & Shampine (1989) Appl. Math. Lett. 2(4):321-325; dense output: cubic Hermite (SciPy RK23)",
+    c: &[0.0, 1.0 / 2.0, 3.0 / 4.0],
+    a: &[&[], &[1.0 / 2.0], &[0.0, 3.0 / 4.0]],
+    b: &[2.0 / 9.0, 1.0 / 3.0, 4.0 / 9.0],
+    // b̂ − b with b̂ = (7/24, 1/4, 1/3, 1/8).
+    e: &[5.0 / 72.0, -1.0 / 12.0, -1.0 / 9.0, 1.0 / 8.0],
+    p: &[
+        [1.0, -4.0 / 3.0, 5.0 / 9.0, 0.0],
+        [0.0, 1.0, -2.0 / 3.0, 0.0],
+        [0.0, 4.0 / 3.0, -8.0 / 9.0, 0.0],
+        [0.0, -1.0, 1.0, 0.0],
+    ],
+    order: 3,
+    error_order: 2,
+};
+
+/// Tsitouras (2011), "Runge–Kutta pairs of order 5(4) satisfying only the first column
+/// simplifying assumption", Comput. Math. Appl. 62(2):770–775: the pair of its Table 1, first
+/// same as last (b is the seventh row of the paper's a, k₆ = f(t + h, y_new)). The paper gives
+/// the coefficients as decimals; these are the nearest doubles. Dense output: the paper's
+/// fourth-order continuous extension b_i(θ), expanded in powers of θ (its factored form, e.g.
+/// b₇(θ) = 2.5 θ² (θ − 1)(θ − 0.6), multiplied out in 50-digit arithmetic and rounded).
+///
+/// Checked in 50-digit arithmetic (not in the tests): the 17 order conditions of order 5 for
+/// b, the 8 of order 4 for b̂ = b + e (and that b̂ is not of order 5), and the 8 continuous
+/// conditions Σ b_i(θ) Φ_t = θ^ρ(t)/γ(t) of order 4 at 33 points θ ∈ [0, 1] all hold to within
+/// 6e-16; each value agrees with the 80-digit values of OrdinaryDiffEq.jl's `Tsit5` table to
+/// the last bit.
+pub const TSIT5: Tableau = Tableau {
+    name: "tsit5",
+    reference: "Tsitouras (2011) Comput. Math. Appl. 62(2):770-775, Table 1; dense output: its 4th-order continuous extension",
+    c: &[0.0, 0.161, 0.327, 0.9, 0.9800255409045097, 1.0],
+    a: &[
+        &[],
+        &[0.161],
+        &[-0.008480655492356989, 0.335480655492357],
+        &[2.8971530571054935, -6.359448489975075, 4.3622954328695815],
+        &[5.325864828439257, -11.748883564062828, 7.4955393428898365, -0.09249506636175525],
+        &[5.86145544294642, -12.92096931784711, 8.159367898576159, -0.071584973281401, -0.028269050394068383],
+    ],
+    b: &[0.09646076681806523, 0.01, 0.4798896504144996, 1.379008574103742, -3.290069515436081, 2.324710524099774],
+    // b̂ − b; the paper's b̂₇ = 1/66.
+    e: &[
+        -0.0017800110522257714,
+        -0.0008164344596567469,
+        0.007880878010261995,
+        -0.1447110071732629,
+        0.5823571654525552,
+        -0.45808210592918697,
+        1.0 / 66.0,
+    ],
+    p: &[
+        [1.0, -2.763706197274826, 2.9132554618219126, -1.0530884977290216],
+        [0.0, 0.13169999999999998, -0.2234, 0.1017],
+        [0.0, 3.9302962368947516, -5.941033872131505, 2.490627285651253],
+        [0.0, -12.411077166933676, 30.33818863028232, -16.548102889244902],
+        [0.0, 37.50931341651104, -88.1789048947664, 47.37952196281928],
+        [0.0, -27.896526289197286, 65.09189467479366, -34.87065786149661],
+        [0.0, 1.5, -4.0, 2.5],
+    ],
+    order: 5,
+    error_order: 4,
+};
+
 /// Every tableau the engine knows, by name.
-pub const ALL: [&Tableau; 2] = [&DOPRI5, &RK4];
+pub const ALL: [&Tableau; 4] = [&DOPRI5, &RK4, &BS32, &TSIT5];
 
 /// Looks a tableau up by its name.
 pub fn by_name(name: &str) -> Option<&'static Tableau> {

@@ -3,7 +3,7 @@
 use std::sync::Arc;
 
 use robustiol_core::integrate::DEFAULT_MAX_STEPS;
-use robustiol_core::tableau::{self, Tableau, DOPRI5, RK4};
+use robustiol_core::tableau::{self, Tableau, BS32, DOPRI5, RK4, TSIT5};
 use robustiol_core::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
 
 // ---------------------------------------------------------------------------------------------
@@ -54,7 +54,11 @@ fn every_tableau_is_consistent() {
         tab.dense_weights(1.0, &mut w);
         for j in 0..=s {
             let want = if j < s { tab.b[j] } else { 0.0 };
-            assert!((w[j] - want).abs() <= 1e-15, "{name}: dense_weights(1)[{j}] = {} vs {want}", w[j]);
+            // 1e-15, or the rounding of summing the row's four coefficients where they are
+            // large (Tsit5's reach 88: doubles near its partial sums are 1.4e-14 apart).
+            let size: f64 = tab.p[j].iter().map(|v| v.abs()).sum();
+            let tol = 1e-15f64.max(1.5 * f64::EPSILON * size);
+            assert!((w[j] - want).abs() <= tol, "{name}: dense_weights(1)[{j}] = {} vs {want}", w[j]);
         }
         // Σ_j b_j(θ) = θ for all θ (consistency of the interpolant).
         for i in 0..=16 {
@@ -1064,5 +1068,173 @@ fn validate_rejects_malformed_tableaus() {
             }
             other => panic!("{}: {other:?}", tab.name),
         }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Bogacki–Shampine 3(2) and Tsitouras 5(4)
+
+/// Bogacki–Shampine and Tsitouras with their error estimators removed: fixed-step methods.
+static BS32_FIXED: Tableau = Tableau {
+    name: "bs32-fixed",
+    e: &[],
+    error_order: 0,
+    ..BS32
+};
+static TSIT5_FIXED: Tableau = Tableau {
+    name: "tsit5-fixed",
+    e: &[],
+    error_order: 0,
+    ..TSIT5
+};
+
+/// Errors at the end of fixed steps dt = dt0 / 2^k of `tab` on y' = −y over [0, t1] and on the
+/// rational problem over [5, 9].
+fn fixed_step_errors(tab: &'static Tableau, dt0: [f64; 2], halvings: i32) -> [Vec<f64>; 2] {
+    let (mut decay_err, mut rational_err) = (Vec::new(), Vec::new());
+    for k in 0..halvings {
+        let dt = dt0[0] / 2f64.powi(k);
+        let mut p = Ode::<2>::single(1, decay, &[1.0], &[-1.0]);
+        p.run(&fixed(tab, 0.0, 2.0, dt));
+        assert_eq!(p.outcome(0).status, Status::Ok);
+        assert_eq!(p.outcome(0).nfev, 1 + tab.stages() as u64 * p.outcome(0).steps);
+        decay_err.push((p.y_end(0)[0] - (-2.0f64).exp()).abs());
+        let dt = dt0[1] / 2f64.powi(k);
+        let mut p = Ode::<2>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+        p.run(&fixed(tab, 5.0, 9.0, dt));
+        assert_eq!(p.outcome(0).status, Status::Ok);
+        let (y, ex) = (p.y_end(0), rational_exact(9.0));
+        rational_err.push((y[0] - ex[0]).abs().max((y[1] - ex[1]).abs()));
+    }
+    [decay_err, rational_err]
+}
+
+#[test]
+fn bs32_is_third_order() {
+    let [d, r] = fixed_step_errors(&BS32_FIXED, [0.2, 0.5], 5);
+    for (what, errors) in [("y' = -y", d), ("rational", r)] {
+        let orders = observed_orders(&errors);
+        println!("bs32 (fixed step) {what}: errors {}, observed orders {orders:.4?}", fmt_e(&errors));
+        for q in orders {
+            assert!((2.8..=3.2).contains(&q), "{what}: observed order {q}");
+        }
+    }
+}
+
+#[test]
+fn tsit5_is_fifth_order() {
+    // Steps 1/8 … 1/32 (y' = −y) and 1/2 … 1/8 (rational): errors well above roundoff.
+    // Tsitouras chose the pair for small principal error coefficients, so the sixth-order terms
+    // still show at larger steps and the observed order approaches 5 from above (5.6 at
+    // h = 1/4 on y' = −y, at h = 1 on the rational problem).
+    let [d, r] = fixed_step_errors(&TSIT5_FIXED, [0.125, 0.5], 3);
+    for (what, errors) in [("y' = -y", d), ("rational", r)] {
+        let orders = observed_orders(&errors);
+        println!("tsit5 (fixed step) {what}: errors {}, observed orders {orders:.4?}", fmt_e(&errors));
+        for q in orders {
+            assert!((4.7..=5.5).contains(&q), "{what}: observed order {q}");
+        }
+    }
+}
+
+/// The error of the dense output at the middle of one step of size h of y' = −y from y(0) = 1,
+/// for h = h0 / 2^k: the local error of the interpolant, O(h^(q+1)) for an interpolant of
+/// order q.
+fn mid_step_errors(tab: &'static Tableau, h0: f64, halvings: i32) -> Vec<f64> {
+    (0..halvings)
+        .map(|k| {
+            let h = h0 / 2f64.powi(k);
+            let mut p = Ode::<1>::single(1, decay, &[1.0], &[-1.0]);
+            p.queries = vec![0.5 * h];
+            p.run(&fixed(tab, 0.0, h, h));
+            assert_eq!(p.outcome(0).steps, 1);
+            let (q, v) = &p.dense[0][0];
+            (v[0] - (-q).exp()).abs()
+        })
+        .collect()
+}
+
+#[test]
+fn dense_output_local_order_at_mid_step() {
+    // bs32: the cubic Hermite interpolant, locally O(h⁴); tsit5: the fourth-order continuous
+    // extension, locally O(h⁵). (dopri5's, of order 4 as well, for comparison.)
+    // (tsit5 from h = 1/8: as its steps, its interpolant approaches order 5 from above, 5.7 at
+    // h = 1/2.)
+    for (tab, h0, halvings, want) in [(&BS32_FIXED, 0.5, 5, 4.0), (&TSIT5_FIXED, 0.125, 4, 5.0), (&DOPRI5_FIXED, 0.5, 4, 5.0)] {
+        let errors = mid_step_errors(tab, h0, halvings);
+        let orders = observed_orders(&errors);
+        println!("{} dense output at mid-step: errors {}, local orders {orders:.4?}", tab.name, fmt_e(&errors));
+        for q in orders {
+            assert!((want - 0.3..=want + 0.5).contains(&q), "{}: local order {q}", tab.name);
+        }
+    }
+}
+
+#[test]
+fn bs32_and_tsit5_solve_the_rational_problem_adaptively() {
+    // Both end within a few tolerance units; the dense output too.
+    for (tab, rtol, atol) in [(&BS32, 1e-6, 1e-9), (&TSIT5, 1e-8, 1e-10)] {
+        let mut p = Ode::<4>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+        p.queries = (0..50).map(|i| 5.0 + 4.0 * (i as f64 + 0.5) / 50.0).collect();
+        p.run(&SolveOptions { tableau: tab, ..SolveOptions::dopri5(5.0, 9.0, rtol, atol) });
+        let o = p.outcome(0);
+        assert_eq!(o.status, Status::Ok, "{}", tab.name);
+        let s = tab.stages() as u64;
+        assert_eq!(o.nfev, 2 + s * (o.steps + o.rejected), "{}: initial eval + Hairer trial + S per attempt", tab.name);
+        let tol_units = |v: &[f64], t: f64| {
+            let ex = rational_exact(t);
+            (0..2).map(|j| (v[j] - ex[j]).abs() / (atol + rtol * ex[j].abs())).fold(0.0, f64::max)
+        };
+        let worst = tol_units(p.y_end(0), 9.0);
+        let worst_dense = p.dense[0].iter().map(|(q, v)| tol_units(v, *q)).fold(0.0, f64::max);
+        println!("{}: rational {o:?}, final error {worst:.3}, dense {worst_dense:.3} × (atol + rtol|y|)", tab.name);
+        assert_eq!(p.dense[0].len(), 50);
+        assert!(worst < 5.0 && worst_dense < 10.0, "{}: {worst} / {worst_dense}", tab.name);
+    }
+}
+
+#[test]
+fn tsit5_closes_the_arenstorf_orbit() {
+    let mut p = Ode::<4>::single(4, arenstorf, &ARENSTORF_Y0, &[]);
+    p.queries = vec![ARENSTORF_T / 2.0];
+    p.run(&SolveOptions { tableau: &TSIT5, ..SolveOptions::dopri5(0.0, ARENSTORF_T, 1e-10, 1e-10) });
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::Ok);
+    let err = closure_error(p.y_end(0));
+    println!("arenstorf tsit5 rtol = atol = 1e-10: |y(T) − y0| = {err:.3e}, {o:?}");
+    // SciPy has no Tsit5 to compare with; dopri5 with the same tolerances closes to 3.5e-6.
+    assert!(err < 1e-6, "closure error {err:e}");
+    // Far fewer steps than RK4's 100 000, and the symmetry at T/2.
+    assert!(o.steps < 2000, "{o:?}");
+    let half = &p.dense[0][0].1;
+    assert!(half[1].abs() < 1e-6 && half[2].abs() < 1e-6 && half[0] < -1.0, "y(T/2) = {half:?}");
+}
+
+#[test]
+fn bs32_and_tsit5_reproduce_polynomials_of_their_order() {
+    // bs32 is exact for y' = quadratic (order 3), and so is its Hermite cubic; tsit5's
+    // continuous extension of order 4 for y' = cubic, up to the roundoff of its coefficients,
+    // which reach 88 where dopri5's stay below 11.
+    let cases: [(&'static Tableau, Vec<f64>, f64); 2] =
+        [(&BS32, vec![1.0, -2.0, 3.0], 1e-13), (&TSIT5, vec![-1.0, 2.0, -3.0, 4.0], 1e-12)];
+    for (tab, coef, tol) in cases {
+        let mut p = Ode::<4>::single(1, quadrature, &[0.0], &coef);
+        p.queries = (0..97).map(|i| 2.0 * i as f64 / 97.0).collect();
+        p.run(&SolveOptions { tableau: tab, ..SolveOptions::dopri5(0.0, 2.0, 1e-3, 1e-3) });
+        assert_eq!(p.outcome(0).status, Status::Ok, "{}", tab.name);
+        let exact = |t: f64| coef.iter().enumerate().map(|(k, c)| c * t.powi(k as i32 + 1) / (k + 1) as f64).sum::<f64>();
+        assert!((p.y_end(0)[0] - exact(2.0)).abs() <= 1e-13, "{}: {}", tab.name, p.y_end(0)[0]);
+        assert_eq!(p.dense[0].len(), 97);
+        let worst = p.dense[0].iter().map(|(q, v)| (v[0] - exact(*q)).abs()).fold(0.0, f64::max);
+        println!("{}: y' = polynomial, dense output error {worst:.3e}", tab.name);
+        assert!(worst <= tol, "{}: dense output error {worst:e}", tab.name);
+    }
+}
+
+#[test]
+fn new_methods_keep_lanes_independent() {
+    for tab in [&BS32, &TSIT5] {
+        let st = independence_for(&SolveOptions { tableau: tab, ..SolveOptions::dopri5(0.0, 6.0, 1e-6, 1e-8) });
+        assert!(st.iter().all(|&s| s == Status::Ok), "{}: {st:?}", tab.name);
     }
 }
