@@ -7,8 +7,18 @@
 //! first-same-as-last pair like Dormand–Prince it is also a stage of the error estimate. The
 //! continuous extension is `y(t + θh) = y + h Σ_j k_j Σ_q p[j][q] θ^(q+1)`.
 //!
-//! Adding a method means adding a table; `tests/integrators.rs` checks the invariants of every
-//! table (Σb = 1, row sums of `a` equal `c`, Σe = 0, the interpolant ends at `b`).
+//! The integrator takes any number of stages. Adding a method means adding a table (and
+//! listing it in [`ALL`]); `tests/integrators.rs` checks the invariants of every table (its
+//! shapes, Σb = 1, row sums of `a` equal `c`, Σe = 0, the interpolant ends at `b`) and its
+//! order conditions (trees up to order 5, Hairer, Nørsett & Wanner I, §II.2) for b, for
+//! b̂ = b + e and for the continuous extension.
+//!
+//! | name | method | order (error estimate) | dense output |
+//! | --- | --- | --- | --- |
+//! | `dopri5` | Dormand–Prince 5(4), FSAL | 5 (4) | order 4 (Shampine) |
+//! | `rk4` | classic Runge–Kutta, fixed step | 4 | cubic Hermite |
+//! | `bs32` | Bogacki–Shampine 3(2), FSAL | 3 (2) | cubic Hermite |
+//! | `tsit5` | Tsitouras 5(4), FSAL | 5 (4) | order 4 (Tsitouras) |
 
 /// An explicit Runge–Kutta method.
 #[derive(Debug, Clone, Copy)]
@@ -174,11 +184,11 @@ pub const BS32: Tableau = Tableau {
 /// fourth-order continuous extension b_i(θ), expanded in powers of θ (its factored form, e.g.
 /// b₇(θ) = 2.5 θ² (θ − 1)(θ − 0.6), multiplied out in 50-digit arithmetic and rounded).
 ///
-/// Checked in 50-digit arithmetic (not in the tests): the 17 order conditions of order 5 for
-/// b, the 8 of order 4 for b̂ = b + e (and that b̂ is not of order 5), and the 8 continuous
-/// conditions Σ b_i(θ) Φ_t = θ^ρ(t)/γ(t) of order 4 at 33 points θ ∈ [0, 1] all hold to within
-/// 6e-16; each value agrees with the 80-digit values of OrdinaryDiffEq.jl's `Tsit5` table to
-/// the last bit.
+/// `tests/integrators.rs` checks in double precision the 17 order conditions of order 5 for
+/// b, the 8 of order 4 for b̂ = b + e (and that b̂ is not of order 5), and the continuous
+/// conditions Σ b_i(θ) Φ_t = θ^ρ(t)/γ(t) of order 4. In 50-digit arithmetic the same
+/// conditions hold to within 6e-16 (at 33 points θ for the interpolant), and each value is the
+/// double nearest to the 80-digit value of OrdinaryDiffEq.jl's `Tsit5` table.
 pub const TSIT5: Tableau = Tableau {
     name: "tsit5",
     reference: "Tsitouras (2011) Comput. Math. Appl. 62(2):770-775, Table 1; dense output: its 4th-order continuous extension",

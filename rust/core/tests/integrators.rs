@@ -70,6 +70,90 @@ fn every_tableau_is_consistent() {
     }
 }
 
+/// The residuals Σ_i w_i Φ_t(i) − θ^ρ(t)/γ(t) of the 17 rooted trees t of order ρ ≤ 5, as
+/// (ρ, residual), for weights `w` over the stages of the strictly lower triangular `a` with
+/// nodes `c` (Hairer, Nørsett & Wanner I, §II.2, Table 2.2). θ = 1 gives the order conditions
+/// of a method, θ ∈ (0, 1) those of a continuous extension.
+fn tree_residuals(a: &[Vec<f64>], c: &[f64], w: &[f64], theta: f64) -> Vec<(u32, f64)> {
+    let s = w.len();
+    let mul = |v: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..s).map(|i| (0..i).map(|j| a[i][j] * v(j)).sum()).collect() };
+    let ac = mul(&|j| c[j]);
+    let ac2 = mul(&|j| c[j] * c[j]);
+    let ac3 = mul(&|j| c[j] * c[j] * c[j]);
+    let aac = mul(&|j| ac[j]);
+    let acac = mul(&|j| c[j] * ac[j]);
+    let aac2 = mul(&|j| ac2[j]);
+    let aaac = mul(&|j| aac[j]);
+    let sum = |f: &dyn Fn(usize) -> f64| -> f64 { (0..s).map(|i| w[i] * f(i)).sum() };
+    let trees: [(u32, f64, f64); 17] = [
+        (1, sum(&|_| 1.0), 1.0),
+        (2, sum(&|i| c[i]), 2.0),
+        (3, sum(&|i| c[i] * c[i]), 3.0),
+        (3, sum(&|i| ac[i]), 6.0),
+        (4, sum(&|i| c[i].powi(3)), 4.0),
+        (4, sum(&|i| c[i] * ac[i]), 8.0),
+        (4, sum(&|i| ac2[i]), 12.0),
+        (4, sum(&|i| aac[i]), 24.0),
+        (5, sum(&|i| c[i].powi(4)), 5.0),
+        (5, sum(&|i| c[i] * c[i] * ac[i]), 10.0),
+        (5, sum(&|i| c[i] * ac2[i]), 15.0),
+        (5, sum(&|i| c[i] * aac[i]), 30.0),
+        (5, sum(&|i| ac[i] * ac[i]), 20.0),
+        (5, sum(&|i| ac3[i]), 20.0),
+        (5, sum(&|i| acac[i]), 40.0),
+        (5, sum(&|i| aac2[i]), 60.0),
+        (5, sum(&|i| aaac[i]), 120.0),
+    ];
+    trees.iter().map(|&(rho, v, gamma)| (rho, v - theta.powi(rho as i32) / gamma)).collect()
+}
+
+#[test]
+fn every_tableau_satisfies_its_order_conditions() {
+    // Order of each dense output (the tables carry the orders of b and b̂ only).
+    let dense_order = |name: &str| match name {
+        "dopri5" | "tsit5" => 4,
+        "rk4" | "bs32" => 3,
+        other => panic!("dense output order of {other} unknown to this test"),
+    };
+    for tab in tableau::ALL {
+        let (s, name) = (tab.stages(), tab.name);
+        // The S + 1 evaluations: the stages, then k_S = f(t + h, y_new), whose row of a is b.
+        let mut a: Vec<Vec<f64>> = tab.a.iter().map(|r| r.to_vec()).collect();
+        a.push(tab.b.to_vec());
+        for row in a.iter_mut() {
+            row.resize(s + 1, 0.0);
+        }
+        let mut c = tab.c.to_vec();
+        c.push(1.0);
+        let mut b = tab.b.to_vec();
+        b.push(0.0);
+        let worst = |w: &[f64], theta: f64, upto: u32| {
+            tree_residuals(&a, &c, w, theta).iter().filter(|r| r.0 <= upto).map(|r| r.1.abs()).fold(0.0, f64::max)
+        };
+        let at_order = |w: &[f64], rho: u32| {
+            tree_residuals(&a, &c, w, 1.0).iter().filter(|r| r.0 == rho).map(|r| r.1.abs()).fold(0.0, f64::max)
+        };
+        assert!(worst(&b, 1.0, tab.order) <= 1e-14, "{name}: b is not of order {}", tab.order);
+        if tab.order < 5 {
+            assert!(at_order(&b, tab.order + 1) > 1e-6, "{name}: b is of order > {}", tab.order);
+        }
+        if tab.adaptive() {
+            let bhat: Vec<f64> = b.iter().zip(tab.e).map(|(b, e)| b + e).collect();
+            let q = tab.error_order;
+            assert!(worst(&bhat, 1.0, q) <= 1e-14, "{name}: b̂ = b + e is not of order {q}");
+            assert!(at_order(&bhat, q + 1) > 1e-6, "{name}: b̂ is of order > {q}: e estimates nothing");
+        }
+        let q = dense_order(name);
+        let mut w = vec![0.0; s + 1];
+        for k in 1..16 {
+            let theta = k as f64 / 16.0;
+            tab.dense_weights(theta, &mut w);
+            let r = worst(&w, theta, q);
+            assert!(r <= 1e-13, "{name}: dense output not of order {q} at θ = {theta}: residual {r:e}");
+        }
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // A generic test problem: a right-hand side for one lane, gathered/scattered over L lanes.
 
