@@ -14,6 +14,10 @@ __all__ = [
     "metric_columns",
     "OPCODES",
     "STATUS_NAMES",
+    "STATUS_DESCRIPTIONS",
+    "METRICS",
+    "METHODS",
+    "SOLVER_DEFAULTS",
     "TAPE_VERSION",
     "LANES",
     "CHUNK",
@@ -22,6 +26,15 @@ __all__ = [
 __version__: str
 OPCODES: dict[str, int]
 STATUS_NAMES: list[str]
+#: One line per status, in STATUS_NAMES order.
+STATUS_DESCRIPTIONS: list[str]
+#: The metric columns in order: (name, per_output, kind, description); kind is "integral"
+#: (selectable as a quadrature), "running" or "outcome"; a per-output metric has m columns.
+METRICS: list[tuple[str, bool, str, str]]
+#: The Runge–Kutta tableaus: (name, adaptive, order, error_order, reference).
+METHODS: list[tuple[str, bool, int, int, str]]
+#: The defaults of simulate and sweep: method, rtol, atol, max_steps.
+SOLVER_DEFAULTS: dict[str, str | float | int]
 TAPE_VERSION: int
 LANES: int
 CHUNK: int

@@ -169,8 +169,7 @@ fn solve_options(
     max_steps: u64,
 ) -> PyResult<core::SolveOptions> {
     let tableau = core::tableau::by_name(method).ok_or_else(|| {
-        let names: Vec<&str> = core::tableau::ALL.iter().map(|t| t.name).collect();
-        invalid_input(format!("unknown method {method:?}; choose one of {names:?}"))
+        invalid_input(format!("unknown method {method:?}; choose one of {:?}", method_names()))
     })?;
     // A scalar or a 1-d array; None takes the default.
     let tol = |name: &str, obj: Option<&Bound<'_, PyAny>>, default: f64| -> PyResult<Vec<f64>> {
@@ -412,10 +411,17 @@ impl ClosedLoopEngine {
     }
 }
 
-/// The coefficients of a Runge–Kutta tableau by name ("dopri5", "rk4").
+/// The names of the tableaus the engine knows, in `tableau::ALL` order.
+fn method_names() -> Vec<&'static str> {
+    core::tableau::ALL.iter().map(|t| t.name).collect()
+}
+
+/// The coefficients of a Runge–Kutta tableau by name (one of `METHODS`).
 #[pyfunction]
 fn tableau<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
-    let t = core::tableau::by_name(name).ok_or_else(|| invalid_input(format!("unknown tableau {name:?}")))?;
+    let t = core::tableau::by_name(name).ok_or_else(|| {
+        invalid_input(format!("unknown tableau {name:?}; choose one of {:?}", method_names()))
+    })?;
     let d = PyDict::new(py);
     d.set_item("name", t.name)?;
     d.set_item("reference", t.reference)?;
@@ -452,6 +458,32 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "STATUS_NAMES",
         core::Status::ALL.iter().map(|s| s.name()).collect::<Vec<_>>(),
     )?;
+    m.add(
+        "STATUS_DESCRIPTIONS",
+        core::Status::ALL.iter().map(|s| s.description()).collect::<Vec<_>>(),
+    )?;
+    // The metrics table, in column order: (name, per_output, kind, description).
+    m.add(
+        "METRICS",
+        core::METRICS
+            .iter()
+            .map(|d| (d.name, d.per_output(), d.kind.name(), d.description))
+            .collect::<Vec<_>>(),
+    )?;
+    // The tableaus: (name, adaptive, order, error_order, reference).
+    m.add(
+        "METHODS",
+        core::tableau::ALL
+            .iter()
+            .map(|t| (t.name, t.adaptive(), t.order, t.error_order, t.reference))
+            .collect::<Vec<_>>(),
+    )?;
+    let defaults = PyDict::new(m.py());
+    defaults.set_item("method", core::integrate::DEFAULT_METHOD)?;
+    defaults.set_item("rtol", core::integrate::DEFAULT_RTOL)?;
+    defaults.set_item("atol", core::integrate::DEFAULT_ATOL)?;
+    defaults.set_item("max_steps", core::integrate::DEFAULT_MAX_STEPS)?;
+    m.add("SOLVER_DEFAULTS", defaults)?;
     m.add("TAPE_VERSION", core::tape::VERSION)?;
     m.add("LANES", core::LANES)?;
     m.add("CHUNK", core::CHUNK)?;
