@@ -7,6 +7,11 @@
 //! integrated states, so they are exact to the integrator's tolerance, and the running ones
 //! (maximum and final deviation, settling time, max |u|) at every accepted step.
 //!
+//! This module holds the right-hand side (`ClosedLoopLanes`, a [`LaneProblem`] on `L` lanes),
+//! [`ClosedLoop::simulate`] (one trajectory with dense output on a time grid) and
+//! [`ClosedLoop::run_range`] (the samples of a sweep chunk); what a closed loop is and its
+//! validation are in [`crate::spec`], the integrator in [`crate::integrate`].
+//!
 //! # Tape layout
 //!
 //! One program evaluates plant and controller together (so that common subexpressions are
@@ -232,7 +237,7 @@ impl ClosedLoop {
 
     /// Runs samples `range` on `L` lanes, writing metrics rows and status codes for those
     /// samples into `metrics` (len(range) × width) and `status` (len(range)). Uses the widest
-    /// SIMD instruction set of this CPU that gives bitwise the same results (see [`simd`]).
+    /// SIMD instruction set of this CPU that gives bitwise the same results (see [`crate::simd`]).
     #[allow(clippy::too_many_arguments)]
     pub fn run_range<const L: usize>(
         &self,

@@ -68,5 +68,5 @@ impl Error {
     }
 }
 
-/// `Result` with the core's [`Error`].
+/// `Result` with the core's [`Error`](enum@Error).
 pub type Result<T> = std::result::Result<T, Error>;

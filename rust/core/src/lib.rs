@@ -1,11 +1,30 @@
 //! robustiol-core: the simulation engine of robustiol.
 //!
-//! * [`tape`] — validated register programs compiled from sympy, evaluated over lanes;
-//! * [`tableau`], [`integrate`] — explicit Runge–Kutta methods (RK4, Dormand–Prince 5(4)) with
-//!   per-lane step control and dense output;
+//! The rooms, from the tape up to the sweep:
+//!
+//! * [`tape`] — validated register programs compiled from sympy (byte format, loading checks,
+//!   evaluation over lanes);
+//! * [`kernel`] — a program specialized for the integrator: invariant work hoisted to a
+//!   prelude, registers by liveness, bitwise the same outputs;
+//! * [`math`] — branch-free `exp`, `ln`, `powi` that vectorize over lanes (within 2 ulp of
+//!   libm);
+//! * [`simd`] — which instruction set the hot loop runs on (AVX2 or portable, bitwise equal);
+//! * [`linalg`] — the batched m×m solve of the inner loop u = β_o(x)⁻¹(v − α_o(x)) (paper
+//!   eq. 21);
+//! * [`tableau`] — explicit Runge–Kutta methods as data: Dormand–Prince 5(4), RK4,
+//!   Bogacki–Shampine 3(2), Tsitouras 5(4), with dense output;
+//! * [`integrate`] — the lane integrator: per-lane step control, dense output, the solver
+//!   defaults;
+//! * [`status`] — how a trajectory ends ([`Status`]);
+//! * [`control`] — cancellation flag and progress counter of a run ([`Control`]);
+//! * [`spec`] — what a closed loop is besides its tape ([`ClosedLoopSpec`]) and its
+//!   validation;
+//! * [`metrics`] — the metrics as one table ([`METRICS`]): columns, integrals carried as
+//!   extra states ([`Quadratures`]), running updates, rows;
 //! * [`closed_loop`] — plant + nominal linearizing inner loop + outer gain (paper eqs. 21, 35)
-//!   with metrics integrated as extra states;
-//! * [`sweep`] — deterministic parallel sweeps over θ and x0 samples.
+//!   as an integrable system: its right-hand side, `simulate`, `run_range`;
+//! * [`sweep`](mod@sweep) — deterministic parallel sweeps over θ and x0 samples;
+//! * [`error`] — the one error type ([`Error`](enum@Error)).
 //!
 //! No Python here: the binding crate `robustiol-py` only converts and forwards.
 
@@ -25,12 +44,12 @@ pub mod tableau;
 pub mod tape;
 
 pub use closed_loop::{ClosedLoop, Trajectory};
-pub use error::{Error, ProgramError, Result};
 pub use control::Control;
+pub use error::{Error, ProgramError, Result};
 pub use integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
-pub use status::Status;
-pub use sweep::{sweep, SweepOutput, CHUNK, LANES};
 pub use kernel::{Kernel, KernelLanes};
 pub use metrics::{metric_columns, MetricDef, Quadratures, METRICS};
 pub use spec::ClosedLoopSpec;
+pub use status::Status;
+pub use sweep::{sweep, SweepOutput, CHUNK, LANES};
 pub use tape::{Instr, Op, Program};

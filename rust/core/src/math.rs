@@ -4,7 +4,9 @@
 //! dominated the CSTR tape (three Arrhenius terms per right-hand side). [`exp`] is branch-free
 //! straight-line arithmetic, so a loop over a lane array compiles to SIMD code. Accuracy: within
 //! 2 ulp of libm over the whole double range (tested in `tests/math.rs`), exact at 0, correct
-//! overflow to +inf, gradual underflow to 0, NaN propagated.
+//! overflow to +inf, gradual underflow to 0, NaN propagated. [`ln`] is built the same way
+//! (the step-size controller takes err^(−1/(q+1)) as exp(−ln(err)/(q+1)) on all lanes at
+//! once), and [`powi`] is binary powering with the same multiplications on every lane.
 
 /// log2(e).
 const LOG2_E: f64 = std::f64::consts::LOG2_E;

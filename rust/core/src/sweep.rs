@@ -8,8 +8,8 @@
 use rayon::prelude::*;
 
 use crate::closed_loop::ClosedLoop;
-use crate::error::{Error, Result};
 use crate::control::Control;
+use crate::error::{Error, Result};
 use crate::integrate::SolveOptions;
 
 /// Lanes per batch in sweeps (chosen by `cargo bench --bench engine`, see the README).
