@@ -716,7 +716,7 @@ impl<'o, const L: usize> Runner<'o, L> {
     #[inline(always)]
     fn accept<P: LaneProblem<L>>(&mut self, problem: &mut P, ctl: &Control, l: usize, factor: f64, last: bool) {
         let opts = self.opts;
-        let (t, h, s, evals) = (self.lanes[l].t, self.h[l], self.s, self.evals);
+        let (t, h, evals) = (self.lanes[l].t, self.h[l], self.evals);
         problem.accepted(&StepView {
             lane: l,
             t,
@@ -725,9 +725,12 @@ impl<'o, const L: usize> Runner<'o, L> {
             y: &self.y,
             k: &self.k,
         });
-        for i in 0..self.dim {
-            self.y[i][l] = self.ynew[i][l];
-            self.k[i * evals][l] = self.k[i * evals + s][l];
+        // y ← y_new and, first same as last, k_0 ← k_S.
+        for ((yi, yn), ki) in self.y.iter_mut().zip(&self.ynew).zip(self.k.chunks_exact_mut(evals)) {
+            yi[l] = yn[l];
+            if let [k0, .., ks] = ki {
+                k0[l] = ks[l];
+            }
         }
         let ln = &mut self.lanes[l];
         ln.t = if last { opts.t_final } else { t + h };
