@@ -1,11 +1,12 @@
 //! What a closed loop is besides its tape: [`ClosedLoopSpec`], and its validation.
 //!
 //! Dimensions (n states, m inputs = outputs, p uncertain parameters, r normal-form
-//! coordinates), the outer loop's gains and set-points (paper eqs. 21 and 35: v = K(z − z_ref)
-//! + K_i ξ), input limits, the state box, the settling band and the selected metric
-//! integrals. [`ClosedLoopSpec::validate`] checks all of it, and that the tape reads and writes
-//! what the layout of [`crate::closed_loop`] needs, before [`crate::ClosedLoop::new`] builds
-//! anything; the right-hand side itself lives in `closed_loop.rs`.
+//! coordinates), the outer loop's gains and set-points (paper eqs. 21 and 35,
+//! v = K(z − z_ref) + K_i ξ), input limits, the state box, the settling band and the selected
+//! metric integrals. [`ClosedLoopSpec::validate`] checks all of it, and that the tape reads
+//! and writes what the layout of [`crate::closed_loop`] needs, before
+//! [`crate::ClosedLoop::new`] builds anything; the right-hand side itself lives in
+//! `closed_loop.rs`.
 
 use crate::error::{Error, Result};
 use crate::metrics::Quadratures;

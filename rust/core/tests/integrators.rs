@@ -1140,7 +1140,7 @@ fn a_tableau_of_eight_stages_integrates_as_its_parts() {
 
 #[test]
 fn validate_rejects_malformed_tableaus() {
-    static SHORT_P: Tableau = Tableau { name: "short-p", p: &RK4.p.split_at(4).0, ..RK4 };
+    static SHORT_P: Tableau = Tableau { name: "short-p", p: RK4.p.split_at(4).0, ..RK4 };
     static BAD_E: Tableau = Tableau { name: "bad-e", e: &[0.1, -0.1], error_order: 2, ..RK4 };
     static NO_ORDER: Tableau = Tableau { name: "no-order", error_order: 0, ..DOPRI5 };
     static RAGGED: Tableau = Tableau { name: "ragged", a: &[&[], &[0.5], &[0.5], &[0.0, 0.0, 1.0]], ..RK4 };
