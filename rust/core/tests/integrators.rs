@@ -3,7 +3,7 @@
 use std::sync::Arc;
 
 use robustiol_core::integrate::DEFAULT_MAX_STEPS;
-use robustiol_core::tableau::{self, Tableau, DOPRI5, RK4};
+use robustiol_core::tableau::{self, Tableau, BS32, DOPRI5, RK4, TSIT5};
 use robustiol_core::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Status, StepView};
 
 // ---------------------------------------------------------------------------------------------
@@ -20,6 +20,7 @@ fn every_tableau_is_consistent() {
         assert_eq!(tab.b.len(), s, "{name}: b has S entries");
         assert_eq!(tab.p.len(), s + 1, "{name}: p has S + 1 rows");
         assert_eq!(tab.c[0], 0.0, "{name}: c0 = 0 (first stage is the FSAL evaluation)");
+        assert_eq!(tab.check(), Ok(()), "{name}");
         let found = tableau::by_name(name).expect("by_name finds every tableau of ALL");
         assert_eq!((found.name, found.b, found.order), (name, tab.b, tab.order));
         // Σb = 1.
@@ -53,7 +54,11 @@ fn every_tableau_is_consistent() {
         tab.dense_weights(1.0, &mut w);
         for j in 0..=s {
             let want = if j < s { tab.b[j] } else { 0.0 };
-            assert!((w[j] - want).abs() <= 1e-15, "{name}: dense_weights(1)[{j}] = {} vs {want}", w[j]);
+            // 1e-15, or the rounding of summing the row's four coefficients where they are
+            // large (Tsit5's reach 88: doubles near its partial sums are 1.4e-14 apart).
+            let size: f64 = tab.p[j].iter().map(|v| v.abs()).sum();
+            let tol = 1e-15f64.max(1.5 * f64::EPSILON * size);
+            assert!((w[j] - want).abs() <= tol, "{name}: dense_weights(1)[{j}] = {} vs {want}", w[j]);
         }
         // Σ_j b_j(θ) = θ for all θ (consistency of the interpolant).
         for i in 0..=16 {
@@ -61,6 +66,90 @@ fn every_tableau_is_consistent() {
             tab.dense_weights(th, &mut w);
             let sw: f64 = w.iter().sum();
             assert!((sw - th).abs() <= 1e-14, "{name}: Σ b_j({th}) = {sw}");
+        }
+    }
+}
+
+/// The residuals Σ_i w_i Φ_t(i) − θ^ρ(t)/γ(t) of the 17 rooted trees t of order ρ ≤ 5, as
+/// (ρ, residual), for weights `w` over the stages of the strictly lower triangular `a` with
+/// nodes `c` (Hairer, Nørsett & Wanner I, §II.2, Table 2.2). θ = 1 gives the order conditions
+/// of a method, θ ∈ (0, 1) those of a continuous extension.
+fn tree_residuals(a: &[Vec<f64>], c: &[f64], w: &[f64], theta: f64) -> Vec<(u32, f64)> {
+    let s = w.len();
+    let mul = |v: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..s).map(|i| (0..i).map(|j| a[i][j] * v(j)).sum()).collect() };
+    let ac = mul(&|j| c[j]);
+    let ac2 = mul(&|j| c[j] * c[j]);
+    let ac3 = mul(&|j| c[j] * c[j] * c[j]);
+    let aac = mul(&|j| ac[j]);
+    let acac = mul(&|j| c[j] * ac[j]);
+    let aac2 = mul(&|j| ac2[j]);
+    let aaac = mul(&|j| aac[j]);
+    let sum = |f: &dyn Fn(usize) -> f64| -> f64 { (0..s).map(|i| w[i] * f(i)).sum() };
+    let trees: [(u32, f64, f64); 17] = [
+        (1, sum(&|_| 1.0), 1.0),
+        (2, sum(&|i| c[i]), 2.0),
+        (3, sum(&|i| c[i] * c[i]), 3.0),
+        (3, sum(&|i| ac[i]), 6.0),
+        (4, sum(&|i| c[i].powi(3)), 4.0),
+        (4, sum(&|i| c[i] * ac[i]), 8.0),
+        (4, sum(&|i| ac2[i]), 12.0),
+        (4, sum(&|i| aac[i]), 24.0),
+        (5, sum(&|i| c[i].powi(4)), 5.0),
+        (5, sum(&|i| c[i] * c[i] * ac[i]), 10.0),
+        (5, sum(&|i| c[i] * ac2[i]), 15.0),
+        (5, sum(&|i| c[i] * aac[i]), 30.0),
+        (5, sum(&|i| ac[i] * ac[i]), 20.0),
+        (5, sum(&|i| ac3[i]), 20.0),
+        (5, sum(&|i| acac[i]), 40.0),
+        (5, sum(&|i| aac2[i]), 60.0),
+        (5, sum(&|i| aaac[i]), 120.0),
+    ];
+    trees.iter().map(|&(rho, v, gamma)| (rho, v - theta.powi(rho as i32) / gamma)).collect()
+}
+
+#[test]
+fn every_tableau_satisfies_its_order_conditions() {
+    // Order of each dense output (the tables carry the orders of b and b̂ only).
+    let dense_order = |name: &str| match name {
+        "dopri5" | "tsit5" => 4,
+        "rk4" | "bs32" => 3,
+        other => panic!("dense output order of {other} unknown to this test"),
+    };
+    for tab in tableau::ALL {
+        let (s, name) = (tab.stages(), tab.name);
+        // The S + 1 evaluations: the stages, then k_S = f(t + h, y_new), whose row of a is b.
+        let mut a: Vec<Vec<f64>> = tab.a.iter().map(|r| r.to_vec()).collect();
+        a.push(tab.b.to_vec());
+        for row in a.iter_mut() {
+            row.resize(s + 1, 0.0);
+        }
+        let mut c = tab.c.to_vec();
+        c.push(1.0);
+        let mut b = tab.b.to_vec();
+        b.push(0.0);
+        let worst = |w: &[f64], theta: f64, upto: u32| {
+            tree_residuals(&a, &c, w, theta).iter().filter(|r| r.0 <= upto).map(|r| r.1.abs()).fold(0.0, f64::max)
+        };
+        let at_order = |w: &[f64], rho: u32| {
+            tree_residuals(&a, &c, w, 1.0).iter().filter(|r| r.0 == rho).map(|r| r.1.abs()).fold(0.0, f64::max)
+        };
+        assert!(worst(&b, 1.0, tab.order) <= 1e-14, "{name}: b is not of order {}", tab.order);
+        if tab.order < 5 {
+            assert!(at_order(&b, tab.order + 1) > 1e-6, "{name}: b is of order > {}", tab.order);
+        }
+        if tab.adaptive() {
+            let bhat: Vec<f64> = b.iter().zip(tab.e).map(|(b, e)| b + e).collect();
+            let q = tab.error_order;
+            assert!(worst(&bhat, 1.0, q) <= 1e-14, "{name}: b̂ = b + e is not of order {q}");
+            assert!(at_order(&bhat, q + 1) > 1e-6, "{name}: b̂ is of order > {q}: e estimates nothing");
+        }
+        let q = dense_order(name);
+        let mut w = vec![0.0; s + 1];
+        for k in 1..16 {
+            let theta = k as f64 / 16.0;
+            tab.dense_weights(theta, &mut w);
+            let r = worst(&w, theta, q);
+            assert!(r <= 1e-13, "{name}: dense output not of order {q} at θ = {theta}: residual {r:e}");
         }
     }
 }
@@ -973,3 +1062,263 @@ fn validate_rejects_bad_options() {
     }
 }
 
+// ---------------------------------------------------------------------------------------------
+// Tableaus of any size
+
+const B4H: [f64; 4] = [1.0 / 12.0, 1.0 / 6.0, 1.0 / 6.0, 1.0 / 12.0];
+
+/// Two RK4 steps of h/2 written as one 8-stage method of step h (more stages than the engine
+/// once allowed): the second half's stages start from y + (h/2) Σ b_j k_j.
+static RK4_TWICE: Tableau = Tableau {
+    name: "rk4-twice",
+    reference: "two half steps of Kutta (1901)",
+    c: &[0.0, 0.25, 0.25, 0.5, 0.5, 0.75, 0.75, 1.0],
+    a: &[
+        &[],
+        &[0.25],
+        &[0.0, 0.25],
+        &[0.0, 0.0, 0.5],
+        &B4H,
+        &[B4H[0], B4H[1], B4H[2], B4H[3], 0.25],
+        &[B4H[0], B4H[1], B4H[2], B4H[3], 0.0, 0.25],
+        &[B4H[0], B4H[1], B4H[2], B4H[3], 0.0, 0.0, 0.5],
+    ],
+    b: &[B4H[0], B4H[1], B4H[2], B4H[3], B4H[0], B4H[1], B4H[2], B4H[3]],
+    e: &[],
+    // The cubic Hermite interpolant, as RK4's: row j = b_j (3θ² − 2θ³) + [j = 0](θ − 2θ² + θ³).
+    p: &[
+        [1.0, -2.0 + 3.0 * B4H[0], 1.0 - 2.0 * B4H[0], 0.0],
+        [0.0, 3.0 * B4H[1], -2.0 * B4H[1], 0.0],
+        [0.0, 3.0 * B4H[2], -2.0 * B4H[2], 0.0],
+        [0.0, 3.0 * B4H[3], -2.0 * B4H[3], 0.0],
+        [0.0, 3.0 * B4H[0], -2.0 * B4H[0], 0.0],
+        [0.0, 3.0 * B4H[1], -2.0 * B4H[1], 0.0],
+        [0.0, 3.0 * B4H[2], -2.0 * B4H[2], 0.0],
+        [0.0, 3.0 * B4H[3], -2.0 * B4H[3], 0.0],
+        [0.0, -1.0, 1.0, 0.0],
+    ],
+    order: 4,
+    error_order: 0,
+};
+
+#[test]
+fn a_tableau_of_eight_stages_integrates_as_its_parts() {
+    assert_eq!(RK4_TWICE.check(), Ok(()));
+    assert_eq!(RK4_TWICE.stages(), 8);
+    for (i, row) in RK4_TWICE.a.iter().enumerate() {
+        assert!((row.iter().sum::<f64>() - RK4_TWICE.c[i]).abs() <= 1e-15, "row {i}");
+    }
+    let mut w = [0.0; 9];
+    RK4_TWICE.dense_weights(1.0, &mut w);
+    assert!(w.iter().zip(RK4_TWICE.b.iter().chain([&0.0])).all(|(a, b)| (a - b).abs() <= 1e-15), "{w:?}");
+    // The rational problem with step h against RK4 with h/2: the same arithmetic up to the
+    // order of the sums.
+    for dt in [0.4, 0.2] {
+        let mut big = Ode::<4>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+        big.queries = vec![5.0 + 0.5 * dt, 7.0 + 0.25 * dt];
+        big.run(&fixed(&RK4_TWICE, 5.0, 9.0, dt));
+        let mut halves = Ode::<4>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+        halves.run(&fixed(&RK4, 5.0, 9.0, dt / 2.0));
+        let (ob, oh) = (big.outcome(0), halves.outcome(0));
+        assert_eq!((ob.status, oh.status), (Status::Ok, Status::Ok));
+        assert_eq!(2 * ob.steps, oh.steps);
+        assert_eq!(ob.nfev, 1 + 8 * ob.steps);
+        for j in 0..2 {
+            let (a, b) = (big.y_end(0)[j], halves.y_end(0)[j]);
+            assert!((a - b).abs() <= 1e-14, "dt = {dt}: {a} vs {b}");
+        }
+        // Dense output works for S + 1 = 9 evaluations: within the Hermite cubic's accuracy.
+        assert_eq!(big.dense[0].len(), 2);
+        for (q, v) in &big.dense[0] {
+            let ex = rational_exact(*q);
+            for j in 0..2 {
+                assert!((v[j] - ex[j]).abs() <= 1e-5, "dense at {q}: {v:?} vs {ex:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn validate_rejects_malformed_tableaus() {
+    static SHORT_P: Tableau = Tableau { name: "short-p", p: RK4.p.split_at(4).0, ..RK4 };
+    static BAD_E: Tableau = Tableau { name: "bad-e", e: &[0.1, -0.1], error_order: 2, ..RK4 };
+    static NO_ORDER: Tableau = Tableau { name: "no-order", error_order: 0, ..DOPRI5 };
+    static RAGGED: Tableau = Tableau { name: "ragged", a: &[&[], &[0.5], &[0.5], &[0.0, 0.0, 1.0]], ..RK4 };
+    for (tab, want) in [(&SHORT_P, "p has 4 rows"), (&BAD_E, "e has 2 entries"), (&NO_ORDER, "error_order"), (&RAGGED, "row 2 of a")] {
+        let opts = SolveOptions { tableau: tab, ..SolveOptions::rk4(0.0, 1.0, 0.1) };
+        match opts.validate(1) {
+            Err(robustiol_core::Error::Input(msg)) => {
+                assert!(msg.contains(tab.name) && msg.contains(want), "{msg}")
+            }
+            other => panic!("{}: {other:?}", tab.name),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Bogacki–Shampine 3(2) and Tsitouras 5(4)
+
+/// Bogacki–Shampine and Tsitouras with their error estimators removed: fixed-step methods.
+static BS32_FIXED: Tableau = Tableau {
+    name: "bs32-fixed",
+    e: &[],
+    error_order: 0,
+    ..BS32
+};
+static TSIT5_FIXED: Tableau = Tableau {
+    name: "tsit5-fixed",
+    e: &[],
+    error_order: 0,
+    ..TSIT5
+};
+
+/// Errors at the end of fixed steps dt = dt0 / 2^k of `tab` on y' = −y over [0, t1] and on the
+/// rational problem over [5, 9].
+fn fixed_step_errors(tab: &'static Tableau, dt0: [f64; 2], halvings: i32) -> [Vec<f64>; 2] {
+    let (mut decay_err, mut rational_err) = (Vec::new(), Vec::new());
+    for k in 0..halvings {
+        let dt = dt0[0] / 2f64.powi(k);
+        let mut p = Ode::<2>::single(1, decay, &[1.0], &[-1.0]);
+        p.run(&fixed(tab, 0.0, 2.0, dt));
+        assert_eq!(p.outcome(0).status, Status::Ok);
+        assert_eq!(p.outcome(0).nfev, 1 + tab.stages() as u64 * p.outcome(0).steps);
+        decay_err.push((p.y_end(0)[0] - (-2.0f64).exp()).abs());
+        let dt = dt0[1] / 2f64.powi(k);
+        let mut p = Ode::<2>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+        p.run(&fixed(tab, 5.0, 9.0, dt));
+        assert_eq!(p.outcome(0).status, Status::Ok);
+        let (y, ex) = (p.y_end(0), rational_exact(9.0));
+        rational_err.push((y[0] - ex[0]).abs().max((y[1] - ex[1]).abs()));
+    }
+    [decay_err, rational_err]
+}
+
+#[test]
+fn bs32_is_third_order() {
+    let [d, r] = fixed_step_errors(&BS32_FIXED, [0.2, 0.5], 5);
+    for (what, errors) in [("y' = -y", d), ("rational", r)] {
+        let orders = observed_orders(&errors);
+        println!("bs32 (fixed step) {what}: errors {}, observed orders {orders:.4?}", fmt_e(&errors));
+        for q in orders {
+            assert!((2.8..=3.2).contains(&q), "{what}: observed order {q}");
+        }
+    }
+}
+
+#[test]
+fn tsit5_is_fifth_order() {
+    // Steps 1/8 … 1/32 (y' = −y) and 1/2 … 1/8 (rational): errors well above roundoff.
+    // Tsitouras chose the pair for small principal error coefficients, so the sixth-order terms
+    // still show at larger steps and the observed order approaches 5 from above (5.6 at
+    // h = 1/4 on y' = −y, at h = 1 on the rational problem).
+    let [d, r] = fixed_step_errors(&TSIT5_FIXED, [0.125, 0.5], 3);
+    for (what, errors) in [("y' = -y", d), ("rational", r)] {
+        let orders = observed_orders(&errors);
+        println!("tsit5 (fixed step) {what}: errors {}, observed orders {orders:.4?}", fmt_e(&errors));
+        for q in orders {
+            assert!((4.7..=5.5).contains(&q), "{what}: observed order {q}");
+        }
+    }
+}
+
+/// The error of the dense output at the middle of one step of size h of y' = −y from y(0) = 1,
+/// for h = h0 / 2^k: the local error of the interpolant, O(h^(q+1)) for an interpolant of
+/// order q.
+fn mid_step_errors(tab: &'static Tableau, h0: f64, halvings: i32) -> Vec<f64> {
+    (0..halvings)
+        .map(|k| {
+            let h = h0 / 2f64.powi(k);
+            let mut p = Ode::<1>::single(1, decay, &[1.0], &[-1.0]);
+            p.queries = vec![0.5 * h];
+            p.run(&fixed(tab, 0.0, h, h));
+            assert_eq!(p.outcome(0).steps, 1);
+            let (q, v) = &p.dense[0][0];
+            (v[0] - (-q).exp()).abs()
+        })
+        .collect()
+}
+
+#[test]
+fn dense_output_local_order_at_mid_step() {
+    // bs32: the cubic Hermite interpolant, locally O(h⁴); tsit5: the fourth-order continuous
+    // extension, locally O(h⁵). (dopri5's, of order 4 as well, for comparison.)
+    // (tsit5 from h = 1/8: as its steps, its interpolant approaches order 5 from above, 5.7 at
+    // h = 1/2.)
+    for (tab, h0, halvings, want) in [(&BS32_FIXED, 0.5, 5, 4.0), (&TSIT5_FIXED, 0.125, 4, 5.0), (&DOPRI5_FIXED, 0.5, 4, 5.0)] {
+        let errors = mid_step_errors(tab, h0, halvings);
+        let orders = observed_orders(&errors);
+        println!("{} dense output at mid-step: errors {}, local orders {orders:.4?}", tab.name, fmt_e(&errors));
+        for q in orders {
+            assert!((want - 0.3..=want + 0.5).contains(&q), "{}: local order {q}", tab.name);
+        }
+    }
+}
+
+#[test]
+fn bs32_and_tsit5_solve_the_rational_problem_adaptively() {
+    // Both end within a few tolerance units; the dense output too.
+    for (tab, rtol, atol) in [(&BS32, 1e-6, 1e-9), (&TSIT5, 1e-8, 1e-10)] {
+        let mut p = Ode::<4>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
+        p.queries = (0..50).map(|i| 5.0 + 4.0 * (i as f64 + 0.5) / 50.0).collect();
+        p.run(&SolveOptions { tableau: tab, ..SolveOptions::dopri5(5.0, 9.0, rtol, atol) });
+        let o = p.outcome(0);
+        assert_eq!(o.status, Status::Ok, "{}", tab.name);
+        let s = tab.stages() as u64;
+        assert_eq!(o.nfev, 2 + s * (o.steps + o.rejected), "{}: initial eval + Hairer trial + S per attempt", tab.name);
+        let tol_units = |v: &[f64], t: f64| {
+            let ex = rational_exact(t);
+            (0..2).map(|j| (v[j] - ex[j]).abs() / (atol + rtol * ex[j].abs())).fold(0.0, f64::max)
+        };
+        let worst = tol_units(p.y_end(0), 9.0);
+        let worst_dense = p.dense[0].iter().map(|(q, v)| tol_units(v, *q)).fold(0.0, f64::max);
+        println!("{}: rational {o:?}, final error {worst:.3}, dense {worst_dense:.3} × (atol + rtol|y|)", tab.name);
+        assert_eq!(p.dense[0].len(), 50);
+        assert!(worst < 5.0 && worst_dense < 10.0, "{}: {worst} / {worst_dense}", tab.name);
+    }
+}
+
+#[test]
+fn tsit5_closes_the_arenstorf_orbit() {
+    let mut p = Ode::<4>::single(4, arenstorf, &ARENSTORF_Y0, &[]);
+    p.queries = vec![ARENSTORF_T / 2.0];
+    p.run(&SolveOptions { tableau: &TSIT5, ..SolveOptions::dopri5(0.0, ARENSTORF_T, 1e-10, 1e-10) });
+    let o = p.outcome(0);
+    assert_eq!(o.status, Status::Ok);
+    let err = closure_error(p.y_end(0));
+    println!("arenstorf tsit5 rtol = atol = 1e-10: |y(T) − y0| = {err:.3e}, {o:?}");
+    // SciPy has no Tsit5 to compare with; dopri5 with the same tolerances closes to 3.5e-6.
+    assert!(err < 1e-6, "closure error {err:e}");
+    // Far fewer steps than RK4's 100 000, and the symmetry at T/2.
+    assert!(o.steps < 2000, "{o:?}");
+    let half = &p.dense[0][0].1;
+    assert!(half[1].abs() < 1e-6 && half[2].abs() < 1e-6 && half[0] < -1.0, "y(T/2) = {half:?}");
+}
+
+#[test]
+fn bs32_and_tsit5_reproduce_polynomials_of_their_order() {
+    // bs32 is exact for y' = quadratic (order 3), and so is its Hermite cubic; tsit5's
+    // continuous extension of order 4 for y' = cubic, up to the roundoff of its coefficients,
+    // which reach 88 where dopri5's stay below 11.
+    let cases: [(&'static Tableau, Vec<f64>, f64); 2] =
+        [(&BS32, vec![1.0, -2.0, 3.0], 1e-13), (&TSIT5, vec![-1.0, 2.0, -3.0, 4.0], 1e-12)];
+    for (tab, coef, tol) in cases {
+        let mut p = Ode::<4>::single(1, quadrature, &[0.0], &coef);
+        p.queries = (0..97).map(|i| 2.0 * i as f64 / 97.0).collect();
+        p.run(&SolveOptions { tableau: tab, ..SolveOptions::dopri5(0.0, 2.0, 1e-3, 1e-3) });
+        assert_eq!(p.outcome(0).status, Status::Ok, "{}", tab.name);
+        let exact = |t: f64| coef.iter().enumerate().map(|(k, c)| c * t.powi(k as i32 + 1) / (k + 1) as f64).sum::<f64>();
+        assert!((p.y_end(0)[0] - exact(2.0)).abs() <= 1e-13, "{}: {}", tab.name, p.y_end(0)[0]);
+        assert_eq!(p.dense[0].len(), 97);
+        let worst = p.dense[0].iter().map(|(q, v)| (v[0] - exact(*q)).abs()).fold(0.0, f64::max);
+        println!("{}: y' = polynomial, dense output error {worst:.3e}", tab.name);
+        assert!(worst <= tol, "{}: dense output error {worst:e}", tab.name);
+    }
+}
+
+#[test]
+fn new_methods_keep_lanes_independent() {
+    for tab in [&BS32, &TSIT5] {
+        let st = independence_for(&SolveOptions { tableau: tab, ..SolveOptions::dopri5(0.0, 6.0, 1e-6, 1e-8) });
+        assert!(st.iter().all(|&s| s == Status::Ok), "{}: {st:?}", tab.name);
+    }
+}

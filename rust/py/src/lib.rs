@@ -19,10 +19,26 @@ use robustiol_core as core;
 use convert::{f64_array, f64_array_nd, mat, opt_vec, vec1};
 use error::{interrupted, invalid_input, raise, CoreError};
 
-/// Default tolerances of `simulate` and `sweep` (SciPy's are 1e-3 and 1e-6; control studies
-/// want tighter).
-const DEFAULT_RTOL: f64 = 1e-6;
-const DEFAULT_ATOL: f64 = 1e-9;
+/// The `method="dopri5"` default written in the signatures of `simulate` and `sweep` (pyo3
+/// needs a literal there to show it in `__text_signature__`): the build fails here if the
+/// core's default changes and they are not changed with it.
+const METHOD_LITERAL: &str = "dopri5";
+const _: () = assert!(same_str(METHOD_LITERAL, core::integrate::DEFAULT_METHOD));
+
+const fn same_str(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
+}
 
 /// How often a running sweep polls for Ctrl-C.
 const SIGNAL_POLL: Duration = Duration::from_millis(50);
@@ -154,8 +170,7 @@ fn solve_options(
     max_steps: u64,
 ) -> PyResult<core::SolveOptions> {
     let tableau = core::tableau::by_name(method).ok_or_else(|| {
-        let names: Vec<&str> = core::tableau::ALL.iter().map(|t| t.name).collect();
-        invalid_input(format!("unknown method {method:?}; choose one of {names:?}"))
+        invalid_input(format!("unknown method {method:?}; choose one of {:?}", method_names()))
     })?;
     // A scalar or a 1-d array; None takes the default.
     let tol = |name: &str, obj: Option<&Bound<'_, PyAny>>, default: f64| -> PyResult<Vec<f64>> {
@@ -171,8 +186,8 @@ fn solve_options(
         tableau,
         t0,
         t_final,
-        rtol: tol("rtol", rtol, DEFAULT_RTOL)?,
-        atol: tol("atol", atol, DEFAULT_ATOL)?,
+        rtol: tol("rtol", rtol, core::integrate::DEFAULT_RTOL)?,
+        atol: tol("atol", atol, core::integrate::DEFAULT_ATOL)?,
         first_step,
         dt,
         min_step,
@@ -244,20 +259,7 @@ impl ClosedLoopEngine {
             },
         };
         if let Some(names) = quadratures {
-            let mut q = core::Quadratures { ise: false, iae: false, effort: false };
-            for name in &names {
-                match name.as_str() {
-                    "ise" => q.ise = true,
-                    "iae" => q.iae = true,
-                    "effort" => q.effort = true,
-                    other => {
-                        return Err(invalid_input(format!(
-                            "unknown quadrature {other:?}; choose from \"ise\", \"iae\", \"effort\""
-                        )))
-                    }
-                }
-            }
-            spec.quadratures = q;
+            spec.quadratures = core::Quadratures::from_names(&names).map_err(CoreError)?;
         }
         let cl = core::ClosedLoop::new((*program.inner).clone(), spec).map_err(CoreError)?;
         Ok(ClosedLoopEngine { inner: Arc::new(cl) })
@@ -452,10 +454,17 @@ impl ClosedLoopEngine {
     }
 }
 
-/// The coefficients of a Runge–Kutta tableau by name ("dopri5", "rk4").
+/// The names of the tableaus the engine knows, in `tableau::ALL` order.
+fn method_names() -> Vec<&'static str> {
+    core::tableau::ALL.iter().map(|t| t.name).collect()
+}
+
+/// The coefficients of a Runge–Kutta tableau by name (one of `METHODS`).
 #[pyfunction]
 fn tableau<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
-    let t = core::tableau::by_name(name).ok_or_else(|| invalid_input(format!("unknown tableau {name:?}")))?;
+    let t = core::tableau::by_name(name).ok_or_else(|| {
+        invalid_input(format!("unknown tableau {name:?}; choose one of {:?}", method_names()))
+    })?;
     let d = PyDict::new(py);
     d.set_item("name", t.name)?;
     d.set_item("reference", t.reference)?;
@@ -492,6 +501,32 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "STATUS_NAMES",
         core::Status::ALL.iter().map(|s| s.name()).collect::<Vec<_>>(),
     )?;
+    m.add(
+        "STATUS_DESCRIPTIONS",
+        core::Status::ALL.iter().map(|s| s.description()).collect::<Vec<_>>(),
+    )?;
+    // The metrics table, in column order: (name, per_output, kind, description).
+    m.add(
+        "METRICS",
+        core::METRICS
+            .iter()
+            .map(|d| (d.name, d.per_output(), d.kind.name(), d.description))
+            .collect::<Vec<_>>(),
+    )?;
+    // The tableaus: (name, adaptive, order, error_order, reference).
+    m.add(
+        "METHODS",
+        core::tableau::ALL
+            .iter()
+            .map(|t| (t.name, t.adaptive(), t.order, t.error_order, t.reference))
+            .collect::<Vec<_>>(),
+    )?;
+    let defaults = PyDict::new(m.py());
+    defaults.set_item("method", core::integrate::DEFAULT_METHOD)?;
+    defaults.set_item("rtol", core::integrate::DEFAULT_RTOL)?;
+    defaults.set_item("atol", core::integrate::DEFAULT_ATOL)?;
+    defaults.set_item("max_steps", core::integrate::DEFAULT_MAX_STEPS)?;
+    m.add("SOLVER_DEFAULTS", defaults)?;
     m.add("TAPE_VERSION", core::tape::VERSION)?;
     m.add("LANES", core::LANES)?;
     m.add("CHUNK", core::CHUNK)?;
