@@ -223,7 +223,7 @@ def test_dopri5_tableau_equals_scipy_rk45():
     assert (tb["order"], tb["error_order"]) == (R.order, R.error_estimator_order)
 
 
-@pytest.mark.parametrize("name", ["dopri5", "rk4"])
+@pytest.mark.parametrize("name", [m[0] for m in _core.METHODS])
 def test_tableau_invariants(name):
     tb = _core.tableau(name)
     c, b, p = np.array(tb["c"]), np.array(tb["b"]), np.array(tb["p"])
@@ -240,6 +240,43 @@ def test_tableau_invariants(name):
         np.testing.assert_allclose(b, [1 / 6, 1 / 3, 1 / 3, 1 / 6], rtol=1e-15)
         np.testing.assert_allclose(c, [0.0, 0.5, 0.5, 1.0])
         assert tb["e"] == []
+
+
+def test_bs32_tableau_equals_scipy_rk23():
+    tb = _core.tableau("bs32")
+    R = scipy_rk.RK23
+    a = np.zeros_like(R.A)
+    for i, row in enumerate(tb["a"]):
+        a[i, : len(row)] = row
+    np.testing.assert_allclose(tb["c"], R.C, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(a, R.A, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(tb["b"], R.B, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(tb["e"], R.E, rtol=0, atol=1e-15)
+    p = np.array(tb["p"])
+    np.testing.assert_allclose(p[:, : R.P.shape[1]], R.P, rtol=0, atol=1e-15)  # a cubic: θ⁴ column 0
+    assert not p[:, R.P.shape[1]:].any()
+    assert (tb["order"], tb["error_order"]) == (R.order, R.error_estimator_order)
+
+
+@pytest.mark.parametrize("method", ["tsit5", "bs32"])
+def test_other_adaptive_methods_match_scipy_dop853(compiled, ss, method):
+    """The tableaus added as data run the same closed loop to the same tolerance (here against
+    SciPy's DOP853 at 1e-12), and take fewer (tsit5) or more (bs32, third order) steps than dopri5."""
+    K, A2 = cstr.K_ROBUST, 1.8e5
+    sim = cstr.simulator(K, compiled)
+    tr = sim.simulate(cstr.X0_FIG3, T_GRID, theta=[A2], rtol=RTOL, atol=ATOL, method=method)
+    assert tr.status == "ok"
+    want = _scipy_closed_loop(K, A2, ss, T_GRID).y.T
+    scale = np.abs(want[:, :3]).max(axis=0)
+    err = np.abs(tr.x - want[:, :3])
+    assert np.all(err <= _bound(RTOL, ATOL, scale)), err.max(axis=0) / scale
+    ise = want[-1, 3:5]
+    assert np.all(np.abs(tr.metrics["ise"] - ise) <= _bound(RTOL, ATOL, ise))
+    ref = sim.simulate(cstr.X0_FIG3, T_GRID, theta=[A2], rtol=RTOL, atol=ATOL)
+    if method == "bs32":
+        assert tr.metrics["steps"] > 3 * ref.metrics["steps"]
+    else:
+        assert 0.5 * ref.metrics["steps"] <= tr.metrics["steps"] <= 1.5 * ref.metrics["steps"]
 
 
 def test_unknown_tableau():

@@ -8,11 +8,13 @@ entry point shares.
 
 What the engine reports is described once, in the Rust core, and read here:
 
-* :data:`STATUS_NAMES` — how a trajectory's integration ended (``ok`` means it reached the final
-  time with finite states; whether it *passed* is for a specification to judge);
+* :data:`STATUS_NAMES` (and :data:`STATUS_DESCRIPTIONS`) — how a trajectory's integration ended
+  (``ok`` means it reached the final time with finite states; whether it *passed* is for a
+  specification to judge);
 * :data:`METRICS` — the per-trajectory metrics, in column order, with :data:`QUADRATURES` (the
   integrals carried as extra integrated states, exact to the integrator's tolerance) and
-  :data:`SCALAR_METRICS` (one value per trajectory, the others have one per output or input).
+  :data:`SCALAR_METRICS` (one value per trajectory, the others have one per output or input);
+* :data:`METHODS` — the Runge–Kutta tableaus, and the solver defaults of :class:`SolverOptions`.
 """
 
 from __future__ import annotations
@@ -37,19 +39,29 @@ __all__ = [
     "METRICS",
     "QUADRATURES",
     "SCALAR_METRICS",
+    "METRIC_TABLE",
+    "METHODS",
+    "STATUS_DESCRIPTIONS",
     "CANCELLED",
 ]
 
 #: Names of the per-trajectory status codes, indexed by code (from the engine).
 STATUS_NAMES: tuple[str, ...] = tuple(_core.STATUS_NAMES)
+#: What each status means, indexed by code (from the engine).
+STATUS_DESCRIPTIONS: tuple[str, ...] = tuple(_core.STATUS_DESCRIPTIONS)
 #: The status code of a sample that was not run to its end (an interrupted sweep).
 CANCELLED: int = STATUS_NAMES.index("cancelled")
-#: Every metric the engine reports, in column order (per-output ones have m columns).
-METRICS: tuple[str, ...] = tuple(name for name, _ in _core.metric_columns(1))
-#: The metric integrals the engine can carry as extra integrated states.
-QUADRATURES: tuple[str, ...] = ("ise", "iae", "effort")
+#: Every metric the engine reports, in column order (per-output ones have m columns): the
+#: engine's table of (name, per_output, kind, description).
+METRIC_TABLE: tuple[tuple[str, bool, str, str], ...] = tuple(tuple(row) for row in _core.METRICS)  # type: ignore[misc]
+METRICS: tuple[str, ...] = tuple(row[0] for row in METRIC_TABLE)
+#: The metric integrals the engine can carry as extra integrated states (kind "integral").
+QUADRATURES: tuple[str, ...] = tuple(row[0] for row in METRIC_TABLE if row[2] == "integral")
 #: Metrics with one value per trajectory (the others have one per output or input).
-SCALAR_METRICS: frozenset[str] = frozenset(name for name, w in _core.metric_columns(2) if w == 1)
+SCALAR_METRICS: frozenset[str] = frozenset(row[0] for row in METRIC_TABLE if not row[1])
+#: The integration methods (name, adaptive, order, error order, reference) of the engine.
+METHODS: tuple[tuple[str, bool, int, int, str], ...] = tuple(tuple(row) for row in _core.METHODS)  # type: ignore[misc]
+_DEFAULTS = dict(_core.SOLVER_DEFAULTS)
 
 
 @dataclass(frozen=True)
@@ -57,10 +69,14 @@ class SolverOptions:
     """Integrator settings shared by :meth:`Simulator.simulate`, :meth:`Simulator.sweep`,
     :func:`robustiol.montecarlo` and the searches built on them.
 
+    The defaults are the engine's (``robustiol._core.SOLVER_DEFAULTS``).
+
     Attributes
     ----------
     method : str
-        ``"dopri5"`` (Dormand–Prince 5(4), adaptive) or ``"rk4"`` (classic RK4, fixed step).
+        One of :data:`METHODS`: ``"dopri5"`` (Dormand–Prince 5(4)), ``"tsit5"`` (Tsitouras
+        5(4)), ``"bs32"`` (Bogacki–Shampine 3(2)) — adaptive — or ``"rk4"`` (classic RK4,
+        fixed step ``dt``).
     rtol, atol : float or tuple of float
         Tolerances of the adaptive method, one value or one per state (integral and metric
         states use the smallest).
@@ -72,12 +88,12 @@ class SolverOptions:
         Attempted steps per trajectory before it ends with status ``step_limit``.
     """
 
-    method: str = "dopri5"
-    rtol: Any = 1e-6
-    atol: Any = 1e-9
+    method: str = str(_DEFAULTS["method"])
+    rtol: Any = float(_DEFAULTS["rtol"])
+    atol: Any = float(_DEFAULTS["atol"])
     dt: float | None = None
     first_step: float | None = None
-    max_steps: int = 100_000
+    max_steps: int = int(_DEFAULTS["max_steps"])
 
     @classmethod
     def resolve(
@@ -495,7 +511,7 @@ class Simulator:
             and ends at ``t[-1]``).
         theta : (p,) array_like or mapping parameter (Symbol or name) → value, optional
             Physical parameter values (default nominal; see :class:`~robustiol.parameters.ParameterSpace`).
-        method : {"dopri5", "rk4"}, optional
+        method : {"dopri5", "tsit5", "bs32", "rk4"}, optional
         rtol, atol : float or (n,) array_like, optional
             Tolerances of the adaptive method (integral and metric states use the smallest).
         dt : float, optional

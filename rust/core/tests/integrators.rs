@@ -9,6 +9,19 @@ use robustiol_core::{run_lanes, Control, LaneProblem, Outcome, SolveOptions, Sta
 // ---------------------------------------------------------------------------------------------
 // Tableau invariants
 
+/// Σ v rounded once (Knuth's TwoSum keeps every rounding error; the errors are small enough
+/// to add naively for four terms).
+fn exact_sum(v: &[f64]) -> f64 {
+    let (mut s, mut err) = (0.0f64, 0.0f64);
+    for &x in v {
+        let t = s + x;
+        let bp = t - s;
+        err += (s - (t - bp)) + (x - bp);
+        s = t;
+    }
+    s + err
+}
+
 #[test]
 fn every_tableau_is_consistent() {
     assert!(!tableau::ALL.is_empty());
@@ -54,11 +67,22 @@ fn every_tableau_is_consistent() {
         tab.dense_weights(1.0, &mut w);
         for j in 0..=s {
             let want = if j < s { tab.b[j] } else { 0.0 };
-            // 1e-15, or the rounding of summing the row's four coefficients where they are
-            // large (Tsit5's reach 88: doubles near its partial sums are 1.4e-14 apart).
+            // Two separate facts. (i) The stored row sums to b_j: its exact sum (error-free
+            // transformations) differs from b_j only by the rounding of the stored coefficients,
+            // ≤ ½ε per coefficient (and of b_j itself). (ii) dense_weights(1) is that sum up to
+            // the rounding of a 4-term sum, ≤ 3ε Σ|p| (Higham, Accuracy and Stability, §4.2);
+            // that matters where coefficients are large (Tsit5's reach 88).
             let size: f64 = tab.p[j].iter().map(|v| v.abs()).sum();
-            let tol = 1e-15f64.max(1.5 * f64::EPSILON * size);
-            assert!((w[j] - want).abs() <= tol, "{name}: dense_weights(1)[{j}] = {} vs {want}", w[j]);
+            let exact = exact_sum(&tab.p[j]);
+            assert!(
+                (exact - want).abs() <= 0.5 * f64::EPSILON * (size + want.abs()),
+                "{name}: row {j} of p sums to {exact:e}, not b_j = {want:e}"
+            );
+            assert!(
+                (w[j] - exact).abs() <= 3.0 * f64::EPSILON * size,
+                "{name}: dense_weights(1)[{j}] = {} vs the row's sum {exact}",
+                w[j]
+            );
         }
         // Σ_j b_j(θ) = θ for all θ (consistency of the interpolant).
         for i in 0..=16 {
