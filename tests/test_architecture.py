@@ -110,3 +110,17 @@ def test_the_readme_lists_every_module():
     examples = {p.name for p in (PACKAGE / "examples").glob("*.py")} - {"__init__.py"}
     actual = {p.name for p in PACKAGE.glob("*.py")} | examples
     assert listed == actual, f"README lists {sorted(listed - actual)} that do not exist; misses {sorted(actual - listed)}"
+
+
+def test_the_readme_lists_every_rust_module():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## How it is built", 1)[1].split("```")[3]
+    for crate in ("rust/core/src/", "rust/py/src/"):
+        lines = block.split(crate, 1)[1].splitlines()[1:]
+        listed = set()
+        for line in lines:
+            if line and not line.startswith(" "):
+                break
+            listed |= {w for w in line.split() if w.endswith(".rs")}
+        actual = {p.name for p in (ROOT / crate).glob("*.rs")}
+        assert listed == actual, f"{crate}: README lists {sorted(listed - actual)} that do not exist; misses {sorted(actual - listed)}"
