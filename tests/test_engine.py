@@ -200,7 +200,7 @@ def test_nominal_inner_loop_linearizes_exactly(compiled, ss, design):
         out = sim.engine.simulate(
             cstr.X0_FIG3, np.array([cstr.A2_NOMINAL]), np.array([0.0, 10.0]), rtol=rtol, atol=atol, max_step=h
         )
-        names = [n for n, w in _core.metric_columns(2) for _ in range(w)]
+        names = [n for n, w in _core.metric_columns(3, 2) for _ in range(w)]
         st = out["metrics"][[i for i, n in enumerate(names) if n == "settling_time"]]
         assert np.all(st >= math.log(50) / 1.5) and np.all(st <= math.log(50) / 1.5 + h), st
 
@@ -371,7 +371,7 @@ def test_linear_loop_settling_band_options(linear):
             linear, [[-k]], z_ref=[0.0], y_ref=[0.0], u_ref=[0.0], theta_nominal=[0.7], settle_rel=settle_rel, settle_abs=settle_abs
         )
         out = sim.engine.simulate(np.array([x0]), np.array([0.7]), np.array([0.0, 3.0]), rtol=1e-10, atol=1e-12, max_step=h)
-        st = out["metrics"][[n for n, _ in _core.metric_columns(1)].index("settling_time")]
+        st = out["metrics"][[n for n, _ in _core.metric_columns(1, 1)].index("settling_time")]
         assert enter <= st <= enter + h, (settle_rel, settle_abs, st, enter)
 
 
@@ -383,8 +383,8 @@ def test_linear_loop_settling_time(linear):
     h = 1e-3
     out = sim.engine.simulate(np.array([x0]), np.array([0.7]), np.array([0.0, T]), rtol=1e-10, atol=1e-12, max_step=h)
     assert out["status"] == "ok"
-    cols = dict(_core.metric_columns(1))
-    names = [n for n, _ in _core.metric_columns(1)]
+    cols = dict(_core.metric_columns(1, 1))
+    names = [n for n, _ in _core.metric_columns(1, 1)]
     assert cols["settling_time"] == 1
     st = out["metrics"][names.index("settling_time")]
     assert exact <= st <= exact + h, (st, exact)
@@ -443,7 +443,7 @@ def test_rows_after_an_early_stop_are_nan(linear):
     sim = Simulator(linear, [[-2.0]], z_ref=[0.0], y_ref=[0.0], u_ref=[0.0], theta_nominal=[0.7], x_max=[1.0])
     t = np.linspace(0, 3, 7)
     tr = sim.simulate([0.5], t, theta=[3.7])  # ẋ = x: leaves x ≤ 1 at ln 2
-    assert tr.status == "diverged"
+    assert tr.status == "left_box"
     t_end = tr.metrics["t_end"]
     assert math.log(2) <= t_end < 3.0
     before = t <= t_end
@@ -455,7 +455,7 @@ def test_rows_after_an_early_stop_are_nan(linear):
 def test_stop_at_t0_still_reports_x0(linear):
     sim = Simulator(linear, [[-2.0]], z_ref=[0.0], y_ref=[0.0], u_ref=[0.0], theta_nominal=[0.7], x_max=[1.0])
     tr = sim.simulate([2.0], [0.0, 1.0])
-    assert tr.status == "diverged" and tr.metrics["t_end"] == 0.0
+    assert tr.status == "left_box" and tr.metrics["t_end"] == 0.0
     assert tr.x[0, 0] == 2.0
 
 
@@ -631,7 +631,7 @@ def test_sweep_result_helpers(compiled, cstr_samples):
     assert res.n == 10
     assert res.status_counts() == {"step_limit": 10}
     assert res.fraction_ok() == 0.0
-    widths = dict(_core.metric_columns(2))
+    widths = dict(_core.metric_columns(3, 2))
     for name, width in widths.items():
         assert res.metrics[name].shape == ((10,) if name in {"effort", "t_end", "steps", "rejected", "nfev"} else (10, width))
 
@@ -659,12 +659,12 @@ def test_unstable_samples_diverge_and_the_rest_goes_on():
     x0 = np.array([[1.0], [1.0], [-1.0], [-1.0], [2.0], [2.0]] * 3)
     h = 0.01
     status, metrics = sim.engine.sweep(theta, x0, 10.0, max_step=h, rtol=1e-10, atol=1e-12)
-    names = [n for n, _ in _core.metric_columns(1)]
+    names = [n for n, _ in _core.metric_columns(1, 1)]
     t_end = metrics[:, names.index("t_end")]
     ise = metrics[:, names.index("ise")]
     lam = theta[:, 0] - 1.0
     unstable = lam > 0
-    assert np.all(status[unstable] == STATUS["diverged"])
+    assert np.all(status[unstable] == STATUS["left_box"])
     assert np.all(status[~unstable] == STATUS["ok"])
     t_exit = np.log(100.0 / np.abs(x0[unstable, 0])) / lam[unstable]
     assert np.all(t_end[unstable] >= t_exit) and np.all(t_end[unstable] <= t_exit + h), (t_end[unstable], t_exit)
@@ -681,7 +681,7 @@ def test_overflow_diverges():
     sim = Simulator(cl, [[-1.0]], z_ref=[0.0], y_ref=[0.0], u_ref=[0.0], theta_nominal=[0.0])
     h = 0.01
     status, metrics = sim.engine.sweep(np.array([[101.0], [0.0]]), np.array([1.0]), 20.0, max_step=h)
-    names = [n for n, _ in _core.metric_columns(1)]
+    names = [n for n, _ in _core.metric_columns(1, 1)]
     assert status.tolist() == [STATUS["diverged"], STATUS["ok"]]
     t_star = math.log(math.sqrt(np.finfo(float).max)) / 100.0
     assert abs(metrics[0, names.index("t_end")] - t_star) <= h
@@ -690,7 +690,7 @@ def test_overflow_diverges():
 def test_cstr_unstable_gain_leaves_the_box(compiled, cstr_samples):
     sim = cstr.simulator(5.0 * np.eye(2), compiled, x_min=[0.0, 0.0, 250.0], x_max=[2.0, 2.0, 500.0])
     res = sim.sweep(cstr_samples[:12], cstr.X0_FIG3, 10.0)
-    assert np.all(res.status == STATUS["diverged"])
+    assert np.all(res.status == STATUS["left_box"])
     assert np.all(res.metrics["t_end"] < 10.0)
     # The robust gain with the same box stays inside it.
     ok = cstr.simulator(cstr.K_ROBUST, compiled, x_min=[0.0, 0.0, 250.0], x_max=[2.0, 2.0, 500.0])
@@ -848,3 +848,51 @@ def test_progress_is_reported_and_its_errors_stop_the_sweep(compiled):
 
     with pytest.raises(InvalidInput, match="progress must be callable"):
         sim.sweep(th[:10], cstr.X0_FIG3, 10.0, progress=42)
+
+
+# --- statuses say how the integration ended; the newer running metrics ----------------------
+
+
+def test_a_fixed_step_blow_up_is_diverged_not_ok(compiled):
+    """RK4 with a 10-minute step blows the CSTR up: the state at t_final is finite but its
+    derivative is not (once, "ok" with NaN outputs); now it is diverged."""
+    sim = cstr.simulator(cstr.K_ROBUST, compiled)
+    tr = sim.simulate(cstr.X0_FIG3, np.linspace(0, 10, 11), method="rk4", dt=100.0)
+    assert tr.status == "diverged"
+    res = sim.sweep(np.full((3, 1), cstr.A2_NOMINAL), cstr.X0_FIG3, 10.0, method="rk4", dt=100.0)
+    assert res.status_counts() == {"diverged": 3}
+
+
+def test_a_non_finite_input_is_diverged_not_singular_beta():
+    """α_o = exp(x) overflows at x = 800 while β_o = 1 is regular: a blow-up, not a singular β."""
+    s = sp.Symbol("s")
+    cl = compile_closed_loop(states=[s], parameters=[], constants={}, f=[sp.exp(s)], g=[[1]], h=[s],
+                             alpha=[sp.exp(s)], beta=[[1]], z=[s])
+    sim = Simulator(cl, [[-1.0]], z_ref=[0.0], y_ref=[0.0], u_ref=[0.0])
+    assert sim.simulate([800.0], [0.0, 1.0]).status == "diverged"
+    assert sim.simulate([1.0], [0.0, 1.0]).status == "ok"
+    zero = compile_closed_loop(states=[s], parameters=[], constants={}, f=[0], g=[[s]], h=[s], alpha=[0],
+                               beta=[[s]], z=[s])
+    assert Simulator(zero, [[-1.0]], z_ref=[0.0], y_ref=[0.0], u_ref=[0.0]).simulate([0.0], [0.0, 1.0]).status == "singular_beta"
+
+
+def test_overshoot_and_state_extremes_known_answer():
+    """x1'' + 2ζω x1' + ω² x1 = 0 from (1, 0): x1 overshoots 0 by exp(−ζπ/√(1−ζ²)) (seen at
+    accepted points: max_step 1e-3 puts one within ½ ω² h² of the peak)."""
+    x1, x2 = sp.symbols("x1 x2")
+    cl = compile_closed_loop(states=[x1, x2], parameters=[], constants={}, f=[x2, 0], g=[[0], [1]], h=[x1],
+                             alpha=[0], beta=[[1]], z=[x1, x2])
+    zeta, w = 0.3, 2.0
+    sim = Simulator(cl, [[-w * w, -2 * zeta * w]], z_ref=[0.0, 0.0], y_ref=[0.0], u_ref=[0.0])
+    out = sim.engine.simulate(np.array([1.0, 0.0]), np.zeros(0), np.array([0.0, 20.0]), rtol=1e-12, atol=1e-14, max_step=1e-3)
+    cols = _core.metric_columns(2, 1)
+    m = dict(zip([n for n, _ in cols], np.split(out["metrics"], np.cumsum([c for _, c in cols])[:-1])))
+    overshoot = math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))
+    assert abs(m["overshoot"][0] - overshoot) <= 0.5 * w**2 * overshoot * 1e-6 + 1e-10
+    # x1 ranges from its start, 1, down to minus the overshoot; x2 (the velocity) goes both ways.
+    assert abs(m["min_x"][0] + overshoot) <= 1e-6 and m["max_x"][0] == 1.0
+    assert m["min_x"][1] < 0.0 < m["max_x"][1]
+    np.testing.assert_array_equal(m["final_x"], out["x"][-1])  # the state at t_final
+    # Starting at the set-point, there is nothing to overshoot.
+    still = sim.simulate([0.0, 0.0], [0.0, 1.0])
+    assert still.metrics["overshoot"][0] == 0.0

@@ -77,8 +77,8 @@ def test_metric_selection_carries_only_the_chosen_integrals(sim):
     assert none.settings["model"] != res.settings["model"]  # step sequences differ
 
 
-def test_unstable_samples_are_flagged_diverged_and_the_study_goes_on():
-    """k = 1: λ = θ − 1.5, so θ > 1.5 diverges; the state box x_max = 10 ends those runs."""
+def test_unstable_samples_are_flagged_left_box_and_the_study_goes_on():
+    """k = 1: λ = θ − 1.5, so θ > 1.5 diverges; the state box x_max = 10 ends those runs (status left_box)."""
     sim = lin.simulator(1.0, x_max=[10.0], x_min=[-10.0])
     res = montecarlo(sim, 400, box={"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0, seed=2)
     th = res.theta[:, 0]
@@ -86,11 +86,11 @@ def test_unstable_samples_are_flagged_diverged_and_the_study_goes_on():
     leaves = np.exp(lam * 5.0) > 10.0  # |x(T)| = e^{λT}
     clear = np.abs(lam * 5.0 - np.log(10.0)) > 0.05
     st = res.status
-    assert np.all(st[leaves & clear] == STATUS["diverged"])
+    assert np.all(st[leaves & clear] == STATUS["left_box"])
     assert np.all(st[~leaves & clear] == STATUS["ok"])
     assert 0.2 < res.fraction_ok() < 0.8
     # Diverged samples stop at the first accepted step after |x| = e^{λt} passes 10 (t = ln 10/λ).
-    div = (st == STATUS["diverged"]) & clear
+    div = (st == STATUS["left_box"]) & clear
     t_end, exact = res.metrics["t_end"][div], np.log(10.0) / lam[div]
     assert np.all(t_end >= exact * (1 - 1e-9))
     assert np.all(t_end <= exact + 3 * 5.0 / res.metrics["steps"][div])
@@ -299,7 +299,7 @@ def test_checkpoint_survives_kill_9(sim, tmp_path):
         (dict(n=-5), "n must be a positive integer, got -5"),
         (dict(box={"theta": (1.0, -1.0)}), r"box has low > high \(theta: low 1.0 > high -1.0\)"),
         (dict(theta="halton"), r"unknown sampler 'halton'"),
-        (dict(metrics=["ise", "overshoot"]), r"unknown metrics \['overshoot'\]"),
+        (dict(metrics=["ise", "overshot"]), r"unknown metrics \['overshot'\]"),
         (dict(box=None), "box is required to sample"),
         (dict(box={"A2": (0, 1)}), r"unknown \['A2'\]"),
         (dict(x0=None), "x0 is required"),

@@ -49,8 +49,8 @@ def test_robustness_map_one_parameter(res1):
     assert len(fig.axes) == 1
     ax = fig.axes[0]
     labels = [line.get_label() for line in ax.get_lines()]
-    n_div = res1.status_counts()["diverged"]
-    assert labels == ["ok", f"diverged ({n_div})"]
+    n_div = res1.status_counts()["left_box"]
+    assert labels == ["ok", f"left_box ({n_div})"]
     ok_line = ax.get_lines()[0]
     np.testing.assert_array_equal(ok_line.get_xdata(), res1.theta[res1.ok, 0])
     assert ax.get_xlabel() == "theta"

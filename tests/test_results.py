@@ -25,7 +25,7 @@ def res():
 def test_counts_and_fraction(res):
     ok = res.status == 0
     assert res.fraction_ok() == ok.mean()
-    assert res.status_counts() == {"ok": int(ok.sum()), "diverged": int((~ok).sum())}
+    assert res.status_counts() == {"ok": int(ok.sum()), "left_box": int((~ok).sum())}
     assert list(res.status_names()[:3]) == [STATUS_NAMES[c] for c in res.status[:3]]
     assert len(res) == res.n == 300
 
@@ -41,12 +41,12 @@ def test_summary_quantiles_over_ok_samples(res):
     text = repr(s)
     assert "300 samples" in text and "% ok" in text and "ise[0]" in text
     i = s.worst["ise"][0]
-    assert f"worst by ise: #{i} (theta={res.theta[i, 0]:.4g}, diverged)" in text  # failures rank first
+    assert f"worst by ise: #{i} (theta={res.theta[i, 0]:.4g}, left_box)" in text  # failures rank first
     np.testing.assert_array_equal(s.worst_theta["ise"], res.theta[s.worst["ise"]])
 
 
 def test_worst_ranks_failures_first_then_the_largest_metric(res):
-    """ISE grows with θ: among ok samples the worst are the largest θ; diverged rank first."""
+    """ISE grows with θ: among ok samples the worst are the largest θ; those that left the box rank first."""
     n_bad = int((res.status != 0).sum())
     w = res.worst(n_bad + 5, "ise")
     assert (res.status[w[:n_bad]] != 0).all() and (res.status[w[n_bad:]] == 0).all()
@@ -55,8 +55,8 @@ def test_worst_ranks_failures_first_then_the_largest_metric(res):
     np.testing.assert_array_equal(w[n_bad:], top)
     np.testing.assert_array_equal(res.worst(5, "ise", ok_only=True), top)
     np.testing.assert_array_equal(res.worst(5, "ise[0]", ok_only=True), top)
-    with pytest.raises(InvalidInput, match="unknown metric 'overshoot'"):
-        res.worst(3, "overshoot")
+    with pytest.raises(InvalidInput, match="unknown metric 'overshot'"):
+        res.worst(3, "overshot")
     with pytest.raises(InvalidInput, match="k must be"):
         res.worst(-1)
 
@@ -76,7 +76,7 @@ def test_trajectories_resimulate_with_dense_output(res):
 def test_repr(res):
     r = repr(res)
     assert r.startswith("MonteCarloResult(300 samples of (theta) by uniform, seed 3,")
-    assert "diverged" in r and "metrics ['ise'" in r
+    assert "left_box" in r and "metrics ['ise'" in r
 
 
 def test_to_pandas(res):
@@ -85,7 +85,7 @@ def test_to_pandas(res):
     assert list(df.columns[:3]) == ["theta.theta", "x0.x", "status"]
     assert "ise[0]" in df.columns and "effort" in df.columns
     assert list(df["status"].cat.categories) == list(STATUS_NAMES)
-    assert (df["status"] == "diverged").sum() == res.status_counts()["diverged"]
+    assert (df["status"] == "left_box").sum() == res.status_counts()["left_box"]
     np.testing.assert_array_equal(df["ise[0]"].to_numpy(), res.metrics["ise"][:, 0])
     assert df.attrs["robustiol"]["fingerprint"] == res.fingerprint
 
@@ -105,7 +105,7 @@ def test_parquet_round_trip_with_settings_in_the_metadata(res, tmp_path):
     with pytest.raises(InvalidInput, match="pass simulator="):
         back.trajectories([0], [0.0, 1.0])
     tr = back.trajectories([0], [0.0, 1.0], simulator=res.simulator)
-    assert tr.status == ["ok"] or tr.status == ["diverged"]
+    assert tr.status == ["ok"] or tr.status == ["left_box"]
 
 
 def test_from_parquet_refuses_foreign_files(tmp_path):

@@ -39,11 +39,11 @@ def test_worst_case_over_theta_and_x0():
 def test_worst_case_finds_failures_first():
     sim = lin.simulator(1.0, x_max=[10.0], x_min=[-10.0])
     w = robustiol.worst_case(sim, "ise", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0, vertices=False)
-    assert w.status == "diverged" and w.theta[0] > 1.5 + math.log(10) / 5
+    assert w.status == "left_box" and w.theta[0] > 1.5 + math.log(10) / 5
     ok = robustiol.worst_case(sim, "ise", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0, failures="ignore")
     assert ok.status == "ok" and ok.theta[0] <= 1.5 + math.log(10) / 5 + 1e-3
     with pytest.raises(InvalidInput, match="unknown metric"):
-        robustiol.worst_case(sim, "overshoot", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0)
+        robustiol.worst_case(sim, "overshot", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0)
     with pytest.raises(InvalidInput, match="failures must be"):
         robustiol.worst_case(sim, "ise", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0, failures="skip")
 

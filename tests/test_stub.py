@@ -58,4 +58,4 @@ def test_version_and_status_names():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert robustiol.__version__ == _core.__version__ == project["version"]
     assert robustiol.STATUS_NAMES == tuple(_core.STATUS_NAMES)
-    assert robustiol.STATUS_NAMES == ("ok", "diverged", "step_underflow", "step_limit", "singular_beta", "cancelled")
+    assert robustiol.STATUS_NAMES == ("ok", "diverged", "step_underflow", "step_limit", "singular_beta", "cancelled", "left_box")

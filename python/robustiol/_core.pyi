@@ -28,9 +28,10 @@ OPCODES: dict[str, int]
 STATUS_NAMES: list[str]
 #: One line per status, in STATUS_NAMES order.
 STATUS_DESCRIPTIONS: list[str]
-#: The metric columns in order: (name, per_output, kind, description); kind is "integral"
-#: (selectable as a quadrature), "running" or "outcome"; a per-output metric has m columns.
-METRICS: list[tuple[str, bool, str, str]]
+#: The metric columns in order: (name, columns, kind, unit, description); columns is "output" or
+#: "input" (m columns), "state" (n) or "one"; kind is "integral" (selectable as a quadrature),
+#: "running" or "outcome".
+METRICS: list[tuple[str, str, str, str, str]]
 #: The Runge–Kutta tableaus: (name, adaptive, order, error_order, reference).
 METHODS: list[tuple[str, bool, int, int, str]]
 #: The defaults of simulate and sweep: method, rtol, atol, max_steps.
@@ -137,4 +138,4 @@ class ClosedLoopEngine:
     ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]: ...
 
 def tableau(name: str) -> dict[str, Any]: ...
-def metric_columns(m: int) -> list[tuple[str, int]]: ...
+def metric_columns(n: int, m: int) -> list[tuple[str, int]]: ...

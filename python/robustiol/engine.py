@@ -40,6 +40,7 @@ __all__ = [
     "QUADRATURES",
     "SCALAR_METRICS",
     "METRIC_TABLE",
+    "STATE_METRICS",
     "METHODS",
     "STATUS_DESCRIPTIONS",
     "CANCELLED",
@@ -51,14 +52,18 @@ STATUS_NAMES: tuple[str, ...] = tuple(_core.STATUS_NAMES)
 STATUS_DESCRIPTIONS: tuple[str, ...] = tuple(_core.STATUS_DESCRIPTIONS)
 #: The status code of a sample that was not run to its end (an interrupted sweep).
 CANCELLED: int = STATUS_NAMES.index("cancelled")
-#: Every metric the engine reports, in column order (per-output ones have m columns): the
-#: engine's table of (name, per_output, kind, description).
-METRIC_TABLE: tuple[tuple[str, bool, str, str], ...] = tuple(tuple(row) for row in _core.METRICS)  # type: ignore[misc]
+#: Every metric the engine reports, in column order: the engine's table of (name, columns,
+#: kind, unit, description); ``columns`` is "output" or "input" (m columns), "state" (n) or
+#: "one"; ``kind`` is "integral" (carried as extra states when selected), "running" (updated at
+#: every accepted point) or "outcome".
+METRIC_TABLE: tuple[tuple[str, str, str, str, str], ...] = tuple(tuple(row) for row in _core.METRICS)  # type: ignore[misc]
 METRICS: tuple[str, ...] = tuple(row[0] for row in METRIC_TABLE)
 #: The metric integrals the engine can carry as extra integrated states (kind "integral").
 QUADRATURES: tuple[str, ...] = tuple(row[0] for row in METRIC_TABLE if row[2] == "integral")
-#: Metrics with one value per trajectory (the others have one per output or input).
-SCALAR_METRICS: frozenset[str] = frozenset(row[0] for row in METRIC_TABLE if not row[1])
+#: Metrics with one value per trajectory (the others have one per output, input or state).
+SCALAR_METRICS: frozenset[str] = frozenset(row[0] for row in METRIC_TABLE if row[1] == "one")
+#: Metrics with one value per state (the others per output or input, or one).
+STATE_METRICS: frozenset[str] = frozenset(row[0] for row in METRIC_TABLE if row[1] == "state")
 #: The integration methods (name, adaptive, order, error order, reference) of the engine.
 METHODS: tuple[tuple[str, bool, int, int, str], ...] = tuple(tuple(row) for row in _core.METHODS)  # type: ignore[misc]
 _DEFAULTS = dict(_core.SOLVER_DEFAULTS)

@@ -59,7 +59,7 @@ impl ClosedLoop {
         let s = &spec;
         let off_z = s.z_offset();
         let n_int = if s.ki.is_some() { s.m } else { 0 };
-        let layout = Layout::new(s.m, s.n + n_int, s.quadratures);
+        let layout = Layout::new(s.n, s.m, s.n + n_int, s.quadratures);
         let varying: Vec<bool> = (0..program.n_slots()).map(|i| i < s.n).collect();
         let kernel = Kernel::new(&program, &varying)?;
         let out_reg = kernel.outputs().to_vec();
@@ -460,6 +460,14 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             *vj = acc;
             *rj = rhs;
         }
+        // Which lanes hand the solve non-finite numbers: then a failed solve is a blow-up
+        // (status diverged), not a singular β_o.
+        let mut finite_in = [true; L];
+        for blk in beta.iter().chain(self.rhs.iter()) {
+            for l in 0..L {
+                finite_in[l] &= blk[l].is_finite();
+            }
+        }
         let mut ok = [true; L];
         solve_lanes(m, beta, &mut self.rhs, &mut self.col, &mut ok);
         // u within its limits, and the integrands Σ_j w(u_j − u_ref,j) of the input integrals.
@@ -514,7 +522,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         }
         for l in 0..L {
             if !ok[l] {
-                fail[l] = Some(Status::SingularBeta);
+                fail[l] = Some(if finite_in[l] { Status::SingularBeta } else { Status::Diverged });
                 for d in dy.iter_mut() {
                     d[l] = 0.0;
                 }
@@ -530,11 +538,11 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             settle_rel: s.settle_rel,
             settle_abs: &s.settle_abs,
         };
-        self.tracker.observe(l, t, &self.y_out, &self.u, &targets);
+        self.tracker.observe(l, t, &self.y_out, &self.u, &y[..s.n], &targets);
         for i in 0..s.n {
             let x = y[i][l];
             if x < s.x_min[i] || x > s.x_max[i] {
-                return Some(Status::Diverged);
+                return Some(Status::LeftBox);
             }
         }
         None

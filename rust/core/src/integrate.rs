@@ -742,7 +742,10 @@ impl<'o, const L: usize> Runner<'o, L> {
         }
         let t_new = ln.t;
         let limit_hit = ln.attempts >= opts.max_steps;
-        if !Self::lane_finite(&self.y, l) {
+        // A finite state whose derivative is not (an overflow in f(t + h, y_new), which a
+        // fixed-step method does not see in an error estimate) has blown up too.
+        let derivative_finite = self.k.chunks_exact(evals).all(|ki| ki[0][l].is_finite());
+        if !Self::lane_finite(&self.y, l) || !derivative_finite {
             self.finish(problem, ctl, l, Status::Diverged);
         } else if let Some(st) = problem.observe(l, t_new, &self.y) {
             self.finish(problem, ctl, l, st);

@@ -81,6 +81,41 @@ pub enum Update {
     Settling,
     /// max over accepted points of |u_j|.
     MaxAbsInput,
+    /// How far output i goes past its set-point on the side away from where it started:
+    /// max over accepted points of max(0, −sgn(y_i(t0) − y_ref,i)·(y_i − y_ref,i)); 0 for an
+    /// output that starts exactly at its set-point.
+    Overshoot,
+    /// min over accepted points of x_k, per state.
+    MinState,
+    /// max over accepted points of x_k, per state.
+    MaxState,
+    /// x_k at the last accepted point, per state.
+    LastState,
+}
+
+/// What the columns of a metric are indexed by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Columns {
+    /// One column per output (m).
+    Output,
+    /// One column per input (m: the method needs as many inputs as outputs).
+    Input,
+    /// One column per state (n).
+    State,
+    /// One column.
+    One,
+}
+
+impl Columns {
+    /// `"output"`, `"input"`, `"state"` or `"one"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Columns::Output => "output",
+            Columns::Input => "input",
+            Columns::State => "state",
+            Columns::One => "one",
+        }
+    }
 }
 
 /// A field of the integrator's [`Outcome`].
@@ -107,20 +142,37 @@ impl Kind {
     }
 }
 
-impl MetricDef {
-    /// Whether the metric has one column per output (else one column).
-    pub const fn per_output(&self) -> bool {
-        match self.kind {
-            Kind::Integral(Integrand::Error(_)) | Kind::Running(_) => true,
-            Kind::Integral(Integrand::Input(_)) | Kind::Outcome(_) => false,
+impl Update {
+    /// What the columns of a running metric with this rule are indexed by.
+    pub const fn columns(self) -> Columns {
+        match self {
+            Update::MaxAbsError | Update::LastAbsError | Update::Settling | Update::Overshoot => Columns::Output,
+            Update::MaxAbsInput => Columns::Input,
+            Update::MinState | Update::MaxState | Update::LastState => Columns::State,
         }
     }
-    /// Number of columns (and of integrated states, for an integral) with `m` outputs.
-    pub const fn width(&self, m: usize) -> usize {
-        if self.per_output() {
-            m
-        } else {
-            1
+}
+
+impl MetricDef {
+    /// What the metric's columns are indexed by.
+    pub const fn columns(&self) -> Columns {
+        match self.kind {
+            Kind::Integral(Integrand::Error(_)) => Columns::Output,
+            Kind::Integral(Integrand::Input(_)) | Kind::Outcome(_) => Columns::One,
+            Kind::Running(u) => u.columns(),
+        }
+    }
+    /// Whether the metric has one column per output or input (m columns).
+    pub const fn per_output(&self) -> bool {
+        matches!(self.columns(), Columns::Output | Columns::Input)
+    }
+    /// Number of columns (and of integrated states, for an integral) with `n` states and `m`
+    /// outputs.
+    pub const fn width(&self, n: usize, m: usize) -> usize {
+        match self.columns() {
+            Columns::Output | Columns::Input => m,
+            Columns::State => n,
+            Columns::One => 1,
         }
     }
     /// Whether the metric is an integral, carried as extra states when selected.
@@ -129,8 +181,9 @@ impl MetricDef {
     }
 }
 
-/// Every metric, in column order.
-pub const METRICS: [MetricDef; 11] = [
+/// Every metric, in column order (metrics added later come last, so that the columns of the
+/// earlier ones keep their places).
+pub const METRICS: [MetricDef; 15] = [
     MetricDef {
         name: "ise",
         kind: Kind::Integral(Integrand::Error(Weight::Square)),
@@ -197,35 +250,75 @@ pub const METRICS: [MetricDef; 11] = [
         unit: "1",
         description: "right-hand-side evaluations",
     },
+    MetricDef {
+        name: "overshoot",
+        kind: Kind::Running(Update::Overshoot),
+        unit: "y",
+        description: "overshoot: how far y_i goes past y_ref,i on the side away from y_i(t0) (0 if it starts at y_ref,i)",
+    },
+    MetricDef {
+        name: "min_x",
+        kind: Kind::Running(Update::MinState),
+        unit: "x",
+        description: "smallest value of each state x_k over the accepted points",
+    },
+    MetricDef {
+        name: "max_x",
+        kind: Kind::Running(Update::MaxState),
+        unit: "x",
+        description: "largest value of each state x_k over the accepted points",
+    },
+    MetricDef {
+        name: "final_x",
+        kind: Kind::Running(Update::LastState),
+        unit: "x",
+        description: "each state x_k at the last accepted point",
+    },
 ];
 
-/// Number of running metrics in [`METRICS`].
-const N_RUNNING: usize = {
+/// Number of running metrics of [`METRICS`] whose columns are outputs or inputs
+/// (`per_state` false) or states.
+const fn count_running(per_state: bool) -> usize {
     let (mut n, mut k) = (0, 0);
     while k < METRICS.len() {
-        if let Kind::Running(_) = METRICS[k].kind {
-            n += 1;
+        if let Kind::Running(u) = METRICS[k].kind {
+            if matches!(u.columns(), Columns::State) == per_state {
+                n += 1;
+            }
         }
         k += 1;
     }
     n
-};
+}
 
-/// The running metrics' update rules and table indices, in table order. A constant, so that
-/// the loop over it in `Tracker::observe` unrolls and its dispatch on the rule is resolved at
-/// compile time (a loop over a run-time list cost the CSTR benchmark 5 %).
-const RUNNING: [(Update, usize); N_RUNNING] = {
-    let mut out = [(Update::MaxAbsError, 0); N_RUNNING];
+/// Number of running metrics per output (or input).
+const N_RUNNING: usize = count_running(false);
+/// Number of running metrics per state.
+const N_STATE_RUNNING: usize = count_running(true);
+
+/// (update rule, index in [`METRICS`]) of the running metrics per output or input
+/// (`per_state` false) or per state, in table order.
+const fn running<const N: usize>(per_state: bool) -> [(Update, usize); N] {
+    let mut out = [(Update::MaxAbsError, 0); N];
     let (mut i, mut k) = (0, 0);
     while k < METRICS.len() {
         if let Kind::Running(u) = METRICS[k].kind {
-            out[i] = (u, k);
-            i += 1;
+            if matches!(u.columns(), Columns::State) == per_state {
+                out[i] = (u, k);
+                i += 1;
+            }
         }
         k += 1;
     }
     out
-};
+}
+
+/// The running metrics per output (or input): update rules and table indices, in table order.
+/// A constant, so that the loop over it in `Tracker::observe` unrolls and its dispatch on the
+/// rule is resolved at compile time (a loop over a run-time list cost the CSTR benchmark 5 %).
+const RUNNING: [(Update, usize); N_RUNNING] = running(false);
+/// The running metrics per state, likewise.
+const STATE_RUNNING: [(Update, usize); N_STATE_RUNNING] = running(true);
 
 /// Number of metrics of [`METRICS`] with the given integrand source (`per_output`: of the
 /// output errors, else of the inputs).
@@ -274,10 +367,10 @@ pub(crate) const ERROR_INTEGRALS: [(Weight, usize); N_ERROR_INTEGRALS] = integra
 /// The integrals of the inputs: weight and index in [`METRICS`].
 pub(crate) const INPUT_INTEGRALS: [(Weight, usize); N_INPUT_INTEGRALS] = integrals(false);
 
-/// Names and widths of the metric columns of a sweep with `m` outputs, in the order of
-/// [`crate::SweepOutput::metrics`].
-pub fn metric_columns(m: usize) -> Vec<(&'static str, usize)> {
-    METRICS.iter().map(|d| (d.name, d.width(m))).collect()
+/// Names and widths of the metric columns of a sweep with `n` states and `m` outputs, in the
+/// order of [`crate::SweepOutput::metrics`].
+pub fn metric_columns(n: usize, m: usize) -> Vec<(&'static str, usize)> {
+    METRICS.iter().map(|d| (d.name, d.width(n, m))).collect()
 }
 
 /// The index in [`METRICS`] of the metric called `name`.
@@ -360,10 +453,11 @@ impl Default for Quadratures {
     }
 }
 
-/// Where the metrics of a closed loop with `m` outputs live: the columns of each metric in a
-/// row, and the integrated states of the carried integrals.
+/// Where the metrics of a closed loop with `n` states and `m` outputs live: the columns of each
+/// metric in a row, and the integrated states of the carried integrals.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layout {
+    n: usize,
     m: usize,
     /// First column of each metric of [`METRICS`].
     col: [usize; METRICS.len()],
@@ -374,21 +468,22 @@ pub struct Layout {
 }
 
 impl Layout {
-    /// The layout for `m` outputs, with the carried integrals' states from `first_state` on
-    /// (after x and ξ), in table order.
-    pub fn new(m: usize, first_state: usize, q: Quadratures) -> Layout {
+    /// The layout for `n` states and `m` outputs, with the carried integrals' states from
+    /// `first_state` on (after x and ξ), in table order.
+    pub fn new(n: usize, m: usize, first_state: usize, q: Quadratures) -> Layout {
         let mut col = [0; METRICS.len()];
         let mut state = [None; METRICS.len()];
         let (mut c, mut next) = (0, first_state);
         for (k, d) in METRICS.iter().enumerate() {
             col[k] = c;
-            c += d.width(m);
+            c += d.width(n, m);
             if d.is_integral() && q.carries(k) {
                 state[k] = Some(next);
-                next += d.width(m);
+                next += d.width(n, m);
             }
         }
         Layout {
+            n,
             m,
             col,
             state,
@@ -445,10 +540,14 @@ pub(crate) struct Targets<'a> {
 
 /// The running metrics of `L` lanes, and the writing of metrics rows.
 pub(crate) struct Tracker<const L: usize> {
-    /// Per output: the running metrics' values, in the order of [`RUNNING`].
+    /// Per output (and input): the running metrics' values, in the order of [`RUNNING`].
     acc: Vec<[[f64; L]; N_RUNNING]>,
+    /// Per state: the running metrics' values, in the order of [`STATE_RUNNING`].
+    state_acc: Vec<[[f64; L]; N_STATE_RUNNING]>,
     /// Settling band per output, set at the first observation.
     band: Vec<[f64; L]>,
+    /// sgn(y_i(t0) − y_ref,i) per output, set at the first observation (for the overshoot).
+    dir: Vec<[f64; L]>,
     /// The lane has not been observed since it was reset.
     first: [bool; L],
 }
@@ -457,7 +556,9 @@ impl<const L: usize> Tracker<L> {
     pub fn new(layout: &Layout) -> Self {
         Tracker {
             acc: vec![[[f64::NAN; L]; N_RUNNING]; layout.m],
+            state_acc: vec![[[f64::NAN; L]; N_STATE_RUNNING]; layout.n],
             band: vec![[0.0; L]; layout.m],
+            dir: vec![[0.0; L]; layout.m],
             first: [true; L],
         }
     }
@@ -471,21 +572,36 @@ impl<const L: usize> Tracker<L> {
                 a[lane] = f64::NAN;
             }
         }
+        for acc in &mut self.state_acc {
+            for a in acc.iter_mut() {
+                a[lane] = f64::NAN;
+            }
+        }
     }
 
     /// Updates the running metrics of `lane` at the accepted point at time `t` with outputs
-    /// `y` and inputs `u` (the latest evaluation, which was at that point).
+    /// `y`, inputs `u` (the latest evaluation, which was at that point) and states `x`.
     #[inline(always)]
-    pub fn observe(&mut self, lane: usize, t: f64, y: &[[f64; L]], u: &[[f64; L]], tg: &Targets<'_>) {
+    pub fn observe(&mut self, lane: usize, t: f64, y: &[[f64; L]], u: &[[f64; L]], x: &[[f64; L]], tg: &Targets<'_>) {
         let l = lane;
         let first = self.first[l];
         self.first[l] = false;
-        for (j, ((acc, band), (yj, uj))) in self.acc.iter_mut().zip(&mut self.band).zip(y.iter().zip(u)).enumerate() {
-            let e = (yj[l] - tg.y_ref[j]).abs();
+        for (j, (((acc, band), dir), (yj, uj))) in
+            self.acc.iter_mut().zip(&mut self.band).zip(&mut self.dir).zip(y.iter().zip(u)).enumerate()
+        {
+            let es = yj[l] - tg.y_ref[j];
+            let e = es.abs();
             let ua = uj[l].abs();
             if first {
                 let abs = if tg.settle_abs.len() == 1 { tg.settle_abs[0] } else { tg.settle_abs[j] };
                 band[l] = (tg.settle_rel * e).max(abs);
+                dir[l] = if es > 0.0 {
+                    1.0
+                } else if es < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                };
             }
             // RUNNING is a constant: this loop unrolls and the match is resolved.
             for (a, &(update, _)) in acc.iter_mut().zip(&RUNNING) {
@@ -505,6 +621,23 @@ impl<const L: usize> Tracker<L> {
                             *a = t;
                         }
                     }
+                    Update::Overshoot => {
+                        let past = (-dir[l] * es).max(0.0);
+                        *a = if first { past } else { a.max(past) };
+                    }
+                    Update::MinState | Update::MaxState | Update::LastState => {}
+                }
+            }
+        }
+        for (acc, xk) in self.state_acc.iter_mut().zip(x) {
+            let v = xk[l];
+            for (a, &(update, _)) in acc.iter_mut().zip(&STATE_RUNNING) {
+                let a = &mut a[l];
+                match update {
+                    Update::MinState => *a = if first { v } else { a.min(v) },
+                    Update::MaxState => *a = if first { v } else { a.max(v) },
+                    Update::LastState => *a = v,
+                    _ => {}
                 }
             }
         }
@@ -513,15 +646,19 @@ impl<const L: usize> Tracker<L> {
     /// Writes the metrics row of the trajectory that ended on `lane` with outcome `o` and last
     /// accepted state `y`.
     pub fn write_row(&self, layout: &Layout, lane: usize, o: &Outcome, y: &[[f64; L]], row: &mut [f64]) {
-        let mut r = 0;
+        let (mut r, mut rs) = (0, 0);
         for (k, d) in METRICS.iter().enumerate() {
             let c = layout.col[k];
-            let cols = &mut row[c..c + d.width(layout.m)];
+            let cols = &mut row[c..c + d.width(layout.n, layout.m)];
             match d.kind {
                 Kind::Integral(_) => match layout.state[k] {
                     Some(i) => cols.iter_mut().zip(&y[i..]).for_each(|(v, yi)| *v = yi[lane]),
                     None => cols.iter_mut().for_each(|v| *v = f64::NAN),
                 },
+                Kind::Running(u) if matches!(u.columns(), Columns::State) => {
+                    cols.iter_mut().zip(&self.state_acc).for_each(|(v, acc)| *v = acc[rs][lane]);
+                    rs += 1;
+                }
                 Kind::Running(_) => {
                     cols.iter_mut().zip(&self.acc).for_each(|(v, acc)| *v = acc[r][lane]);
                     r += 1;
@@ -546,7 +683,7 @@ mod tests {
     #[test]
     fn column_order_and_widths() {
         assert_eq!(
-            metric_columns(2),
+            metric_columns(3, 2),
             vec![
                 ("ise", 2),
                 ("iae", 2),
@@ -559,6 +696,10 @@ mod tests {
                 ("steps", 1),
                 ("rejected", 1),
                 ("nfev", 1),
+                ("overshoot", 2),
+                ("min_x", 3),
+                ("max_x", 3),
+                ("final_x", 3),
             ]
         );
         for (i, a) in METRICS.iter().enumerate() {
@@ -589,17 +730,18 @@ mod tests {
     #[test]
     fn integrated_states_follow_the_table() {
         // [x (3), ξ (2)] then ISE (2), IAE (2), effort (1).
-        let all = Layout::new(2, 5, Quadratures::ALL);
-        assert_eq!((all.dim(), all.width()), (10, 17));
+        let all = Layout::new(3, 2, 5, Quadratures::ALL);
+        assert_eq!((all.dim(), all.width()), (10, 17 + 2 + 9));
         assert_eq!((all.state(0), all.state(1), all.state(2)), (Some(5), Some(7), Some(9)));
         assert_eq!(ERROR_INTEGRALS, [(Weight::Square, 0), (Weight::Abs, 1)]);
         assert_eq!(INPUT_INTEGRALS, [(Weight::Square, 2)]);
-        assert_eq!(RUNNING.map(|r| r.1), [3, 4, 5, 6]);
-        let some = Layout::new(2, 3, Quadratures::from_names(&["effort", "iae"]).unwrap());
-        assert_eq!((some.dim(), some.width()), (6, 17));
+        assert_eq!(RUNNING.map(|r| r.1), [3, 4, 5, 6, 11]);
+        assert_eq!(STATE_RUNNING.map(|r| r.1), [12, 13, 14]);
+        let some = Layout::new(1, 2, 3, Quadratures::from_names(&["effort", "iae"]).unwrap());
+        assert_eq!((some.dim(), some.width()), (6, 17 + 2 + 3));
         assert_eq!((some.state(0), some.state(1), some.state(2)), (None, Some(3), Some(5)));
-        let none = Layout::new(3, 3, Quadratures::NONE);
-        assert_eq!((none.dim(), none.width()), (3, 6 * 3 + 5));
+        let none = Layout::new(3, 3, 3, Quadratures::NONE);
+        assert_eq!((none.dim(), none.width()), (3, 7 * 3 + 5 + 3 * 3));
         assert!((0..METRICS.len()).all(|k| none.state(k).is_none()));
         assert_eq!(all.column(3), 5);
     }

@@ -11,7 +11,7 @@
 pub enum Status {
     /// Reached the final time.
     Ok = 0,
-    /// A state became non-finite or left the state box.
+    /// A state, an input or a state derivative became non-finite (a blow-up).
     Diverged = 1,
     /// The step size fell below the minimum step.
     StepUnderflow = 2,
@@ -21,17 +21,20 @@ pub enum Status {
     SingularBeta = 4,
     /// The run was cancelled before this trajectory finished (or started).
     Cancelled = 5,
+    /// A state left the state box [x_min, x_max] of the closed loop.
+    LeftBox = 6,
 }
 
 impl Status {
     /// Every status, in the order of their codes (`ALL[s as usize] == s`).
-    pub const ALL: [Status; 6] = [
+    pub const ALL: [Status; 7] = [
         Status::Ok,
         Status::Diverged,
         Status::StepUnderflow,
         Status::StepLimit,
         Status::SingularBeta,
         Status::Cancelled,
+        Status::LeftBox,
     ];
 
     /// The name Python uses for this status.
@@ -43,6 +46,7 @@ impl Status {
             Status::StepLimit => "step_limit",
             Status::SingularBeta => "singular_beta",
             Status::Cancelled => "cancelled",
+            Status::LeftBox => "left_box",
         }
     }
 
@@ -50,11 +54,12 @@ impl Status {
     pub fn description(self) -> &'static str {
         match self {
             Status::Ok => "reached the final time",
-            Status::Diverged => "a state became non-finite or left the state box",
+            Status::Diverged => "a state, an input or a state derivative became non-finite (a blow-up)",
             Status::StepUnderflow => "the step size fell below the minimum step (min_step, or 10 ulp of t)",
             Status::StepLimit => "more attempted steps (accepted + rejected) than max_steps",
             Status::SingularBeta => "the nominal characteristic matrix β_o(x) was singular (paper eq. 21)",
             Status::Cancelled => "the run was cancelled before this trajectory finished (or started)",
+            Status::LeftBox => "a state left the state box [x_min, x_max] of the closed loop",
         }
     }
 

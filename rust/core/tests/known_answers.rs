@@ -10,6 +10,12 @@
 //! box, subsets of the quadratures, every trajectory status (cancelled: a run cancelled before
 //! it starts), per-sample initial states, and the dense output of `simulate`.
 //!
+//! Later changes added metrics (their columns come after the recorded ones) and split "left the
+//! state box" off "diverged" (status `left_box`); the digests cover what was recorded: the
+//! columns of the metrics of then (the first [`RECORDED_METRICS`] of the table) and the
+//! statuses of then (`left_box` hashed as `diverged`). The new columns and statuses have tests
+//! of their own.
+//!
 //! Floating-point results do not depend on the optimization level (Rust never contracts to
 //! FMA) or on the SIMD level (`tests/simd.rs`), so the digests hold for `cargo test` and
 //! `cargo test --release` alike. To see the digests: `cargo test --test known_answers --
@@ -23,6 +29,23 @@ use robustiol_core::{sweep, ClosedLoop, ClosedLoopSpec, Control, Program, Quadra
 
 /// Samples per sweep configuration.
 const N: usize = 300;
+
+/// The metrics of the table when the digests were recorded (ise … nfev).
+const RECORDED_METRICS: usize = 11;
+
+/// Width of the recorded metrics' columns for m outputs.
+fn recorded_width(m: usize) -> usize {
+    robustiol_core::METRICS[..RECORDED_METRICS].iter().map(|d| d.width(0, m)).sum()
+}
+
+/// The status codes of then: `left_box` was reported as `diverged`.
+fn recorded_status(s: u8) -> u8 {
+    if s == Status::LeftBox as u8 {
+        Status::Diverged as u8
+    } else {
+        s
+    }
+}
 
 /// 64-bit FNV-1a (Fowler, Noll, Vo).
 struct Fnv(u64);
@@ -78,12 +101,17 @@ fn limited(fx: &Fixture) -> ClosedLoopSpec {
 /// Status counts (in [`Status::ALL`] order) and the digest of a sweep's results.
 fn sweep_digest(cl: &ClosedLoop, theta: &[f64], x0: &[f64], n: usize, opts: &SolveOptions, ctl: &Control) -> ([usize; 6], u64) {
     let out = sweep(cl, theta, x0, n, opts, Some(2), ctl).expect("sweep");
+    let w = recorded_width(cl.spec().m);
+    assert!(robustiol_core::METRICS[..RECORDED_METRICS].iter().all(|d| d.columns() != robustiol_core::metrics::Columns::State));
     let mut h = Fnv::new();
-    h.usize(out.width);
-    h.bytes(&out.status);
-    h.f64s(&out.metrics);
+    h.usize(w);
+    let status: Vec<u8> = out.status.iter().map(|&s| recorded_status(s)).collect();
+    h.bytes(&status);
+    for row in out.metrics.chunks_exact(out.width) {
+        h.f64s(&row[..w]);
+    }
     let mut counts = [0; 6];
-    for &s in &out.status {
+    for &s in &status {
         counts[s as usize] += 1;
     }
     (counts, h.0)
@@ -133,6 +161,23 @@ fn integral_action_limits_and_state_box() {
     let r = sweep_digest(&cl, &a2(&fx), &x0(&fx), N, &fx.options(), &Control::new());
     assert!(r.0[Status::Diverged as usize] > 0 && r.0[Status::Ok as usize] > 0, "{:?}", r.0);
     check("integral action, limits, state box", r, 0x12f00ecab6b2b0a2);
+    // Those samples left the state box (a lower bound on C_B): that is what they report now,
+    // and no sample blew up.
+    let out = sweep(&cl, &a2(&fx), &x0(&fx), N, &fx.options(), Some(2), &Control::new()).unwrap();
+    let left = out.status.iter().filter(|&&s| s == Status::LeftBox as u8).count();
+    assert_eq!(left, r.0[Status::Diverged as usize]);
+    assert!(out.status.iter().all(|&s| s != Status::Diverged as u8));
+    // The state extremes say where: each of them went below the bound on C_B and stopped there.
+    let (cols, w) = (cl.layout(), cl.width());
+    let k = robustiol_core::metrics::index_of("min_x").unwrap();
+    for (row, &s) in out.metrics.chunks_exact(w).zip(&out.status) {
+        let min_cb = row[cols.column(k) + 1];
+        if s == Status::LeftBox as u8 {
+            assert!(min_cb < 0.69828, "{min_cb}");
+        } else {
+            assert!(min_cb >= 0.69828, "{min_cb}");
+        }
+    }
 }
 
 #[test]
@@ -220,13 +265,14 @@ fn per_sample_initial_states_singular_beta_and_cancel() {
     check("cancelled", r, 0x83637627352f7208);
 }
 
-/// Digest of a trajectory: every array, the status and the metrics row.
+/// Digest of a trajectory: every array, the status and the metrics row (its recorded columns).
 fn traj_digest(h: &mut Fnv, t: &robustiol_core::Trajectory) {
-    for v in [&t.t, &t.x, &t.xi, &t.y, &t.u, &t.v, &t.z, &t.metrics] {
+    let w = recorded_width(t.y.len() / t.t.len());
+    for v in [&t.t[..], &t.x, &t.xi, &t.y, &t.u, &t.v, &t.z, &t.metrics[..w]] {
         h.usize(v.len());
         h.f64s(v);
     }
-    h.bytes(&[t.status as u8]);
+    h.bytes(&[recorded_status(t.status as u8)]);
 }
 
 #[test]
@@ -246,7 +292,7 @@ fn simulate_on_a_grid() {
         let mut statuses = [0usize; 6];
         for &a in a2_samples(16, fx.a2_range, SEED + 7).iter() {
             let t = cl.simulate(&fx.x0, &[a], &grid, &opts).expect("simulate");
-            statuses[t.status as usize] += 1;
+            statuses[recorded_status(t.status as u8) as usize] += 1;
             traj_digest(&mut h, &t);
         }
         check(name, (statuses, h.0), want);

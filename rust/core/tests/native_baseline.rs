@@ -42,7 +42,7 @@ fn native_baseline_is_the_engines_computation() {
     assert!(a2.iter().all(|&a| a >= fx.a2_range.0 && a < fx.a2_range.1));
     let x0 = [fx.x0[0], fx.x0[1], fx.x0[2]];
 
-    let cols = metric_columns(2);
+    let cols = metric_columns(3, 2);
     assert_eq!(cols.iter().map(|c| c.1).sum::<usize>(), WIDTH);
     let out = sweep(&cl, &a2, &x0, N, &opts, Some(1), &Control::new()).unwrap();
     assert_eq!(out.width, WIDTH);
@@ -51,12 +51,13 @@ fn native_baseline_is_the_engines_computation() {
     // Tolerance scale of each compared metric column: the metric itself for the integrated
     // ISE, IAE, effort and for max |u|; the output's magnitude for max and final deviation
     // (they are |y − y_ref| with y ≈ y_ref, so their error is the error of y).
+    // Overshoot (17, 18) likewise; the state extremes and final state (19..28) by the state.
     let scale = |c: usize, v: f64| match c {
-        5 | 7 => fx.y_ref[0],
-        6 | 8 => fx.y_ref[1],
+        5 | 7 | 17 => fx.y_ref[0],
+        6 | 8 | 18 => fx.y_ref[1],
         _ => v,
     };
-    let compared: Vec<usize> = (0..9).chain(11..13).collect();
+    let compared: Vec<usize> = (0..9).chain(11..13).chain(17..WIDTH).collect();
     let mut same_steps = 0;
     let mut worst_same = 0.0f64; // tolerance units, samples with identical step counts
     let mut worst_diff = 0.0f64; // tolerance units, samples with other step counts
@@ -84,7 +85,8 @@ fn native_baseline_is_the_engines_computation() {
                 "sample {i}: steps/rejected engine {:?} vs native {:?}", &eng[14..16], &mine[14..16]);
         }
 
-        // ISE (2), IAE (2), effort, max_dev (2), final_dev (2), max |u| (2).
+        // ISE (2), IAE (2), effort, max_dev (2), final_dev (2), max |u| (2), overshoot (2),
+        // min, max and final state (3 each).
         for &c in &compared {
             let d = in_tol(mine[c], eng[c], scale(c, eng[c]), rtol, atol);
             if same {
@@ -120,6 +122,10 @@ fn native_baseline_is_the_engines_computation() {
             worst_state_rel = worst_state_rel.max((res.y[j] - traj.x[j]).abs() / traj.x[j].abs());
             let limit = if same { 1e-2 } else { 100.0 };
             assert!(d < limit, "x[{j}](t_final), sample {i}: native {} vs engine {}", res.y[j], traj.x[j]);
+        }
+        // The final-state columns are the last accepted state, which the trajectory at t_final is.
+        for j in 0..3 {
+            assert_eq!(eng[25 + j].to_bits(), traj.x[j].to_bits(), "final_x[{j}], sample {i}");
         }
         // simulate() and sweep() are the same engine run: their integrated metrics match.
         for c in 0..5 {

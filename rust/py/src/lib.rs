@@ -274,7 +274,7 @@ impl ClosedLoopEngine {
     /// (name, width) of each metric column group, in order.
     #[getter]
     fn metric_columns(&self) -> Vec<(&'static str, usize)> {
-        core::metric_columns(self.inner.spec().m)
+        core::metric_columns(self.inner.spec().n, self.inner.spec().m)
     }
 
     /// One trajectory at the times `t_eval`; returns a dict of arrays.
@@ -478,10 +478,10 @@ fn tableau<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
     Ok(d)
 }
 
-/// (name, width) of each metric column group for m outputs.
+/// (name, width) of each metric column group for n states and m outputs.
 #[pyfunction]
-fn metric_columns(m: usize) -> Vec<(&'static str, usize)> {
-    core::metric_columns(m)
+fn metric_columns(n: usize, m: usize) -> Vec<(&'static str, usize)> {
+    core::metric_columns(n, m)
 }
 
 #[pymodule]
@@ -505,12 +505,13 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "STATUS_DESCRIPTIONS",
         core::Status::ALL.iter().map(|s| s.description()).collect::<Vec<_>>(),
     )?;
-    // The metrics table, in column order: (name, per_output, kind, description).
+    // The metrics table, in column order: (name, columns, kind, unit, description); columns is
+    // "output", "input", "state" or "one".
     m.add(
         "METRICS",
         core::METRICS
             .iter()
-            .map(|d| (d.name, d.per_output(), d.kind.name(), d.description))
+            .map(|d| (d.name, d.columns().name(), d.kind.name(), d.unit, d.description))
             .collect::<Vec<_>>(),
     )?;
     // The tableaus: (name, adaptive, order, error_order, reference).

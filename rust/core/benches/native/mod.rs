@@ -31,8 +31,8 @@ pub const META: &str = include_str!("../data/cstr.json");
 
 /// Integrated states: x (3), ISE (2), IAE (2), effort (1).
 pub const DIM: usize = 8;
-/// Width of a metrics row, the columns of `robustiol_core::metric_columns(2)`.
-pub const WIDTH: usize = 17;
+/// Width of a metrics row, the columns of `robustiol_core::metric_columns(3, 2)`.
+pub const WIDTH: usize = 28;
 
 /// Everything in `cstr.json`, parsed.
 #[derive(Debug, Clone)]
@@ -264,10 +264,14 @@ pub struct NativeResult {
     pub final_dev: [f64; 2],
     pub settling_time: [f64; 2],
     pub max_abs_u: [f64; 2],
+    pub overshoot: [f64; 2],
+    pub min_x: [f64; 3],
+    pub max_x: [f64; 3],
+    pub final_x: [f64; 3],
 }
 
 impl NativeResult {
-    /// The row in the layout of `robustiol_core::metric_columns(2)`.
+    /// The row in the layout of `robustiol_core::metric_columns(3, 2)`.
     pub fn metrics(&self) -> [f64; WIDTH] {
         let y = &self.y;
         [
@@ -288,6 +292,17 @@ impl NativeResult {
             self.steps as f64,
             self.rejected as f64,
             self.nfev as f64,
+            self.overshoot[0],
+            self.overshoot[1],
+            self.min_x[0],
+            self.min_x[1],
+            self.min_x[2],
+            self.max_x[0],
+            self.max_x[1],
+            self.max_x[2],
+            self.final_x[0],
+            self.final_x[1],
+            self.final_x[2],
         ]
     }
 }
@@ -302,6 +317,11 @@ struct Observer {
     final_dev: [f64; 2],
     settle: [f64; 2],
     max_u: [f64; 2],
+    dir: [f64; 2],
+    overshoot: [f64; 2],
+    min_x: [f64; 3],
+    max_x: [f64; 3],
+    final_x: [f64; 3],
 }
 
 impl Observer {
@@ -314,22 +334,41 @@ impl Observer {
             final_dev: [f64::NAN; 2],
             settle: [f64::NAN; 2],
             max_u: [f64::NAN; 2],
+            dir: [0.0; 2],
+            overshoot: [f64::NAN; 2],
+            min_x: [f64::NAN; 3],
+            max_x: [f64::NAN; 3],
+            final_x: [f64::NAN; 3],
         }
     }
 
     #[inline]
-    fn observe(&mut self, t: f64, aux: &Aux, y_ref: &[f64; 2], settle_rel: f64) {
+    fn observe(&mut self, t: f64, aux: &Aux, x: &[f64], y_ref: &[f64; 2], settle_rel: f64) {
+        for k in 0..3 {
+            if self.first {
+                self.min_x[k] = x[k];
+                self.max_x[k] = x[k];
+            } else {
+                self.min_x[k] = self.min_x[k].min(x[k]);
+                self.max_x[k] = self.max_x[k].max(x[k]);
+            }
+            self.final_x[k] = x[k];
+        }
         for j in 0..2 {
-            let e = (aux.y[j] - y_ref[j]).abs();
+            let es = aux.y[j] - y_ref[j];
+            let e = es.abs();
             let ua = aux.u[j].abs();
             if self.first {
                 self.band[j] = settle_rel * e;
                 self.max_dev[j] = e;
                 self.max_u[j] = ua;
                 self.settle[j] = t;
+                self.dir[j] = if es > 0.0 { 1.0 } else if es < 0.0 { -1.0 } else { 0.0 };
+                self.overshoot[j] = (-self.dir[j] * es).max(0.0);
             } else {
                 self.max_dev[j] = self.max_dev[j].max(e);
                 self.max_u[j] = self.max_u[j].max(ua);
+                self.overshoot[j] = self.overshoot[j].max((-self.dir[j] * es).max(0.0));
             }
             if e > self.band[j] {
                 self.outside[j] = true;
@@ -440,6 +479,10 @@ impl Native {
             final_dev: obs.final_dev,
             settling_time: obs.settle,
             max_abs_u: obs.max_u,
+            overshoot: obs.overshoot,
+            min_x: obs.min_x,
+            max_x: obs.max_x,
+            final_x: obs.final_x,
         };
 
         // First evaluation, first observation, Hairer's starting step.
@@ -450,7 +493,7 @@ impl Native {
         if y.iter().chain(&k1).any(|v| !v.is_finite()) {
             return finish(Status::Diverged, t, &y, 0, 0, nfev, &obs);
         }
-        obs.observe(t, &aux0, &self.y_ref, self.settle_rel);
+        obs.observe(t, &aux0, &y[..3], &self.y_ref, self.settle_rel);
         let mut h = {
             let d0 = self.norm(&y, &y);
             let d1 = self.norm(&k1, &y);
@@ -549,7 +592,7 @@ impl Native {
             if y.iter().any(|v| !v.is_finite()) {
                 return finish(Status::Diverged, t, &y, steps, rejected, nfev, &obs);
             }
-            obs.observe(t, &aux, &self.y_ref, self.settle_rel);
+            obs.observe(t, &aux, &y[..3], &self.y_ref, self.settle_rel);
             if last {
                 return finish(Status::Ok, t, &y, steps, rejected, nfev, &obs);
             } else if attempts >= self.max_steps {
