@@ -868,6 +868,6 @@ mod tests {
         assert!(elem_dn(0.0) < 0.0 && elem_dn(0.0) > -1e-320);
         assert!(elem_up(0.0) > 0.0 && elem_up(0.0) < 1e-320);
         let one = elem_up(1.0);
-        assert!(one > 1.0 + 4.0 * f64::EPSILON && one < 1.0 + 5.0 * f64::EPSILON);
+        assert!(one >= 1.0 + 4.25 * f64::EPSILON && one <= 1.0 + 5.0 * f64::EPSILON, "{one}");
     }
 }

@@ -4,6 +4,10 @@
 //!
 //! * [`tape`] — validated register programs compiled from sympy (byte format, loading checks,
 //!   evaluation over lanes);
+//! * [`interval`] — rigorous outward-rounded interval evaluation of programs (enclosures of
+//!   every output over a box, with a flag for possibly undefined values);
+//! * [`bound`] — certified upper bounds of an output's maximum over a box (branch and bound
+//!   on interval enclosures and the mean-value form);
 //! * [`kernel`] — a program specialized for the integrator: invariant work hoisted to a
 //!   prelude, registers by liveness, bitwise the same outputs;
 //! * [`math`] — branch-free `exp`, `ln`, `powi` that vectorize over lanes (within 2 ulp of
@@ -28,10 +32,12 @@
 //!
 //! No Python here: the binding crate `robustiol-py` only converts and forwards.
 
+pub mod bound;
 pub mod closed_loop;
 pub mod control;
 pub mod error;
 pub mod integrate;
+pub mod interval;
 pub mod kernel;
 pub mod linalg;
 pub mod math;
@@ -43,10 +49,12 @@ pub mod sweep;
 pub mod tableau;
 pub mod tape;
 
+pub use bound::{maximize, MaximizeOptions, Maximum, Objective};
 pub use closed_loop::{ClosedLoop, Trajectory};
 pub use control::Control;
 pub use error::{Error, ProgramError, Result};
 pub use integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
+pub use interval::Interval;
 pub use kernel::{Kernel, KernelLanes};
 pub use metrics::{metric_columns, MetricDef, Quadratures, METRICS};
 pub use spec::ClosedLoopSpec;
