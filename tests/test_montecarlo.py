@@ -18,6 +18,7 @@ import pytest
 
 import mc_models as lin
 import robustiol
+from robustiol import Specification
 from robustiol import STATUS_NAMES, MonteCarloResult, montecarlo
 from robustiol.errors import InvalidInput
 
@@ -70,9 +71,12 @@ def test_metric_selection_carries_only_the_chosen_integrals(sim):
     assert list(res.metrics) == ["ise", "settling_time"]
     assert res.simulator.quadratures == ("ise",)
     np.testing.assert_allclose(res.metrics["ise"][:, 0], lin.ise_exact(1.5, res.theta[:, 0], K, T), rtol=1e-7)
-    none = montecarlo(sim, 50, box=BOX, x0=X0, t_final=T, metrics=["max_dev", "steps"])
+    none = montecarlo(sim, 50, box=BOX, x0=X0, t_final=T, metrics=["max_dev", "steps"], spec=Specification(settled=False))
     assert none.simulator.quadratures == ()
     assert list(none.metrics) == ["max_dev", "steps"]
+    # The default specification reads the settling time: it is kept on top of those asked for.
+    judged = montecarlo(sim, 50, box=BOX, x0=X0, t_final=T, metrics=["max_dev", "steps"])
+    assert list(judged.metrics) == ["max_dev", "settling_time", "steps"] and judged.simulator.quadratures == ()
     np.testing.assert_array_equal(none.metrics["max_dev"][:, 0], 1.5)  # |x| decays from x0
     assert none.settings["model"] != res.settings["model"]  # step sequences differ
 

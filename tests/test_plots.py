@@ -111,13 +111,19 @@ def test_compare_runs_designs_on_the_same_samples():
     np.testing.assert_allclose(a.metrics["ise"][:, 0], lin.ise_exact(1.0, th, 0.5, T), rtol=1e-7)
     table = cmp.table(metrics=["ise"], quantiles=(0.5, 1.0))
     assert list(table.index) == ["slow", "fast"]
-    assert list(table.columns) == ["fraction_ok", "failed", "ise[0] q0.5", "ise[0] q1"]
+    assert list(table.columns) == ["fraction_passed", "not_passed", "fraction_ok", "failed", "ise[0] q0.5", "ise[0] q1"]
+    # Every sample ends ok (inside the box), but the 2 % band is entered at ln(50)/(−λ),
+    # λ = θ − 0.5 − k: by T = 3 only for θ < 2.5 − ln(50)/3 ≈ 1.196 with k = 2, never with
+    # k = 0.5. Those that do not settle fail the default specification.
+    assert table.loc["slow", "fraction_ok"] == 1.0 and table.loc["slow", "not_passed"] == 300
+    late = lin.settling_exact(th, 2.0) > T
+    assert table.loc["fast", "fraction_ok"] == 1.0 and table.loc["fast", "not_passed"] == int(late.sum()) > 0
     assert table.loc["fast", "ise[0] q1"] == np.max(b.metrics["ise"][:, 0])
     assert table.loc["slow", "ise[0] q0.5"] == np.median(a.metrics["ise"][:, 0])
     assert table.loc["slow", "ise[0] q0.5"] > table.loc["fast", "ise[0] q0.5"]
     fig = cmp.plot("ise")
     assert len(fig.axes) == 1 and len(fig.axes[0].get_lines()) == 2
-    assert "slow: 100.00 % ok" in repr(cmp)
+    assert "slow: 0.00 % pass" in repr(cmp) and f"fast: {100 * np.mean(~late):.2f} % pass" in repr(cmp)
 
 
 def test_compare_with_a_fresh_seed_uses_one_draw():

@@ -149,7 +149,7 @@ def test_montecarlo(run):
     _, r = run
     for name in ("conventional", "robust"):
         m = r["montecarlo"][name]
-        assert m["samples"] == SAMPLES and m["fraction_ok"] == 1.0
+        assert m["samples"] == SAMPLES and m["fraction_ok"] == 1.0 and m["fraction_passed"] == 1.0
         q = m["ise_T_quantiles"]
         assert q == sorted(q)
         assert 1.8e5 <= m["worst_case"]["A2"][0] <= 2.2e6

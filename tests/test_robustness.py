@@ -38,10 +38,14 @@ def test_worst_case_over_theta_and_x0():
 
 def test_worst_case_finds_failures_first():
     sim = lin.simulator(1.0, x_max=[10.0], x_min=[-10.0])
-    w = robustiol.worst_case(sim, "ise", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0, vertices=False)
-    assert w.status == "left_box" and w.theta[0] > 1.5 + math.log(10) / 5
-    ok = robustiol.worst_case(sim, "ise", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0, failures="ignore")
-    assert ok.status == "ok" and ok.theta[0] <= 1.5 + math.log(10) / 5 + 1e-3
+    ended_ok = robustiol.Specification(settled=False)  # failures: the integration did not end ok
+    w = robustiol.worst_case(sim, "ise", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0, vertices=False, spec=ended_ok)
+    assert w.status == "left_box" and w.theta[0] > 1.5 + math.log(10) / 5 and not w.passed
+    # By the default specification, not settling (λ > ln(0.02)/T) fails already.
+    d = robustiol.worst_case(sim, "ise", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0, vertices=False)
+    assert not d.passed and d.theta[0] > 1.5 + math.log(0.02) / 5
+    ok = robustiol.worst_case(sim, "ise", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0, failures="ignore", spec=ended_ok)
+    assert ok.status == "ok" and ok.theta[0] <= 1.5 + math.log(10) / 5 + 1e-3 and ok.passed
     with pytest.raises(InvalidInput, match="unknown metric"):
         robustiol.worst_case(sim, "overshot", {"theta": (0.0, 3.0)}, x0=[1.0], t_final=5.0)
     with pytest.raises(InvalidInput, match="failures must be"):
@@ -49,13 +53,19 @@ def test_worst_case_finds_failures_first():
 
 
 def test_robustness_margin_of_the_linear_loop():
-    """k = 1, θ_o = 0.5, box θ_o ± 1: samples stay ok while x(T) = e^{λT} ≤ x_max, i.e. up to
-    θ = 1.5 + ln(10)/T, so the top corner θ_o + s gives s* = 1 + ln(10)/T."""
+    """k = 1, θ_o = 0.5, box θ_o ± 1, λ = θ − 1.5: samples end ok while x(T) = e^{λT} ≤ x_max,
+    i.e. up to θ = 1.5 + ln(10)/T, so the top corner θ_o + s gives s* = 1 + ln(10)/T; they settle
+    into the 2 % band by T while e^{λT} ≤ 0.02: s* = 1 + ln(0.02)/T (the default specification)."""
     sim = lin.simulator(1.0, x_max=[10.0], x_min=[-10.0])
-    m = robustiol.robustness_margin(sim, {"theta": (-0.5, 1.5)}, x0=[1.0], t_final=5.0, n=32, tol=1e-4)
+    ended_ok = robustiol.Specification(settled=False)
+    m = robustiol.robustness_margin(sim, {"theta": (-0.5, 1.5)}, x0=[1.0], t_final=5.0, n=32, tol=1e-4, spec=ended_ok)
     exact = 1.0 + math.log(10.0) / 5.0
     assert m.s <= exact + 1e-5 and m.s_fail >= exact - 1e-5 and m.s_fail - m.s <= 1e-4
     assert m.result.ok.all() and m.result.theta.max() == pytest.approx(0.5 + m.s)
+    settled = robustiol.robustness_margin(sim, {"theta": (-0.5, 1.5)}, x0=[1.0], t_final=5.0, n=32, tol=1e-4)
+    exact = 1.0 + math.log(0.02) / 5.0
+    # The settling time is seen at accepted steps: the band is entered up to one step late.
+    assert settled.s <= exact + 1e-5 and settled.s_fail >= exact - 2e-3 and settled.result.passed.all()
     # A design with margin beyond s_max reports s_max and no failure.
     big = robustiol.robustness_margin(lin.simulator(10.0), {"theta": (-0.5, 1.5)}, x0=[1.0], t_final=5.0, n=16, s_max=2.0)
     assert big.s == 2.0 and big.s_fail is None

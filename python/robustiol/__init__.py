@@ -22,7 +22,11 @@ synthesize, Design, regions
 compile_tape, Tape, compile_closed_loop, ClosedLoopTape
     sympy expressions → the engine's register program.
 Simulator, Trajectory, SweepResult, SolverOptions, STATUS_NAMES
-    the compiled closed loop bound to its numbers and simulated by the engine.
+    the compiled closed loop bound to its numbers and simulated by the engine (a status says
+    how a trajectory's integration ended).
+Specification, Verdict
+    what a trajectory must do to pass (settled, bounds on deviations, overshoot, inputs, a
+    state region), judged per sample.
 ClosedLoop, chain_gains
     a model's two-loop closed loop (paper eq. 21, Fig. 1).
 montecarlo, MonteCarloResult, compare, worst_case, robustness_margin, sampling, plots
@@ -52,6 +56,7 @@ from .synthesis import Design, synthesize
 from .compile import ClosedLoopTape, Tape, compile_closed_loop, compile_tape
 from .engine import STATUS_NAMES, Simulator, SolverOptions, SweepResult, Trajectory
 from .closed_loop import ClosedLoop, chain_gains
+from .specification import Specification, Verdict
 from . import sampling
 from .results import MonteCarloResult
 from . import plots
@@ -87,6 +92,8 @@ __all__ = [
     "STATUS_NAMES",
     "ClosedLoop",
     "chain_gains",
+    "Specification",
+    "Verdict",
     "sampling",
     "MonteCarloResult",
     "plots",

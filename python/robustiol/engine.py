@@ -466,13 +466,32 @@ class Simulator:
     def with_quadratures(self, quadratures: Sequence[str]) -> "Simulator":
         """The same simulator carrying other metric integrals (the validated numbers are
         shared, not checked again)."""
-        q = _quadratures(quadratures)
-        if q == self.quadratures:
+        return self.with_settings(quadratures=quadratures)
+
+    def with_settings(self, *, quadratures: Sequence[str] | None = None, settle_rel: float | None = None,
+                      settle_abs: Any = None) -> "Simulator":
+        """The same simulator with other carried integrals and/or another settling band (the
+        other validated numbers are shared, not checked again); ``self`` when nothing changes.
+
+        Parameters
+        ----------
+        quadratures : iterable of str, optional
+        settle_rel : float, optional
+        settle_abs : float or (m,) array_like, optional
+        """
+        q = self.quadratures if quadratures is None else _quadratures(quadratures)
+        rel = self.settle_rel if settle_rel is None else float(settle_rel)
+        if settle_abs is None:
+            band_abs = self._settle_abs
+        else:
+            band_abs = settle_abs if np.ndim(settle_abs) == 0 else _vector(settle_abs, self.compiled.m, "settle_abs")
+        same_abs = np.array_equal(np.asarray(band_abs, dtype=float), np.asarray(self._settle_abs, dtype=float))
+        if q == self.quadratures and rel == self.settle_rel and same_abs:
             return self
         other = object.__new__(Simulator)
         other.__dict__.update(self.__dict__)
-        other.arguments = dict(self.arguments, quadratures=q)
-        other.quadratures = q
+        other.arguments = dict(self.arguments, quadratures=q, settle_rel=rel, settle_abs=band_abs)
+        other.quadratures, other.settle_rel, other._settle_abs = q, rel, band_abs
         other._engine = other._build_engine(q)
         other._columns = list(other._engine.metric_columns)
         return other

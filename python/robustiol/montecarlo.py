@@ -34,6 +34,7 @@ from .engine import CANCELLED, METRICS, SCALAR_METRICS, Simulator, SolverOptions
 from .errors import Interrupted, InvalidInput
 from .plots import compare_ecdf
 from .results import MonteCarloResult
+from .specification import Specification
 from .store import Checkpoint, require
 from .study import Study, model_fingerprint, plan
 
@@ -134,6 +135,7 @@ def montecarlo(
     dt: float | None = None,
     max_steps: int | None = None,
     solver: SolverOptions | None = None,
+    spec: Specification | None = None,
     scale: float | None = None,
 ) -> MonteCarloResult:
     """A Monte Carlo robustness study of a closed loop over θ ∈ Θ (and x0).
@@ -187,6 +189,11 @@ def montecarlo(
         Passed to :meth:`Simulator.sweep` (defaults: :class:`robustiol.SolverOptions`).
     solver : SolverOptions, optional
         Integrator settings to start from; the arguments above that are given override it.
+    spec : Specification, optional
+        What a sample must do to pass (default: :class:`robustiol.Specification`: the
+        integration ends ok and every output settles into its band by ``t_final``). Its
+        settling band, when it sets one, is applied to the simulator; the metrics it reads are
+        kept.
     scale : float, optional
         Sample the box scaled by this factor about the nominal θ_o
         (:func:`robustiol.sampling.scaled_box`; 2 doubles the uncertainty).
@@ -194,13 +201,14 @@ def montecarlo(
     Returns
     -------
     MonteCarloResult
-        ``complete`` is False when interrupted (Ctrl-C): the finished samples are kept, the rest
-        are ``cancelled``.
+        ``passed`` and ``fraction_passed()`` judge the samples by ``spec``; ``complete`` is
+        False when interrupted (Ctrl-C): the finished samples are kept, the rest are
+        ``cancelled``.
     """
     study = plan(
         sim, n, box=box, theta=theta, x0=x0, x0_box=x0_box, t_final=t_final, metrics=metrics,
         rtol=rtol, atol=atol, seed=seed, shard_size=shard_size, parameter_names=parameter_names,
-        method=method, dt=dt, max_steps=max_steps, solver=solver,
+        method=method, dt=dt, max_steps=max_steps, solver=solver, spec=spec,
         sharded=checkpoint is not None or executor is not None, scale=scale,
     )
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
@@ -266,6 +274,7 @@ def run(
         fingerprint=study.fingerprint,
         complete=complete,
         simulator=study.sim,
+        specification=study.specification,
     )
 
 
@@ -358,13 +367,20 @@ class Comparison:
         return self.results[name]
 
     def table(self, metrics: Sequence[str] | None = None, quantiles: Sequence[float] = (0.5, 0.95, 1.0)) -> Any:
-        """A pandas DataFrame, one row per design: fraction ok, failures, and the quantiles of
-        each metric column over that design's ``ok`` samples (columns ``"ise[0] q0.95"``, …)."""
+        """A pandas DataFrame, one row per design: the fraction that passes the specification
+        and the count that does not, the fraction whose integration ended ok and the count that
+        did not, and the quantiles of each metric column over that design's ``ok`` samples
+        (columns ``"ise[0] q0.95"``, …; a settling time that never came counts as +∞)."""
         pd = require("pandas", "Comparison.table")
         rows = {}
         for name, res in self.results.items():
             s = res.summary(quantiles=quantiles, k=0)
-            row: dict[str, Any] = {"fraction_ok": s.fraction_ok, "failed": res.n - int(res.ok.sum())}
+            row: dict[str, Any] = {
+                "fraction_passed": s.fraction_passed,
+                "not_passed": res.n - int(res.passed.sum()),
+                "fraction_ok": s.fraction_ok,
+                "failed": res.n - int(res.ok.sum()),
+            }
             for col, qs in s.quantiles.items():
                 base = col.split("[")[0]
                 if metrics is not None and base not in metrics and col not in metrics:
@@ -381,7 +397,7 @@ class Comparison:
         return compare_ecdf(self, metric, **kwargs)
 
     def __repr__(self) -> str:
-        parts = ", ".join(f"{k}: {100 * r.fraction_ok():.2f} % ok" for k, r in self.results.items())
+        parts = ", ".join(f"{k}: {100 * r.fraction_passed():.2f} % pass" for k, r in self.results.items())
         n = next(iter(self.results.values())).n if self.results else 0
         return f"Comparison({n} samples; {parts})"
 

@@ -31,6 +31,7 @@ from .montecarlo import montecarlo
 from .operating_point import steady_state
 from .polytope import UncertainLinearModel
 from .robustness import robustness_margin, worst_case
+from .specification import Specification
 from .synthesis import synthesize
 from .uncertainty import characterize
 
@@ -61,6 +62,11 @@ REGION_HALF_WIDTH = (0.1, 0.1, 10.0)
 DECAY_RATE = 11.0
 #: The weights that reproduce eq. (69) without a region: a/b = 655.
 WEIGHT_RATIO = 655.0
+#: What a Monte Carlo sample must do to pass: its integration ends ok and both outputs settle by
+#: t = 10 min into max(2 % of their initial deviation, 0.001 kmol/m³ for C_B, 0.1 K for T) — a
+#: band floor in each output's units, since C_B starts within 0.001 of its set-point (its 2 %
+#: band alone would be 1.7e-5 kmol/m³, below the offset the paper's own design leaves).
+SPEC = Specification(settle_abs=[1e-3, 0.1])
 
 
 def _jsonable(v: Any) -> Any:
@@ -309,14 +315,14 @@ def reproduce(
     for name in ("conventional", "robust"):
         cl = designs[name]
         t0 = time.perf_counter()
-        res = montecarlo(cl, samples, theta="sobol", x0=cstr.X0_FIG3, t_final=T_FINAL, seed=seed, threads=threads)
+        res = montecarlo(cl, samples, theta="sobol", x0=cstr.X0_FIG3, t_final=T_FINAL, seed=seed, threads=threads, spec=SPEC)
         t_a2 = time.perf_counter() - t0
         t0 = time.perf_counter()
-        res_x0 = montecarlo(cl, n_x0, theta="sobol", x0_box=X0_BOX, t_final=T_FINAL, seed=seed, threads=threads)
+        res_x0 = montecarlo(cl, n_x0, theta="sobol", x0_box=X0_BOX, t_final=T_FINAL, seed=seed, threads=threads, spec=SPEC)
         t_x0 = time.perf_counter() - t0
-        wc = worst_case(cl, "ise", x0=cstr.X0_FIG3, t_final=T_FINAL, threads=threads, seed=seed)
-        wc_x0 = worst_case(cl, "ise", x0_box=X0_BOX, t_final=T_FINAL, threads=threads, seed=seed)
-        margin = robustness_margin(cl, x0=cstr.X0_FIG3, t_final=T_FINAL, threads=threads, seed=seed)
+        wc = worst_case(cl, "ise", x0=cstr.X0_FIG3, t_final=T_FINAL, threads=threads, seed=seed, spec=SPEC)
+        wc_x0 = worst_case(cl, "ise", x0_box=X0_BOX, t_final=T_FINAL, threads=threads, seed=seed, spec=SPEC)
+        margin = robustness_margin(cl, x0=cstr.X0_FIG3, t_final=T_FINAL, threads=threads, seed=seed, spec=SPEC)
         studies[name] = (res, res_x0)
         q = [0.0, 0.05, 0.5, 0.95, 1.0]
         ok = res.ok
@@ -326,6 +332,8 @@ def reproduce(
             "samples": res.n,
             "seconds": t_a2,
             "us_per_trajectory": 1e6 * t_a2 / max(res.n, 1),
+            "fraction_passed": res.fraction_passed(),
+            "failed": res.verdict().counts(),
             "fraction_ok": res.fraction_ok(),
             "status_counts": res.status_counts(),
             "quantiles": q,
@@ -336,20 +344,22 @@ def reproduce(
             "max_abs_u_max": np.max(res.metrics["max_abs_u"][ok], axis=0) if ok.any() else None,
             "effort_median": float(np.median(res.metrics["effort"][ok])) if ok.any() else None,
             "worst_sample_A2": float(res.theta[int(np.argmax(np.where(ok, ise.max(axis=1), -np.inf))), 0]),
-            "worst_case": {"A2": wc.theta, "ise": wc.value, "status": wc.status, "evaluations": wc.evaluations},
+            "worst_case": {"A2": wc.theta, "ise": wc.value, "status": wc.status, "passed": wc.passed,
+                           "evaluations": wc.evaluations},
             "worst_case_x0": {"A2": wc_x0.theta, "x0": wc_x0.x0, "ise": wc_x0.value, "status": wc_x0.status,
-                              "evaluations": wc_x0.evaluations},
+                              "passed": wc_x0.passed, "evaluations": wc_x0.evaluations},
             "robustness_margin": {"s": margin.s, "s_fail": margin.s_fail,
                                   "box_A2": [float(margin.box.low[0]), float(margin.box.high[0])]
                                   if hasattr(margin.box, "low") else repr(margin.box),
                                   "evaluations": margin.evaluations},
-            "x0_study": {"samples": res_x0.n, "seconds": t_x0, "fraction_ok": res_x0.fraction_ok(),
+            "x0_study": {"samples": res_x0.n, "seconds": t_x0, "fraction_passed": res_x0.fraction_passed(),
+                         "failed": res_x0.verdict().counts(), "fraction_ok": res_x0.fraction_ok(),
                          "ise_T_quantiles": np.quantile(res_x0.metrics["ise"][res_x0.ok, 1], q) if res_x0.ok.any() else None},
         }
     R_["montecarlo"] = mc
     mcr, mcc = mc["robust"], mc["conventional"]
-    done("montecarlo", f"{samples} A2 samples + {n_x0} A2 × x0 samples per design: ok {mcc['fraction_ok']:.4f} / "
-         f"{mcr['fraction_ok']:.4f}, median ISE(T) {mcc['ise_T_quantiles'][2]:.4g} / {mcr['ise_T_quantiles'][2]:.4g} "
+    done("montecarlo", f"{samples} A2 samples + {n_x0} A2 × x0 samples per design: pass {mcc['fraction_passed']:.4f} / "
+         f"{mcr['fraction_passed']:.4f}, median ISE(T) {mcc['ise_T_quantiles'][2]:.4g} / {mcr['ise_T_quantiles'][2]:.4g} "
          "(conventional / robust)")
 
     # ---------------------------------------------------------------- 9. figures
@@ -444,7 +454,7 @@ def _figures(out: Path, op: Any, trajs: dict, studies: dict, t: np.ndarray) -> l
                                                   range=[list(X0_BOX["C_B"]), list(X0_BOX["T"])])
             mesh = ax.pcolormesh(xe, ye, stat.T, norm=LogNorm(), shading="flat")
             fig.colorbar(mesh, ax=ax, label=f"max ISE of {lab}")
-            ax.set_title(f"{design}: ISE of {lab} ({100 * res_x0.fraction_ok():.1f} % ok)", fontsize="medium")
+            ax.set_title(f"{design}: ISE of {lab} ({100 * res_x0.fraction_passed():.1f} % pass)", fontsize="medium")
             if row == 1:
                 ax.set_xlabel("C_B(0) [kmol/m³]")
             if col == 0:
@@ -495,8 +505,8 @@ def _report(R_: dict) -> str:
     w(f"| Fig. 2 (conventional, 85 % perturbation) | \"loss of performance\" | stable; T offset {c85['final_offset'][1]:+.3g} K, "
       f"ISE(T) {c85['ise'][1]:.3g} |")
     w(f"| Figs. 3–4 (robust, three A2, two x0) | set-points held | largest T offset {r_max:.3g} K (from the rest's constant term) |")
-    w(f"| whole box ({mc['robust']['samples']} samples) | — | fraction ok {mc['conventional']['fraction_ok']:.4f} "
-      f"(conventional), {mc['robust']['fraction_ok']:.4f} (robust) |\n")
+    w(f"| whole box ({mc['robust']['samples']} samples) | — | fraction passing {mc['conventional']['fraction_passed']:.4f} "
+      f"(conventional), {mc['robust']['fraction_passed']:.4f} (robust) |\n")
 
     w("## Model, I/O linearization, operating point\n")
     w(f"* Relative degrees {tuple(mo['relative_degrees'])} (paper: both 1); β(x_s) = {_m(mo['beta_at_op'])} "
@@ -570,9 +580,13 @@ def _report(R_: dict) -> str:
     c, r = mc["conventional"], mc["robust"]
     w(f"A2 from a scrambled Sobol sequence over [1.8e5, 2.2e6], x0 of Fig. 3, {c['samples']} samples per design "
       "(the same samples for both); worst case by differential evolution (plus the box corners); robustness margin "
-      "= the largest scaling s of the A2 box about the nominal with every trajectory ok (bisection, s ≤ 4).\n")
+      "= the largest scaling s of the A2 box about the nominal with every sample passing (bisection, s ≤ 4). "
+      "These are estimates from simulation at the samples drawn.\n")
+    w("A sample **passes** when it meets this specification: " + "; ".join(SPEC.describe()) + ". "
+      "Its *status* only says how its integration ended (ok: it reached t = 10 min with finite states).\n")
     w("| | conventional | robust (69) |\n|---|---|---|")
-    w(f"| fraction ok | {c['fraction_ok']:.4f} | {r['fraction_ok']:.4f} |")
+    w(f"| fraction passing the specification | {c['fraction_passed']:.4f} | {r['fraction_passed']:.4f} |")
+    w(f"| fraction whose integration ended ok | {c['fraction_ok']:.4f} | {r['fraction_ok']:.4f} |")
     for i, qv in enumerate(c["quantiles"]):
         w(f"| ISE(T) q{qv:g} [K² min] | {c['ise_T_quantiles'][i]:.4g} | {r['ise_T_quantiles'][i]:.4g} |")
     for i, qv in enumerate(c["quantiles"]):
@@ -583,10 +597,10 @@ def _report(R_: dict) -> str:
       f"{r['worst_case']['A2'][0]:.4g}, {r['worst_case']['ise']:.4g} |")
     w(f"| worst case over A2 × x0 box: ISE | {c['worst_case_x0']['ise']:.4g} at x0 = {_m(c['worst_case_x0']['x0'], '{:.3g}')} | "
       f"{r['worst_case_x0']['ise']:.4g} at x0 = {_m(r['worst_case_x0']['x0'], '{:.3g}')} |")
-    sf = lambda m: f"{m['s']:.3g}" + (" (all ok up to s_max)" if m["s_fail"] is None else f", fails at {m['s_fail']:.3g}")  # noqa: E731
+    sf = lambda m: f"{m['s']:.3g}" + (" (all pass up to s_max)" if m["s_fail"] is None else f", fails at {m['s_fail']:.3g}")  # noqa: E731
     w(f"| robustness margin s | {sf(c['robustness_margin'])} | {sf(r['robustness_margin'])} |")
-    w(f"| x0 study ({c['x0_study']['samples']} samples, A2 × x0 box): fraction ok | {c['x0_study']['fraction_ok']:.4f} | "
-      f"{r['x0_study']['fraction_ok']:.4f} |")
+    w(f"| x0 study ({c['x0_study']['samples']} samples, A2 × x0 box): fraction passing | {c['x0_study']['fraction_passed']:.4f} | "
+      f"{r['x0_study']['fraction_passed']:.4f} |")
     w(f"| max \\|Q\\| [kJ/min] (effort) | {c['max_abs_u_max'][1]:.4g} | {r['max_abs_u_max'][1]:.4g} |")
     w(f"| Monte Carlo wall time per trajectory, all threads [µs] | {c['us_per_trajectory']:.1f} | {r['us_per_trajectory']:.1f} |")
     w("")

@@ -16,6 +16,7 @@ a status says how a trajectory's integration ended.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
@@ -24,6 +25,7 @@ import numpy as np
 
 from .engine import STATUS_NAMES, Simulator, SolverOptions
 from .errors import InvalidInput
+from .specification import Specification, Verdict
 from .store import arrow_table, metric_columns, read_checkpoint, read_columns, read_meta, require, table_columns, write_parquet_atomic
 
 __all__ = ["MonteCarloResult", "Summary", "TrajectorySet"]
@@ -57,6 +59,26 @@ class TrajectorySet:
         return int(self.index.size)
 
 
+def _quantiles(vals: np.ndarray, qs: Sequence[float]) -> np.ndarray:
+    """Quantiles (linear interpolation between order statistics) of values that may be +∞ (a
+    settling time that never came): a quantile that falls on or beyond an +∞ is +∞."""
+    v = np.sort(vals)
+    if v.size == 0:
+        return np.full(len(qs), np.nan)
+    out = np.empty(len(qs))
+    for i, q in enumerate(qs):
+        pos = q * (v.size - 1)
+        lo, hi = int(math.floor(pos)), int(math.ceil(pos))
+        frac = pos - lo
+        if frac == 0.0:
+            out[i] = v[lo]
+        elif np.isinf(v[lo]) or np.isinf(v[hi]):
+            out[i] = v[hi] if v[hi] == np.inf else v[lo]
+        else:
+            out[i] = v[lo] + frac * (v[hi] - v[lo])
+    return out
+
+
 @dataclass
 class Summary:
     """What :meth:`MonteCarloResult.summary` reports (its ``repr`` is a readable table).
@@ -65,10 +87,20 @@ class Summary:
     ----------
     n : int
         Samples.
+    fraction_passed : float
+        Fraction of samples that meet the specification.
+    specification : list of str
+        The specification's criteria, one line each.
+    failed : dict criterion → int
+        Samples failing each criterion (see :class:`robustiol.Verdict`).
     fraction_ok : float
+        Fraction of samples whose integration ended ``ok`` (reached the final time): not a pass.
     status_counts : dict str → int
     quantiles : dict column → dict q → float
-        Quantiles of each metric column over the ``ok`` samples.
+        Quantiles of each metric column over the samples whose integration ended ``ok``,
+        *including* what did not happen: a settling time that never came is +∞ and counts.
+    not_finite : dict column → int
+        How many of those values are not finite (for ``settling_time``: never settled).
     worst : dict metric → (k,) int ndarray
         Indices of the worst samples per metric (see :meth:`MonteCarloResult.worst`).
     worst_theta : dict metric → (k, p) ndarray
@@ -79,23 +111,35 @@ class Summary:
     """
 
     n: int
+    fraction_passed: float
+    specification: list[str]
+    failed: dict[str, int]
     fraction_ok: float
     status_counts: dict[str, int]
     quantiles: dict[str, dict[float, float]]
-    worst: dict[str, np.ndarray]
+    not_finite: dict[str, int] = field(default_factory=dict)
+    worst: dict[str, np.ndarray] = field(default_factory=dict)
     worst_theta: dict[str, np.ndarray] = field(default_factory=dict)
     parameter_names: tuple[str, ...] = ()
     worst_status: dict[str, list[str]] = field(default_factory=dict)
 
     def __repr__(self) -> str:
         counts = ", ".join(f"{k} {v}" for k, v in self.status_counts.items())
-        lines = [f"{self.n} samples, {100 * self.fraction_ok:.2f} % ok ({counts})"]
+        fails = ", ".join(f"{k} {v}" for k, v in self.failed.items()) or "none"
+        lines = [
+            f"{self.n} samples, {100 * self.fraction_passed:.2f} % pass the specification (failing: {fails})",
+            "  specification: " + "; ".join(self.specification),
+            f"  integration: {100 * self.fraction_ok:.2f} % ended ok ({counts})",
+        ]
         if self.quantiles:
             qs = list(next(iter(self.quantiles.values())))
             w = max(len(c) for c in self.quantiles)
-            lines.append(" " * w + "  " + "".join(f"{'q' + format(q, 'g'):>12}" for q in qs))
+            lines.append(" " * w + "  " + "".join(f"{'q' + format(q, 'g'):>12}" for q in qs) + "   not finite")
             for col, vals in self.quantiles.items():
-                lines.append(f"{col:<{w}}  " + "".join(f"{vals[q]:>12.5g}" for q in qs))
+                nf = self.not_finite.get(col, 0)
+                lines.append(f"{col:<{w}}  " + "".join(f"{vals[q]:>12.5g}" for q in qs) + (f"   {nf}" if nf else ""))
+            if any(c.startswith("settling_time") and self.not_finite.get(c) for c in self.quantiles):
+                lines.append("(settling_time = inf: never settled into its band by the final time)")
         for name, idx in self.worst.items():
             th = self.worst_theta.get(name)
             if th is not None and self.parameter_names:
@@ -137,6 +181,9 @@ class MonteCarloResult:
         False when the study was interrupted before every shard finished.
     simulator : Simulator or None
         The simulator that produced the result (not persisted), for :meth:`trajectories`.
+    specification : Specification
+        What a sample must do to pass (:mod:`robustiol.specification`); the default
+        :class:`~robustiol.Specification` when none was recorded.
     """
 
     theta: np.ndarray
@@ -149,6 +196,12 @@ class MonteCarloResult:
     fingerprint: str = ""
     complete: bool = True
     simulator: Simulator | None = None
+    specification: Specification | None = None
+
+    def __post_init__(self) -> None:
+        if self.specification is None:
+            recorded = self.settings.get("specification")
+            self.specification = Specification.from_dict(recorded) if recorded else Specification()
 
     # --- basic views --------------------------------------------------------------------
 
@@ -175,8 +228,25 @@ class MonteCarloResult:
         return {name: int(c) for name, c in zip(STATUS_NAMES, counts) if c}
 
     def fraction_ok(self) -> float:
-        """Fraction of samples with status ``ok`` (NaN when empty)."""
+        """Fraction of samples whose integration ended ``ok`` — reached the final time with
+        finite states; *not* whether they met the specification (:meth:`fraction_passed`).
+        NaN when empty."""
         return float(np.mean(self.ok)) if self.n else float("nan")
+
+    def verdict(self, spec: Specification | None = None) -> Verdict:
+        """Every sample judged by ``spec`` (default: the study's :attr:`specification`)."""
+        spec = self.specification if spec is None else spec
+        assert spec is not None
+        return spec.judge(self)
+
+    @property
+    def passed(self) -> np.ndarray:
+        """(N,) bool: the samples that meet the study's specification."""
+        return self.verdict().passed
+
+    def fraction_passed(self, spec: Specification | None = None) -> float:
+        """Fraction of samples that meet the specification (NaN when empty)."""
+        return self.verdict(spec).fraction_passed()
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every metric as (N,) columns, per-output metrics split as ``name[j]``."""
@@ -212,25 +282,48 @@ class MonteCarloResult:
             order = np.lexsort((np.arange(self.n), -key, ~failed))
         return order[: int(k)]
 
-    def summary(self, quantiles: Sequence[float] = (0.0, 0.05, 0.5, 0.95, 1.0), k: int = 3) -> Summary:
-        """Fraction ok, status counts, metric quantiles over the ``ok`` samples, and the
-        ``k`` worst samples of each metric."""
+    def summary(self, quantiles: Sequence[float] = (0.0, 0.05, 0.5, 0.95, 1.0), k: int = 3,
+                spec: Specification | None = None) -> Summary:
+        """Fraction passing the specification and why the others fail, how the integrations
+        ended, metric quantiles over the samples that ended ``ok`` (counting what did not
+        happen: a settling time that never came is +∞), and the ``k`` worst samples of each
+        metric.
+
+        Parameters
+        ----------
+        quantiles : sequence of float
+        k : int
+            Worst samples listed per metric.
+        spec : Specification, optional
+            Judge by this one instead of the study's.
+        """
         ok = self.ok
         qs = tuple(float(q) for q in quantiles)
         table: dict[str, dict[float, float]] = {}
+        not_finite: dict[str, int] = {}
         for col, a in self.columns().items():
             vals = a[ok]
-            vals = vals[np.isfinite(vals)]
-            if vals.size:
-                qv = np.quantile(vals, qs)
-            else:
-                qv = np.full(len(qs), np.nan)
-            table[col] = dict(zip(qs, (float(x) for x in qv)))
+            bad = ~np.isfinite(vals)
+            not_finite[col] = int(bad.sum())
+            vals = vals[~np.isnan(vals)]  # +∞ (never settled) counts; NaN (not computed) does not
+            table[col] = dict(zip(qs, (float(x) for x in _quantiles(vals, qs))))
+        verdict = self.verdict(spec)
         worst = {name: self.worst(k, name) for name in self.metrics}
         worst_theta = {name: self.theta[idx] for name, idx in worst.items()}
         worst_status = {name: [STATUS_NAMES[c] for c in self.status[idx]] for name, idx in worst.items()}
         return Summary(
-            self.n, self.fraction_ok(), self.status_counts(), table, worst, worst_theta, self.parameter_names, worst_status
+            n=self.n,
+            fraction_passed=verdict.fraction_passed(),
+            specification=verdict.specification.describe(),
+            failed=verdict.counts(),
+            fraction_ok=self.fraction_ok(),
+            status_counts=self.status_counts(),
+            quantiles=table,
+            not_finite={c: v for c, v in not_finite.items() if v},
+            worst=worst,
+            worst_theta=worst_theta,
+            parameter_names=self.parameter_names,
+            worst_status=worst_status,
         )
 
     def __repr__(self) -> str:
@@ -241,7 +334,8 @@ class MonteCarloResult:
         counts = ", ".join(f"{k} {v}" for k, v in self.status_counts().items())
         return (
             f"MonteCarloResult({self.n} samples of ({p}) by {how!s}, seed {s.get('seed')}, "
-            f"{100 * self.fraction_ok():.2f} % ok [{counts}]; metrics {list(self.metrics)}{more})"
+            f"{100 * self.fraction_passed():.2f} % pass {self.specification!r}, {100 * self.fraction_ok():.2f} % "
+            f"ended ok [{counts}]; metrics {list(self.metrics)}{more})"
         )
 
     # --- re-simulation --------------------------------------------------------------------

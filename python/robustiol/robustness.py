@@ -20,6 +20,7 @@ from .engine import METRICS, STATUS_NAMES, Trajectory
 from .errors import InvalidInput
 from .montecarlo import montecarlo
 from .results import MonteCarloResult
+from .specification import Specification
 from .sampling import Box, as_box, free_dimensions, map_joint, map_unit, sample_unit, scaled_box
 from .study import as_simulator, pick_metrics
 
@@ -37,6 +38,9 @@ class WorstCase:
     value : float
         The metric there (NaN for a failed trajectory without a value).
     status : str
+        How the worst trajectory's integration ended.
+    passed : bool
+        Whether it meets the specification.
     metric : str
     trajectory : Trajectory or None
         Re-simulated on ``t`` (when given).
@@ -50,6 +54,7 @@ class WorstCase:
     x0: np.ndarray
     value: float
     status: str
+    passed: bool
     metric: str
     trajectory: Trajectory | None
     evaluations: int
@@ -57,7 +62,7 @@ class WorstCase:
 
     def __repr__(self) -> str:
         return (
-            f"WorstCase({self.metric} = {self.value:.6g} [{self.status}] at θ = {self.theta.tolist()}, "
+            f"WorstCase({self.metric} = {self.value:.6g} [{self.status}, {'passes' if self.passed else 'fails'}] at θ = {self.theta.tolist()}, "
             f"x0 = {self.x0.tolist()}; {self.evaluations} trajectories)"
         )
 
@@ -80,6 +85,7 @@ def worst_case(
     rtol: Any = None,
     atol: Any = None,
     threads: int | None = None,
+    spec: Specification | None = None,
 ) -> WorstCase:
     """The θ ∈ Θ (and x0 in ``x0_box``) that maximize ``metric``, by differential evolution.
 
@@ -94,7 +100,7 @@ def worst_case(
     t : (T,) array_like, optional
         Grid on which the worst trajectory is re-simulated.
     failures : {"worst", "ignore"}
-        Failed trajectories (status other than ok) count as worse than any value (the search
+        Trajectories that fail the specification count as worse than any value (the search
         then finds failures), or are never chosen.
     popsize, maxiter, tol, seed
         Passed to :func:`scipy.optimize.differential_evolution` (``vectorized=True``,
@@ -105,10 +111,13 @@ def worst_case(
         A fixed initial state (instead of ``x0_box``).
     rtol, atol, threads
         As :func:`robustiol.montecarlo` (default tolerances: :class:`robustiol.SolverOptions`).
+    spec : Specification, optional
+        What counts as a failure (default :class:`robustiol.Specification`).
 
     Returns
     -------
     WorstCase
+        ``passed`` says whether the worst point meets the specification.
     """
     from scipy.optimize import differential_evolution
 
@@ -120,6 +129,8 @@ def worst_case(
     base = metric.split("[")[0]
     if base not in METRICS:
         raise InvalidInput(f"unknown metric {metric!r}; the engine reports {list(METRICS)}")
+    spec = Specification() if spec is None else spec
+    sim = sim.with_settings(**spec.band())
     sim, _ = pick_metrics(sim, [base])
     pbox = as_box(box, c.parameters, what="box")
     boxes = [pbox]
@@ -139,19 +150,20 @@ def worst_case(
         parts = map_joint(u, boxes)
         return parts[0], (parts[1] if len(parts) > 1 else fixed_x0)
 
-    def score(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def score(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         th, xx = points(np.clip(u, 0.0, 1.0))
         res = sim.sweep(th, xx, t_final, rtol=rtol, atol=atol, threads=threads)
         count[0] += th.shape[0]
-        view = MonteCarloResult(th, np.broadcast_to(xx, (th.shape[0], c.n)), res.status, res.metrics, c.parameters, c.states)
+        view = MonteCarloResult(th, np.broadcast_to(xx, (th.shape[0], c.n)), res.status, res.metrics, c.parameters,
+                                c.states, specification=spec)
         v = np.asarray(view.values(metric), dtype=np.float64)
-        return v, res.status
+        return v, res.status, view.passed
 
     big = 1e150  # a failure's score: beyond any metric, and its square (DE's spread test) is finite
 
     def objective(U: np.ndarray) -> np.ndarray:
-        v, st = score(np.atleast_2d(U.T))
-        bad = (st != 0) | ~np.isfinite(v)
+        v, _, passed = score(np.atleast_2d(U.T))
+        bad = ~passed | ~np.isfinite(v)
         return np.where(bad, -big if failures == "worst" else big, -np.clip(v, -big / 2, big / 2))
 
     if d == 0:
@@ -174,7 +186,7 @@ def worst_case(
             j = int(np.argmin(fc))
             if fc[j] < f_best:
                 u_best = corners[j : j + 1]
-    v, st = score(u_best)
+    v, st, passed = score(u_best)
     th, xx = points(u_best)
     x0_best = np.asarray(xx, dtype=np.float64).reshape(-1, c.n)[0]
     traj = None if t is None else sim.simulate(x0_best, t, th[0], rtol=rtol, atol=atol)
@@ -183,6 +195,7 @@ def worst_case(
         x0=x0_best.copy(),
         value=float(v[0]),
         status=STATUS_NAMES[int(st[0])],
+        passed=bool(passed[0]),
         metric=metric,
         trajectory=traj,
         evaluations=count[0],
@@ -197,8 +210,9 @@ class Margin:
     Attributes
     ----------
     s : float
-        The largest scaling found with every sample ok (a lower bound of the true margin over
-        these samples, within ``tol``).
+        The largest scaling found with every sample passing the specification (an estimate:
+        sampled, a lower bound of the true margin over these samples, within ``tol``); 0 when
+        even the nominal point fails.
     s_fail : float or None
         The smallest scaling found with a failure (None: all ok up to ``s_max``).
     box : Box
@@ -216,6 +230,8 @@ class Margin:
     evaluations: int
 
     def __repr__(self) -> str:
+        if self.s_fail == 0.0:
+            return "Margin(none: samples fail the specification already at the nominal θ_o)"
         above = "" if self.s_fail is None else f", fails at {self.s_fail:.6g}"
         return f"Margin(s = {self.s:.6g}{above}; {self.box!r})"
 
@@ -237,8 +253,10 @@ def robustness_margin(
     rtol: Any = None,
     atol: Any = None,
     threads: int | None = None,
+    spec: Specification | None = None,
 ) -> Margin:
-    """The largest s for which every sample of the box scaled by s about θ_o stays ok.
+    """The largest s for which every sample of the box scaled by s about θ_o meets the
+    specification.
 
     The same unit samples (``n`` from ``theta``, plus the 2**p corners when ``vertices``) are
     mapped into each scaled box :func:`robustiol.sampling.scaled_box`, so the answer is
@@ -266,10 +284,14 @@ def robustness_margin(
     seed : int
     rtol, atol, threads
         As :func:`robustiol.montecarlo` (default tolerances: :class:`robustiol.SolverOptions`).
+    spec : Specification, optional
+        What every sample must meet (default :class:`robustiol.Specification`: the integration
+        ends ok and every output settles into its band by ``t_final``).
 
     Returns
     -------
     Margin
+        ``s = 0`` with ``s_fail = 0`` when even the nominal point fails ("no margin").
     """
     sim, default_box = as_simulator(sim)
     box = default_box if box is None else box
@@ -292,20 +314,20 @@ def robustness_margin(
         runs[0] += 1
         return montecarlo(
             sim, theta=map_unit(u, b), box=b, x0=x0 if x0_arr is None else x0_arr, t_final=t_final,
-            metrics=["t_end"], rtol=rtol, atol=atol, threads=threads, progress=False,
+            metrics=["t_end"], rtol=rtol, atol=atol, threads=threads, progress=False, spec=spec,
         )
 
     lo_res = study(0.0)
-    if not lo_res.ok.all():
+    if not lo_res.passed.all():
         return Margin(0.0, 0.0, scaled_box(pbox, th_o, 0.0), lo_res, runs[0])
     hi_res = study(float(s_max))
-    if hi_res.ok.all():
+    if hi_res.passed.all():
         return Margin(float(s_max), None, scaled_box(pbox, th_o, s_max), hi_res, runs[0])
     lo, hi = 0.0, float(s_max)
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
         r = study(mid)
-        if r.ok.all():
+        if r.passed.all():
             lo, lo_res = mid, r
         else:
             hi = mid

@@ -19,6 +19,7 @@ import numpy as np
 from .engine import METRICS, QUADRATURES, SolverOptions, Simulator
 from .errors import InvalidInput
 from .parameters import ParameterSpace
+from .specification import Specification
 from .sampling import SAMPLERS, Box, as_box, free_dimensions, map_joint, sample_unit, scaled_box
 
 __all__ = [
@@ -80,8 +81,9 @@ def _array_digest(a: np.ndarray) -> str:
 
 def _study_fingerprint(settings: Mapping[str, Any]) -> str:
     # Everything that decides the numbers; the shard size does not (a checkpoint compares it
-    # separately, since its files are shards).
-    core = {k: v for k, v in settings.items() if k != "shard_size"}
+    # separately, since its files are shards), nor does the specification the samples are
+    # judged by (its settling band, which does, is part of the simulator's fingerprint).
+    core = {k: v for k, v in settings.items() if k not in ("shard_size", "specification")}
     return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()
 
 
@@ -103,8 +105,10 @@ class Study:
         metric_names: list[str],
         settings: dict[str, Any],
         shard_size: int,
+        specification: Specification | None = None,
     ):
         self.sim = sim
+        self.specification = specification if specification is not None else Specification()
         self.theta = theta
         self.x0 = x0
         self.x0_shared = x0_shared
@@ -197,6 +201,7 @@ def plan(
     dt: float | None = None,
     max_steps: int | None = None,
     solver: SolverOptions | None = None,
+    spec: Specification | None = None,
     sharded: bool = False,
     scale: float | None = None,
 ) -> Study:
@@ -218,7 +223,13 @@ def plan(
         raise InvalidInput(f"t_final must be a number, got {t_final!r}") from None
     if not (np.isfinite(T) and T > 0):
         raise InvalidInput(f"t_final must be finite and > 0, got {t_final!r}")
+    spec = Specification() if spec is None else spec
+    if not isinstance(spec, Specification):
+        raise InvalidInput(f"spec must be a robustiol.Specification, got {type(spec).__name__}")
+    sim = sim.with_settings(**spec.band())  # the band the specification asks for, if any
     sim, metric_names = pick_metrics(sim, metrics)
+    # The metrics the specification reads are kept too (they are running metrics: free).
+    metric_names = [m for m in METRICS if m in metric_names or m in spec.required_metrics()]
 
     if seed is None:
         seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0]) % (2**63)
@@ -310,8 +321,9 @@ def plan(
         shard_size=None if shard_size is None and not sharded else ss,
         t_final=T,
         metrics=metric_names,
+        specification=spec.to_dict(),
         **opts.as_settings(),
     )
-    return Study(sim, th, x0_full, shared, T, opts, metric_names, settings, ss)
+    return Study(sim, th, x0_full, shared, T, opts, metric_names, settings, ss, spec)
 
 
