@@ -1,6 +1,6 @@
 """Type stubs of the compiled engine ``robustiol._core`` (checked by ``mypy.stubtest``)."""
 
-from typing import Any, Callable, final
+from typing import Any, Callable, Sequence, final
 
 import numpy as np
 import numpy.typing as npt
@@ -57,6 +57,24 @@ class Program:
     @property
     def n_consts(self) -> int: ...
     def evaluate(self, inputs: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
+    def enclose(
+        self, lo: npt.NDArray[np.float64], hi: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], bool]:
+        """Rigorous enclosure of every output over the box: (lo_out, hi_out, undefined)."""
+    def maximize(
+        self,
+        output: int,
+        lo: npt.NDArray[np.float64],
+        hi: npt.NDArray[np.float64],
+        *,
+        mode: str = "abs",
+        gradient: Sequence[tuple[int, int]] | None = None,
+        rel_tol: float = 0.001,
+        abs_tol: float = 0.0,
+        max_boxes: int = 200000,
+    ) -> dict[str, Any]:
+        """Certified bounds of max f ("max"), max -f ("min") or max |f| ("abs") over the box:
+        a dict of upper, lower, argmax, boxes, converged, undefined."""
     def __reduce__(self) -> tuple[Any, tuple[bytes]]: ...
 
 @final

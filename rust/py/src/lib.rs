@@ -109,6 +109,106 @@ impl Program {
         Ok(PyArray1::from_vec(py, out).reshape([n, no])?.into_any())
     }
 
+    /// Encloses every output over the box `lo ≤ slots ≤ hi` (float64 arrays of n_slots;
+    /// infinite bounds allowed). Returns `(lo_out, hi_out, undefined)`: float64 arrays of
+    /// n_outputs such that each output lies in [lo_out, hi_out] at every point of the box —
+    /// exactly evaluated (outward rounding; libm's elementary functions assumed within 1 ulp)
+    /// and as `evaluate` computes it — and whether some output is possibly undefined in the
+    /// box (a division by an interval containing 0, sqrt/log/pow outside their domain, a
+    /// pole of tan, NaN); that output's interval is then [-inf, inf].
+    fn enclose<'py>(
+        &self,
+        py: Python<'py>,
+        lo: &Bound<'py, PyAny>,
+        hi: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, bool)> {
+        let (lo, hi) = self.box_bounds(lo, hi)?;
+        let prog = self.inner.clone();
+        let res = py
+            .detach(|| {
+                std::panic::catch_unwind(|| -> core::Result<(Vec<f64>, Vec<f64>, bool)> {
+                    let inputs = lo
+                        .iter()
+                        .zip(&hi)
+                        .enumerate()
+                        .map(|(s, (&l, &h))| {
+                            core::Interval::checked(l, h).map_err(|e| match e {
+                                core::Error::Input(m) => core::Error::input(format!("slot {s}: {m}")),
+                                other => other,
+                            })
+                        })
+                        .collect::<core::Result<Vec<_>>>()?;
+                    let mut out = vec![core::Interval::ENTIRE; prog.n_outputs()];
+                    let undefined = prog.eval_interval(&inputs, &mut out)?;
+                    Ok((out.iter().map(|i| i.lo).collect(), out.iter().map(|i| i.hi).collect(), undefined))
+                })
+            })
+            .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))?;
+        let (lo_out, hi_out, undefined) = res.map_err(CoreError)?;
+        Ok((
+            PyArray1::from_vec(py, lo_out).into_any(),
+            PyArray1::from_vec(py, hi_out).into_any(),
+            undefined,
+        ))
+    }
+
+    /// Certified bounds of the maximum of output `output` over the box `lo ≤ slots ≤ hi`
+    /// (finite float64 arrays of n_slots; a slot with lo == hi is fixed), by branch and bound
+    /// on interval enclosures.
+    ///
+    /// `mode`: "max" bounds max f, "min" bounds max(-f) = -min f, "abs" bounds max |f|.
+    /// `gradient`: None, or a list of `(slot, output)` pairs saying that output `output` is
+    /// ∂f/∂slot; it must cover every varying slot (pairs for fixed slots are ignored). With
+    /// it, each box's enclosure is intersected with the mean-value form and slots over which
+    /// the objective is monotone are fixed at the better face (much faster for functions
+    /// whose first-order part cancels); the bound is then rigorous provided those outputs
+    /// really are the derivatives. Stops when upper - lower <= max(abs_tol, rel_tol*|lower|)
+    /// or after `max_boxes` box evaluations.
+    ///
+    /// Returns a dict: `upper` (float, >= the true maximum; inf if `undefined`), `lower`
+    /// (float, a value the objective certainly reaches, at `argmax`; <= the true maximum),
+    /// `argmax` (float64 array of n_slots), `boxes` (int, boxes evaluated), `converged`
+    /// (bool: the tolerance was met), `undefined` (bool: some box stayed possibly undefined).
+    #[pyo3(signature = (output, lo, hi, *, mode="abs", gradient=None, rel_tol=1e-3, abs_tol=0.0,
+                        max_boxes=200000))]
+    #[allow(clippy::too_many_arguments)]
+    fn maximize<'py>(
+        &self,
+        py: Python<'py>,
+        output: usize,
+        lo: &Bound<'py, PyAny>,
+        hi: &Bound<'py, PyAny>,
+        mode: &str,
+        gradient: Option<Vec<(usize, usize)>>,
+        rel_tol: f64,
+        abs_tol: f64,
+        max_boxes: u64,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let objective = core::Objective::from_name(mode)
+            .ok_or_else(|| invalid_input(format!("unknown mode {mode:?}; choose one of \"max\", \"min\", \"abs\"")))?;
+        let (lo, hi) = self.box_bounds(lo, hi)?;
+        let opts = core::MaximizeOptions {
+            objective,
+            gradient: gradient.unwrap_or_default(),
+            rel_tol,
+            abs_tol,
+            max_boxes,
+        };
+        let prog = self.inner.clone();
+        let r = py
+            .detach(|| std::panic::catch_unwind(|| core::maximize(&prog, output, &lo, &hi, &opts)))
+            .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))?
+            .map_err(CoreError)?;
+        let d = PyDict::new(py);
+        d.set_item("upper", r.upper)?;
+        d.set_item("lower", r.lower)?;
+        d.set_item("argmax", PyArray1::from_vec(py, r.argmax))?;
+        d.set_item("boxes", r.boxes)?;
+        d.set_item("converged", r.converged)?;
+        d.set_item("undefined", r.undefined)?;
+        Ok(d)
+    }
+
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
         let py = slf.py();
         Ok((slf.get_type().into_any(), (slf.get().to_bytes(py),)))
@@ -122,6 +222,22 @@ impl Program {
             self.inner.instrs().len(),
             self.inner.n_regs()
         )
+    }
+}
+
+impl Program {
+    /// The bounds of a box of the slots as float64 vectors of n_slots.
+    fn box_bounds(&self, lo: &Bound<'_, PyAny>, hi: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<f64>)> {
+        let (lo, hi) = (vec1("lo", lo)?, vec1("hi", hi)?);
+        let ns = self.inner.n_slots();
+        if lo.len() != ns || hi.len() != ns {
+            return Err(invalid_input(format!(
+                "lo and hi must have shape ({ns},) (one bound per slot), got ({},) and ({},)",
+                lo.len(),
+                hi.len()
+            )));
+        }
+        Ok((lo, hi))
     }
 }
 
