@@ -32,17 +32,39 @@ the solvers' 1e-8 feasibility tolerance so that the returned point is strictly f
 and below the accuracy anyone reads off γ and ν). The answer is unscaled before it is
 returned.
 
-Verification (:class:`Verification`) does not trust the solver: at every vertex it computes
-the closed-loop poles and checks them against the region, the true H∞ norm
-(:func:`robustiol.analysis.hinf_norm`, Hamiltonian level sets) and H2 norm (Lyapunov
-equation) and compares them with γ and ν, and it evaluates every LMI at the returned point.
-A design whose true norms exceed its bounds by more than ``rtol = 1e-6`` (relative), or
-with a pole outside the region, raises :class:`~robustiol.errors.InfeasibleDesign`.
-Why 1e-6: a point that violates an LMI by δ (solver tolerance ≈ 1e-8 in the normalized units)
-certifies a level at most ≈ δ·(1 + ‖X⁻¹‖·…) relative above g, and ε = 1e-7 of margin absorbs
-it in well-posed problems; 1e-6 leaves room for ill-conditioned X while still catching any
-real error (a wrong sign or channel changes the norms at O(1)). The norms themselves are
-computed to 2e-10.
+Verification (:class:`Verification`, :func:`verify`) does not trust the solver. Four checks,
+every one of which must pass for a design to be returned (else
+:class:`~robustiol.errors.InfeasibleDesign` names what failed):
+
+1. **Margins at the solver's point.** Every LMI family (``X``, ``hinf``, ``h2``, ``lyap``,
+   ``region``, ``stab``) is evaluated at (X, Y = K X, g, Q) in the normalized units of the
+   solve; a family whose smallest margin at some vertex is below −1e-7·max(1, ‖S‖₂)
+   (``_MARGIN_TOL``: CVXOPT's default feasibility tolerance, the loosest solver's; Clarabel and
+   SCS land within 2e-8 of the requested ε = 1e-7, measured) fails, naming the family, the
+   vertex and the violation: the solver did not solve the problem it was given (Clarabel's
+   "optimal_inaccurate" is accepted only through this check).
+2. **Certificate of (X, K)** (:class:`Certificate`). With X and Y = K X fixed every LMI is a
+   symmetric eigenvalue condition, checked at every vertex with a rounding tolerance; the
+   certified γ is the smallest level at which the bounded-real block holds at every vertex
+   (closed form by a Schur complement, then an eigenvalue check and bisection), the certified
+   ν² = max_k trace((C2_k + D22_k K) X (C2_k + D22_k K)ᵀ), valid because the Lyapunov
+   inequality holds at every vertex (Boyd et al. 1994 §6–7; Chilali & Gahinet 1996 for the
+   region; ``docs/lmi.md`` §2). These, not the solver's √g and √trace Q
+   (``Design.gamma_solver``, ``nu_solver``), are ``Design.gamma`` and ``Design.nu``. If only
+   the Lyapunov part fails by a little, X is scaled by 1 + δ (δ = 1e-6, 1e-4, 1e-2) and the
+   first scaling that certifies is kept (``Certificate.x_scale``).
+3. **Poles** eig(A_k + B2_k K) against the region's closed-form ``contains``.
+4. **True norms** at every vertex: H∞ by :func:`robustiol.analysis.hinf_norm` (Hamiltonian level
+   sets; a norm whose iteration did not converge is a failure, never a number trusted) and H2
+   by the Lyapunov equation, each at most the certified bound times (1 + ``rtol``), rtol = 1e-6:
+   the two computations are independent, the norms are accurate to 2e-10 on well-conditioned
+   loops but the Hamiltonian test resolves stiff (high-gain) loops only to ≈ 1e-8.
+
+The certificate covers every plant of the polytope (the LMIs are affine in the vertex data, the
+B1 B1ᵀ and H2 terms convex), the vertex checks 3–4 only the vertices, and all of it the
+**linear** model. Measured on the seeded polytopes of the tests and on eq. (69), the certified
+γ and ν are 1–3e-6 (relative) below the solver's; certification adds ≈ 1 ms (CSTR) to ≈ 15 ms
+(10 states, 16 vertices) to the verification.
 
 Reproducing the paper's eq. (69)
 --------------------------------
@@ -54,11 +76,13 @@ digits (tests/test_synthesis.py)::
     plant = UncertainLinearModel.from_affine(np.zeros((2, 2)), [A1], np.eye(2),
                                              theta_box=[[-0.8333, 0.85]])      # W_d = I
     synthesize(plant, objective="mixed", a=1.0, b=1.0, region=HalfPlane(11.0))
-    # K = [[-11.0066, -0.00087], [-0.00088, -11.0065]],  γ = 0.3945, ν = 3.355
+    # K = [[-11.0066, -0.00087], [-0.00088, -11.0065]],  certified γ = 0.3945, ν = 3.355
+    # (solver's 0.394514 and 3.354924; certified 0.394511 and 3.354920)
 
-The H2 term (which penalizes v) pulls the poles onto the region's edge Re s = −11; the
-off-diagonals −0.00087, −0.00088 come from the coupling in A(θ). Without a region the weights alone do
-it for a/b ≈ 645–660 (a = 655, b = 1: K = [[−11.016, −0.00095], [−0.00095, −11.007]]);
+The problem is well posed although the half-plane does not bound the gain: b > 0 and the
+default D22 = [0; I] penalize v in the H2 term. That term pulls the poles onto the region's
+edge Re s = −11; the off-diagonals −0.00087, −0.00088 come from the coupling in A(θ).
+Without a region the weights alone do it for a/b ≈ 645–660 (a = 655, b = 1: K = [[−11.016, −0.00095], [−0.00095, −11.007]]);
 a = b = 1 without a region gives K ≈ −1.7 I. A scalar W_d = w·I changes nothing (γ and ν
 scale by w, the argmin does not).
 """
@@ -78,7 +102,7 @@ from .errors import InfeasibleDesign, InvalidInput
 from .regions import Region, as_region
 from .polytope import UncertainLinearModel
 
-__all__ = ["synthesize", "Design", "Verification", "VertexCheck", "OBJECTIVES", "SOLVERS"]
+__all__ = ["synthesize", "verify", "Design", "Verification", "VertexCheck", "Certificate", "OBJECTIVES", "SOLVERS"]
 
 OBJECTIVES: tuple[str, ...] = ("mixed", "hinf", "h2", "poles")
 #: cvxpy solver name → the pip package that provides it
@@ -86,7 +110,21 @@ SOLVERS: dict[str, str] = {"CLARABEL": "clarabel", "SCS": "scs", "CVXOPT": "cvxo
 CHANNELS: tuple[str, ...] = ("B1", "C1", "D11", "D12", "C2", "D22")
 
 _DEFAULT_MARGIN = 1e-7
+#: relative tolerance of "true norm ≤ certified bound" (two independent computations)
 _VERIFY_RTOL = 1e-6
+#: an LMI family fails at the solver's point when its margin < −_MARGIN_TOL·max(1, ‖S‖₂)
+#: (normalized units): CVXOPT's default feasibility tolerance, the loosest of the solvers
+_MARGIN_TOL = 1e-7
+#: safety factor c of the rounding tolerance τ(S) = c·(2n + m + 2 + dim S)·eps·‖|S|‖_F
+_ROUNDING_FACTOR = 2.0
+#: relative slacks t tried for the certified level g = g* + t·max(g*, 1) (normalized units);
+#: between the last that fails and the first that passes, _GAMMA_BISECTIONS bisections on g
+_GAMMA_SLACKS = (1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2)
+_GAMMA_BISECTIONS = 12
+#: factors 1 + δ tried on X when the Lyapunov part fails by a little (the repair of Notes)
+_X_REPAIRS = (1.0, 1.0 + 1e-6, 1.0 + 1e-4, 1.0 + 1e-2)
+#: level sets allowed to analysis.hinf_norm in the verification
+_HINF_MAX_ITER = 100
 
 # solver settings: tight tolerances (the problems are small; accuracy is what matters here)
 _SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
@@ -111,9 +149,13 @@ class VertexCheck:
         Whether each pole lies in the requested region (all True without a region and stable).
     stable : bool
     hinf : float or None
-        True H∞ norm from w to z∞ (None when the H∞ channel is not part of the design).
+        True H∞ norm from w to z∞ (None when the H∞ channel is not part of the design):
+        :func:`robustiol.analysis.hinf_norm`, an upper bound within 2e-10 when it converged;
+        when it did not (``hinf_converged`` False) the last level tried, not a bound.
     h2 : float or None
         True H2 norm from w to z2 (None when the H2 channel is not part of the design).
+    hinf_converged : bool or None
+        Whether the H∞ norm's level-set iteration converged (None without the H∞ channel).
     """
 
     index: int
@@ -122,28 +164,119 @@ class VertexCheck:
     stable: bool
     hinf: float | None
     h2: float | None
+    hinf_converged: bool | None = None
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The returned (X, K) re-checked by symmetric eigenvalues, and the bounds it certifies.
+
+    With X and Y = K X fixed every LMI of the synthesis is a plain symmetric-matrix condition,
+    checked at every vertex with numpy (``eigvalsh``) in exactly rescaled coordinates (states
+    by the powers of two of the solve, B1, [C1 D12] and [C2 D22] by powers of two nearest to
+    the solve's scalars: a congruence that rounding commutes with, so the signs are those of
+    the original problem). "S ≺ 0 holds" means λ_max(S) ≤ −τ(S), with the rounding tolerance
+
+        τ(S) = 2·(2n + m + 2 + dim S)·eps·‖|S|‖_F,
+
+    |S| being S assembled from the absolute values of its factors: a first-order bound on the
+    error of forming S (products of n- and m-term sums, Higham 2002 §3.5) and of its computed
+    eigenvalues (Weyl's inequality and the backward stability of the symmetric eigensolver),
+    with a safety factor of 8 — floating-point error analysis, not interval arithmetic.
+
+    The checks (Boyd et al. 1994 §6–7; Chilali & Gahinet 1996; ``docs/lmi.md`` §2):
+
+    * ``"X"``: X ≻ 0;
+    * ``"lyap"`` (with an H∞ or H2 channel): M_k + M_kᵀ + B1_k B1_kᵀ ≺ 0, M_k = (A_k + B2_k K) X;
+    * ``"hinf"``: the bounded-real block [[M_k + M_kᵀ, B1_k, E_kᵀ], [B1_kᵀ, −I, D11_kᵀ],
+      [E_k, D11_k, −g I]] ≺ 0, E_k = (C1_k + D12_k K) X, at the certified g. By a Schur
+      complement on its upper-left part P_k = −[[M_k + M_kᵀ, B1_k], [B1_kᵀ, −I]] (≻ 0 by
+      ``"lyap"``) the smallest such g is g* = max_k λ_max([E_k D11_k] P_k⁻¹ [E_k D11_k]ᵀ);
+      the block is then checked by eigenvalues at g = g* + t·max(g*, 1) (normalized units)
+      for t = 1e-12, 1e-10, …, 1e-2 until it passes at every vertex, then 12 bisections
+      between the last level that failed and the first that passed; γ = √g of the last
+      level that passed (g* itself makes the block singular and is never certified);
+    * ``"h2"``: ν² = max_k trace((C2_k + D22_k K) X (C2_k + D22_k K)ᵀ) plus its rounding
+      bound, certified by ``"lyap"`` (X then exceeds every vertex's controllability Gramian);
+    * ``"region"``: L ⊗ X + M ⊗ M_k + Mᵀ ⊗ M_kᵀ ≺ 0; ``"stab"`` (objective "poles" with a
+      region reaching Re s ≥ 0): M_k + M_kᵀ ≺ 0;
+    * the caps: γ < hinf_cap, ν < h2_cap.
+
+    The LMIs are affine (B1 B1ᵀ and the H2 trace convex) in the vertex data, so holding at the
+    vertices they hold on the whole polytope: γ, ν and the region are guaranteed for every
+    convex combination of the vertices, for the linear model.
+
+    Repair: when only ``"lyap"``/``"hinf"``/``"h2"`` fail, X is scaled by 1 + δ for δ in 1e-6,
+    1e-4, 1e-2 (K fixed, Y = K X scaled with it: M_k + M_kᵀ grows more negative relative to the
+    fixed B1 B1ᵀ) and the first scaling that passes every check is the certificate. The
+    X ≻ 0, region and stability conditions are homogeneous in X, so no scaling repairs them.
+
+    Attributes
+    ----------
+    X : (n, n) ndarray
+        The certifying Lyapunov matrix, ``x_scale`` times :attr:`Design.X` (original coordinates).
+    x_scale : float
+        1 + δ of the repair (1.0 when the solver's X certifies as is).
+    gamma, nu : float or None
+        The certified bounds (None when not designed for, or not certified).
+    gamma_slack : float or None
+        The t of the certified level g = g* + t·max(g*, 1).
+    margins : dict of str → tuple of float
+        Per family, per vertex (one entry for ``"X"``): −λ_max (for ≺ 0) or λ_min (for ≻ 0) in
+        the certification's units; a check holds when its margin ≥ its tolerance.
+    tolerances : dict of str → tuple of float
+        τ(S) of each check, same layout.
+    failures : list of str
+        Empty when (X, K) certifies every condition.
+    """
+
+    X: np.ndarray
+    x_scale: float
+    gamma: float | None
+    nu: float | None
+    gamma_slack: float | None
+    margins: dict[str, tuple[float, ...]]
+    tolerances: dict[str, tuple[float, ...]]
+    failures: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures
 
 
 @dataclass(frozen=True)
 class Verification:
     """Everything :func:`synthesize` checked about its answer.
 
+    A design passes when (1) every LMI family holds at the solver's point within the margin
+    tolerance, (2) the :class:`Certificate` of (X, K) holds, (3) every vertex's closed-loop
+    poles are stable and in the region, and (4) every true norm converged and lies below its
+    certified bound (relative ``rtol``).
+
     Attributes
     ----------
     vertices : list of VertexCheck
     lmi_margins : dict of str → float
-        Smallest eigenvalue margin of each LMI family at the returned point, in the normalized
-        units the problem was solved in (> 0: strictly satisfied; ``"hinf"`` is
-        min_k −λ_max of the H∞ blocks, ``"h2"`` min_k λ_min of the H2 blocks, ``"lyap"``,
-        ``"region"`` and ``"X"`` likewise).
+        Smallest eigenvalue margin of each LMI family at the solver's point (X, Y = K X, g and
+        Q of the solver), in the normalized units the problem was solved in (> 0: strictly
+        satisfied; ``"hinf"`` is min_k −λ_max of the H∞ blocks, ``"h2"`` min_k λ_min of the H2
+        blocks, ``"lyap"``, ``"region"``, ``"stab"`` and ``"X"`` likewise).
     hinf_worst, h2_worst : float or None
         Worst true norm over the vertices.
     gamma, nu : float or None
-        The bounds returned by the solver.
+        The certified bounds (:attr:`Certificate.gamma`, ``nu``); None when the channel is not
+        designed for or could not be certified.
     rtol : float
         Relative tolerance of the norm checks.
     failures : list of str
         Empty when the design passed.
+    gamma_solver, nu_solver : float or None
+        The solver's √g and √trace Q (not certified).
+    lmi_margins_by_vertex : dict of str → tuple of float
+        The margins of :attr:`lmi_margins` per vertex (one entry for ``"X"``).
+    margin_tol : float
+        A family fails at the solver's point when its margin < −margin_tol·max(1, ‖S‖₂).
+    certificate : Certificate or None
     """
 
     vertices: list[VertexCheck]
@@ -154,6 +287,11 @@ class Verification:
     nu: float | None
     rtol: float
     failures: list[str] = field(default_factory=list)
+    gamma_solver: float | None = None
+    nu_solver: float | None = None
+    lmi_margins_by_vertex: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    margin_tol: float = _MARGIN_TOL
+    certificate: Certificate | None = None
 
     @property
     def passed(self) -> bool:
@@ -164,19 +302,30 @@ class Verification:
 class Design:
     """The result of :func:`synthesize`.
 
+    Every number says where it comes from: *certified* values are re-derived from the returned
+    (X, K) by the eigenvalue checks of :class:`Certificate` (and hold for every plant of the
+    polytope); *solver* values are what the SDP solver returned, kept for comparison.
+
     Attributes
     ----------
     K : (m, n) ndarray
         The state-feedback gain, v = K z (feeds :class:`robustiol.Simulator` directly).
     gamma : float or None
-        Guaranteed H∞ bound (√g), None if the H∞ channel was not designed for.
+        Certified H∞ bound: ‖T_{z∞w}‖∞ ≤ γ at every plant of the polytope, the smallest γ that
+        the bounded-real LMI certifies with the returned (X, K) (``verification.certificate``);
+        None if the H∞ channel was not designed for.
     nu : float or None
-        Guaranteed H2 bound (√trace Q), None if the H2 channel was not designed for.
+        Certified H2 bound: ‖T_{z2w}‖₂ ≤ ν, ν² = max_k trace((C2_k + D22_k K) X (C2_k + D22_k K)ᵀ)
+        certified by the Lyapunov inequality at every vertex; None if the H2 channel was not
+        designed for.
     X : (n, n) ndarray
-        The common Lyapunov matrix (original coordinates; V(z) = zᵀ X⁻¹ z).
+        The solver's common Lyapunov matrix (original coordinates; V(z) = zᵀ X⁻¹ z decreases
+        along every vertex's closed loop). The certificate uses ``x_scale``·X
+        (:attr:`X_certified`), the same matrix unless the repair was needed.
     Y : (m, n) ndarray
-        K X.
+        The solver's Y; K = Y X⁻¹ (to rounding).
     Q : (p2, p2) ndarray or None
+        The solver's Q of the H2 LMI (trace Q = ``nu_solver``²).
     objective : str
     region : Region or None
     plant : UncertainLinearModel
@@ -185,12 +334,19 @@ class Design:
     solver : str
     status : str
         The solver's status string. Clarabel often ends "optimal_inaccurate" (AlmostSolved: its
-        dual residual stalls at ≈ 2e-8, just above its 1e-8 tolerance) on these problems; the
-        γ, ν it returns agree with CVXOPT's to ≈ 1e-7, and :attr:`verification` — not the
-        status — decides whether a design is returned.
+        dual residual stalls at ≈ 2e-8, just above its 1e-8 tolerance) on these problems;
+        :attr:`verification` — not the status — decides whether a design is returned.
     solver_time : float
         Seconds in ``problem.solve`` (cvxpy canonicalization + solver).
     verification : Verification
+    gamma_solver : float or None
+        The solver's √g: a bound only as good as the solver's feasibility (not certified).
+    nu_solver : float or None
+        The solver's √trace Q (not certified).
+    hinf_cap, h2_cap : float or None
+        The caps requested (the certificate checks γ < hinf_cap, ν < h2_cap).
+    verify_time : float
+        Seconds spent in the verification (margins, certificate, poles, true norms).
     """
 
     K: np.ndarray
@@ -207,6 +363,17 @@ class Design:
     status: str
     solver_time: float
     verification: Verification
+    gamma_solver: float | None = None
+    nu_solver: float | None = None
+    hinf_cap: float | None = None
+    h2_cap: float | None = None
+    verify_time: float = 0.0
+
+    @property
+    def X_certified(self) -> np.ndarray:
+        """(n, n) ndarray: the X of the certificate (``x_scale``·X)."""
+        c = self.verification.certificate
+        return self.X if c is None else c.X
 
     def closed_loop(self, theta: Any) -> np.ndarray:
         """The closed-loop state matrix A(θ) + B(θ) K, an (n, n) array.
@@ -224,14 +391,24 @@ class Design:
         v = self.verification
         lines = [
             f"Design ({self.objective}, {self.plant.n_vertices} vertices, solver {self.solver}: "
-            f"{self.status}, {self.solver_time * 1e3:.1f} ms)",
+            f"{self.status}, {self.solver_time * 1e3:.1f} ms; verification {self.verify_time * 1e3:.1f} ms)",
             "K =",
             np.array2string(self.K, precision=6, suppress_small=False),
         ]
-        if self.gamma is not None:
-            lines.append(f"H∞ bound γ = {self.gamma:.6g}   worst true H∞ norm = {v.hinf_worst:.6g}")
-        if self.nu is not None:
-            lines.append(f"H2 bound ν = {self.nu:.6g}   worst true H2 norm = {v.h2_worst:.6g}")
+
+        def num(x):
+            return "—" if x is None else f"{x:.6g}"
+
+        if self.gamma_solver is not None or self.gamma is not None:
+            lines.append(
+                f"H∞: certified γ = {num(self.gamma)} (solver {num(self.gamma_solver)})   "
+                f"worst true H∞ norm = {num(v.hinf_worst)}"
+            )
+        if self.nu_solver is not None or self.nu is not None:
+            lines.append(
+                f"H2: certified ν = {num(self.nu)} (solver {num(self.nu_solver)})   "
+                f"worst true H2 norm = {num(v.h2_worst)}"
+            )
         if self.region is not None:
             lines.append(f"region: {self.region!r}")
         for c in v.vertices:
@@ -239,8 +416,17 @@ class Design:
             ok = "ok" if c.stable and c.in_region.all() else "OUTSIDE"
             lines.append(f"  vertex {c.index}: poles [{poles}] {ok}")
         lines.append(
-            "LMI margins: " + ", ".join(f"{k} {val:.3g}" for k, val in v.lmi_margins.items())
+            "LMI margins at the solver's point: "
+            + ", ".join(f"{k} {val:.3g}" for k, val in v.lmi_margins.items())
         )
+        cert = v.certificate
+        if cert is not None:
+            lines.append(
+                "certificate of (X, K): "
+                + ("holds" if cert.passed else "FAILS")
+                + (f" with X scaled by {cert.x_scale:.6g}" if cert.x_scale != 1.0 else "")
+                + (f", γ at slack {cert.gamma_slack:g}" if cert.gamma_slack is not None else "")
+            )
         lines.append("verification: " + ("passed" if v.passed else "FAILED: " + "; ".join(v.failures)))
         return "\n".join(lines)
 
@@ -331,6 +517,145 @@ def _state_scaling(plant: UncertainLinearModel, chans: list[dict[str, np.ndarray
         if not changed:
             break
     return d
+
+
+@dataclass(frozen=True)
+class _Units:
+    """The normalization of the problem: states z = D z̃ (D = diag(d), powers of two), w by
+    s_w, z∞ by s_1, z2 by s_2; ``sc`` the scaled vertex data; g = g_unit·g̃, trace Q =
+    q_unit·trace Q̃, X = s_w²·D X̃ D, K = K̃ D⁻¹."""
+
+    d: np.ndarray
+    s_w: float
+    s_1: float
+    s_2: float
+    sc: list[dict[str, np.ndarray]]
+
+    @property
+    def g_unit(self) -> float:
+        return (self.s_w * self.s_1) ** 2
+
+    @property
+    def q_unit(self) -> float:
+        return (self.s_w * self.s_2) ** 2
+
+    def X(self, X: np.ndarray) -> np.ndarray:
+        """X̃ = D⁻¹ X D⁻¹ / s_w² (exact when s_w is a power of two)."""
+        return X / (self.s_w**2 * self.d[:, None] * self.d[None, :])
+
+    def K(self, K: np.ndarray) -> np.ndarray:
+        """K̃ = K D."""
+        return K * self.d[None, :]
+
+
+def _pow2(x: float) -> float:
+    return 2.0 ** round(math.log2(x))
+
+
+def _normalization(plant: UncertainLinearModel, chans: list[dict[str, np.ndarray]], *, pow2: bool = False) -> _Units:
+    """Scaled vertex data (module docstring, "Numerics"); with ``pow2`` the scalars are rounded
+    to powers of two so that the whole rescaling is exact in floating point."""
+    d = _state_scaling(plant, chans)
+    Dinv = 1.0 / d
+    sc = []  # scaled data per vertex
+    for k in range(plant.n_vertices):
+        c = chans[k]
+        sc.append(
+            {
+                "A": Dinv[:, None] * plant.A_vertices[k] * d[None, :],
+                "B2": Dinv[:, None] * plant.B_vertices[k],
+                "B1": Dinv[:, None] * c["B1"],
+                "C1": c["C1"] * d[None, :],
+                "D11": c["D11"],
+                "D12": c["D12"],
+                "C2": c["C2"] * d[None, :],
+                "D22": c["D22"],
+            }
+        )
+    s_w = max(np.linalg.norm(s["B1"], 2) for s in sc) or 1.0
+    s_1 = max(np.linalg.norm(np.hstack([s["C1"], s["D12"]]), 2) for s in sc) or 1.0
+    s_2 = max(np.linalg.norm(np.hstack([s["C2"], s["D22"]]), 2) for s in sc) or 1.0
+    if pow2:
+        s_w, s_1, s_2 = _pow2(s_w), _pow2(s_1), _pow2(s_2)
+    for s in sc:
+        s["B1"] = s["B1"] / s_w
+        s["D11"] = s["D11"] / (s_w * s_1)
+        s["C1"], s["D12"] = s["C1"] / s_1, s["D12"] / s_1
+        s["C2"], s["D22"] = s["C2"] / s_2, s["D22"] / s_2
+    return _Units(d, float(s_w), float(s_1), float(s_2), sc)
+
+
+def _layers(use_hinf: bool, use_h2: bool, reg: Region | None) -> set[str]:
+    layers = {"region", "caps"}
+    if use_hinf:
+        layers.add("hinf")
+    if use_h2:
+        layers.add("h2")
+    if reg is None or reg.real_interval()[1] > 0:
+        layers.add("stab")
+    return layers
+
+
+def _check_well_posed(objective: str, use_hinf: bool, use_h2: bool, chans, reg: Region | None,
+                      a: float, b: float, hinf_cap, h2_cap) -> None:
+    """Refuse objectives whose infimum is approached by ever higher gain (InvalidInput).
+
+    High gain makes the H∞ norm to z∞ (the H2 norm to z2) arbitrarily small when z∞ (z2) does
+    not see v, i.e. D12 = 0 (D22 = 0) at every vertex. Something else must bound the gain: a
+    designed channel that penalizes v (through the objective's weight or a cap), or a pole
+    region whose real part is bounded below (a disk, a vertical strip, or an intersection
+    with one: ``Region.real_interval()[0] > −∞``), which bounds how fast the poles can be.
+    A half-plane, a conic sector, a horizontal strip and their intersections do not.
+    """
+    if objective == "poles":
+        return
+    lo, hi = reg.real_interval() if reg is not None else (-math.inf, math.inf)
+    if math.isfinite(lo):
+        return
+    pen_hinf = use_hinf and any(np.any(c["D12"]) for c in chans)
+    pen_h2 = use_h2 and any(np.any(c["D22"]) for c in chans)
+    if pen_hinf or pen_h2:
+        return
+    if reg is None:
+        where = "there is no pole region"
+    else:
+        name = repr(reg).split("  #")[0]
+        where = (f"the region {name} does not bound the poles on the left (its real points are "
+                 f"({lo:g}, {hi:g})), so it does not bound the gain")
+    region_fix = ("add a pole region whose real part is bounded below — a Disk or a VerticalStrip, "
+                  "alone or intersected with the present one")
+    if use_hinf and use_h2:
+        raise InvalidInput(
+            f"objective {objective!r} with D12 = 0 and D22 = 0 is ill-posed: high gain makes both "
+            f"γ and ν arbitrarily small, and {where}. Penalize v in z∞ or z2 (channels D12 or "
+            f"D22; the default D22 = [0; I] does), or {region_fix}"
+        )
+    if use_hinf:
+        if objective == "mixed":
+            head = (f"objective 'mixed' with b = {b:g} and no h2_cap is the pure H∞ problem, and "
+                    "with D12 = 0 it is ill-posed")
+            fix = ("give weights on both (b > 0, or an h2_cap: the default D22 = [0; I] penalizes v), "
+                   f"penalize v in z∞ (channels D12), or {region_fix}")
+        else:
+            head = "objective 'hinf' with D12 = 0 is ill-posed"
+            fix = (f"penalize v in z∞ (channels D12), {region_fix}, or use objective 'mixed' "
+                   "with b > 0 (or an h2_cap; the default D22 = [0; I] penalizes v)")
+        raise InvalidInput(
+            f"{head}: a state feedback makes the H∞ norm to z∞ arbitrarily small by high gain, "
+            f"and {where}. {fix[0].upper() + fix[1:]}"
+        )
+    if objective == "mixed":
+        head = (f"objective 'mixed' with a = {a:g} and no hinf_cap is the pure H2 problem, and with "
+                "D22 = 0 it is ill-posed")
+        fix = ("give weights on both (a > 0 or a hinf_cap, with D12 penalizing v), penalize v in z2 "
+               f"(channels D22), or {region_fix}")
+    else:
+        head = "objective 'h2' with D22 = 0 is ill-posed"
+        fix = (f"penalize v in z2 (channels D22), {region_fix}, or use objective 'mixed' with a "
+               "penalized z∞ (channels D12)")
+    raise InvalidInput(
+        f"{head}: high gain makes ν arbitrarily small, and {where}. {fix[0].upper() + fix[1:]}"
+    )
 
 
 def _stabilizable(A: np.ndarray, B: np.ndarray) -> bool:
@@ -440,17 +765,7 @@ def synthesize(
     if objective == "mixed":
         use_hinf = use_hinf and (a > 0 or hinf_cap is not None)
         use_h2 = use_h2 and (b > 0 or h2_cap is not None)
-    if objective == "hinf" and all(not np.any(c["D12"]) for c in chans) and reg is None:
-        raise InvalidInput(
-            "objective 'hinf' with D12 = 0 is ill-posed: a state feedback makes the H∞ norm to "
-            "z∞ arbitrarily small by high gain. Penalize v in z∞ (channels D12), add a pole "
-            "region, or use objective 'mixed'"
-        )
-    if objective == "h2" and all(not np.any(c["D22"]) for c in chans) and reg is None:
-        raise InvalidInput(
-            "objective 'h2' with D22 = 0 is ill-posed (high gain makes ν arbitrarily small): "
-            "penalize v in z2 (channels D22), add a pole region, or use 'mixed'"
-        )
+    _check_well_posed(objective, use_hinf, use_h2, chans, reg, a, b, hinf_cap, h2_cap)
     for k, (Ak, Bk) in enumerate(zip(plant.A_vertices, plant.B_vertices)):
         if not _stabilizable(Ak, Bk):
             raise InfeasibleDesign(
@@ -459,33 +774,11 @@ def synthesize(
             )
 
     # ------------------------------------------------------------------ scaling
-    d = _state_scaling(plant, chans)
+    units = _normalization(plant, chans)
+    d, sc = units.d, units.sc
     Dinv = 1.0 / d
-    sc = []  # scaled data per vertex
-    for k in range(N):
-        c = chans[k]
-        sc.append(
-            {
-                "A": Dinv[:, None] * plant.A_vertices[k] * d[None, :],
-                "B2": Dinv[:, None] * plant.B_vertices[k],
-                "B1": Dinv[:, None] * c["B1"],
-                "C1": c["C1"] * d[None, :],
-                "D11": c["D11"],
-                "D12": c["D12"],
-                "C2": c["C2"] * d[None, :],
-                "D22": c["D22"],
-            }
-        )
-    s_w = max(np.linalg.norm(s["B1"], 2) for s in sc) or 1.0
-    s_1 = max(np.linalg.norm(np.hstack([s["C1"], s["D12"]]), 2) for s in sc) or 1.0
-    s_2 = max(np.linalg.norm(np.hstack([s["C2"], s["D22"]]), 2) for s in sc) or 1.0
-    for s in sc:
-        s["B1"] = s["B1"] / s_w
-        s["D11"] = s["D11"] / (s_w * s_1)
-        s["C1"], s["D12"] = s["C1"] / s_1, s["D12"] / s_1
-        s["C2"], s["D22"] = s["C2"] / s_2, s["D22"] / s_2
-    g_unit = (s_w * s_1) ** 2  # g = g_unit · g̃
-    q_unit = (s_w * s_2) ** 2  # trace Q = q_unit · trace Q̃
+    s_w = units.s_w
+    g_unit, q_unit = units.g_unit, units.q_unit
     nw = sc[0]["B1"].shape[1]
     p1 = sc[0]["C1"].shape[0]
     p2 = sc[0]["C2"].shape[0]
@@ -554,13 +847,7 @@ def synthesize(
                 cons.append(cp.trace(Q) <= (h2_cap**2 / q_unit) * (1 - 1e-9))
         return cons, fam
 
-    layers = {"region", "caps"}
-    if use_hinf:
-        layers.add("hinf")
-    if use_h2:
-        layers.add("h2")
-    if reg is None or reg.real_interval()[1] > 0:
-        layers.add("stab")
+    layers = _layers(use_hinf, use_h2, reg)
     cons, fam = build(layers)
     if objective == "poles":
         cons.append(cp.trace(X) == n)
@@ -604,21 +891,19 @@ def synthesize(
     K = Ks * Dinv[None, :]
     Xo = s_w**2 * (d[:, None] * Xs * d[None, :])
     Yo = s_w**2 * (Ys * d[None, :])
-    gamma = math.sqrt(max(float(g.value), 0.0) * g_unit) if use_hinf else None
+    gamma_solver = math.sqrt(max(float(g.value), 0.0) * g_unit) if use_hinf else None
     Qo = q_unit * 0.5 * (Q.value + Q.value.T) if use_h2 else None
-    nu = math.sqrt(max(float(np.trace(Qo)), 0.0)) if use_h2 else None
+    nu_solver = math.sqrt(max(float(np.trace(Qo)), 0.0)) if use_h2 else None
 
-    margins: dict[str, float] = {}
-    for family, _k, S, sign in fam:
-        val = np.asarray(S.value, dtype=float)
-        ev = np.linalg.eigvalsh(0.5 * (val + val.T))
-        mg = float(-ev.max()) if sign < 0 else float(ev.min())
-        margins[family] = min(margins.get(family, math.inf), mg)
-
-    ver = _verify(plant, chans, K, reg, gamma, nu, use_hinf, use_h2, margins)
+    t1 = time.perf_counter()
+    ver = _verify(plant, chans, reg, K, Xo, gamma_solver, Qo, nu_solver, use_hinf, use_h2,
+                  hinf_cap, h2_cap, units=units)
+    verify_time = time.perf_counter() - t1
     design = Design(
-        K=K, gamma=gamma, nu=nu, X=Xo, Y=Yo, Q=Qo, objective=objective, region=reg, plant=plant,
+        K=K, gamma=ver.gamma, nu=ver.nu, X=Xo, Y=Yo, Q=Qo, objective=objective, region=reg, plant=plant,
         channels=chans, solver=solver, status=status, solver_time=solver_time, verification=ver,
+        gamma_solver=gamma_solver, nu_solver=nu_solver, hinf_cap=hinf_cap, h2_cap=h2_cap,
+        verify_time=verify_time,
     )
     if not ver.passed:
         raise InfeasibleDesign(
@@ -706,27 +991,307 @@ def _diagnose(cp, build, layers, solver, status, reg, hinf_cap, h2_cap) -> str:
     return f"{head}; every constraint layer is feasible on its own, so the solver failed numerically: try another solver or a larger margin"
 
 
-def _verify(plant, chans, K, reg, gamma, nu, use_hinf, use_h2, margins) -> Verification:
-    rtol = _VERIFY_RTOL
-    checks: list[VertexCheck] = []
+def _solver_margins(units: _Units, layers: set[str], reg, X, K, gamma, Q, nw: int, p1: int):
+    """Margins of every LMI family at the solver's point (X, Y = K X, g = γ², Q), normalized units.
+
+    Returns (margins, thresholds): family → tuple per vertex (one entry for "X"); a family
+    fails where margin < −threshold, threshold = _MARGIN_TOL·max(1, ‖S‖₂).
+    """
+    Xs = units.X(X)
+    Xs = 0.5 * (Xs + Xs.T)
+    Ys = units.K(K) @ Xs
+    gs = np.array([gamma**2 / units.g_unit if gamma is not None else 0.0])
+    p2 = units.sc[0]["C2"].shape[0]
+    Qs = (Q / units.q_unit)[None] if Q is not None else np.zeros((1, p2, p2))
+    ev = np.linalg.eigvalsh(Xs)
+    margins: dict[str, list[float]] = {"X": [float(ev[0])]}
+    thresh: dict[str, list[float]] = {"X": [_MARGIN_TOL * max(1.0, float(np.abs(ev).max()))]}
+    for family, _k, S, sign in _np_blocks(units.sc, layers, reg, Xs[None], Ys[None], gs, Qs, nw, p1):
+        S = 0.5 * (S[0] + S[0].T)
+        ev = np.linalg.eigvalsh(S)
+        margins.setdefault(family, []).append(float(-ev[-1]) if sign < 0 else float(ev[0]))
+        thresh.setdefault(family, []).append(_MARGIN_TOL * max(1.0, float(np.abs(ev).max())))
+    return ({k: tuple(v) for k, v in margins.items()}, {k: tuple(v) for k, v in thresh.items()})
+
+
+def _tau(S_abs: np.ndarray, n: int, m: int) -> float:
+    """Rounding tolerance of "S ≺ 0" by eigenvalues (see :class:`Certificate`)."""
+    return _ROUNDING_FACTOR * (2 * n + m + 2 + S_abs.shape[0]) * np.finfo(float).eps * float(np.linalg.norm(S_abs))
+
+
+def _certify_at(units: _Units, Xo, K, reg, layers: set[str], use_hinf: bool, use_h2: bool, x_scale: float):
+    """One attempt of the certificate with X = x_scale·Xo (see :class:`Certificate`).
+
+    Returns (gamma, nu, slack, margins, tolerances, failures), γ and ν in original units.
+    """
+    n = Xo.shape[0]
+    m = K.shape[0]
+    X = units.X(x_scale * Xo)
+    X = 0.5 * (X + X.T)
+    Xa = np.abs(X)
+    Kt = units.K(K)
+    Ka = np.abs(Kt)
+    Y = Kt @ X
+    Ya = Ka @ Xa
+    margins: dict[str, list[float]] = {}
+    tols: dict[str, list[float]] = {}
     failures: list[str] = []
+    failed: set[str] = set()
+
+    def record(family, k, lam, tau, what):
+        margins.setdefault(family, []).append(float(lam))
+        tols.setdefault(family, []).append(float(tau))
+        if not lam >= tau:
+            failed.add(family)
+            at = "" if k is None else f" at vertex {k}"
+            failures.append(
+                f"certificate: {what}{at} does not hold with the returned (X, K): margin "
+                f"{lam:.3g} < rounding tolerance {tau:.3g}"
+            )
+
+    ev = np.linalg.eigvalsh(X)
+    record("X", None, ev[0], _tau(Xa, n, m), "X ≻ 0")
+    perf = use_hinf or use_h2
+    P_chol: list[np.ndarray | None] = []
+    for k, s in enumerate(units.sc):
+        M = s["A"] @ X + s["B2"] @ Y
+        Ma = np.abs(s["A"]) @ Xa + np.abs(s["B2"]) @ Ya
+        He, Hea = M + M.T, Ma + Ma.T
+        if perf:
+            S = He + s["B1"] @ s["B1"].T
+            Sa = Hea + np.abs(s["B1"]) @ np.abs(s["B1"]).T
+            lam = -np.linalg.eigvalsh(S)[-1]
+            record("lyap", k, lam, _tau(Sa, n, m), "the Lyapunov inequality (A+B2K)X + X(A+B2K)ᵀ + B1B1ᵀ ≺ 0")
+        if "stab" in layers and not perf:
+            record("stab", k, -np.linalg.eigvalsh(He)[-1], _tau(Hea, n, m), "the stability LMI (A+B2K)X + X(A+B2K)ᵀ ≺ 0")
+        if reg is not None:
+            Lr, Mr = reg.L, reg.M
+            dr = Lr.shape[0]
+            S = np.block([[Lr[i, j] * X + Mr[i, j] * M + Mr[j, i] * M.T for j in range(dr)] for i in range(dr)])
+            Sa = np.block([[abs(Lr[i, j]) * Xa + abs(Mr[i, j]) * Ma + abs(Mr[j, i]) * Ma.T for j in range(dr)]
+                           for i in range(dr)])
+            record("region", k, -np.linalg.eigvalsh(0.5 * (S + S.T))[-1], _tau(Sa, n, m),
+                   f"the region LMI of {reg!r}")
+        if use_hinf:
+            nw = s["B1"].shape[1]
+            P = np.block([[-He, -s["B1"]], [-s["B1"].T, np.eye(nw)]])
+            try:
+                P_chol.append(np.linalg.cholesky(0.5 * (P + P.T)))
+            except np.linalg.LinAlgError:
+                P_chol.append(None)
+
+    gamma = nu = slack = None
+    lyap_ok = "lyap" not in failed
+    if use_hinf and lyap_ok and all(L is not None for L in P_chol):
+        # smallest g by the Schur complement of −g I: g* = max_k λ_max(W_k P_k⁻¹ W_kᵀ)
+        blocks = []
+        gstar = 0.0
+        for k, s in enumerate(units.sc):
+            E = s["C1"] @ X + s["D12"] @ Y
+            Ea = np.abs(s["C1"]) @ Xa + np.abs(s["D12"]) @ Ya
+            W = np.hstack([E, s["D11"]])
+            Z = np.linalg.solve(P_chol[k], W.T)  # L⁻¹ Wᵀ
+            gstar = max(gstar, float(np.linalg.eigvalsh(Z.T @ Z)[-1]))
+            blocks.append((E, Ea))
+        # the blocks at g = 0 (stacked over the vertices) and J = diag(0, 0, I): S(g) = S0 − g J
+        S0, Sa0 = [], []
+        for k, s in enumerate(units.sc):
+            E, Ea = blocks[k]
+            M = s["A"] @ X + s["B2"] @ Y
+            Ma = np.abs(s["A"]) @ Xa + np.abs(s["B2"]) @ Ya
+            nw, p1 = s["B1"].shape[1], E.shape[0]
+            Z1 = np.zeros((p1, p1))
+            S0.append(np.block([[M + M.T, s["B1"], E.T], [s["B1"].T, -np.eye(nw), s["D11"].T], [E, s["D11"], Z1]]))
+            Sa0.append(np.block([[Ma + Ma.T, np.abs(s["B1"]), Ea.T], [np.abs(s["B1"]).T, np.eye(nw), np.abs(s["D11"]).T],
+                                 [Ea, np.abs(s["D11"]), Z1]]))
+        S0a, p1 = np.array(S0), blocks[0][0].shape[0]
+        dim = S0a.shape[1]
+        J = np.zeros(dim)
+        J[dim - p1:] = 1.0
+        sa0 = np.array([float(np.linalg.norm(x)) for x in Sa0])
+        coef = _ROUNDING_FACTOR * (2 * n + m + 2 + dim) * np.finfo(float).eps
+
+        def check(gt: float):
+            lams = -np.linalg.eigvalsh(S0a - gt * np.diag(J))[:, -1]
+            taus = coef * np.sqrt(sa0**2 + p1 * gt**2)  # ‖|S(g)|‖_F: |−g I| adds p1·g²
+            return bool(np.all(lams >= taus)), [float(x) for x in lams], [float(x) for x in taus]
+
+        found = None
+        g_fail = gstar
+        for t in _GAMMA_SLACKS:
+            gt = gstar + t * max(gstar, 1.0)
+            ok, lams, taus = check(gt)
+            if ok:
+                found = (t, gt, lams, taus)
+                break
+            g_fail = gt
+        if found is not None:
+            # the block decreases with g: bisect between the level that failed and the one that passed
+            lo, (t, hi, lams_hi, taus_hi) = g_fail, found
+            for _ in range(_GAMMA_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                ok, lm, tm = check(mid)
+                if ok:
+                    hi, lams_hi, taus_hi = mid, lm, tm
+                else:
+                    lo = mid
+            found = ((hi - gstar) / max(gstar, 1.0), hi, lams_hi, taus_hi)
+        if found is None:
+            margins["hinf"], tols["hinf"] = tuple(lams), tuple(taus)
+            failed.add("hinf")
+            failures.append(
+                f"certificate: the bounded-real (H∞) LMI does not hold at any level up to "
+                f"g = g*·(1 + {_GAMMA_SLACKS[-1]:g}) (normalized g* = {gstar:.6g}); worst margin "
+                f"{min(l - t for l, t in zip(lams, taus)):.3g} beyond its tolerance"
+            )
+        else:
+            slack, gt, margins["hinf"], tols["hinf"] = found
+            gamma = math.sqrt(gt * units.g_unit)
+    elif use_hinf:
+        failed.add("hinf")
+        failures.append("certificate: the H∞ bound cannot be certified, because the Lyapunov part of "
+                        "the bounded-real LMI (M + Mᵀ + B1B1ᵀ ≺ 0) fails")
+    if use_h2 and lyap_ok:
+        nu2 = 0.0
+        for s in units.sc:
+            Ccl = s["C2"] + s["D22"] @ Kt
+            Ca = np.abs(s["C2"]) + np.abs(s["D22"]) @ Ka
+            tr = float(np.trace(Ccl @ X @ Ccl.T))
+            err = _ROUNDING_FACTOR * (2 * n + m + 2) * np.finfo(float).eps * float(np.trace(Ca @ Xa @ Ca.T))
+            nu2 = max(nu2, tr + err)
+        nu = math.sqrt(max(nu2, 0.0) * units.q_unit)
+    elif use_h2:
+        failed.add("h2")
+        failures.append("certificate: the H2 bound cannot be certified, because the Lyapunov "
+                        "inequality M + Mᵀ + B1B1ᵀ ≺ 0 fails")
+    return (gamma, nu, slack, {k: tuple(v) for k, v in margins.items()},
+            {k: tuple(v) for k, v in tols.items()}, failures, failed)
+
+
+def _certify(plant, chans, K, X, reg, use_hinf, use_h2, hinf_cap, h2_cap) -> Certificate:
+    """The :class:`Certificate` of (X, K), with the (1 + δ)·X repair."""
+    units = _normalization(plant, chans, pow2=True)
+    layers = _layers(use_hinf, use_h2, reg)
+    first = None
+    for x_scale in _X_REPAIRS:
+        gamma, nu, slack, margins, tols, failures, failed = _certify_at(
+            units, X, K, reg, layers, use_hinf, use_h2, x_scale
+        )
+        if gamma is not None and hinf_cap is not None and not gamma < hinf_cap:
+            failed.add("cap")
+            failures.append(f"certificate: the certified γ = {gamma:.9g} is not below hinf_cap = {hinf_cap:g}")
+        if nu is not None and h2_cap is not None and not nu < h2_cap:
+            failed.add("cap")
+            failures.append(f"certificate: the certified ν = {nu:.9g} is not below h2_cap = {h2_cap:g}")
+        cert = Certificate(x_scale * X, x_scale, gamma, nu, slack, margins, tols, failures)
+        if cert.passed:
+            return cert
+        if first is None:
+            first = (cert, failed)
+        if not failed <= {"lyap", "hinf", "h2"}:  # X ≻ 0, region, stab: homogeneous in X
+            break
+    assert first is not None
+    cert, failed = first
+    if failed <= {"lyap", "hinf", "h2"} and len(_X_REPAIRS) > 1:
+        cert.failures.append(
+            "scaling X by 1 + δ, δ ∈ {" + ", ".join(f"{r - 1:.0e}" for r in _X_REPAIRS[1:])
+            + "}, did not repair it"
+        )
+    return cert
+
+
+def _verify(plant, chans, reg, K, X, gamma_solver, Q, nu_solver, use_hinf, use_h2, hinf_cap, h2_cap,
+            *, units: _Units | None = None, hinf_max_iter: int | None = None) -> Verification:
+    """Margins at the solver's point, the certificate, poles and true norms (see Verification)."""
+    rtol = _VERIFY_RTOL
+    max_iter = _HINF_MAX_ITER if hinf_max_iter is None else hinf_max_iter
+    failures: list[str] = []
+    units = units or _normalization(plant, chans)
+    layers = _layers(use_hinf, use_h2, reg)
+    nw = chans[0]["B1"].shape[1]
+    p1 = chans[0]["C1"].shape[0]
+
+    # (1) the solver's point
+    by_vertex, thresholds = _solver_margins(units, layers, reg, X, K, gamma_solver, Q, nw, p1)
+    names = {"X": "X ≻ 0", "hinf": "bounded-real (H∞)", "h2": "H2 ([[Q, F], [Fᵀ, X]] ≻ 0)",
+             "lyap": "Lyapunov (M + Mᵀ + B1B1ᵀ ≺ 0)", "region": "pole-region", "stab": "stability"}
+    for family, vals in by_vertex.items():
+        for k, (mg, th) in enumerate(zip(vals, thresholds[family])):
+            if not mg >= -th:
+                at = "" if family == "X" else f" at vertex {k}"
+                failures.append(
+                    f"LMI family '{family}' ({names.get(family, family)}){at} is violated at the "
+                    f"solver's point by {-mg:.3g} (margin {mg:.3g} < −{th:.3g} = −{_MARGIN_TOL:g}·max(1, ‖S‖₂), "
+                    "normalized units)"
+                )
+    margins = {k: min(v) for k, v in by_vertex.items()}
+
+    # (2) the certificate of (X, K)
+    cert = _certify(plant, chans, K, X, reg, use_hinf, use_h2, hinf_cap, h2_cap)
+    failures.extend(cert.failures)
+    gamma, nu = cert.gamma, cert.nu
+
+    # (3) poles and (4) true norms at every vertex
+    checks: list[VertexCheck] = []
     for k, (Ak, Bk) in enumerate(zip(plant.A_vertices, plant.B_vertices)):
         c = chans[k]
         Acl = Ak + Bk @ K
         poles = np.linalg.eigvals(Acl)
         stable = bool(np.all(poles.real < 0))
         inside = np.asarray(reg.contains(poles), dtype=bool) if reg is not None else poles.real < 0
-        hi = hinf_norm(Acl, c["B1"], c["C1"] + c["D12"] @ K, c["D11"]) if use_hinf else None
+        hi = conv = None
+        if use_hinf:
+            res = hinf_norm(Acl, c["B1"], c["C1"] + c["D12"] @ K, c["D11"], max_iter=max_iter, full_output=True)
+            hi, conv = res.value, res.converged
         h2 = h2_norm(Acl, c["B1"], c["C2"] + c["D22"] @ K) if use_h2 else None
-        checks.append(VertexCheck(k, poles, inside, stable, hi, h2))
+        checks.append(VertexCheck(k, poles, inside, stable, hi, h2, conv))
         if not stable:
             failures.append(f"vertex {k} closed loop is unstable (poles {np.round(poles, 6).tolist()})")
         elif not inside.all():
             failures.append(f"vertex {k} has poles outside the region {reg!r}: {poles[~inside].tolist()}")
-        if hi is not None and gamma is not None and not hi <= gamma * (1 + rtol):
-            failures.append(f"vertex {k}: true H∞ norm {hi:.9g} exceeds the bound γ = {gamma:.9g}")
-        if h2 is not None and nu is not None and not h2 <= nu * (1 + rtol):
-            failures.append(f"vertex {k}: true H2 norm {h2:.9g} exceeds the bound ν = {nu:.9g}")
+        gref, gwhat = (gamma, "certified") if gamma is not None else (gamma_solver, "solver's, not certified")
+        nref, nwhat = (nu, "certified") if nu is not None else (nu_solver, "solver's, not certified")
+        if use_hinf and not conv:
+            failures.append(
+                f"H∞ norm at vertex {k} did not converge in {max_iter} level sets (it is at least "
+                f"{res.lower:.9g}): it is not checked against γ"
+            )
+            if gref is not None and not res.lower <= gref * (1 + rtol):
+                failures.append(f"vertex {k}: the H∞ norm ≥ {res.lower:.9g} exceeds the bound γ = {gref:.9g} ({gwhat})")
+        elif hi is not None and gref is not None and not hi <= gref * (1 + rtol):
+            failures.append(f"vertex {k}: true H∞ norm {hi:.9g} exceeds the bound γ = {gref:.9g} ({gwhat})")
+        if h2 is not None and nref is not None and not h2 <= nref * (1 + rtol):
+            failures.append(f"vertex {k}: true H2 norm {h2:.9g} exceeds the bound ν = {nref:.9g} ({nwhat})")
     hw = max(c.hinf for c in checks) if use_hinf else None
     h2w = max(c.h2 for c in checks) if use_h2 else None
-    return Verification(checks, margins, hw, h2w, gamma, nu, rtol, failures)
+    return Verification(checks, margins, hw, h2w, gamma, nu, rtol, failures,
+                        gamma_solver=gamma_solver, nu_solver=nu_solver, lmi_margins_by_vertex=by_vertex,
+                        margin_tol=_MARGIN_TOL, certificate=cert)
+
+
+def verify(design: Design, *, hinf_max_iter: int | None = None) -> Verification:
+    """Verify a design again, or a design whose K, X (or the solver's γ, Q) were changed.
+
+    Runs the checks of :func:`synthesize` on ``design``'s plant, channels, region, objective
+    and caps: the LMI margins at (X, Y = K X, g = ``gamma_solver``², Q), the
+    :class:`Certificate` of (X, K), the poles and the true norms at every vertex. Use it to
+    check a hand-edited design, e.g. ``verify(dataclasses.replace(d, K=0.5 * d.K))``.
+
+    Parameters
+    ----------
+    design : Design
+    hinf_max_iter : int, optional
+        Level sets allowed to :func:`robustiol.analysis.hinf_norm` (default 100).
+
+    Returns
+    -------
+    Verification
+        Its ``gamma`` and ``nu`` are the values that (X, K) certifies (None where it does not).
+    """
+    if not isinstance(design, Design):
+        raise InvalidInput(f"verify takes a Design, got {type(design).__name__}")
+    use_hinf = design.gamma_solver is not None
+    use_h2 = design.nu_solver is not None
+    return _verify(design.plant, design.channels, design.region, np.asarray(design.K, dtype=float),
+                   np.asarray(design.X, dtype=float), design.gamma_solver, design.Q, design.nu_solver,
+                   use_hinf, use_h2, design.hinf_cap, design.h2_cap, hinf_max_iter=hinf_max_iter)
