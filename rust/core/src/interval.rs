@@ -315,16 +315,19 @@ fn fix_nan(lo: f64, hi: f64) -> Option<Interval> {
 // Arithmetic
 
 /// Sum.
+#[inline]
 pub fn add(a: Interval, b: Interval) -> Interval {
     fix(dn(a.lo + b.lo), up(a.hi + b.hi))
 }
 
 /// Difference.
+#[inline]
 pub fn sub(a: Interval, b: Interval) -> Interval {
     fix(dn(a.lo - b.hi), up(a.hi - b.lo))
 }
 
 /// Negation, exact.
+#[inline]
 pub fn neg(a: Interval) -> Interval {
     Interval { lo: -a.hi, hi: -a.lo }
 }
@@ -349,8 +352,42 @@ fn mul_up(a: f64, b: f64) -> f64 {
     }
 }
 
-/// Product: the extremes of a·b over the box lie at its corners.
+/// Product: the extremes of a·b over the box lie at its corners; by the signs of the
+/// factors, which corners (one product per bound, except when both straddle 0).
+#[inline]
 pub fn mul(a: Interval, b: Interval) -> Interval {
+    let (lo, hi) = if a.lo >= 0.0 {
+        if b.lo >= 0.0 {
+            (mul_dn(a.lo, b.lo), mul_up(a.hi, b.hi))
+        } else if b.hi <= 0.0 {
+            (mul_dn(a.hi, b.lo), mul_up(a.lo, b.hi))
+        } else {
+            (mul_dn(a.hi, b.lo), mul_up(a.hi, b.hi))
+        }
+    } else if a.hi <= 0.0 {
+        if b.lo >= 0.0 {
+            (mul_dn(a.lo, b.hi), mul_up(a.hi, b.lo))
+        } else if b.hi <= 0.0 {
+            (mul_dn(a.hi, b.hi), mul_up(a.lo, b.lo))
+        } else {
+            (mul_dn(a.lo, b.hi), mul_up(a.lo, b.lo))
+        }
+    } else if b.lo >= 0.0 {
+        (mul_dn(a.lo, b.hi), mul_up(a.hi, b.hi))
+    } else if b.hi <= 0.0 {
+        (mul_dn(a.hi, b.lo), mul_up(a.lo, b.lo))
+    } else {
+        (
+            mul_dn(a.lo, b.hi).min(mul_dn(a.hi, b.lo)),
+            mul_up(a.lo, b.lo).max(mul_up(a.hi, b.hi)),
+        )
+    };
+    fix(lo, hi)
+}
+
+/// The four-corner product, for testing [`mul`]'s sign cases against.
+#[doc(hidden)]
+pub fn mul_corners(a: Interval, b: Interval) -> Interval {
     let lo = mul_dn(a.lo, b.lo)
         .min(mul_dn(a.lo, b.hi))
         .min(mul_dn(a.hi, b.lo))
@@ -411,6 +448,7 @@ pub fn sqrt(x: Interval) -> Option<Interval> {
 }
 
 /// |x|, exact.
+#[inline]
 pub fn abs(x: Interval) -> Interval {
     if x.lo >= 0.0 {
         x
@@ -636,6 +674,7 @@ pub fn pow(x: Interval, y: Interval) -> Option<Interval> {
 
 /// One tape operation on intervals (`imm`: the exponent of `PowI`); `None` when the result is
 /// possibly undefined. `Const` and `Load` are not arithmetic and give `None`.
+#[inline]
 pub fn apply(op: Op, a: Interval, b: Interval, imm: u32) -> Option<Interval> {
     match op {
         Op::Add => Some(add(a, b)),
@@ -868,6 +907,9 @@ mod tests {
         assert!(elem_dn(0.0) < 0.0 && elem_dn(0.0) > -1e-320);
         assert!(elem_up(0.0) > 0.0 && elem_up(0.0) < 1e-320);
         let one = elem_up(1.0);
-        assert!(one >= 1.0 + 4.25 * f64::EPSILON && one <= 1.0 + 5.0 * f64::EPSILON, "{one}");
+        assert!(
+            (1.0 + 4.25 * f64::EPSILON..=1.0 + 5.0 * f64::EPSILON).contains(&one),
+            "{one}"
+        );
     }
 }

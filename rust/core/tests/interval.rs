@@ -789,3 +789,46 @@ fn exact_value_check_is_not_vacuous() {
     }
     assert!(checked > 300, "{checked}");
 }
+
+#[test]
+fn sign_cases_of_the_product_match_the_four_corners() {
+    let mut rng = Rng::new(99);
+    let special = [
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        2.5,
+        -3.5,
+        f64::MAX,
+        -f64::MAX,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        1e-300,
+    ];
+    let draw = |rng: &mut Rng| {
+        let mut v = || {
+            if rng.below(3) == 0 {
+                special[rng.below(special.len() as u64) as usize]
+            } else {
+                (rng.unit() - 0.5) * 10f64.powi(rng.below(20) as i32 - 10)
+            }
+        };
+        let (a, b) = (v(), v());
+        let (lo, hi) = (a.min(b), a.max(b));
+        Interval::checked(lo, hi).ok()
+    };
+    let mut n = 0;
+    while n < 200_000 {
+        let (Some(a), Some(b)) = (draw(&mut rng), draw(&mut rng)) else {
+            continue;
+        };
+        n += 1;
+        // The same bounds, except where a product underflows to 0 and the corners' min/max
+        // picks up its one-number widening (−2⁻¹⁰⁷⁴) that the sign case does not need.
+        let (m, c) = (interval::mul(a, b), interval::mul_corners(a, b));
+        assert!(c.encloses(&m), "{a:?} × {b:?}: {m:?} not within {c:?}");
+        let close = |u: f64, v: f64| u == v || (u - v).abs() <= 1e-320;
+        assert!(close(m.lo, c.lo) && close(m.hi, c.hi), "{a:?} × {b:?}: {m:?} vs {c:?}");
+    }
+}
