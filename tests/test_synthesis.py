@@ -1,8 +1,11 @@
 """robustiol.synthesize: known answers (LQR, optimal state-feedback H∞ level, the paper's eq. 69),
-seeded polytopic problems checked against true norms and poles, two solvers, bad input."""
+seeded polytopic problems checked against true norms and poles, two solvers, bad input; the
+verification: margins at the solver's point, the certificate of (X, K), non-converged norms,
+ill-posed objectives."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,7 +16,7 @@ import robustiol
 from robustiol import regions as R
 from robustiol.analysis import h2_norm, hinf_norm
 from robustiol.errors import InfeasibleDesign, InvalidInput
-from robustiol.synthesis import Design, synthesize
+from robustiol.synthesis import Design, synthesize, verify
 from robustiol.uncertainty import UncertainLinearModel
 
 pytest.importorskip("cvxpy")
@@ -55,6 +58,9 @@ def test_one_vertex_h2_is_lqr():
     # with B1 = I the optimal H2 cost is trace P
     assert d.nu**2 == pytest.approx(np.trace(P), rel=1e-5)
     assert d.gamma is None and d.verification.passed
+    # ν is certified by (X, K): never below the true H2 norm, nor below the LQR optimum
+    assert d.verification.h2_worst <= d.nu and d.nu**2 >= np.trace(P) * (1 - 1e-12)
+    assert d.nu <= d.nu_solver * (1 + 1e-9)
 
 
 def _hinf_riccati_level(A, B1, B2, C1, m) -> float:
@@ -104,6 +110,12 @@ def test_eq69_reproduced_with_a_decay_rate_region():
     assert _rounds_to_printed(d.K), d.K
     np.testing.assert_allclose(d.K, EQ69_K, atol=0.01)
     assert d.verification.passed
+    # the documented bounds are the certified ones (module docstring): γ = 0.3945, ν = 3.355,
+    # a few 1e-6 below the solver's (measured 0.9999922 and 0.9999989)
+    assert round(d.gamma, 4) == 0.3945 and round(d.nu, 3) == 3.355
+    assert 1 - 1e-4 <= d.gamma / d.gamma_solver <= 1 + 1e-9
+    assert 1 - 1e-4 <= d.nu / d.nu_solver <= 1 + 1e-9
+    assert d.verification.hinf_worst <= d.gamma * (1 + 1e-9) and d.verification.h2_worst <= d.nu * (1 + 1e-9)
     for theta in (-0.8333, 0.0, 0.85):
         assert np.all(np.linalg.eigvals(d.closed_loop([theta])).real < -11.0)
     from robustiol.examples import cstr
@@ -177,6 +189,123 @@ def test_two_solvers_agree(polytopic_designs, seed):
     c, s = polytopic_designs[seed]["CLARABEL"], polytopic_designs[seed]["SCS"]
     assert s.gamma == pytest.approx(c.gamma, rel=1e-4)
     assert s.nu == pytest.approx(c.nu, rel=1e-4)
+
+
+@pytest.mark.parametrize("solver", ["CLARABEL", "SCS"])
+@pytest.mark.parametrize("seed", [0, 2])
+def test_certified_bounds_on_seeded_polytopes(polytopic_designs, seed, solver):
+    """γ and ν are certified by (X, K): above the true worst-vertex norms, and within 1e-4 of
+    the solver's numbers (measured 0.9999989–0.9999997 of them; Clarabel's seed 0 ends
+    "optimal_inaccurate")."""
+    d: Design = polytopic_designs[seed][solver]
+    v = d.verification
+    assert v.passed and v.certificate.passed and v.certificate.x_scale == 1.0
+    assert v.gamma == d.gamma and v.nu == d.nu and v.gamma_solver == d.gamma_solver
+    assert v.hinf_worst <= d.gamma * (1 + 1e-9) and v.h2_worst <= d.nu * (1 + 1e-9)
+    assert all(c.hinf_converged for c in v.vertices)
+    assert 1 - 1e-4 <= d.gamma / d.gamma_solver <= 1 + 1e-9
+    assert 1 - 1e-4 <= d.nu / d.nu_solver <= 1 + 1e-9
+    # every family holds at the solver's point: the margins are ≈ the requested ε = 1e-7
+    assert set(v.lmi_margins) == {"X", "hinf", "h2", "region"}
+    assert all(x > 0 for x in v.lmi_margins.values())
+    assert all(len(v.lmi_margins_by_vertex[f]) == d.plant.n_vertices for f in ("hinf", "h2", "region"))
+    # certificate margins clear their rounding tolerances at every vertex
+    c = v.certificate
+    for fam, vals in c.margins.items():
+        assert all(m >= t for m, t in zip(vals, c.tolerances[fam])), fam
+
+
+def test_verify_reproduces_the_verification():
+    d = synthesize(_eq67_plant(), region=R.HalfPlane(11.0))
+    v = verify(d)
+    assert v.passed and v.gamma == d.gamma and v.nu == d.nu
+    assert v.lmi_margins == d.verification.lmi_margins
+    text = d.summary()
+    assert "certified γ" in text and "solver" in text and "certificate of (X, K): holds" in text
+
+
+def test_perturbed_design_fails_verification_naming_the_family():
+    d = synthesize(_eq67_plant(), region=R.HalfPlane(11.0))
+    # half the gain: the poles leave Re s < −11, and the region LMI fails at the solver's X
+    half = verify(dataclasses.replace(d, K=0.5 * d.K))
+    msg = "; ".join(half.failures)
+    assert not half.passed and half.lmi_margins["region"] < 0
+    for k in (0, 1):
+        assert f"LMI family 'region' (pole-region) at vertex {k} is violated at the solver's point by" in msg
+    assert "certificate: the region LMI of HalfPlane(alpha=11) at vertex 0 does not hold" in msg
+    assert not half.certificate.passed and half.gamma is None and half.nu is None
+    # 1.5 times the gain: still in the region and certifiable (with a larger ν), but the
+    # solver's Q no longer bounds the H2 block — the margins alone fail it, naming 'h2'
+    big = verify(dataclasses.replace(d, K=1.5 * d.K))
+    assert big.certificate.passed and big.nu > d.nu and big.h2_worst <= big.nu
+    assert big.failures and all("LMI family 'h2'" in f for f in big.failures)
+    assert big.lmi_margins_by_vertex["h2"][0] < -1e-3
+    # a corrupted, indefinite X
+    lo, hi = np.linalg.eigvalsh(d.X)[[0, -1]]
+    bad_X = d.X - (lo + 0.5 * hi) * np.eye(2)
+    corrupt = verify(dataclasses.replace(d, X=bad_X))
+    msg = "; ".join(corrupt.failures)
+    assert "LMI family 'X' (X ≻ 0) is violated at the solver's point" in msg
+    assert "certificate: X ≻ 0 does not hold" in msg
+
+
+def test_sloppy_solver_point_is_refused(monkeypatch):
+    """A solver that misses strict feasibility by 1e-4 (simulated by a negative margin) returns
+    a point whose margins are negative: synthesize must refuse it, naming the family."""
+    import robustiol.synthesis as synthesis
+
+    monkeypatch.setattr(synthesis, "_DEFAULT_MARGIN", -1e-4)
+    with pytest.raises(InfeasibleDesign, match=r"LMI family '(hinf|h2|region)' .* at vertex \d is violated at the solver's point by"):
+        synthesize(_eq67_plant(), region=R.HalfPlane(11.0))
+
+
+def _lightly_damped_plant() -> UncertainLinearModel:
+    # ẍ + 0.02 ẋ + x = 1e-3 v + w: too little authority to damp the resonance (ζ ≈ 0.012)
+    A = np.array([[0.0, 1.0], [-1.0, -0.02]])
+    return UncertainLinearModel.from_vertices([A], np.array([[0.0], [1e-3]]), W_d=np.array([[0.0], [1.0]]))
+
+
+def test_nonconverging_hinf_norm_is_reported(monkeypatch):
+    d = synthesize(_lightly_damped_plant())
+    assert d.verification.passed and d.verification.vertices[0].hinf_converged
+    assert np.abs(np.linalg.eigvals(d.closed_loop([1.0]))).min() > 0.99  # still resonant
+    v = verify(d, hinf_max_iter=1)
+    assert not v.passed and not v.vertices[0].hinf_converged
+    assert any("H∞ norm at vertex 0 did not converge in 1 level sets" in f for f in v.failures)
+    import robustiol.synthesis as synthesis
+
+    monkeypatch.setattr(synthesis, "_HINF_MAX_ITER", 1)
+    with pytest.raises(InfeasibleDesign, match="H∞ norm at vertex 0 did not converge"):
+        synthesize(_lightly_damped_plant())
+
+
+def test_slightly_infeasible_lyapunov_is_repaired_by_scaling_x(monkeypatch):
+    """Shrink X until the Lyapunov inequality just fails; scaling X back by 1 + 1e-4 repairs it
+    and the repaired certificate still bounds the true norms."""
+    import robustiol.synthesis as synthesis
+
+    d = synthesize(_eq67_plant(), region=R.HalfPlane(11.0))
+
+    def lyap_holds(shrink: float) -> bool:
+        c = verify(dataclasses.replace(d, X=(1 - shrink) * d.X)).certificate
+        return "lyap" in c.margins and all(m >= t for m, t in zip(c.margins["lyap"], c.tolerances["lyap"]))
+
+    with monkeypatch.context() as mp:
+        mp.setattr(synthesis, "_X_REPAIRS", (1.0,))
+        lo, hi = 0.0, 0.5
+        assert lyap_holds(lo) and not lyap_holds(hi)
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if lyap_holds(mid) else (lo, mid)
+    shrink = hi + 1e-5  # fails by a little: (1 − shrink)(1 + 1e-4) is back above the threshold
+    v = verify(dataclasses.replace(d, X=(1 - shrink) * d.X))
+    c = v.certificate
+    assert c.passed and c.x_scale == 1.0 + 1e-4
+    np.testing.assert_allclose(c.X, (1 + 1e-4) * (1 - shrink) * d.X)
+    assert v.hinf_worst <= c.gamma and v.h2_worst <= c.nu
+    # a gross shrink cannot be repaired, and the message says that the scalings were tried
+    far = verify(dataclasses.replace(d, X=0.5 * d.X)).certificate
+    assert not far.passed and "did not repair it" in far.failures[-1]
 
 
 def test_poles_objective_places_poles_in_region():
@@ -271,6 +400,51 @@ def test_bad_arguments():
         synthesize(p, channels={"B3": np.eye(2)})
     with pytest.raises(InvalidInput, match="a must be"):
         synthesize(p, a=-1.0)
+
+
+_D22_ZERO = {"D22": np.zeros((4, 2))}
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        (dict(objective="hinf", region=R.HalfPlane(11.0)), ["'hinf' with D12 = 0 is ill-posed", "HalfPlane(alpha=11)", "Disk or a VerticalStrip"]),
+        (dict(objective="hinf", region=R.ConicSector.from_damping_ratio(0.5)), ["ill-posed", "ConicSector", "bounded below"]),
+        (dict(objective="hinf", region=R.HorizontalStrip(2.0)), ["ill-posed", "HorizontalStrip", "(-inf, inf)"]),
+        (dict(objective="hinf", region=R.HalfPlane(1.0) & R.ConicSector.from_damping_ratio(0.5)), ["ill-posed", "does not bound the gain"]),
+        (dict(objective="h2", channels=_D22_ZERO, region=R.HalfPlane(1.0)), ["'h2' with D22 = 0 is ill-posed", "Penalize v in z2 (channels D22)"]),
+        (dict(objective="mixed", b=0.0, region=R.HalfPlane(11.0)), ["b = 0 and no h2_cap is the pure H∞ problem", "weights on both"]),
+        (dict(objective="mixed", a=0.0, channels=_D22_ZERO), ["a = 0 and no hinf_cap is the pure H2 problem", "no pole region"]),
+        (dict(objective="mixed", channels=_D22_ZERO, region=R.HalfPlane(1.0)), ["D12 = 0 and D22 = 0 is ill-posed", "Penalize v"]),
+    ],
+)
+def test_ill_posed_objectives_are_refused(kw, words):
+    with pytest.raises(InvalidInput) as info:
+        synthesize(_eq67_plant(), **kw)
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(objective="hinf", region=R.Disk(-12.0, 5.0)),                                  # bounded region
+        dict(objective="hinf", region=R.HalfPlane(11.0) & R.VerticalStrip(-20.0, -11.0)),  # bounded by the strip
+        dict(objective="hinf", h2_cap=10.0),                                                # the cap's D22 penalizes v
+        dict(objective="mixed", b=0.0, h2_cap=10.0, region=R.HalfPlane(11.0)),
+        dict(objective="mixed", a=0.0),                                                     # default D22 penalizes v
+    ],
+)
+def test_well_posed_neighbours_are_solved(kw):
+    d = synthesize(_eq67_plant(), **kw)
+    v = d.verification
+    assert v.passed
+    if d.gamma is not None:
+        assert v.hinf_worst <= d.gamma * (1 + 1e-9)
+    if d.nu is not None:
+        assert v.h2_worst <= d.nu * (1 + 1e-9)
+    if "h2_cap" in kw:
+        assert d.nu < kw["h2_cap"]
 
 
 def test_failed_verification_is_never_returned(monkeypatch):
