@@ -309,10 +309,12 @@ class Design:
     Attributes
     ----------
     K : (m, n) ndarray
-        The state-feedback gain, v = K z (feeds :class:`robustiol.Simulator` directly).
+        The state-feedback gain, v = K z (feeds :class:`robustiol.Simulator` directly); the
+        solver's Ỹ X̃⁻¹, unscaled. The certificate is for this K.
     gamma : float or None
-        Certified H∞ bound: ‖T_{z∞w}‖∞ ≤ γ at every plant of the polytope, the smallest γ that
-        the bounded-real LMI certifies with the returned (X, K) (``verification.certificate``);
+        Certified H∞ bound: ‖T_{z∞w}‖∞ ≤ γ at every plant of the polytope, the level at which
+        the bounded-real LMI holds by eigenvalues with K and :attr:`X_certified`
+        (``verification.certificate``; within 12 bisections of the smallest such level);
         None if the H∞ channel was not designed for.
     nu : float or None
         Certified H2 bound: ‖T_{z2w}‖₂ ≤ ν, ν² = max_k trace((C2_k + D22_k K) X (C2_k + D22_k K)ᵀ)
@@ -727,14 +729,21 @@ def synthesize(
     Returns
     -------
     Design
+        ``gamma`` and ``nu`` are certified by the returned (X, K) (:class:`Certificate`); the
+        solver's √g and √trace Q are ``gamma_solver`` and ``nu_solver``.
 
     Raises
     ------
     InvalidInput
-        Bad arguments, inconsistent channel shapes, an empty region, an ill-posed objective.
+        Bad arguments, inconsistent channel shapes, an empty region, an ill-posed objective
+        (a channel that does not see v — D12 = 0 for H∞, D22 = 0 for H2 — optimized with
+        nothing else bounding the gain: no penalized channel among those designed for, and no
+        region whose real part is bounded below; see ``_check_well_posed``).
     InfeasibleDesign
         The solver found no solution (the message names the constraint that makes it
-        infeasible and what to relax), or the solution failed verification.
+        infeasible and what to relax), or the solution failed verification (the message lists
+        every failed check: an LMI family at the solver's point, the certificate, a pole, a
+        norm that did not converge or exceeds its certified bound).
     ImportError
         cvxpy or the requested solver is missing (the message names the package).
     """
@@ -848,7 +857,7 @@ def synthesize(
         return cons, fam
 
     layers = _layers(use_hinf, use_h2, reg)
-    cons, fam = build(layers)
+    cons, _ = build(layers)
     if objective == "poles":
         cons.append(cp.trace(X) == n)
         obj = cp.Minimize(cp.sum_squares(Y))
