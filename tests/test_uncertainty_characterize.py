@@ -153,8 +153,17 @@ def test_cstr_W_d_bounds_the_rest_and_its_maximizers(cstr_case):
     for i, am in enumerate(res.W_d_argmax):
         assert np.all(am["x"] >= res.region[:, 0]) and np.all(am["x"] <= res.region[:, 1])
         assert abs(res.rest_at(am["x"], am["theta"])[i]) == pytest.approx(am["value"], rel=1e-12)
-        assert am["value"] == res.W_d_bound[i]
-    # Dense uniform samples never exceed it (the bound came from Sobol + local maximization).
+        # Certified: never below the value reached, and within the search's relative gap of it.
+        assert am["value"] == res.W_d_found[i] <= res.W_d_bound[i] <= am["value"] * (1 + 1e-3)
+    assert res.bound == "certified"
+    # The sampled estimate (Sobol + local maximization) approaches it from below.
+    # (Up to the rounding of its own evaluation: numpy evaluates the rest in another order than
+    # the tape, which the certified bound encloses together with the exact value.)
+    sampled = characterize(lin, op, region=res.region, bound="sampled")
+    assert sampled.bound == "sampled" and np.all(sampled.W_d_bound <= res.W_d_bound * (1 + 1e-12))
+    np.testing.assert_allclose(sampled.W_d_bound, [9.70236e-4, 0.115504], rtol=1e-5)
+    assert np.all(res.W_d_bound <= sampled.W_d_bound * (1 + 1e-3))  # tight: the maxima sit at corners
+    # Dense uniform samples never exceed it.
     rng = np.random.default_rng(7)
     X = res.region[:, 0] + (res.region[:, 1] - res.region[:, 0]) * rng.uniform(size=(20000, 3))
     TH = rng.uniform(*res.Theta[0], size=(20000, 1))
@@ -510,3 +519,32 @@ def test_mixed_parametrization_per_parameter(chain_case):
         characterize(lin, op, region=rel.region, parametrization={"c": "absolute"})
     with pytest.raises(InvalidInput, match="theta_b = 1.5 is outside"):
         res.A([0.0, 1.5])
+
+
+def test_a_narrow_peak_is_bounded_from_above():
+    """δf = θ·exp(−((x − 0.31372)/1e-6)²) on x ∈ [−1, 1], θ ∈ [−1, 1]: the rest peaks at 1 in
+    a spike 1e-6 wide that samples miss (the sampled W_d is ≈ 0); the certified one is ≥ 1."""
+    x, u, th = sp.symbols("x u th")
+    M = Model([x], [u], [x], f=[-x + th * sp.exp(-((x - 0.31372) / 1e-6) ** 2)], g=[1],
+              parameters={th: Uncertain(0.0, -1.0, 1.0)})
+    op = M.steady_state(outputs={x: 0.0})
+    lin = M.io_linearize(op)
+    cert = characterize(lin, op, region=[[-1.0, 1.0]], parametrization="absolute")
+    samp = characterize(lin, op, region=[[-1.0, 1.0]], parametrization="absolute", bound="sampled", samples=4096)
+    assert samp.W_d_bound[0] < 1e-3  # the spike falls between the samples
+    assert 1.0 <= cert.W_d_bound[0] <= 1.0 + 1e-3 and cert.W_d_found[0] > 0.999
+    assert abs(cert.W_d_argmax[0]["x"][0] - 0.31372) < 1e-5 and abs(cert.W_d_argmax[0]["theta"][0]) == 1.0
+    assert any("certified upper bounds" in n for n in cert.notes) and any("estimate from below" in n for n in samp.notes)
+    assert "certified upper bound" in cert.summary() and "estimate from samples" in samp.summary()
+
+
+def test_certified_overbound_ranges_enclose_psi(square_case):
+    """The ψ ranges of "overbound" are certified: they enclose ψ(θ) = θ² ∈ [0, 0.25] over Θ
+    (never inside it), where the sampled ones are estimates."""
+    M, op, lin = square_case
+    res = characterize(lin, op, region=[(0.5, 1.5)], method="overbound")
+    ((_, expr, (lo, hi)),) = res.psi
+    assert -1e-12 <= lo <= 0.0 and 0.25 <= hi <= 0.25 * (1 + 1e-3)
+    assert any("certified by interval branch and bound" in n for n in res.notes)
+    samp = characterize(lin, op, region=[(0.5, 1.5)], method="overbound", bound="sampled", samples=256)
+    assert any("not guaranteed" in n for n in samp.notes)

@@ -1,12 +1,20 @@
 """Bounds over boxes for Lemma 2: the range of a function of θ, and the size of the rest d.
 
-Both are **estimates** found by sampling (scrambled Sobol points, box corners) and local
-maximization (L-BFGS-B): they approach the true extremum from inside, so a narrow peak between
-samples can be missed. :func:`robustiol.uncertainty.characterize` says so in its notes and offers
-``W_d_margin`` as a guard.
+Two kinds, and every result says which it is:
 
-* :func:`range_over_box` — min and max of ψ(θ) over Θ (the ``"overbound"`` method's ψ ranges);
-* :func:`rest_bound` — max over region × Θ of |d_i(x, θ, v)| per channel (eq. 34: W_d).
+* **certified** — :func:`certified_max`, :func:`certified_range`, :func:`certified_rest_bound`:
+  rigorous enclosures by branch and bound on outward-rounded interval arithmetic over the
+  expression's tape (the Rust core's ``Program.maximize``), intersected with the mean-value
+  form f(X) ⊆ f(c) + ∇f(X)·(X − c) (Moore, Kearfott & Cloud, *Introduction to Interval
+  Analysis*, 2009, §6; Hansen & Walster, *Global Optimization Using Interval Analysis*, 2004).
+  The upper bound is never below the true supremum, however narrow a peak; the search stops at
+  a relative gap ``rel_tol`` or a budget of boxes, and then says whether it converged.
+* **estimates** — :func:`range_over_box`, :func:`rest_bound`: the largest values found by
+  sampling (scrambled Sobol points, box corners) and local maximization (L-BFGS-B). They
+  approach the extremum from inside: a narrow peak between samples can be missed.
+
+:func:`robustiol.uncertainty.characterize` uses the certified ones by default (``bound=``) and
+reports the value found at points beside them, so the ratio shows how tight the bound is.
 """
 
 from __future__ import annotations
@@ -15,12 +23,199 @@ import itertools
 import math
 from typing import Any, Callable, Sequence
 
+from dataclasses import dataclass
+
 import numpy as np
 import sympy as sp
 
+from .compile import compile_tape
 from .errors import InvalidInput, InvalidModel
 
-__all__ = ["range_over_box", "rest_bound"]
+__all__ = [
+    "CertifiedMax",
+    "certified_max",
+    "certified_range",
+    "certified_rest_bound",
+    "range_over_box",
+    "rest_bound",
+    "BOUND_REL_TOL",
+    "BOUND_MAX_BOXES",
+]
+
+#: Default relative gap at which a certified search stops (upper − lower ≤ rel_tol·|lower|).
+BOUND_REL_TOL = 1e-3
+#: Default budget of boxes per certified search.
+BOUND_MAX_BOXES = 200_000
+
+
+@dataclass(frozen=True)
+class CertifiedMax:
+    """A certified bound of a maximum over a box.
+
+    Attributes
+    ----------
+    upper : float
+        ≥ the true maximum (certified by interval arithmetic).
+    lower : float
+        A value the function reaches, at ``argmax``: ≤ the true maximum (found at points).
+    argmax : (d,) ndarray
+    boxes : int
+        Boxes the branch and bound evaluated.
+    converged : bool
+        Whether upper − lower met the requested tolerance (else the budget ran out; ``upper`` is
+        still a valid bound, only looser).
+    """
+
+    upper: float
+    lower: float
+    argmax: np.ndarray
+    boxes: int
+    converged: bool
+
+    @property
+    def tightness(self) -> float:
+        """upper / lower (≥ 1; ``inf`` when lower is 0)."""
+        return self.upper / self.lower if self.lower > 0 else (1.0 if self.upper == 0 else math.inf)
+
+
+def certified_max(
+    expr: sp.Expr,
+    symbols: Sequence[sp.Symbol],
+    box: np.ndarray,
+    *,
+    mode: str = "abs",
+    rel_tol: float = BOUND_REL_TOL,
+    abs_tol: float = 0.0,
+    max_boxes: int = BOUND_MAX_BOXES,
+    what: str = "the expression",
+) -> CertifiedMax:
+    """A certified bound of max f (``mode="max"``), max −f (``"min"``) or max |f| (``"abs"``)
+    over a box (see the module docstring).
+
+    Parameters
+    ----------
+    expr : sympy Expr
+        In ``symbols`` (and numbers only).
+    symbols : sequence of d Symbol
+    box : (d, 2) array_like
+        (low, high) per symbol; low == high fixes it.
+    mode : {"abs", "max", "min"}
+    rel_tol, abs_tol : float
+        Stop when upper − lower ≤ max(abs_tol, rel_tol·|lower|).
+    max_boxes : int
+        Budget of boxes.
+    what : str
+        Names the expression in error messages.
+
+    Returns
+    -------
+    CertifiedMax
+
+    Raises
+    ------
+    InvalidInput
+        The expression has other free symbols, or is possibly undefined somewhere in the box
+        (a division by an interval holding 0, a log of one reaching ≤ 0): choose a box where it
+        is defined.
+    """
+    symbols = list(symbols)
+    b = np.asarray(box, dtype=np.float64).reshape(len(symbols), 2)
+    expr = sp.sympify(expr)
+    extra = expr.free_symbols - set(symbols)
+    if extra:
+        raise InvalidInput(f"{what} has symbols {sorted(map(str, extra))} besides {[str(s) for s in symbols]}")
+    # Coordinates the expression does not depend on are fixed (anywhere: exactly the same bound).
+    b = b.copy()
+    for i, s in enumerate(symbols):
+        if s not in expr.free_symbols:
+            b[i] = b[i, 0]
+    varying = [i for i in range(len(symbols)) if b[i, 1] > b[i, 0]]
+    grads = [sp.diff(expr, symbols[i]) for i in varying]
+    tape = compile_tape([expr, *grads], symbols)
+    res = tape.program.maximize(
+        0,
+        np.ascontiguousarray(b[:, 0]),
+        np.ascontiguousarray(b[:, 1]),
+        mode=mode,
+        gradient=[(slot, 1 + k) for k, slot in enumerate(varying)],
+        rel_tol=float(rel_tol),
+        abs_tol=float(abs_tol),
+        max_boxes=int(max_boxes),
+    )
+    if res["undefined"]:
+        raise InvalidInput(
+            f"{what} is possibly undefined (a division by zero, a log or square root of a negative, an "
+            f"overflow) somewhere in the box {b.tolist()}: no finite bound exists there; choose a box where it is defined"
+        )
+    return CertifiedMax(float(res["upper"]), float(res["lower"]), np.asarray(res["argmax"], dtype=float),
+                        int(res["boxes"]), bool(res["converged"]))
+
+
+def certified_range(expr: sp.Expr, symbols: Sequence[sp.Symbol], box: np.ndarray, **kwargs: Any) -> tuple[float, float, bool]:
+    """A certified enclosure [lo, hi] of the range of ``expr`` over ``box`` (the
+    :func:`certified_max` of f and of −f); the third value says whether both searches
+    converged."""
+    hi = certified_max(expr, symbols, box, mode="max", **kwargs)
+    lo = certified_max(expr, symbols, box, mode="min", **kwargs)
+    return -lo.upper, hi.upper, lo.converged and hi.converged
+
+
+def certified_rest_bound(
+    rest: Sequence[sp.Expr],
+    states: Sequence[sp.Symbol],
+    thetas: Sequence[sp.Symbol],
+    vs: Sequence[sp.Symbol],
+    region: np.ndarray,
+    Theta: np.ndarray,
+    v_bound: np.ndarray | None,
+    *,
+    rel_tol: float = BOUND_REL_TOL,
+    max_boxes: int = BOUND_MAX_BOXES,
+) -> tuple[list[CertifiedMax], np.ndarray, list[bool]]:
+    """max over region × Θ (× |v_k| ≤ v_bound_k) of |d_i(x, θ, v)| per channel, certified
+    (eq. 34: W_d), and the certified max of |Γ(x, θ) − Γ(x_s, θ)| entries (what multiplies v
+    in the rest: ∂d_i/∂v_j, the rest being affine in v).
+
+    Parameters
+    ----------
+    rest : sequence of r sympy Expr
+        d(x, θ, v) of Lemma 2 (eq. 33), constants as numbers.
+    states, thetas, vs : sequences of Symbol
+    region : (n, 2) ndarray
+    Theta : (p, 2) ndarray
+    v_bound : (m,) ndarray or None
+        With a bound, v ranges over [−v_bound, v_bound] and W_d covers the input rest; without,
+        v = 0 and the input rest is bounded on its own.
+    rel_tol, max_boxes
+        As :func:`certified_max`.
+
+    Returns
+    -------
+    channels : list of r CertifiedMax
+    input_bound : (r, m) ndarray
+        Certified max |∂d_i/∂v_j|.
+    input_converged : list of bool
+    """
+    m = len(vs)
+    vb = np.zeros(m) if v_bound is None else np.asarray(v_bound, dtype=float)
+    symbols = [*states, *thetas, *vs]
+    box = np.vstack([region, Theta, np.column_stack([-vb, vb])])
+    channels = []
+    for i, d in enumerate(rest):
+        channels.append(certified_max(d, symbols, box, mode="abs", rel_tol=rel_tol, max_boxes=max_boxes,
+                                      what=f"the rest d_{i + 1} (eq. 33)"))
+    converged: list[bool] = []
+    input_bound = np.zeros((len(rest), m))
+    for i, d in enumerate(rest):
+        for j, v in enumerate(vs):
+            gij = sp.diff(d, v)
+            if gij == 0:
+                continue
+            cm = certified_max(gij, symbols, box, mode="abs", rel_tol=rel_tol, max_boxes=max_boxes,
+                               what=f"the input rest ∂d_{i + 1}/∂v_{j + 1}")
+            input_bound[i, j] = cm.upper
+            converged.append(cm.converged)
+    return channels, input_bound, converged
 
 _CORNERS_MAX_DIM = 12  # add the 2^d corners of the (x, θ) box to the W_d samples up to this d
 

@@ -16,10 +16,13 @@ as is) that also carries the symbolic A(θ), B(θ), the rest, and the points tha
 absolute, per parameter). When A(θ), B(θ) are affine in them (eq. 37) the 2^p box vertices are
 exact. When they are not (an uncertain activation energy puts θ inside an exponential),
 ``method="overbound"`` makes each nonlinear function ψ_j(θ) a parameter of its own with its
-range over Θ — the polytope then contains every A(θ), B(θ) whose ψ lie in those ranges, which
-are estimated numerically (:func:`robustiol.bounds.range_over_box`) — and
-``method="multimodel"`` takes the models at the box corners and a grid, whose hull is sampled,
-not guaranteed. W_d is likewise an estimate found by sampling (:func:`robustiol.bounds.rest_bound`).
+range over Θ — the polytope then contains every A(θ), B(θ) — and ``method="multimodel"`` takes
+the models at the box corners and a grid, whose hull is sampled, not guaranteed.
+
+The ψ ranges and W_d are **certified** by default (``bound="certified"``: branch and bound on
+interval arithmetic, :mod:`robustiol.bounds`), so the polytope contains every A(θ), B(θ) and
+W_d bounds the rest over the region from above; ``bound="sampled"`` gives the older estimates
+(the largest values found by sampling, which approach the supremum from below).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import sympy as sp
 
-from .bounds import range_over_box, rest_bound
+from .bounds import BOUND_MAX_BOXES, BOUND_REL_TOL, certified_range, certified_rest_bound, range_over_box, rest_bound
 from .errors import InvalidInput, InvalidModel
 from .iolin import IOLinearization
 from .operating_point import OperatingPoint
@@ -132,6 +135,21 @@ def _split_affine(e: sp.Expr, thetas: Sequence[sp.Symbol]) -> tuple[float, list[
     return c, a, rest
 
 
+def _input_symbols(model: Any, taken: Sequence[str] = ()) -> tuple[sp.Symbol, ...]:
+    """The outer-loop inputs v_1 … v_m as symbols that no symbol of the model (nor ``taken``)
+    already names: ``v1``, ``v2``, … unless the model uses those (a state ``v1``, a velocity),
+    then with underscores appended."""
+    used = {s.name for s in (*model.states, *model.inputs, *model.parameters, *model.constants)} | set(taken)
+    out = []
+    for j in range(1, model.m + 1):
+        name = f"v{j}"
+        while name in used:
+            name += "_"
+        used.add(name)
+        out.append(sp.Symbol(name))
+    return tuple(out)
+
+
 def _lambdify_theta(exprs: sp.MatrixBase, thetas: Sequence[sp.Symbol]) -> Callable[[np.ndarray], np.ndarray]:
     raw = sp.lambdify([list(thetas)], exprs, "numpy", cse=True)
     shape = exprs.shape
@@ -181,25 +199,36 @@ class CharacterizedModel(UncertainLinearModel):
         A(θ) = A0 + Σ θ_k A_k, B likewise (eq. 37) — for ``"overbound"`` over the extended
         parameters (θ, ψ); None for ``"multimodel"``.
     psi : tuple of (str, sympy Expr, (float, float))
-        The overbounding parameters ψ_j = φ_j(θ) and their ranges over Θ (estimates).
+        The overbounding parameters ψ_j = φ_j(θ) and their ranges over Θ (certified with
+        ``bound="certified"``, else estimates).
     rest : (r, 1) sympy Matrix
         The higher-order rest d(x, θ, v) = ż − A(θ)(z − z_s) − B(θ) v (eq. 33), in the states,
-        θ and ``v1 … vm``, constants as numbers.
+        θ and the outer-loop inputs :attr:`v_symbols`, constants as numbers.
+    v_symbols : tuple of m Symbol
+        The symbols of v in :attr:`rest` (``v1 … vm``, with underscores appended where the
+        model already uses those names).
     rest_constant : (r, 1) sympy Matrix
         d at x = x_s, v = 0: Δ(x_s, θ), nonzero under mismatch (the offset a pure state
         feedback leaves).
     region : (n, 2) ndarray
         The box in x that W_d bounds the rest over.
     W_d_bound : (r,) ndarray
-        max over region × Θ of |d_i| (with ``v_bound``: of |d_i| for every |v_k| ≤ v_bound_k),
-        an estimate found by sampling and local maximization (times 1 + ``W_d_margin``); None
-        when the user passed W_d.
+        The bound on max over region × Θ of |d_i| (with ``v_bound``: for every |v_k| ≤
+        v_bound_k) that W_d holds (times 1 + ``W_d_margin``): certified (``bound="certified"``,
+        never below the supremum) or an estimate (``"sampled"``, from below); None when the
+        user passed W_d.
+    W_d_found : (r,) ndarray or None
+        The largest |d_i| actually reached at points of region × Θ (a lower bound of the
+        supremum); W_d_bound / W_d_found ≥ 1 shows how tight a certified bound is.
+    bound : str
+        ``"certified"``, ``"sampled"`` or ``"user"``: what W_d_bound (and the ψ ranges) are.
     W_d_argmax : tuple of dict
         Per channel: ``{"x": (n,) array, "theta": (p,) array, "v": (m,) array, "value": float}``
         where the largest |d_i| was found (v is 0 without ``v_bound``; ``value`` is before
         ``W_d_margin``); empty when the user passed W_d.
     input_rest_bound : (r, m) ndarray
-        max over region × Θ of |Γ(x, θ) − Γ(x_s, θ)|, what multiplies v in the rest (an estimate).
+        max over region × Θ of |Γ(x, θ) − Γ(x_s, θ)|, what multiplies v in the rest (certified
+        or an estimate, as ``bound``).
     v_bound : (m,) ndarray or None
     notes : tuple of str
         Caveats (a sampled hull, a non-affine θ, a user-given W_d).
@@ -223,9 +252,12 @@ class CharacterizedModel(UncertainLinearModel):
     B_k: tuple = ()
     psi: tuple = ()
     rest: Any = None
+    v_symbols: tuple = ()
     rest_constant: Any = None
     region: Any = None
     W_d_bound: Any = None
+    W_d_found: Any = None
+    bound: str = "certified"
     W_d_argmax: tuple = ()
     input_rest_bound: Any = None
     v_bound: Any = None
@@ -293,7 +325,7 @@ class CharacterizedModel(UncertainLinearModel):
                 self._fns[key] = _lambdify_theta(self.B_theta, self.theta)
             elif key == "rest":
                 M = self.lin.model
-                vs = list(sp.symbols(f"v1:{M.m + 1}"))
+                vs = list(self.v_symbols) or list(_input_symbols(M, [s.name for s in self.theta]))
                 self._fns[key] = sp.lambdify([list(M.states), list(self.theta), vs], list(self.rest), "numpy", cse=True)
             else:  # pragma: no cover
                 raise KeyError(key)
@@ -383,8 +415,14 @@ class CharacterizedModel(UncertainLinearModel):
         lines.append(
             "  region: " + ", ".join(f"{s} ∈ [{lo:.6g}, {hi:.6g}]" for s, (lo, hi) in zip(states, self.region))
         )
-        lines.append(f"  W_d = diag({', '.join(f'{w:.6g}' for w in self.W_d_bound)})"
-                     if self.W_d_bound is not None else f"  W_d =\n{_fmt(self.W_d)}")
+        if self.W_d_bound is not None:
+            kind = {"certified": "certified upper bound", "sampled": "estimate from samples"}.get(self.bound, self.bound)
+            found = ""
+            if self.W_d_found is not None:
+                found = f"; largest found at points diag({', '.join(f'{w:.6g}' for w in self.W_d_found)})"
+            lines.append(f"  W_d = diag({', '.join(f'{w:.6g}' for w in self.W_d_bound)}) ({kind}{found})")
+        else:
+            lines.append(f"  W_d =\n{_fmt(self.W_d)}")
         for i, am in enumerate(self.W_d_argmax):
             lines.append(
                 f"    channel {i + 1} ({self.lin.z_flat[i]}): {am['value']:.6g} at x = "
@@ -486,14 +524,19 @@ def _affine_split(first: _FirstOrder, thetas: Sequence[sp.Symbol], r: int, m: in
     return _AffineSplit(A0, Ak, B0, Bk, nonlin)
 
 
-def _box_vertices(split: _AffineSplit, coords: Coordinates, Theta: np.ndarray, r: int, m: int, seed: int) -> dict[str, Any]:
-    """Vertices of A0 + Σ θ_k A_k (+ Σ ψ_j A_j) over the corners of Θ (× the ψ ranges)."""
+def _box_vertices(split: _AffineSplit, coords: Coordinates, Theta: np.ndarray, r: int, m: int, seed: int,
+                  bound: str, bound_kw: dict[str, Any]) -> dict[str, Any]:
+    """Vertices of A0 + Σ θ_k A_k (+ Σ ψ_j A_j) over the corners of Θ (× the ψ ranges, certified
+    or sampled as ``bound``)."""
     ext_box = [tuple(b) for b in Theta]
     names = list(coords.names)
     A_list, B_list = list(split.Ak), list(split.Bk)
     psi: list[tuple[str, sp.Expr, tuple[float, float]]] = []
     for q, (phi, uses) in enumerate(split.nonlin.items()):
-        lo, hi = range_over_box(phi, coords.symbols, Theta, seed + q)
+        if bound == "certified":
+            lo, hi, _ = certified_range(phi, coords.symbols, Theta, what=f"ψ = {phi}", **bound_kw)
+        else:
+            lo, hi = range_over_box(phi, coords.symbols, Theta, seed + q)
         name = f"psi{q + 1}"
         psi.append((name, phi, (lo, hi)))
         Aq, Bq = np.zeros((r, r)), np.zeros((r, m))
@@ -522,14 +565,14 @@ def _grid_vertices(first: _FirstOrder, coords: Coordinates, Theta: np.ndarray, g
     )
 
 
-def _rest(lin: IOLinearization, first: _FirstOrder, coords: Coordinates, x_s: np.ndarray) -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix, np.ndarray]:
-    """The rest d(x, θ, v) of eq. 33, its value at x_s, v = 0, and z_s."""
+def _rest(lin: IOLinearization, first: _FirstOrder, coords: Coordinates, x_s: np.ndarray,
+          v_symbols: Sequence[sp.Symbol]) -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix, np.ndarray]:
+    """The rest d(x, θ, v) of eq. 33 (v as ``v_symbols``), its value at x_s, v = 0, and z_s."""
     M = lin.model
-    m = M.m
     csubs = {s: sp.Float(v) for s, v in M.constants.items()}
     xsubs = {s: sp.Float(v) for s, v in zip(M.states, x_s)}
     F = sp.Matrix(lin.F.tolist())
-    vs = sp.Matrix(sp.symbols(f"v1:{m + 1}"))
+    vs = sp.Matrix(list(v_symbols))
     zs_num = lin.z_at(x_s)
     z = sp.Matrix(lin.z_flat).subs(csubs)
     zbar = z - sp.Matrix([sp.Float(v) for v in zs_num])
@@ -549,6 +592,9 @@ def characterize(
     W_d: Any = None,
     v_bound: Any = None,
     W_d_margin: float = 0.0,
+    bound: str = "certified",
+    bound_tol: float = BOUND_REL_TOL,
+    bound_budget: int = BOUND_MAX_BOXES,
     samples: int = 8192,
     starts: int = 4,
     grid: int = 5,
@@ -581,14 +627,24 @@ def characterize(
         A bound on |v_k|; when given, W_d also covers the input rest (Γ(x, θ) − Γ(x_s, θ)) v
         (else that part is reported as ``input_rest_bound``).
     W_d_margin : float
-        Relative safety margin: W_d = (1 + W_d_margin) × the largest |d_i| found. The search
-        (samples, then local maximization) finds the supremum from below; a margin covers what
-        it may miss between samples.
+        Relative margin: W_d = (1 + W_d_margin) × the bound. Not needed for a certified bound;
+        with ``bound="sampled"`` it covers what sampling may miss between samples.
+    bound : {"certified", "sampled"}
+        How W_d, the input rest and the ψ ranges of ``"overbound"`` are found: certified upper
+        bounds by interval branch and bound (:func:`robustiol.bounds.certified_max`; never
+        below the supremum), or the largest values found by sampling and local maximization
+        (estimates from below).
+    bound_tol : float
+        Relative gap (upper − found) / found at which a certified search stops.
+    bound_budget : int
+        Boxes per certified search; when it runs out the bound stays valid, only looser (a note
+        says so). Ten-state models may need more than the default.
     samples : int
-        Sobol points in region × Θ (rounded up to a power of two; the box corners are added
-        when n + p ≤ 12).
+        Sobol points in region × Θ for ``bound="sampled"`` (rounded up to a power of two; the
+        box corners are added when n + p ≤ 12).
     starts : int
-        Local maximizations (L-BFGS-B) per channel, from the worst samples.
+        Local maximizations (L-BFGS-B) per channel for ``bound="sampled"``, from the worst
+        samples.
     grid : int
         Points per parameter for ``"multimodel"`` (endpoints included).
     seed : int
@@ -629,6 +685,13 @@ def characterize(
         raise InvalidInput("samples must be ≥ 1, starts ≥ 0 and grid ≥ 2")
     if not (math.isfinite(float(W_d_margin)) and float(W_d_margin) >= 0):
         raise InvalidInput(f"W_d_margin must be finite and ≥ 0, got {W_d_margin!r}")
+    if bound not in ("certified", "sampled"):
+        raise InvalidInput(f"bound must be 'certified' or 'sampled', got {bound!r}")
+    if not (math.isfinite(float(bound_tol)) and float(bound_tol) > 0):
+        raise InvalidInput(f"bound_tol must be finite and > 0, got {bound_tol!r}")
+    if isinstance(bound_budget, bool) or int(bound_budget) < 1:
+        raise InvalidInput(f"bound_budget must be a positive integer, got {bound_budget!r}")
+    bound_kw = dict(rel_tol=float(bound_tol), max_boxes=int(bound_budget))
     box_x = _region(M, op, region)
     vb = None
     if v_bound is not None:
@@ -675,12 +738,11 @@ def characterize(
 
     # --- the vertices ----------------------------------------------------------------------
     if method in ("affine", "overbound"):
-        poly = _box_vertices(split, coords, Theta, r, m, seed)
+        poly = _box_vertices(split, coords, Theta, r, m, seed, bound, bound_kw)
         if poly["psi"]:
-            notes.append(
-                "overbound: the ψ ranges are estimated numerically (samples and local optimization over Θ); "
-                f"{2 ** len(poly['theta_box'])} vertices instead of {2 ** len(thetas)}"
-            )
+            how = ("certified by interval branch and bound over Θ" if bound == "certified"
+                   else "estimated numerically (samples and local optimization over Θ: not guaranteed)")
+            notes.append(f"overbound: the ψ ranges are {how}; {2 ** len(poly['theta_box'])} vertices instead of {2 ** len(thetas)}")
     else:
         poly = _grid_vertices(first, coords, Theta, grid)
         note = (
@@ -691,20 +753,44 @@ def characterize(
         notes.append(note)
 
     # --- the rest (eq. 33) and its bound W_d (eq. 34) ------------------------------------------
-    rest, rest_constant, zs_num = _rest(lin, first, coords, x_s)
+    vs = list(_input_symbols(M, coords.names))
+    rest, rest_constant, zs_num = _rest(lin, first, coords, x_s, vs)
     argmax: list[dict[str, Any]] = []
+    W_d_found: np.ndarray | None = None
     if W_d is None:
-        vs = list(sp.symbols(f"v1:{m + 1}"))
-        rest_fn = sp.lambdify([list(M.states), list(thetas), vs], list(rest), "numpy", cse=True)
-        bounds, argmax, input_bound = rest_bound(rest_fn, r, m, box_x, Theta, vb, int(samples), int(seed), int(starts))
-        bounds = bounds * (1.0 + float(W_d_margin))
+        if bound == "certified":
+            channels, input_bound, in_conv = certified_rest_bound(
+                list(rest), list(M.states), list(thetas), vs, box_x, Theta, vb, **bound_kw)
+            raw = np.array([c.upper for c in channels])
+            W_d_found = np.array([c.lower for c in channels])
+            for c in channels:
+                pt = c.argmax
+                argmax.append({"x": pt[:n].copy(), "theta": pt[n:n + len(thetas)].copy(), "v": pt[n + len(thetas):].copy(),
+                               "value": c.lower})
+            loose = [i + 1 for i, c in enumerate(channels) if not c.converged]
+            notes.append(
+                "W_d: certified upper bounds of max |d_i| over region × Θ"
+                + (" × |v| ≤ v_bound" if vb is not None else "")
+                + f" (interval branch and bound, relative gap {bound_kw['rel_tol']:g}; largest value found at points "
+                + ", ".join(f"{w:.6g}" for w in W_d_found) + ")"
+                + (f"; the budget ran out on channel(s) {loose}: those bounds are valid but looser" if loose else "")
+                + (f", times 1 + {float(W_d_margin):g}" if W_d_margin else "")
+            )
+            if input_bound is not None and not all(in_conv):
+                notes.append("input rest bound: the budget ran out on some entries (valid, looser)")
+        else:
+            rest_fn = sp.lambdify([list(M.states), list(thetas), vs], list(rest), "numpy", cse=True)
+            raw, argmax, input_bound = rest_bound(rest_fn, r, m, box_x, Theta, vb, int(samples), int(seed), int(starts))
+            W_d_found = raw.copy()
+            notes.append(
+                f"W_d: the largest |d_i| found by {2 ** max(int(math.ceil(math.log2(max(int(samples), 2)))), 1)} Sobol "
+                f"samples of region × Θ and {int(starts)} local maximizations per channel (an estimate from below, "
+                f"not a bound)" + (f", times 1 + {float(W_d_margin):g}" if W_d_margin else " (no margin)")
+            )
+        bounds = raw * (1.0 + float(W_d_margin))
         Wd = np.diag(bounds)
         W_d_bound: np.ndarray | None = bounds
-        notes.append(
-            f"W_d: the largest |d_i| found by {2 ** max(int(math.ceil(math.log2(max(int(samples), 2)))), 1)} Sobol "
-            f"samples of region × Θ and {int(starts)} local maximizations per channel (an estimate from below)"
-            + (f", times 1 + {float(W_d_margin):g}" if W_d_margin else " (no margin)")
-        )
+        bound_used = bound
     else:
         Wd_arr = np.asarray(W_d, dtype=float)
         Wd = np.diag(Wd_arr) if Wd_arr.ndim == 1 else Wd_arr
@@ -712,7 +798,8 @@ def characterize(
             raise InvalidInput(f"W_d must be (r,) or (r, n_d) with r = {r} and finite, got shape {Wd_arr.shape}")
         W_d_bound = None
         input_bound = None
-        notes.append("W_d given by the user (the rest was not sampled)")
+        bound_used = "user"
+        notes.append("W_d given by the user (the rest was not bounded here)")
 
     base = UncertainLinearModel.from_vertices(
         poly["verts_A"], poly["verts_B"], W_d=Wd, theta_box=poly["theta_box"],
@@ -742,9 +829,12 @@ def characterize(
         B_k=poly["B_k"],
         psi=tuple(poly["psi"]),
         rest=rest,
+        v_symbols=tuple(vs),
         rest_constant=rest_constant,
         region=box_x,
         W_d_bound=W_d_bound,
+        W_d_found=W_d_found,
+        bound=bound_used,
         W_d_argmax=tuple(argmax),
         input_rest_bound=input_bound,
         v_bound=vb,
