@@ -15,7 +15,10 @@ io_linearize, IOLinearization
     the nominal I/O linearization (paper §2: relative degrees, β, α, z, η, zero dynamics).
 perturbations, Perturbations, characterize, CharacterizedModel, UncertainLinearModel
     Lemma 1 (the perturbations Δ a nominal inner loop leaves) and Lemma 2 (their first-order
-    part as a polytope A(θ), B(θ), the rest bounded by W_d).
+    part as a polytope A(θ), B(θ), the rest bounded by W_d — a certified bound by default).
+zero_dynamics_over_theta, ZeroDynamicsReport
+    Theorem 2's assumptions over the whole box Θ: the zero dynamics' equilibria and stability
+    in a region, β nonsingular.
 synthesize, Design, regions
     multi-model mixed H2/H∞ state feedback with LMI pole regions (paper Theorem 1), verified by
     true norms and poles at every vertex.
@@ -51,6 +54,7 @@ from .iolin import IOLinearization, io_linearize
 from .polytope import UncertainLinearModel
 from .perturbations import Perturbations, perturbations
 from .uncertainty import CharacterizedModel, characterize
+from .assumptions import ZeroDynamicsReport, zero_dynamics_over_theta
 from . import regions
 from .synthesis import Design, synthesize
 from .compile import ClosedLoopTape, Tape, compile_closed_loop, compile_tape
@@ -78,6 +82,8 @@ __all__ = [
     "perturbations",
     "CharacterizedModel",
     "characterize",
+    "zero_dynamics_over_theta",
+    "ZeroDynamicsReport",
     "regions",
     "Design",
     "synthesize",

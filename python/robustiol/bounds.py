@@ -88,6 +88,7 @@ def certified_max(
     abs_tol: float = 0.0,
     max_boxes: int = BOUND_MAX_BOXES,
     what: str = "the expression",
+    mean_value: bool = True,
 ) -> CertifiedMax:
     """A certified bound of max f (``mode="max"``), max −f (``"min"``) or max |f| (``"abs"``)
     over a box (see the module docstring).
@@ -106,6 +107,10 @@ def certified_max(
         Budget of boxes.
     what : str
         Names the expression in error messages.
+    mean_value : bool
+        Intersect each box's enclosure with the mean-value form built from the symbolic
+        gradient (much faster where first-order terms cancel); False for expressions whose
+        derivative the tape cannot encode (|·| of a non-constant).
 
     Returns
     -------
@@ -130,14 +135,14 @@ def certified_max(
         if s not in expr.free_symbols:
             b[i] = b[i, 0]
     varying = [i for i in range(len(symbols)) if b[i, 1] > b[i, 0]]
-    grads = [sp.diff(expr, symbols[i]) for i in varying]
+    grads = [sp.diff(expr, symbols[i]) for i in varying] if mean_value else []
     tape = compile_tape([expr, *grads], symbols)
     res = tape.program.maximize(
         0,
         np.ascontiguousarray(b[:, 0]),
         np.ascontiguousarray(b[:, 1]),
         mode=mode,
-        gradient=[(slot, 1 + k) for k, slot in enumerate(varying)],
+        gradient=[(slot, 1 + k) for k, slot in enumerate(varying)] if mean_value else None,
         rel_tol=float(rel_tol),
         abs_tol=float(abs_tol),
         max_boxes=int(max_boxes),

@@ -38,10 +38,16 @@ if TYPE_CHECKING:  # pragma: no cover
     from .model import Model
     from .operating_point import OperatingPoint
 
-__all__ = ["IOLinearization", "MinimumPhase", "io_linearize", "lie_derivative"]
+__all__ = ["IOLinearization", "MinimumPhase", "io_linearize", "lie_derivative", "classify_eigenvalues", "CRITICAL_REL"]
 
 _ZERO_REL = 1e-9  # |value| ≤ _ZERO_REL · Σ|terms| counts as zero (roundoff of a cancellation)
 _SIMPLIFY_OPS = 400  # larger expressions are not handed to sympy.simplify
+
+
+#: Eigenvalues with |Re λ| ≤ CRITICAL_REL · max(1, ‖Q‖) count as on the imaginary axis: the
+#: linearization does not decide stability there (the Jacobian is exact to roundoff with the
+#: complex step, to ≈ 1e-7 relative with central differences).
+CRITICAL_REL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -50,20 +56,41 @@ class MinimumPhase:
 
     Attributes
     ----------
-    minimum_phase : bool
-        Every eigenvalue of the zero dynamics' Jacobian has a negative real part.
+    minimum_phase : bool or None
+        True: every eigenvalue of the zero dynamics' Jacobian has a negative real part; False:
+        one has a positive real part; None (undecided): none is positive but one lies on the
+        imaginary axis (the critical case, which the linearization cannot decide).
     eigenvalues : (n − Σr_i,) complex ndarray
     """
 
-    minimum_phase: bool
+    minimum_phase: bool | None
     eigenvalues: np.ndarray
 
     def __bool__(self) -> bool:
-        return self.minimum_phase
+        return bool(self.minimum_phase)
+
+    @property
+    def verdict(self) -> str:
+        """``"minimum phase"``, ``"non-minimum phase"`` or ``"undecided (critical)"``."""
+        return {True: "minimum phase", False: "non-minimum phase"}.get(self.minimum_phase, "undecided (critical)")  # type: ignore[arg-type]
 
     def __repr__(self) -> str:
         ev = ", ".join(f"{complex(e):.4g}" for e in self.eigenvalues)
         return f"MinimumPhase({self.minimum_phase}, eigenvalues=[{ev}])"
+
+
+def classify_eigenvalues(ev: np.ndarray, scale: float = 1.0) -> bool | None:
+    """True (all in the open left half-plane), False (one in the open right half-plane) or None
+    (none to the right, one on the imaginary axis within ``CRITICAL_REL·max(1, scale)``)."""
+    ev = np.asarray(ev, dtype=complex)
+    if ev.size == 0:
+        return True
+    tol = CRITICAL_REL * max(1.0, float(scale))
+    if np.any(ev.real > tol):
+        return False
+    if np.any(ev.real >= -tol):
+        return None
+    return True
 
 
 class _ZeroTest:
@@ -382,11 +409,15 @@ class IOLinearization:
         return At[self.r :, self.r :]
 
     def is_minimum_phase(self, op: "OperatingPoint | None" = None) -> MinimumPhase:
-        """Whether the zero dynamics are asymptotically stable at ``op`` (eigenvalues of their
-        Jacobian in the open left half-plane); the eigenvalues are reported."""
+        """Whether the zero dynamics are asymptotically stable at ``op`` and the nominal θ_o
+        (eigenvalues of their Jacobian in the open left half-plane), with the eigenvalues; an
+        eigenvalue on the imaginary axis gives ``None`` (undecided: the critical case). For
+        every θ ∈ Θ and the equilibria in a region see
+        :func:`robustiol.assumptions.zero_dynamics_over_theta`."""
         Q = self.zero_dynamics_jacobian(op)
         ev = np.linalg.eigvals(Q) if Q.size else np.zeros(0, dtype=complex)
-        return MinimumPhase(bool(np.all(ev.real < 0)), ev)
+        scale = float(np.linalg.norm(Q, 2)) if Q.size else 1.0
+        return MinimumPhase(classify_eigenvalues(ev, scale), ev)
 
     def _need_op(self, op: "OperatingPoint | None") -> "OperatingPoint":
         op = op if op is not None else self.op
