@@ -21,7 +21,10 @@ zero_dynamics_over_theta, ZeroDynamicsReport
     in a region, β nonsingular.
 synthesize, Design, regions
     multi-model mixed H2/H∞ state feedback with LMI pole regions (paper Theorem 1), verified by
-    true norms and poles at every vertex.
+    true norms and poles at every vertex, γ and ν certified by the returned (X, K).
+certify, LoopCertificate, check_certificate
+    what the design honestly guarantees for the nonlinear loop (ultimate boundedness in an
+    invariant ellipsoid inside the region), and its check by simulation.
 compile_tape, Tape, compile_closed_loop, ClosedLoopTape
     sympy expressions → the engine's register program.
 Simulator, Trajectory, SweepResult, SolverOptions, STATUS_NAMES
@@ -57,6 +60,7 @@ from .uncertainty import CharacterizedModel, characterize
 from .assumptions import ZeroDynamicsReport, zero_dynamics_over_theta
 from . import regions
 from .synthesis import Design, synthesize
+from .certificate import LoopCertificate, certify
 from .compile import ClosedLoopTape, Tape, compile_closed_loop, compile_tape
 from .engine import STATUS_NAMES, Simulator, SolverOptions, SweepResult, Trajectory
 from .closed_loop import ClosedLoop, chain_gains
@@ -65,7 +69,7 @@ from . import sampling
 from .results import MonteCarloResult
 from . import plots
 from .montecarlo import compare, montecarlo
-from .robustness import robustness_margin, worst_case
+from .robustness import check_certificate, robustness_margin, worst_case
 
 __all__ = [
     "__version__",
@@ -87,6 +91,8 @@ __all__ = [
     "regions",
     "Design",
     "synthesize",
+    "certify",
+    "LoopCertificate",
     "Tape",
     "compile_tape",
     "ClosedLoopTape",
@@ -107,6 +113,7 @@ __all__ = [
     "compare",
     "worst_case",
     "robustness_margin",
+    "check_certificate",
 ]
 
 

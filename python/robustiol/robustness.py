@@ -4,13 +4,18 @@
   batched engine sweep) for the θ (and x0) that maximize a metric; the box's vertices are
   scored too, since the worst case of many plants sits at a corner.
 * :func:`robustness_margin` — the largest scaling s of the θ box about θ_o for which every
-  sample of a study stays ``ok`` (bisection on s, the same unit samples at every s), so users
-  learn how much more uncertainty the design tolerates.
+  sample of a study passes its specification (bisection on s, the same unit samples at every
+  s), so users learn how much more uncertainty the design tolerates;
+* :func:`check_certificate` — a certificate's claim (:mod:`robustiol.certificate`) against a
+  Monte Carlo study from initial states in the set it covers.
+
+All three are **estimates** by simulation at the points they try.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -24,7 +29,7 @@ from .specification import Specification
 from .sampling import Box, as_box, free_dimensions, map_joint, map_unit, sample_unit, scaled_box
 from .study import as_simulator, pick_metrics
 
-__all__ = ["worst_case", "WorstCase", "robustness_margin", "Margin"]
+__all__ = ["worst_case", "WorstCase", "robustness_margin", "Margin", "check_certificate", "CertificateCheck"]
 
 
 @dataclass(repr=False)
@@ -332,3 +337,119 @@ def robustness_margin(
         else:
             hi = mid
     return Margin(lo, hi, scaled_box(pbox, th_o, lo), lo_res, runs[0])
+
+
+@dataclass(repr=False)
+class CertificateCheck:
+    """The result of :func:`check_certificate`: the certificate's claim against simulation.
+
+    Attributes
+    ----------
+    passed : bool
+        No trajectory left the region or failed to integrate, and every one ended within the
+        certified bound on √V at t_final.
+    samples : int
+    left_region : int
+        Trajectories that left the region (status ``left_box``).
+    failed : int
+        Trajectories whose integration did not end ok otherwise.
+    worst_ratio : float
+        max over the samples of √V(t_final) / (the certified bound on it): ≤ 1 when the claim holds.
+    worst_offset : (r,) ndarray
+        The largest |z̄_i(t_final)| observed (a lower estimate of what the certificate bounds
+        by ``certificate.offset_bound`` ultimately).
+    bound_at_t_final : float
+        The certified bound on √V(t_final) from the largest √V(0) of the samples.
+    result : MonteCarloResult
+    """
+
+    passed: bool
+    samples: int
+    left_region: int
+    failed: int
+    worst_ratio: float
+    worst_offset: np.ndarray
+    bound_at_t_final: float
+    result: MonteCarloResult
+
+    def __repr__(self) -> str:
+        return (f"CertificateCheck({'passed' if self.passed else 'FAILED'}: {self.samples} samples, left the region "
+                f"{self.left_region}, failed {self.failed}, worst √V(t_f)/bound {self.worst_ratio:.4g}, worst offsets "
+                f"{np.array2string(self.worst_offset, precision=4)})")
+
+
+def check_certificate(
+    certificate: Any,
+    loop: Any,
+    n: int = 1024,
+    *,
+    t_final: float,
+    seed: int = 0,
+    threads: int | None = None,
+    rtol: Any = None,
+    atol: Any = None,
+) -> CertificateCheck:
+    """Checks a :class:`~robustiol.certificate.LoopCertificate` by simulation: initial states
+    sampled in the claim's set (z̄ uniform in the ellipsoid z̄ᵀX⁻¹z̄ ≤ c, η uniform in its box),
+    θ over Θ (jointly, Sobol), the nonlinear loop with the region as its state box.
+
+    Parameters
+    ----------
+    certificate : LoopCertificate
+        From :func:`robustiol.certificate.certify` (``exists`` must be True).
+    loop : ClosedLoop
+        The loop of the certified design (same K).
+    n : int
+        Samples.
+    t_final : float
+    seed, threads, rtol, atol
+        As :func:`robustiol.montecarlo`.
+
+    Returns
+    -------
+    CertificateCheck
+    """
+    cert = certificate
+    if not getattr(cert, "exists", False):
+        raise InvalidInput("the certificate does not exist: there is no claim to check")
+    lin = loop.lin
+    M = lin.model
+    states = list(M.states)
+    zi = [states.index(z) for z in lin.z_flat]
+    ei = [states.index(e) for e in lin.eta]
+    r, p = len(zi), M.p
+    from scipy.stats import qmc
+
+    u = qmc.Sobol(r + len(ei) + p + 1, scramble=True, seed=seed).random(_check_n(n))
+    gauss = np.random.default_rng(seed).standard_normal((u.shape[0], r))
+    direction = gauss / np.linalg.norm(gauss, axis=1, keepdims=True)
+    radius = u[:, 0] ** (1.0 / r)  # uniform in the unit ball
+    L = np.linalg.cholesky(cert.X)
+    zbar = math.sqrt(cert.c_region) * (direction * radius[:, None]) @ L.T
+    x0 = np.empty((u.shape[0], M.n))
+    x0[:, zi] = cert.z_s + zbar
+    for j, k in enumerate(ei):
+        lo, hi = cert.region[k]
+        x0[:, k] = lo + (hi - lo) * u[:, 1 + j]
+    th = cert.theta_box[:, 0] + (cert.theta_box[:, 1] - cert.theta_box[:, 0]) * u[:, 1 + len(ei): 1 + len(ei) + p]
+    boxed = loop.with_gain(loop.K, x_limits=(cert.region[:, 0], cert.region[:, 1]))
+    res = montecarlo(boxed, theta=th, x0=x0, t_final=t_final, metrics=["final_x", "t_end"], seed=seed, threads=threads,
+                     rtol=rtol, atol=atol, progress=False, spec=Specification(settled=False))
+    sqrtV0 = np.sqrt(np.einsum("ij,jk,ik->i", zbar, cert.P, zbar))
+    zf = res.metrics["final_x"][:, zi] - cert.z_s
+    sqrtVf = np.sqrt(np.einsum("ij,jk,ik->i", zf, cert.P, zf))
+    bound = cert.sqrt_V_bound(t_final, sqrtV0)
+    left = int(np.sum(res.status == STATUS_NAMES.index("left_box")))
+    failed = int(np.sum(res.status != 0)) - left
+    ok = res.status == 0
+    ratio = float(np.max(sqrtVf[ok] / bound[ok])) if ok.any() else math.nan
+    worst = np.max(np.abs(zf[ok]), axis=0) if ok.any() else np.full(r, np.nan)
+    # 1e-3 of slack covers the integration error of the simulated √V (rtol 1e-6 on the states).
+    passed = left == 0 and failed == 0 and ratio <= 1.0 + 1e-3
+    return CertificateCheck(passed, res.n, left, failed, ratio, worst, float(cert.sqrt_V_bound(t_final, sqrtV0.max())), res)
+
+
+def _check_n(n: Any) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InvalidInput(f"n must be a positive integer, got {n!r}")
+    return int(n)
