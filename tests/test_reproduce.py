@@ -54,8 +54,8 @@ def test_python_m_robustiol_reproduce(tmp_path):
                            "--no-figures"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     stages = [ln.split()[1] for ln in proc.stdout.splitlines() if ln.startswith("[")]
-    assert stages == ["model", "io_linearize", "steady_state", "characterize", "synthesize", "verification",
-                      "simulations", "montecarlo", "figures", "report"]
+    assert stages == ["model", "io_linearize", "steady_state", "characterize", "assumptions", "synthesize",
+                      "verification", "simulations", "certificate", "montecarlo", "figures", "report"]
     assert (tmp_path / "report.md").is_file() and json.loads((tmp_path / "results.json").read_text())["figures"] == []
 
 
@@ -159,13 +159,101 @@ def test_montecarlo(run):
     assert r["montecarlo"]["robust"]["ise_T_quantiles"][-1] < r["montecarlo"]["conventional"]["ise_T_quantiles"][0] / 5
 
 
+def test_w_d_certified(run):
+    """The certified W_d encloses every value found, by sampling or by the branch and bound."""
+    _, r = run
+    ch = r["characterization"]
+    assert ch["W_d_bound_kind"] == "certified"
+    for b, f, smp in zip(ch["W_d_bound"], ch["W_d_found"], ch["W_d_sampled"]):
+        assert f <= b and smp <= b * (1 + 1e-12) and b <= f * (1 + 1e-3)
+
+
+def test_zero_dynamics_over_theta(run):
+    """With C_B, T held at the set-point, C_B's equation fixes F/V = (k1 C_A − k2 C_BS)/C_BS, and
+    C_A' = F/V (C_A0 − C_A) − k1 C_A − k3 C_A² is a quadratic q(C_A): its two roots are the
+    operating and the second equilibrium, q' at the roots their zeros (opposite in sign)."""
+    _, r = run
+    x, _ = _closed_form()
+    CB, T = x[1], x[2]
+    k1, k3 = A1 * math.exp(-E1 / (R * T)), A3 * math.exp(-E3 / (R * T))
+    a_r = r["assumptions"]
+    assert a_r["verdict"] == "stable" and a_r["certified"] and a_r["beta_nonsingular"]
+    assert not a_r["wide_certified"] and a_r["second_equilibria"]
+
+    def quad(a2):
+        k2 = a2 * math.exp(-E2 / (R * T))
+        return np.array([-(k1 / CB + k3), k1 * CA0 / CB + k2 - k1, -k2])
+
+    for e in a_r["second_equilibria"]:
+        c = quad(e["A2"])
+        small = min(np.roots(c).real)
+        assert abs(e["C_A"] - small) < 1e-6 * max(small, 1e-3), e
+        assert abs(e["zero"] - np.polyval(np.polyder(c), small)) < 1e-6, e
+        assert e["stable"] is False
+    for e in a_r["operating_zeros"]:
+        c = quad(e["A2"])
+        big = max(np.roots(c).real)
+        assert abs(e["zero"] - np.polyval(np.polyder(c), big)) < 1e-6, e
+    # the certified contraction bound lies above the true max of q' over the region × Θ (at the
+    # low C_A face and the largest A2), and close to it
+    lo = a_r["region"][0][0]
+    true_max = max(np.polyval(np.polyder(quad(a2)), lo) for a2 in (1.8e5, 2.2e6))
+    # (this oracle evaluates at the closed-form operating point, which the package's Newton
+    # solution matches to 1e-9 relative: the comparison allows that much, no more)
+    assert true_max - 1e-9 * abs(true_max) <= a_r["contraction_bound"] < 0.0
+    assert a_r["contraction_bound"] - true_max < 0.1 * abs(true_max)
+    # det β(x) = −C_B/(ρ C_p V) over C_B ∈ C_BS ± 0.1, enclosed
+    lo_d, hi_d = a_r["beta_true_det"]
+    true_lo, true_hi = -(CB + 0.1) / (RHO_CP * V), -(CB - 0.1) / (RHO_CP * V)
+    assert lo_d <= true_lo + 1e-9 * abs(true_lo) and true_hi - 1e-9 * abs(true_hi) <= hi_d < 0.0
+    assert hi_d - lo_d < 1.01 * (true_hi - true_lo)  # β is affine in C_B: the enclosure is tight
+
+
+def test_certificate(run):
+    """The claim's numbers hang together (ρ = δ/α; the offsets are the ellipsoid z̄ᵀX⁻¹z̄ ≤ ρ²'s
+    half-widths √(ρ² X_ii), the starts those of c), the Monte Carlo check of the covered set
+    passes, and the figures' starts lie outside the region by what the region says."""
+    _, r = run
+    ce = r["certificate"]
+    assert ce["exists"] and ce["certified"] and not ce["reasons"]
+    assert ce["alpha"] >= 11.0 * (1 - 1e-6)
+    assert abs(ce["rho"] - ce["delta"] / ce["alpha"]) < 1e-12 * ce["rho"]
+    X = np.array(ce["X"])
+    np.testing.assert_allclose(ce["offset_bound"], ce["rho"] * np.sqrt(np.diag(X)), rtol=1e-9)
+    np.testing.assert_allclose(ce["start_bound"], np.sqrt(ce["c_claim"] * np.diag(X)), rtol=1e-9)
+    assert ce["c_claim"] >= ce["rho"] ** 2
+    assert all(v < 0 for v in ce["eta_faces"].values())
+    ck = ce["check"]
+    assert ck["passed"] and ck["left_region"] == 0 and ck["failed"] == 0 and ck["worst_ratio"] <= 1.0
+    assert np.all(np.abs(ck["worst_offset"]) <= np.array(ce["offset_bound"]))
+    # the mismatch offset the constant term of the rest sets lies inside the ultimate bound
+    derived = [abs(s["final_offset"][1]) for s in r["simulations"] if s["design"] == "derived"]
+    assert max(derived) < ce["offset_bound"][1]
+    x, _ = _closed_form()
+    f3 = ce["figure_starts"]["fig3"]
+    assert not f3["in_region"]
+    np.testing.assert_allclose(f3["outside_by"], [x[0] - 0.1 - 0.15, 0.0, 390.0 - (x[2] + 10.0)], atol=1e-9)
+
+
+def test_conventional_at_the_robust_bandwidth(run):
+    """K = −11 I, eq. (69) without its off-diagonal digits, performs like eq. (69) over the box."""
+    _, r = run
+    f, rb = r["montecarlo"]["conventional_fast"], r["montecarlo"]["robust"]
+    np.testing.assert_allclose(f["ise_T_quantiles"], rb["ise_T_quantiles"], rtol=1e-3)
+    assert abs(f["final_offset_T_max"] / rb["final_offset_T_max"] - 1) < 0.01
+    s_phys = 1.2e6 / (1.2e6 - 1.8e5)
+    for m in r["montecarlo"].values():
+        assert m["robustness_margin"]["s_fail"] is None or m["robustness_margin"]["s_fail"] > s_phys
+
+
 def test_figures_and_report(run):
     import matplotlib.image as mpimg
 
     out, r = run
     names = set(r["figures"])
     assert names == {"fig2_conventional.png", "fig3_robust.png", "fig4_robust.png", "envelope_conventional.png",
-                     "envelope_robust.png", "robustness_map_A2.png", "robustness_map_x0.png"}
+                     "envelope_conventional_fast.png", "envelope_robust.png", "robustness_map_A2.png",
+                     "robustness_map_x0.png"}
     for name in names:
         data = (out / name).read_bytes()
         assert data[:8] == PNG and len(data) > 10_000, name
@@ -173,7 +261,9 @@ def test_figures_and_report(run):
         assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 300
         assert float(img[..., :3].std()) > 0.01  # not a blank canvas
     text = (out / "report.md").read_text(encoding="utf-8")
-    for needle in ("Eq. (67)", "Eq. (69)", "ten times", "Monte Carlo", "Time per stage", "0.0013"):
+    for needle in ("Eq. (67)", "Eq. (69)", "ten times", "Monte Carlo", "Time per stage", "0.0013",
+                   "Theorem 2's assumptions", "second equilibrium", "A certificate for the nonlinear loop",
+                   "Khalil 2002, Thm 4.18", "**certified**", "bandwidth", "passes** when"):
         assert needle in text
 
 

@@ -24,13 +24,15 @@ import numpy as np
 from . import plots
 from . import regions as R
 from ._core import __version__
+from .assumptions import zero_dynamics_over_theta
+from .certificate import certify
 from .closed_loop import ClosedLoop
 from .examples import cstr
 from .iolin import io_linearize
 from .montecarlo import montecarlo
 from .operating_point import steady_state
 from .polytope import UncertainLinearModel
-from .robustness import robustness_margin, worst_case
+from .robustness import check_certificate, robustness_margin, worst_case
 from .specification import Specification
 from .synthesis import synthesize
 from .uncertainty import characterize
@@ -62,6 +64,11 @@ REGION_HALF_WIDTH = (0.1, 0.1, 10.0)
 DECAY_RATE = 11.0
 #: The weights that reproduce eq. (69) without a region: a/b = 655.
 WEIGHT_RATIO = 655.0
+#: The conventional design at the robust gain's bandwidth: every outer pole at −11 (K = −11 I).
+FAST_POLES = -11.0
+#: The region of the zero-dynamics search: C_A over its physical range [0, C_A0] (the second,
+#: unstable equilibrium lies near C_A ≈ 0.012), C_B and T as the characterization's region.
+ZD_CA_RANGE = (0.0, 1.0)
 #: What a Monte Carlo sample must do to pass: its integration ends ok and both outputs settle by
 #: t = 10 min into max(2 % of their initial deviation, 0.001 kmol/m³ for C_B, 0.1 K for T) — a
 #: band floor in each output's units, since C_B starts within 0.001 of its set-point (its 2 %
@@ -154,7 +161,7 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
     timings: dict[str, float] = {}
-    stages = 10
+    stages = 12
     state = {"i": 0, "t": time.perf_counter()}
 
     def done(name: str, line: str) -> None:
@@ -224,6 +231,7 @@ def reproduce(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         plant = characterize(lin, op, region=region)
+        plant_sampled = characterize(lin, op, region=region, bound="sampled")
     A1 = np.asarray(plant.A_k[0], dtype=float)
     ratio = A1 / EQ67_PRINTED
     dH2_rcp = -cstr.TABLE_1["dH2"] / (cstr.TABLE_1["rho"] * cstr.TABLE_1["Cp"])
@@ -241,12 +249,43 @@ def reproduce(
         "B0": plant.B0,
         "W_d": plant.W_d,
         "W_d_bound": plant.W_d_bound,
+        "W_d_bound_kind": plant.bound,
+        "W_d_found": plant.W_d_found,
+        "W_d_sampled": plant_sampled.W_d_bound,
         "W_d_argmax": [{k: v for k, v in a.items()} for a in plant.W_d_argmax],
         "region": plant.region,
         "rest_constant_per_theta": rest0,
     }
     done("characterize", f"A_1 derived {_m(A1)} vs printed {_m(EQ67_PRINTED)} "
-         f"(row 2 × {ratio[1, 0]:.2f}), W_d = diag({plant.W_d_bound[0]:.4g}, {plant.W_d_bound[1]:.4g})")
+         f"(row 2 × {ratio[1, 0]:.2f}), W_d = diag({plant.W_d_bound[0]:.4g}, {plant.W_d_bound[1]:.4g}) ({plant.bound})")
+
+    # ---------------------------------------------------------------- 3b. Theorem 2's assumptions over Θ
+    zd_near = zero_dynamics_over_theta(lin, op, region=region)
+    zd_wide = zero_dynamics_over_theta(lin, op, region=[ZD_CA_RANGE, *region[1:]])
+    second = [e for e in zd_wide.other_branches]
+    R_["assumptions"] = {
+        "region": zd_near.region,
+        "verdict": zd_near.verdict,
+        "certified": zd_near.certified,
+        "contraction_bound": zd_near.contraction_bound,
+        "beta_nominal_det": zd_near.beta_nominal,
+        "beta_true_det": zd_near.beta_true,
+        "beta_nonsingular": zd_near.beta_nonsingular,
+        "wide_region": zd_wide.region,
+        "wide_verdict": zd_wide.verdict,
+        "wide_certified": zd_wide.certified,
+        "second_equilibria": [{"A2": e.theta["A2"], "C_A": float(e.x[0]), "zero": float(np.max(e.zeros.real)),
+                               "stable": e.stable} for e in second],
+        "operating_zeros": [{"A2": e.theta["A2"], "zero": float(np.max(e.zeros.real))} for e in zd_near.equilibria if e.operating],
+    }
+    n_th = len({e.theta["A2"] for e in zd_wide.equilibria})
+    unstable2 = [e for e in second if e.stable is False]
+    far = (f"a second equilibrium for {len({e.theta['A2'] for e in second})} of {n_th} θ samples, "
+           f"{len(unstable2)} of them unstable, at C_A ∈ [{min(float(e.x[0]) for e in second):.3g}, "
+           f"{max(float(e.x[0]) for e in second):.3g}]") if second else "no second equilibrium"
+    done("assumptions", f"zero dynamics over Θ: {zd_near.verdict} ({'certified contracting' if zd_near.certified else 'sampled'}) "
+         f"on the region; over C_A ∈ {list(ZD_CA_RANGE)}: {far}; "
+         f"det β {'≠ 0 (certified)' if zd_near.beta_nonsingular else 'may vanish'}")
 
     # ---------------------------------------------------------------- 4. synthesize (Theorem 1)
     printed = UncertainLinearModel.from_affine(np.zeros((2, 2)), [EQ67_PRINTED], np.eye(2), theta_box=EQ67_THETA_BOX)
@@ -274,6 +313,7 @@ def reproduce(
     for key, d in (("eq67_printed_region", d_region), ("derived", d_derived)):
         v = d.verification
         ver[key] = {"gamma_bound": d.gamma, "hinf_verified": v.hinf_worst, "nu_bound": d.nu, "h2_verified": v.h2_worst,
+                    "gamma_solver": d.gamma_solver, "nu_solver": d.nu_solver,
                     "passed": bool(v.passed), "max_pole_real": max(float(np.max(vc.poles.real)) for vc in v.vertices)}
     R_["verification"] = ver
     vr = ver["eq67_printed_region"]
@@ -282,12 +322,14 @@ def reproduce(
 
     # ---------------------------------------------------------------- 6. simulations (Figs. 2–4)
     robust = ClosedLoop(lin, op, cstr.K_ROBUST)
+    K_fast = FAST_POLES * np.eye(2)
     designs = {
         "conventional": robust.with_gain(cstr.K_CONVENTIONAL),
+        "conventional_fast": robust.with_gain(K_fast),
         "robust": robust,
         "derived": robust.with_gain(d_derived.K),
     }
-    gains = {"conventional": cstr.K_CONVENTIONAL, "robust": cstr.K_ROBUST, "derived": d_derived.K}
+    gains = {"conventional": cstr.K_CONVENTIONAL, "conventional_fast": K_fast, "robust": cstr.K_ROBUST, "derived": d_derived.K}
     t = np.linspace(0.0, T_FINAL, 401)
     sims: list[dict[str, Any]] = []
     trajs: dict[tuple[str, str, float], Any] = {}
@@ -308,11 +350,37 @@ def reproduce(
     done("simulations", f"{len(sims)} runs; largest |T offset| at t = {T_FINAL:g} min: conventional {worst_conv:.3g} K, "
          f"robust {worst_rob:.3g} K")
 
+    # ---------------------------------------------------------------- 6b. the certificate and its check
+    cert = certify(d_derived)
+    cert_rec: dict[str, Any] = {"exists": cert.exists, "certified": cert.certified, "claim": cert.claim,
+                                "reasons": list(cert.reasons), "alpha": cert.alpha, "rho": cert.rho, "delta": cert.delta,
+                                "w": cert.w, "c_claim": cert.c_region, "offset_bound": cert.offset_bound,
+                                "start_bound": cert.start_bound, "eta_faces": cert.eta_faces, "X": cert.X}
+    fig_x0 = {"fig3": cstr.X0_FIG3, "fig4": cstr.X0_FIG4}
+    reg = np.asarray(region)
+    cert_rec["figure_starts"] = {
+        k: {"x0": v, "in_region": bool(np.all((v >= reg[:, 0]) & (v <= reg[:, 1]))),
+            "outside_by": np.maximum(reg[:, 0] - v, v - reg[:, 1]).clip(min=0.0)}
+        for k, v in fig_x0.items()
+    }
+    if cert.exists:
+        n_check = 1 << max(6, (samples // 20).bit_length() - 1)  # a power of 2 (Sobol balance), about samples / 20
+        t0 = time.perf_counter()
+        chk = check_certificate(cert, designs["derived"], n_check, t_final=T_FINAL, seed=seed, threads=threads)
+        cert_rec["check"] = {"samples": chk.samples, "passed": chk.passed, "left_region": chk.left_region, "failed": chk.failed,
+                             "worst_ratio": chk.worst_ratio, "worst_offset": chk.worst_offset,
+                             "bound_at_t_final": chk.bound_at_t_final, "seconds": time.perf_counter() - t0}
+    R_["certificate"] = cert_rec
+    done("certificate", (f"ρ = {cert.rho:.4g} (√V), offsets ≤ C_B {cert.offset_bound[0]:.3g}, T {cert.offset_bound[1]:.3g} K; "
+                         f"simulation check {'passed' if cert_rec['check']['passed'] else 'FAILED'} on {cert_rec['check']['samples']} "
+                         f"samples, worst T offset {cert_rec['check']['worst_offset'][1]:.3g} K") if cert.exists
+         else f"none: {cert.reasons[0]}")
+
     # ---------------------------------------------------------------- 7. Monte Carlo
     mc: dict[str, Any] = {}
     studies: dict[str, Any] = {}
     n_x0 = max(samples // 4, 1)
-    for name in ("conventional", "robust"):
+    for name in ("conventional", "conventional_fast", "robust"):
         cl = designs[name]
         t0 = time.perf_counter()
         res = montecarlo(cl, samples, theta="sobol", x0=cstr.X0_FIG3, t_final=T_FINAL, seed=seed, threads=threads, spec=SPEC)
@@ -443,7 +511,7 @@ def _figures(out: Path, op: Any, trajs: dict, studies: dict, t: np.ndarray) -> l
     from matplotlib.colors import LogNorm
     from scipy.stats import binned_statistic_2d
 
-    fig, axes = plt.subplots(2, 2, figsize=(10.0, 7.2), sharex=True, sharey=True)
+    fig, axes = plt.subplots(2, len(studies), figsize=(5.0 * len(studies), 7.2), sharex=True, sharey=True, squeeze=False)
     for col, (design, (_, res_x0)) in enumerate(studies.items()):
         ok = res_x0.ok
         bins = int(np.clip(np.sqrt(ok.sum() / 10.0), 4, 20))  # ≥ ~10 samples per cell
@@ -499,14 +567,24 @@ def _report(R_: dict) -> str:
       f"{op['u'][1]:.1f} kJ/min |")
     w(f"| eq. (67) row 1 of A₁ | [0.0013, 5.2e-5] | [{A1[0, 0]:.4g}, {A1[0, 1]:.3g}] |")
     w(f"| eq. (67) row 2 of A₁ | [0.0155, 6.2e-4] | [{A1[1, 0]:.4g}, {A1[1, 1]:.3g}] (× {ratio[1, 0]:.1f}) |")
-    w(f"| W_d, weights, pole region | not printed | W_d = diag({ch['W_d_bound'][0]:.3g}, {ch['W_d_bound'][1]:.3g}); "
-      f"eq. (69) reproduced with a = b = 1, W_d = I, Re s < −{DECAY_RATE:g} (or a/b = {WEIGHT_RATIO:g}) |")
+    w(f"| W_d, weights, pole region | not printed | W_d = diag({ch['W_d_bound'][0]:.3g}, {ch['W_d_bound'][1]:.3g}) "
+      f"({ch['W_d_bound_kind']}); eq. (69) reproduced with a = b = 1, W_d = I, Re s < −{DECAY_RATE:g} (or a/b = {WEIGHT_RATIO:g}) |")
+    asm = R_["assumptions"]
+    w(f"| Theorem 2: zero dynamics stable over Θ | assumed | {asm['verdict']} on the region "
+      f"({'certified: contracting for every θ' if asm['certified'] else 'sampled θ only'}); det β ≠ 0 "
+      f"{'certified' if asm['beta_nonsingular'] else 'not certified'} |")
     w(f"| eq. (69) K | [[−11.0, −0.001], [−0.001, −11.0]] | {_m(reg['K'], '{:.4g}')} |")
     w(f"| Fig. 2 (conventional, 85 % perturbation) | \"loss of performance\" | stable; T offset {c85['final_offset'][1]:+.3g} K, "
       f"ISE(T) {c85['ise'][1]:.3g} |")
     w(f"| Figs. 3–4 (robust, three A2, two x0) | set-points held | largest T offset {r_max:.3g} K (from the rest's constant term) |")
+    ce = R_["certificate"]
+    w("| nonlinear closed loop | stability claimed from the linear design | "
+      + (f"certified ultimate bound: T offset ≤ {ce['offset_bound'][1]:.3g} K, C_B ≤ {ce['offset_bound'][0]:.3g} kmol/m³, "
+         f"from starts within {ce['start_bound'][1]:.3g} K, {ce['start_bound'][0]:.3g} kmol/m³ (estimate by simulation: worst "
+         f"T offset {ce['check']['worst_offset'][1]:.3g} K) |" if ce["exists"] else f"no certificate: {ce['reasons'][0]} |"))
     w(f"| whole box ({mc['robust']['samples']} samples) | — | fraction passing {mc['conventional']['fraction_passed']:.4f} "
-      f"(conventional), {mc['robust']['fraction_passed']:.4f} (robust) |\n")
+      f"(conventional), {mc['conventional_fast']['fraction_passed']:.4f} (conventional at −{-FAST_POLES:g}), "
+      f"{mc['robust']['fraction_passed']:.4f} (robust); estimates |\n")
 
     w("## Model, I/O linearization, operating point\n")
     w(f"* Relative degrees {tuple(mo['relative_degrees'])} (paper: both 1); β(x_s) = {_m(mo['beta_at_op'])} "
@@ -530,12 +608,47 @@ def _report(R_: dict) -> str:
       f"−ΔH₂/(ρC_p) × row 1 = {ch['minus_dH2_over_rho_Cp']:.4g} × row 1, about **ten times** the printed row "
       f"(factors {ratio[1, 0]:.2f} and {ratio[1, 1]:.2f}); no constant of Table 1 was tuned to hide this. "
       "W_d (not printed) bounds the higher-order rest of Lemma 2 over C_A, C_B ± 0.1 kmol/m³, T ± 10 K and Θ: "
-      f"W_d = diag({ch['W_d_bound'][0]:.4g}, {ch['W_d_bound'][1]:.4g}). The rest has a constant term "
+      f"W_d = diag({ch['W_d_bound'][0]:.6g}, {ch['W_d_bound'][1]:.6g}), **{ch['W_d_bound_kind']}** "
+      + ("(an interval branch-and-bound enclosure of the rest's maximum over the whole box, mean-value form; "
+         f"the largest value it evaluated is ({ch['W_d_found'][0]:.6g}, {ch['W_d_found'][1]:.6g}), so the bound is "
+         f"tight to {max(b / f - 1 for b, f in zip(ch['W_d_bound'], ch['W_d_found'])):.1e}). "
+         if ch["W_d_bound_kind"] == "certified" else "(the largest value found by sampling: an estimate). ")
+      + f"The sampled estimate (Sobol points plus local refinement) gives ({ch['W_d_sampled'][0]:.6g}, "
+      f"{ch['W_d_sampled'][1]:.6g}): here the maximum sits at a corner (T = T_S + 10 K), which sampling finds. "
+      "The rest has a constant term "
       f"θ·({ch['rest_constant_per_theta'][0]:.4g}, {ch['rest_constant_per_theta'][1]:.4g}) at z = 0 "
       "(Δ at the set-point is θ k₂(T_S) C_BS ≠ 0), so a pure state feedback leaves a small offset under mismatch.\n")
 
+    asm = R_["assumptions"]
+    w("## Theorem 2's assumptions over Θ\n")
+    w("Theorem 2 assumes the zero dynamics are (exponentially) stable and β(x) is nonsingular for **every** θ, not only "
+      "at the nominal point the paper checks. For the CSTR the zero dynamics are the C_A equation with C_B, T held at "
+      "their set-points.\n")
+    zs = [z["zero"] for z in asm["operating_zeros"]]
+    w(f"* On the characterization's region (C_A ∈ [{asm['region'][0][0]:.4g}, {asm['region'][0][1]:.4g}]): "
+      f"{asm['verdict']}, "
+      + (f"**certified** — an interval enclosure bounds ∂q/∂C_A ≤ {asm['contraction_bound']:.4g} 1/min over the region × Θ, "
+         "so the zero dynamics contract there for every A2 in the box. " if asm["certified"] else "from the θ samples only (an estimate). ")
+      + f"The operating equilibrium's invariant zero runs from {min(zs):.4g} to {max(zs):.4g} 1/min over the "
+      f"{len(zs)} A2 samples (an estimate: the zeros of the Rosenbrock pencil at each sample).")
+    if asm["second_equilibria"]:
+        se = asm["second_equilibria"]
+        w(f"* Over C_A's physical range [{asm['wide_region'][0][0]:g}, {asm['wide_region'][0][1]:g}] the search also finds a **second equilibrium** of the "
+          f"zero dynamics at C_A ≈ {min(e['C_A'] for e in se):.3g}…{max(e['C_A'] for e in se):.3g} (moving with A2), "
+          f"{'unstable' if all(e['stable'] is False for e in se) else 'of mixed stability'} (zero "
+          f"{min(e['zero'] for e in se):+.3g}…{max(e['zero'] for e in se):+.3g} 1/min). Contraction is therefore "
+          f"{'not ' if not asm['wide_certified'] else ''}certified on the wide range: the zero dynamics are stable only "
+          "locally, and the loop's region of validity must stay above that second steady state — which the "
+          "characterization's region does.")
+    w(f"* det β_o(x) ∈ [{asm['beta_nominal_det'][0]:.4g}, {asm['beta_nominal_det'][1]:.4g}] and det β(x, θ) ∈ "
+      f"[{asm['beta_true_det'][0]:.4g}, {asm['beta_true_det'][1]:.4g}] over the region "
+      f"({'certified: both exclude 0' if asm['beta_nonsingular'] else 'not certified nonzero'}); β does not depend on A2 here.\n")
+
     w("## Eq. (69): the robust gain\n")
-    w("| design | settings | K | γ bound | ‖T_zw‖∞ verified | ν bound | ‖T_zw‖₂ verified | printed digits |\n|---|---|---|---|---|---|---|---|")
+    w("γ and ν are **certified** bounds: the bounded-real and H₂ LMIs are checked by eigenvalues at the returned K and X "
+      "at every vertex (the solver's own values are beside them in results.json); the verified norms are the true "
+      "worst-vertex ‖T_zw‖∞ (bisection on the Hamiltonian) and ‖T_zw‖₂ (Lyapunov equation).\n")
+    w("| design | settings | K | γ (certified) | ‖T_zw‖∞ verified | ν (certified) | ‖T_zw‖₂ verified | printed digits |\n|---|---|---|---|---|---|---|---|")
     w("| paper, eq. (69) | not stated | [[−11.0, −0.001], [−0.001, −11.0]] | — | — | — | — | — |")
     for key in ("eq67_printed_region", "eq67_printed_weights", "eq67_printed_unit_weights", "derived"):
         d = sy[key]
@@ -575,42 +688,96 @@ def _report(R_: dict) -> str:
       f"offset is {off_ratio:.1f} times larger (≈ 11/1.5), but neither design loses the set-point by more than a fraction of a kelvin. "
       "The offsets match the prediction from the constant term of the rest, and vanish at the nominal A2 up to "
       "the integration tolerance (the decoupling is exact there).\n")
+    fast85 = next(s for s in R_["simulations"] if s["design"] == "conventional_fast" and s["x0"] == "fig3" and s["A2"] == 1.8e5)
+    w(f"Most of that difference is bandwidth, not robustness: the conventional design with its poles at −{-FAST_POLES:g} "
+      f"(K = −{-FAST_POLES:g} I, the rows 'conventional_fast') settles with an offset of {fast85['final_offset'][1]:+.3g} K "
+      f"and ISE(T) {fast85['ise'][1]:.4g}, within {abs(fast85['ise'][1] / rob85['ise'][1] - 1) * 100:.2g} % of the robust gain's "
+      "— eq. (69) is, to its printed digits, a diagonal gain at −11. What the multi-model synthesis adds is the "
+      "guarantee (γ, the region at every vertex) rather than a different controller.\n")
+
+    ce = R_["certificate"]
+    w("## A certificate for the nonlinear loop\n")
+    w("Theorem 1 certifies the linear polytope; the nonlinear closed loop is ż̄ = (A(θ) + B K) z̄ + Δ(z̄, η, θ) with the "
+      "rest Δ bounded by W_d only inside the region, and η (here C_A) running on its own. `certify` turns the "
+      "certified pieces (X at every vertex, the certified W_d box, interval enclosures of η̇ on the region's η faces) "
+      "into the claim that holds, or says why none does.\n")
+    if ce["exists"]:
+        w(f"* Claim ({'certified' if ce['certified'] else 'not certified'}): {ce['claim']}.")
+        w(f"* Its numbers: decay rate α = {ce['alpha']:.4g} 1/min of V = z̄ᵀX⁻¹z̄ at every vertex, rest gain "
+          f"δ = max √(dᵀX⁻¹d) over the W_d box = {ce['delta']:.4g}, so √V settles below ρ = δ/α = {ce['rho']:.4g}; the largest "
+          f"level set certified inside the region is c = {ce['c_claim']:.4g} (η̇ points inward on the C_A faces, margins "
+          + ", ".join(f"{k}: {v:.3g}" for k, v in ce["eta_faces"].items()) + ").")
+        w(f"* What it means in the outputs' units: from any start with |C_B − C_BS| ≲ {ce['start_bound'][0]:.3g} kmol/m³ and "
+          f"|T − T_S| ≲ {ce['start_bound'][1]:.3g} K (the ellipsoid's extent) and C_A in the region, the offsets end below "
+          f"{ce['offset_bound'][0]:.3g} kmol/m³ and {ce['offset_bound'][1]:.3g} K for every A2 in the box. The largest simulated "
+          f"final T offset of this gain is {max(abs(x['final_offset'][1]) for x in R_['simulations'] if x['design'] == 'derived'):.3g} K "
+          f"(the Figs. 3–4 runs; the constant term of the rest sets it), so the ultimate bound is conservative by a factor "
+          f"{ce['offset_bound'][1] / max(abs(x['final_offset'][1]) for x in R_['simulations'] if x['design'] == 'derived'):.2g}.")
+        ck = ce["check"]
+        w(f"* Checked by simulation (an estimate, not part of the certificate): {ck['samples']} Sobol samples of A2 × the "
+          f"covered initial set, {'every one stays' if ck['passed'] else 'NOT every one stays'} in the region and below the "
+          f"claimed bound (worst √V / bound {ck['worst_ratio']:.3g}, {ck['left_region']} left the region, {ck['failed']} "
+          f"exceeded the bound; worst T offset at 10 min {ck['worst_offset'][1]:.3g} K).")
+    else:
+        w("* No certificate: " + "; ".join(ce["reasons"]) + ".")
+    fs = ce["figure_starts"]
+    names = ("C_A", "C_B", "T")
+    for k, lab in (("fig3", "Fig. 3"), ("fig4", "Fig. 4")):
+        f = fs[k]
+        outside = [f"{names[i]} by {f['outside_by'][i]:.3g}" for i in range(3) if f["outside_by"][i] > 0]
+        w(f"* {lab} starts at x0 = {_m(f['x0'], '{:.4g}')}: " + ("inside the region" if f["in_region"]
+                                                             else "outside the region (" + ", ".join(outside) + ")")
+          + (", so the certificate says nothing about the first part of its transient; the simulations (estimates) "
+             "show it entering and settling." if not f["in_region"] else "."))
+    w("")
 
     w("## Monte Carlo over the uncertainty box\n")
-    c, r = mc["conventional"], mc["robust"]
+    c, f_, r = mc["conventional"], mc["conventional_fast"], mc["robust"]
     w(f"A2 from a scrambled Sobol sequence over [1.8e5, 2.2e6], x0 of Fig. 3, {c['samples']} samples per design "
-      "(the same samples for both); worst case by differential evolution (plus the box corners); robustness margin "
+      "(the same samples for every design); worst case by differential evolution (plus the box corners); robustness margin "
       "= the largest scaling s of the A2 box about the nominal with every sample passing (bisection, s ≤ 4). "
       "These are estimates from simulation at the samples drawn.\n")
     w("A sample **passes** when it meets this specification: " + "; ".join(SPEC.describe()) + ". "
       "Its *status* only says how its integration ended (ok: it reached t = 10 min with finite states).\n")
-    w("| | conventional | robust (69) |\n|---|---|---|")
-    w(f"| fraction passing the specification | {c['fraction_passed']:.4f} | {r['fraction_passed']:.4f} |")
-    w(f"| fraction whose integration ended ok | {c['fraction_ok']:.4f} | {r['fraction_ok']:.4f} |")
+    cols = (c, f_, r)
+    row = lambda lab, fn: w(f"| {lab} | " + " | ".join(fn(x) for x in cols) + " |")  # noqa: E731
+    w(f"| | conventional (−1.5) | conventional (−{-FAST_POLES:g}) | robust (69) |\n|---|---|---|---|")
+    row("fraction passing the specification", lambda x: f"{x['fraction_passed']:.4f}")
+    row("fraction whose integration ended ok", lambda x: f"{x['fraction_ok']:.4f}")
     for i, qv in enumerate(c["quantiles"]):
-        w(f"| ISE(T) q{qv:g} [K² min] | {c['ise_T_quantiles'][i]:.4g} | {r['ise_T_quantiles'][i]:.4g} |")
+        row(f"ISE(T) q{qv:g} [K² min]", lambda x, i=i: f"{x['ise_T_quantiles'][i]:.4g}")
     for i, qv in enumerate(c["quantiles"]):
         if qv in (0.5, 1.0):
-            w(f"| ISE(C_B) q{qv:g} | {c['ise_C_B_quantiles'][i]:.3g} | {r['ise_C_B_quantiles'][i]:.3g} |")
-    w(f"| max \\|T offset\\| at 10 min [K] | {c['final_offset_T_max']:.3g} | {r['final_offset_T_max']:.3g} |")
-    w(f"| worst case over A2: A2, ISE(T) | {c['worst_case']['A2'][0]:.4g}, {c['worst_case']['ise']:.4g} | "
-      f"{r['worst_case']['A2'][0]:.4g}, {r['worst_case']['ise']:.4g} |")
-    w(f"| worst case over A2 × x0 box: ISE | {c['worst_case_x0']['ise']:.4g} at x0 = {_m(c['worst_case_x0']['x0'], '{:.3g}')} | "
-      f"{r['worst_case_x0']['ise']:.4g} at x0 = {_m(r['worst_case_x0']['x0'], '{:.3g}')} |")
+            row(f"ISE(C_B) q{qv:g}", lambda x, i=i: f"{x['ise_C_B_quantiles'][i]:.3g}")
+    row("max \\|T offset\\| at 10 min [K]", lambda x: f"{x['final_offset_T_max']:.3g}")
+    row("worst case over A2: A2, ISE(T)", lambda x: f"{x['worst_case']['A2'][0]:.4g}, {x['worst_case']['ise']:.4g}")
+    row("worst case over A2 × x0 box: ISE", lambda x: f"{x['worst_case_x0']['ise']:.4g} at x0 = {_m(x['worst_case_x0']['x0'], '{:.3g}')}")
     sf = lambda m: f"{m['s']:.3g}" + (" (all pass up to s_max)" if m["s_fail"] is None else f", fails at {m['s_fail']:.3g}")  # noqa: E731
-    w(f"| robustness margin s | {sf(c['robustness_margin'])} | {sf(r['robustness_margin'])} |")
-    w(f"| x0 study ({c['x0_study']['samples']} samples, A2 × x0 box): fraction passing | {c['x0_study']['fraction_passed']:.4f} | "
-      f"{r['x0_study']['fraction_passed']:.4f} |")
-    w(f"| max \\|Q\\| [kJ/min] (effort) | {c['max_abs_u_max'][1]:.4g} | {r['max_abs_u_max'][1]:.4g} |")
-    w(f"| Monte Carlo wall time per trajectory, all threads [µs] | {c['us_per_trajectory']:.1f} | {r['us_per_trajectory']:.1f} |")
+    row("robustness margin s", lambda x: sf(x["robustness_margin"]))
+    row(f"x0 study ({c['x0_study']['samples']} samples, A2 × x0 box): fraction passing",
+        lambda x: f"{x['x0_study']['fraction_passed']:.4f}")
+    row("max \\|Q\\| [kJ/min] (effort)", lambda x: f"{x['max_abs_u_max'][1]:.4g}")
+    row("Monte Carlo wall time per trajectory, all threads [µs]", lambda x: f"{x['us_per_trajectory']:.1f}")
     w("")
     s_phys = R_["settings"]["A2_nominal"] / (R_["settings"]["A2_nominal"] - R_["settings"]["A2_range"][0])
-    w(f"Both designs keep every sampled trajectory ok over the whole box, and the margin search finds no failure "
-      f"(a scaling s > {s_phys:.3g} already includes non-physical A2 < 0): the uncertainty in A2 does not threaten "
-      f"stability. The robust gain buys speed (ISE of T {c['ise_T_quantiles'][2] / r['ise_T_quantiles'][2]:.1f} times "
+    all_pass = all(x["fraction_passed"] == 1.0 and x["x0_study"]["fraction_passed"] == 1.0 for x in cols)
+    fails = {n: x["robustness_margin"]["s_fail"] for n, x in zip(("conventional (−1.5)", f"conventional (−{-FAST_POLES:g})",
+                                                                    "robust"), cols)}
+    phys_ok = all(v is None or v > s_phys for v in fails.values())
+    w(("Every design passes the specification at every sample, in both studies" if all_pass else
+       "Not every sample passes (see the table and the failure counts in results.json)")
+      + (f"; the margin search finds failures only beyond s = {s_phys:.3g}, where the scaled box already includes "
+         "non-physical A2 < 0 (" + ", ".join(f"{n}: {'none up to s = 4' if v is None else f'fails at s = {v:.3g}'}"
+                                            for n, v in fails.items())
+         + "). On this evidence — sampled, not certified — the uncertainty in A2 does not threaten the specification. "
+         if phys_ok else "; the margin search found a failing scaling inside the physical range (see the table). ")
+      + f"The robust gain buys speed (ISE of T {c['ise_T_quantiles'][2] / r['ise_T_quantiles'][2]:.1f} times "
       f"smaller at the median) and a {c['final_offset_T_max'] / r['final_offset_T_max']:.1f} times smaller mismatch "
       f"offset, at the price of a larger control effort (|Q| peaks at {r['max_abs_u_max'][1]:.3g} instead of "
-      f"{c['max_abs_u_max'][1]:.3g} kJ/min; no input limits are imposed, as in the paper).\n")
+      f"{c['max_abs_u_max'][1]:.3g} kJ/min; no input limits are imposed, as in the paper). The conventional design "
+      f"at −{-FAST_POLES:g} matches it (median ISE(T) {f_['ise_T_quantiles'][2]:.4g} vs {r['ise_T_quantiles'][2]:.4g}, "
+      f"max T offset {f_['final_offset_T_max']:.3g} vs {r['final_offset_T_max']:.3g} K): over this box the comparison "
+      "of Figs. 2–3 is one of bandwidth.\n")
     if R_["figures"]:
         w("## Figures\n")
         for f in R_["figures"]:
