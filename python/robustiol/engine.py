@@ -361,7 +361,7 @@ class Simulator:
     u_min, u_max : (m,) array_like, optional
         Input limits (saturation).
     x_min, x_max : (n,) array_like, optional
-        State box: leaving it ends a trajectory with status ``diverged``.
+        State box: leaving it ends a trajectory with status ``left_box``.
     settle_rel : float
         Settling band relative to the initial deviation (default 2 %).
     settle_abs : float or (m,) array_like
