@@ -3,12 +3,17 @@
 Cases:
 
 * the paper's CSTR, θ = relative deviation of A2 (eq. 67), W_d over the region
-  C_A, C_B ± 0.1 kmol/m³, T ± 10 K by Sobol sampling + local maximization (target < 5 s);
+  C_A, C_B ± 0.1 kmol/m³, T ± 10 K (target < 5 s);
 * the same CSTR with E2 uncertain instead (not affine in θ → overbound);
 * the 10-state, r = (3, 3) model of ``symbolic_bench.py`` (a larger symbolic case).
 
 Each case is timed from a fresh Model (no caches): model + steady state + I/O linearization
 ("setup") separately from ``characterize`` (Lemma 1, Lemma 2, the polytope and W_d).
+Every case runs twice, with the certified W_d (interval branch and bound, the default) and with
+the sampled estimate (Sobol samples + local maximization), in the same run: the ratio of the
+times is the price of the certificate, and per channel the bound's tightness is printed as
+certified / best value found (≥ 1 by construction) and certified / sampled (≥ 1 unless the
+sampled estimate is wrong). Targets for the certified W_d: CSTR < 5 s, ten-state < 60 s.
 The derived CSTR A_1 is printed beside the paper's eq. (67). Run:
 ``python benches/characterize_bench.py [--repeat N] [--samples S]``.
 """
@@ -57,23 +62,31 @@ def ten_state_setup():
     return lin, op, region
 
 
-def time_case(name: str, setup, repeat: int, samples: int) -> tuple[float, float, object]:
-    setups, chars = [], []
-    res = None
+def time_case(name: str, setup, repeat: int, samples: int, budget: int | None = None) -> tuple[float, float, object]:
+    """Median setup time, median certified characterize time, the certified result."""
+    setups, chars = [], {"certified": [], "sampled": []}
+    res: dict[str, object] = {}
+    extra = {} if budget is None else {"bound_budget": budget}
     for _ in range(repeat):
         t0 = time.perf_counter()
         lin, op, region = setup()
-        t1 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = characterize(lin, op, region=region, samples=samples)
-        t2 = time.perf_counter()
-        setups.append(t1 - t0)
-        chars.append(t2 - t1)
-    s, c = statistics.median(setups), statistics.median(chars)
-    print(f"{name:<28} setup {s:7.3f} s   characterize {c:7.3f} s median, {chars[0]:7.3f} s first "
-          f"({repeat} runs; {samples} Sobol samples, {res.n_vertices} vertices)")
-    return s, c, res
+        setups.append(time.perf_counter() - t0)
+        for bound in ("certified", "sampled"):
+            t1 = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res[bound] = characterize(lin, op, region=region, samples=samples, bound=bound,
+                                          **(extra if bound == "certified" else {}))
+            chars[bound].append(time.perf_counter() - t1)
+    s = statistics.median(setups)
+    c, smp = statistics.median(chars["certified"]), statistics.median(chars["sampled"])
+    cert, sam = res["certified"], res["sampled"]
+    print(f"{name:<28} setup {s:7.3f} s   characterize certified {c:7.3f} s, sampled {smp:7.3f} s median "
+          f"(ratio {c / smp:.2f}; {repeat} runs; {samples} Sobol samples, {cert.n_vertices} vertices)")
+    for i, (b, f, e) in enumerate(zip(cert.W_d_bound, cert.W_d_found, sam.W_d_bound)):
+        print(f"    W_d[{i}] certified {b:.9g}   certified/found {b / f if f else float('inf'):.3e}   "
+              f"certified/sampled {b / e if e else float('inf'):.6f}")
+    return s, c, cert
 
 
 def main() -> None:
@@ -86,7 +99,8 @@ def main() -> None:
     _, c, res = time_case("CSTR, A2 (affine)", cstr_setup, args.repeat, args.samples)
     time_case("CSTR, E2 (overbound)", lambda: cstr_setup("E2"), args.repeat, args.samples)
     if not args.skip_large:
-        time_case("ten_state r=(3,3)", ten_state_setup, 1, args.samples)
+        _, c10, _ = time_case("ten_state r=(3,3)", ten_state_setup, 1, args.samples)
+        print(f"ten-state characterize with the certified W_d: {c10:.1f} s (target < 60 s): {'OK' if c10 < 60 else 'SLOW'}")
 
     print()
     print(res.summary())
@@ -96,7 +110,7 @@ def main() -> None:
     for i in range(2):
         print(f"  row {i + 1}: derived [{A1[i, 0]:.4g}, {A1[i, 1]:.4g}]   paper [{paper[i, 0]:.4g}, {paper[i, 1]:.4g}]"
               f"   ratio {A1[i, 0] / paper[i, 0]:.3g}, {A1[i, 1] / paper[i, 1]:.3g}")
-    print(f"\nCSTR characterize including W_d: {c:.3f} s (target < 5 s): {'OK' if c < 5 else 'SLOW'}")
+    print(f"\nCSTR characterize including the certified W_d: {c:.3f} s (target < 5 s): {'OK' if c < 5 else 'SLOW'}")
 
 
 if __name__ == "__main__":
