@@ -122,6 +122,42 @@ def test_threads_and_shards_are_bitwise_identical(sim, reference, threads, shard
     _same(reference, res)
 
 
+def test_local_blocks_bound_the_transient_and_change_no_bit(sim, reference, monkeypatch):
+    """A local shard runs as engine sweeps of at most DEFAULT_SHARD samples (the engine returns
+    every metric column before the selected ones are copied out): with blocks of 64, an
+    unsharded study gives the reference's bits, every sweep sees ≤ 64 samples, and a Ctrl-C in a later block keeps the blocks before it."""
+    import importlib
+
+    mc = importlib.import_module("robustiol.montecarlo")  # the module, not the function of that name
+    monkeypatch.setattr(mc, "DEFAULT_SHARD", 64)
+    sizes = []
+    real = type(sim).sweep
+
+    def spy(self, theta, *a, **k):
+        sizes.append(len(theta))
+        return real(self, theta, *a, **k)
+
+    monkeypatch.setattr(type(sim), "sweep", spy)
+    res = montecarlo(sim, 1000, box=BOX, x0_box={"x": (-2.0, 2.0)}, theta="lhs", t_final=T, seed=11)
+    _same(reference, res)
+    assert max(sizes) == 64 and sum(sizes) == 1000 and len(sizes) == 16
+    sizes.clear()
+
+    def interrupt(done, n):
+        if done > 300:
+            raise KeyboardInterrupt
+
+    with pytest.warns(RuntimeWarning, match="interrupted"):
+        part = montecarlo(sim, 1000, box=BOX, x0_box={"x": (-2.0, 2.0)}, theta="lhs", t_final=T, seed=11,
+                          progress=interrupt)
+    finished = part.status != STATUS["cancelled"]
+    j = int(finished.sum())
+    assert 300 <= j < 1000 and finished[:j].all() and not finished[j:].any()
+    assert j >= 64 * (len(sizes) - 1)  # every block before the interrupted one was kept
+    for name in reference.metrics:
+        np.testing.assert_array_equal(part.metrics[name][:j], reference.metrics[name][:j])
+
+
 def test_thread_pool_executor_is_bitwise_identical(sim, reference):
     with ThreadPoolExecutor(max_workers=3) as ex:
         res = montecarlo(

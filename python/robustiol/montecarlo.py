@@ -36,7 +36,7 @@ from .plots import compare_ecdf
 from .results import MonteCarloResult
 from .specification import Specification
 from .store import Checkpoint, require
-from .study import Study, model_fingerprint, plan
+from .study import DEFAULT_SHARD, Study, model_fingerprint, plan
 
 __all__ = ["montecarlo", "compare", "Comparison", "METRICS", "model_fingerprint", "Study", "run", "run_shard"]
 
@@ -250,15 +250,14 @@ def run(
     bar = _Progress(progress, study.N, initial)
     complete = True
 
-    def store(k: int, st: np.ndarray, ms: Mapping[str, np.ndarray]) -> None:
-        a, b = study.shard_range(k)
+    def store(a: int, b: int, st: np.ndarray, ms: Mapping[str, np.ndarray]) -> None:
         status[a:b] = st
         for name in metrics:
             metrics[name][a:b] = ms[name]
 
     try:
         if executor is None:
-            complete = _run_local(study, pending, threads, bar, initial, store, ckpt)
+            complete = _run_local(study, pending, threads, bar, initial, store, ckpt, status, metrics)
         else:
             complete = _run_executor(study, pending, threads, bar, initial, store, ckpt, executor)
     finally:
@@ -278,27 +277,40 @@ def run(
     )
 
 
-def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, done: int, store: Any, ckpt: Any) -> bool:
+def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, done: int, store: Any, ckpt: Any,
+               status: np.ndarray, metrics: Mapping[str, np.ndarray]) -> bool:
     # The engine's binding watches each sweep (Ctrl-C, progress) and hands back the finished
-    # samples of an interrupted one (robustiol.errors.Interrupted).
+    # samples of an interrupted one (robustiol.errors.Interrupted). A shard runs as sweeps of
+    # at most DEFAULT_SHARD samples: the engine returns every metric column of its samples
+    # (28 floats per CSTR sample) before the selected ones are copied out, so the transient
+    # stays O(DEFAULT_SHARD), not O(N), in an unsharded study. A sample's bits do not depend
+    # on how the samples are split (tested), so neither do the results.
     for k in pending:
         a, b = study.shard_range(k)
         th, x0 = study.shard_args(k)
+        for s in range(0, b - a, DEFAULT_SHARD):
+            e = min(b - a, s + DEFAULT_SHARD)
+            try:
+                res = study.sim.sweep(
+                    th[s:e], x0 if study.x0_shared else x0[s:e], study.t_final, threads=threads, solver=study.solver,
+                    progress=lambda d, base=done: bar.update(base + d),
+                )
+            except Interrupted as exc:
+                store(a + s, a + e, exc.result.status, exc.result.metrics)  # the finished samples of this block
+                _warn_interrupted()
+                return False
+            try:
+                store(a + s, a + e, res.status, res.metrics)
+                del res
+                done += e - s
+                bar.update(done)
+            except KeyboardInterrupt:  # between sweeps: the block is kept in memory
+                _warn_interrupted()
+                return False
         try:
-            res = study.sim.sweep(
-                th, x0, study.t_final, threads=threads, solver=study.solver, progress=lambda d, base=done: bar.update(base + d)
-            )
-        except Interrupted as exc:
-            store(k, exc.result.status, exc.result.metrics)  # the finished samples of this shard
-            _warn_interrupted()
-            return False
-        try:
-            store(k, res.status, res.metrics)
             if ckpt is not None:
-                ckpt.write(k, res.status, res.metrics)
-            done += b - a
-            bar.update(done)
-        except KeyboardInterrupt:  # between sweeps: the shard is kept in memory, maybe not on disk
+                ckpt.write(k, status[a:b], {name: metrics[name][a:b] for name in metrics})
+        except KeyboardInterrupt:  # the shard is kept in memory, maybe not on disk
             _warn_interrupted()
             return False
     return True
@@ -325,7 +337,7 @@ def _run_executor(
             for f in finished:
                 k = futures.pop(f)
                 st, ms = f.result()
-                store(k, st, ms)
+                store(*study.shard_range(k), st, ms)
                 if ckpt is not None:
                     ckpt.write(k, st, ms)
                 a, b = study.shard_range(k)
