@@ -13,41 +13,11 @@
 
 use proptest::prelude::*;
 use robustiol_core::bound::{maximize, MaximizeOptions, Objective};
-use robustiol_core::{Error, Instr, Op, Program};
+use robustiol_core::{Error, Op, Program};
 
-#[derive(Default)]
-struct Builder {
-    consts: Vec<f64>,
-    instrs: Vec<Instr>,
-}
+mod common;
+use common::{Builder, Rng};
 
-impl Builder {
-    fn push(&mut self, op: Op, a: u32, b: u32) -> u32 {
-        let dst = self.instrs.len() as u32;
-        self.instrs.push(Instr::new(op, dst, a, b));
-        dst
-    }
-    fn load(&mut self, slot: u32) -> u32 {
-        self.push(Op::Load, slot, 0)
-    }
-    fn c(&mut self, v: f64) -> u32 {
-        self.consts.push(v);
-        self.push(Op::Const, self.consts.len() as u32 - 1, 0)
-    }
-    fn un(&mut self, op: Op, a: u32) -> u32 {
-        self.push(op, a, 0)
-    }
-    fn bin(&mut self, op: Op, a: u32, b: u32) -> u32 {
-        self.push(op, a, b)
-    }
-    fn powi(&mut self, a: u32, n: i32) -> u32 {
-        self.push(Op::PowI, a, n as u32)
-    }
-    fn build(self, n_slots: u32, outputs: Vec<u32>) -> Program {
-        let n = self.instrs.len() as u32;
-        Program::new(n_slots, n, self.consts, self.instrs, outputs).expect("valid program")
-    }
-}
 
 const PEAK: f64 = 0.31372;
 const WIDTH: f64 = 1e-6;
@@ -418,22 +388,6 @@ fn bad_arguments_are_input_errors() {
 // ---------------------------------------------------------------------------------------------
 // Against sampling
 
-/// xorshift64*.
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        let mut x = self.0;
-        x ^= x >> 12;
-        x ^= x << 25;
-        x ^= x >> 27;
-        self.0 = x;
-        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
 /// f = a·sin(b·x + c·y) + d·exp(−e·(x − g)²) + h·x·y + k·y³ on two slots, coefficients from
 /// `coef`.

@@ -12,45 +12,14 @@
 use proptest::prelude::*;
 use robustiol_core::interval::{self, Interval, IntervalEvaluator};
 use robustiol_core::{Error, Instr, Op, Program};
+
+mod common;
+use common::{Builder, Rng};
 use std::f64::consts::{E, FRAC_PI_2, PI};
 
 // ---------------------------------------------------------------------------------------------
 // Helpers
 
-/// A straight-line program built one instruction (and one register) at a time.
-#[derive(Default)]
-struct Builder {
-    consts: Vec<f64>,
-    instrs: Vec<Instr>,
-}
-
-impl Builder {
-    fn push(&mut self, op: Op, a: u32, b: u32) -> u32 {
-        let dst = self.instrs.len() as u32;
-        self.instrs.push(Instr::new(op, dst, a, b));
-        dst
-    }
-    fn load(&mut self, slot: u32) -> u32 {
-        self.push(Op::Load, slot, 0)
-    }
-    fn c(&mut self, v: f64) -> u32 {
-        self.consts.push(v);
-        self.push(Op::Const, self.consts.len() as u32 - 1, 0)
-    }
-    fn un(&mut self, op: Op, a: u32) -> u32 {
-        self.push(op, a, 0)
-    }
-    fn bin(&mut self, op: Op, a: u32, b: u32) -> u32 {
-        self.push(op, a, b)
-    }
-    fn powi(&mut self, a: u32, n: i32) -> u32 {
-        self.push(Op::PowI, a, n as u32)
-    }
-    fn build(self, n_slots: u32, outputs: Vec<u32>) -> Program {
-        let n = self.instrs.len() as u32;
-        Program::new(n_slots, n, self.consts, self.instrs, outputs).expect("valid program")
-    }
-}
 
 /// The one-slot program `op(x)`.
 fn unary(op: Op) -> Program {
@@ -377,27 +346,8 @@ fn bad_inputs_are_errors() {
 // ---------------------------------------------------------------------------------------------
 // Containment over random programs
 
-/// xorshift64*.
-struct Rng(u64);
-
+/// Boxes and points for the containment tests (on the shared generator).
 impl Rng {
-    fn new(seed: u64) -> Self {
-        Rng(seed ^ 0x9E37_79B9_7F4A_7C15 | 1)
-    }
-    fn next_u64(&mut self) -> u64 {
-        let mut x = self.0;
-        x ^= x >> 12;
-        x ^= x << 25;
-        x ^= x >> 27;
-        self.0 = x;
-        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next_u64() % n
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
     /// A box endpoint pair: mostly moderate, sometimes degenerate, tiny, wide or huge.
     fn interval(&mut self) -> Interval {
         let c = match self.below(6) {

@@ -7,26 +7,8 @@
 
 use robustiol_core::math;
 
-/// xorshift64* (Vigna 2016): deterministic, no dependency.
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        let mut x = self.0;
-        x ^= x >> 12;
-        x ^= x << 25;
-        x ^= x >> 27;
-        self.0 = x;
-        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    /// Uniform in [0, 1) with 53 random bits.
-    fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-}
+mod common;
+use common::Rng;
 
 /// Distance in representable doubles between two finite non-negative doubles (0 for equal).
 /// For normal numbers of the same binade this is the error in ulps; across the subnormal

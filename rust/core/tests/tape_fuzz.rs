@@ -11,30 +11,15 @@ use proptest::prelude::*;
 use robustiol_core::tape::{Lanes, HEADER_BYTES, INSTR_BYTES, MAGIC, MAX_SLOTS, VERSION};
 use robustiol_core::{Instr, Kernel, Op, Program};
 
+mod common;
+use common::Rng;
+
 // ---------------------------------------------------------------------------------------------
 // Helpers
 
-/// xorshift64*: deterministic values from a proptest-chosen seed.
-struct Rng(u64);
-
+/// Finite doubles of every kind, on the shared generator (deterministic values from a
+/// proptest-chosen seed).
 impl Rng {
-    fn new(seed: u64) -> Self {
-        Rng(seed ^ 0x9E37_79B9_7F4A_7C15 | 1)
-    }
-    fn next_u64(&mut self) -> u64 {
-        let mut x = self.0;
-        x ^= x >> 12;
-        x ^= x << 25;
-        x ^= x >> 27;
-        self.0 = x;
-        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next_u64() % n
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
     /// A finite double from a mixture: moderate values, small integers, signed zeros, huge
     /// and tiny magnitudes, and arbitrary finite bit patterns (subnormals included).
     fn finite(&mut self) -> f64 {
