@@ -262,7 +262,7 @@ def reproduce(
     # ---------------------------------------------------------------- 3b. Theorem 2's assumptions over Θ
     zd_near = zero_dynamics_over_theta(lin, op, region=region)
     zd_wide = zero_dynamics_over_theta(lin, op, region=[ZD_CA_RANGE, *region[1:]])
-    second = [e for e in zd_wide.other_branches]
+    second = list(zd_wide.other_branches)
     R_["assumptions"] = {
         "region": zd_near.region,
         "verdict": zd_near.verdict,
