@@ -164,6 +164,9 @@ def test_w_d_certified(run):
     _, r = run
     ch = r["characterization"]
     assert ch["W_d_bound_kind"] == "certified"
+    # The sampled value is a plain floating-point evaluation of the rest, whose cancellation
+    # (Δ − θA₁z) costs ~1e-14 relative: at the corner it lands ~6e-15 above the exact value (50
+    # digits), which the certified bound encloses. Hence the slack on the estimate, not the bound.
     for b, f, smp in zip(ch["W_d_bound"], ch["W_d_found"], ch["W_d_sampled"]):
         assert f <= b and smp <= b * (1 + 1e-12) and b <= f * (1 + 1e-3)
 
