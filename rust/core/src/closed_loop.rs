@@ -460,14 +460,6 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             *vj = acc;
             *rj = rhs;
         }
-        // Which lanes hand the solve non-finite numbers: then a failed solve is a blow-up
-        // (status diverged), not a singular β_o.
-        let mut finite_in = [true; L];
-        for blk in beta.iter().chain(self.rhs.iter()) {
-            for l in 0..L {
-                finite_in[l] &= blk[l].is_finite();
-            }
-        }
         let mut ok = [true; L];
         solve_lanes(m, beta, &mut self.rhs, &mut self.col, &mut ok);
         // u within its limits, and the integrands Σ_j w(u_j − u_ref,j) of the input integrals.
@@ -522,7 +514,14 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         }
         for l in 0..L {
             if !ok[l] {
-                fail[l] = Some(if finite_in[l] { Status::SingularBeta } else { Status::Diverged });
+                // A failed solve of non-finite numbers is a blow-up (status diverged), not a
+                // singular β_o. Checked here, on the rare failure, not before every solve: the
+                // solve overwrote its copies, but β_o is still in the kernel's registers and
+                // v − α_o is non-finite exactly when v or α_o is.
+                let beta_regs = &cl.out_reg[n + n * m + 2 * m..n + n * m + 2 * m + m * m];
+                let finite_in = beta_regs.iter().all(|&reg| self.ws.regs[reg][l].is_finite())
+                    && self.v.iter().chain(alpha.iter()).all(|b| b[l].is_finite());
+                fail[l] = Some(if finite_in { Status::SingularBeta } else { Status::Diverged });
                 for d in dy.iter_mut() {
                     d[l] = 0.0;
                 }
