@@ -3,7 +3,9 @@
 The case (``docs/benchmarks.md``): the paper's CSTR with inner loop + gain (69), A2 uniform
 over [1.8e5, 2.2e6], x0 = (0.15, 0.7, 390), t in [0, 10] min, Dormand–Prince 5(4) at rtol 1e-6,
 atol 1e-9, ISE carried as an extra state. Every implementation integrates the same samples
-and the script checks that they agree before it prints µs per trajectory and the ratios::
+and the script checks that they agree — the ISE of every sample within one tolerance unit
+(atol + rtol·|ISE|) of robustiol's, else it stops with an error — before it prints µs per
+trajectory and the ratios::
 
     python benches/compare.py [--samples 20000] [--scipy-samples 200] [--threads 1]
 
@@ -195,6 +197,13 @@ def numba_sweep():  # type: ignore[no-untyped-def]
     return solve
 
 
+def _agree(name: str, err: float) -> None:
+    """The same method at the same tolerances: the ISEs must agree to one tolerance unit (they
+    differ by ~1e-7 units in practice: the same steps, rounding apart)."""
+    if not err <= 1.0:
+        raise SystemExit(f"robustiol and {name} disagree: ISE differs by {err:.3g} tolerance units (> 1)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=20_000)
@@ -219,6 +228,7 @@ def main() -> None:
     err = np.max(np.abs(ise_sp - res.metrics["ise"][:ns]) / (ATOL + RTOL * np.abs(ise_sp)))
     rows.append(("SciPy solve_ivp RK45, per trajectory", 1e6 * t_sp / ns, float("nan")))
     print(f"ISE: robustiol vs SciPy, max difference {err:.2g} tolerance units over {ns} samples")
+    _agree("SciPy", err)
 
     try:
         solve = numba_sweep()
@@ -231,6 +241,7 @@ def main() -> None:
         t_nb = time.perf_counter() - t0
         err = np.max(np.abs(ise_nb - res.metrics["ise"]) / (ATOL + RTOL * np.abs(ise_nb)))
         print(f"ISE: robustiol vs numba, max difference {err:.2g} tolerance units over {args.samples} samples")
+        _agree("numba", err)
         rows.append(("numba @njit Dormand-Prince loop", 1e6 * t_nb / args.samples, nf_nb.mean()))
 
     print(f"\nCSTR benchmark case, {args.samples} samples, threads={args.threads}")
