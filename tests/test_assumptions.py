@@ -10,7 +10,6 @@ import sympy as sp
 from robustiol import Model, Uncertain
 from robustiol.assumptions import zero_dynamics_over_theta
 from robustiol.errors import InvalidInput
-from robustiol.examples import cstr
 
 x1, x2, u, p = sp.symbols("x1 x2 u p")
 
@@ -57,12 +56,9 @@ def test_the_critical_case_is_undecided_not_non_minimum_phase():
     assert rep.verdict == "undecided" and all(e.stable is None for e in rep.offending) and rep.offending
 
 
-def test_the_cstr_operating_branch_is_certified_and_the_second_equilibrium_reported():
-    M = cstr.model()
-    op = M.steady_state(outputs={M.states[2]: 378.73}, inputs={"F_V": 0.1})
-    lin = M.io_linearize(op)
+def test_the_cstr_operating_branch_is_certified_and_the_second_equilibrium_reported(cstr_setup):
+    op, lin, near = cstr_setup.op, cstr_setup.lin, cstr_setup.region
     x = op.x
-    near = {"C_A": (x[0] - 0.1, x[0] + 0.1), "C_B": (x[1] - 0.1, x[1] + 0.1), "T": (x[2] - 10, x[2] + 10)}
     rep = zero_dynamics_over_theta(lin, op, region=near)
     assert rep.verdict == "stable" and rep.certified and rep.contraction_bound < 0
     assert not rep.other_branches

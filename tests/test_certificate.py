@@ -13,7 +13,6 @@ import robustiol
 from robustiol import ClosedLoop, Model, Uncertain, certify, characterize, check_certificate, synthesize
 from robustiol import regions as R
 from robustiol.errors import InvalidInput
-from robustiol.examples import cstr
 
 x, u, th = sp.symbols("x u th")
 
@@ -62,13 +61,9 @@ def test_simulation_refutes_a_claim_that_is_too_strong():
     assert not chk.passed and chk.worst_ratio > 5.0
 
 
-def test_the_cstr_certificate_beside_its_monte_carlo_check():
-    M = cstr.model()
-    op = M.steady_state(outputs={M.states[2]: 378.73}, inputs={"F_V": 0.1})
-    lin = M.io_linearize(op)
-    xs = op.x
-    region = {"C_A": (xs[0] - 0.1, xs[0] + 0.1), "C_B": (xs[1] - 0.1, xs[1] + 0.1), "T": (xs[2] - 10, xs[2] + 10)}
-    plant = characterize(lin, op, region=region)
+def test_the_cstr_certificate_beside_its_monte_carlo_check(cstr_setup):
+    op, lin = cstr_setup.op, cstr_setup.lin
+    plant = characterize(lin, op, region=cstr_setup.region)
     design = synthesize(plant, a=1.0, b=1.0, region=R.HalfPlane(11.0))
     c = certify(design)
     assert c.exists and c.certified, c.summary()

@@ -24,11 +24,8 @@ RTOL, ATOL = 1e-10, 1e-12
 
 
 @pytest.fixture(scope="module")
-def cstr_loop():
-    M = cstr.model()
-    ref = cstr.steady_state()
-    op = M.steady_state(outputs={M.states[2]: ref.x[2]}, inputs={M.inputs[0]: 0.1})
-    lin = M.io_linearize(op)
+def cstr_loop(cstr_setup):
+    M, op, lin = cstr_setup.M, cstr_setup.op, cstr_setup.lin
     return M, op, lin, ClosedLoop(lin, op, cstr.K_ROBUST)
 
 

@@ -22,11 +22,8 @@ def _zero(e) -> bool:
 
 
 @pytest.fixture(scope="module")
-def cstr_case():
-    M = cstr.model()
-    ref = cstr.steady_state()
-    op = M.steady_state(outputs={M.states[2]: ref.x[2]}, inputs={M.inputs[0]: 0.1})
-    return M, op, M.io_linearize(op)
+def cstr_case(cstr_setup):
+    return cstr_setup.M, cstr_setup.op, cstr_setup.lin
 
 
 # --- the CSTR --------------------------------------------------------------------------------

@@ -24,10 +24,8 @@ BOX = {"theta": (-0.5, 1.5)}
 
 
 @pytest.fixture(scope="module")
-def cstr_loop():
-    M = cstr.model()
-    op = M.steady_state(outputs={M.states[2]: 378.73}, inputs={"F_V": 0.1})
-    return ClosedLoop(M.io_linearize(op), op, cstr.K_ROBUST)
+def cstr_loop(cstr_setup):
+    return ClosedLoop(cstr_setup.lin, cstr_setup.op, cstr.K_ROBUST)
 
 
 def test_unstable_outer_poles_fail_although_every_integration_ends_ok(cstr_loop):

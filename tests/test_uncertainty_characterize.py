@@ -66,14 +66,9 @@ def _check_identity(res: CharacterizedModel, points: int = 12, seed: int = 1, v_
 
 
 @pytest.fixture(scope="module")
-def cstr_case():
-    M = cstr.model()
-    ref = cstr.steady_state()
-    op = M.steady_state(outputs={M.states[2]: ref.x[2]}, inputs={M.inputs[0]: 0.1})
-    lin = M.io_linearize(op)
-    x = op.x
-    region = {"C_A": (x[0] - 0.1, x[0] + 0.1), "C_B": (x[1] - 0.1, x[1] + 0.1), "T": (x[2] - 10, x[2] + 10)}
-    return M, op, lin, characterize(lin, op, region=region, samples=4096)
+def cstr_case(cstr_setup):
+    M, op, lin = cstr_setup.M, cstr_setup.op, cstr_setup.lin
+    return M, op, lin, characterize(lin, op, region=cstr_setup.region, samples=4096)
 
 
 def test_cstr_A_theta_is_theta_A1_and_B_is_identity(cstr_case):

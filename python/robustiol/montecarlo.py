@@ -337,10 +337,10 @@ def _run_executor(
             for f in finished:
                 k = futures.pop(f)
                 st, ms = f.result()
-                store(*study.shard_range(k), st, ms)
+                a, b = study.shard_range(k)
+                store(a, b, st, ms)
                 if ckpt is not None:
                     ckpt.write(k, st, ms)
-                a, b = study.shard_range(k)
                 done += b - a
             bar.update(done)
     except KeyboardInterrupt:
