@@ -619,7 +619,6 @@ def _report(R_: dict) -> str:
       f"θ·({ch['rest_constant_per_theta'][0]:.4g}, {ch['rest_constant_per_theta'][1]:.4g}) at z = 0 "
       "(Δ at the set-point is θ k₂(T_S) C_BS ≠ 0), so a pure state feedback leaves a small offset under mismatch.\n")
 
-    asm = R_["assumptions"]
     w("## Theorem 2's assumptions over Θ\n")
     w("Theorem 2 assumes the zero dynamics are (exponentially) stable and β(x) is nonsingular for **every** θ, not only "
       "at the nominal point the paper checks. For the CSTR the zero dynamics are the C_A equation with C_B, T held at "
@@ -695,12 +694,12 @@ def _report(R_: dict) -> str:
       "— eq. (69) is, to its printed digits, a diagonal gain at −11. What the multi-model synthesis adds is the "
       "guarantee (γ, the region at every vertex) rather than a different controller.\n")
 
-    ce = R_["certificate"]
     w("## A certificate for the nonlinear loop\n")
     w("Theorem 1 certifies the linear polytope; the nonlinear closed loop is ż̄ = (A(θ) + B K) z̄ + Δ(z̄, η, θ) with the "
       "rest Δ bounded by W_d only inside the region, and η (here C_A) running on its own. `certify` turns the "
       "certified pieces (X at every vertex, the certified W_d box, interval enclosures of η̇ on the region's η faces) "
       "into the claim that holds, or says why none does.\n")
+    derived_max = max(abs(x["final_offset"][1]) for x in R_["simulations"] if x["design"] == "derived")
     if ce["exists"]:
         w(f"* Claim ({'certified' if ce['certified'] else 'not certified'}): {ce['claim']}.")
         w(f"* Its numbers: decay rate α = {ce['alpha']:.4g} 1/min of V = z̄ᵀX⁻¹z̄ at every vertex, rest gain "
@@ -710,9 +709,9 @@ def _report(R_: dict) -> str:
         w(f"* What it means in the outputs' units: from any start with |C_B − C_BS| ≲ {ce['start_bound'][0]:.3g} kmol/m³ and "
           f"|T − T_S| ≲ {ce['start_bound'][1]:.3g} K (the ellipsoid's extent) and C_A in the region, the offsets end below "
           f"{ce['offset_bound'][0]:.3g} kmol/m³ and {ce['offset_bound'][1]:.3g} K for every A2 in the box. The largest simulated "
-          f"final T offset of this gain is {max(abs(x['final_offset'][1]) for x in R_['simulations'] if x['design'] == 'derived'):.3g} K "
+          f"final T offset of this gain is {derived_max:.3g} K "
           f"(the Figs. 3–4 runs; the constant term of the rest sets it), so the ultimate bound is conservative by a factor "
-          f"{ce['offset_bound'][1] / max(abs(x['final_offset'][1]) for x in R_['simulations'] if x['design'] == 'derived'):.2g}.")
+          f"{ce['offset_bound'][1] / derived_max:.2g}.")
         ck = ce["check"]
         w(f"* Checked by simulation (an estimate, not part of the certificate): {ck['samples']} Sobol samples of A2 × the "
           f"covered initial set, {'every one stays' if ck['passed'] else 'NOT every one stays'} in the region and below the "
