@@ -126,8 +126,10 @@ class ClosedLoop:
         model = lin.model
         self.lin = lin
         self.op = op
-        if isinstance(K, (int, float, np.number)):
-            K = chain_gains(lin.relative_degrees, float(K))
+        if isinstance(K, (int, float, np.number)) or (isinstance(K, np.ndarray) and K.ndim == 0):
+            if isinstance(K, bool) or np.iscomplexobj(K):
+                raise InvalidInput(f"K must be a real pole (every chain's poles there) or an (m, Σr_i) gain, got {K!r}")
+            K = chain_gains(lin.relative_degrees, float(K))  # a Python, NumPy or 0-d scalar: the same design
         self.compiled = compiled if compiled is not None else compile_closed_loop(
             states=list(model.states),
             parameters=list(model.parameters),

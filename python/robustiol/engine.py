@@ -25,7 +25,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from . import _core
+from . import _core, checks
 from .compile import ClosedLoopTape
 from .errors import Interrupted, InvalidInput
 from .parameters import ParameterSpace
@@ -100,6 +100,37 @@ class SolverOptions:
     first_step: float | None = None
     max_steps: int = int(_DEFAULTS["max_steps"])
 
+    def __post_init__(self) -> None:
+        adaptive = {row[0]: row[1] for row in METHODS}
+        if not isinstance(self.method, str) or self.method not in adaptive:
+            raise InvalidInput(f"method must be one of {list(adaptive)}, got {self.method!r}")
+        object.__setattr__(self, "max_steps", checks.integer(self.max_steps, "max_steps", minimum=1, maximum=2**63 - 1))
+        for name in ("rtol", "atol"):
+            v = getattr(self, name)
+            if np.ndim(v) == 0:
+                object.__setattr__(self, name, checks.number(v, name, positive=True))
+            else:
+                try:
+                    a = np.asarray(v, dtype=np.float64)
+                except (TypeError, ValueError):
+                    raise InvalidInput(f"{name} must be a positive number or a 1-d array of them, got {v!r}") from None
+                if a.ndim != 1 or a.size == 0 or not (np.isfinite(a) & (a > 0)).all():
+                    raise InvalidInput(f"{name} must be a positive number or a 1-d array of them (one per state), got {v!r}")
+                object.__setattr__(self, name, tuple(float(x) for x in a))
+        if self.dt is not None:
+            object.__setattr__(self, "dt", checks.number(self.dt, "dt", positive=True))
+            if adaptive[self.method]:
+                raise InvalidInput(
+                    f"dt is the step of a fixed-step method; method {self.method!r} is adaptive (it chooses its steps "
+                    "from rtol/atol): leave dt out, or choose method='rk4'"
+                )
+        elif not adaptive[self.method]:
+            raise InvalidInput(f"method {self.method!r} has a fixed step: give dt (the step, in the model's time unit)")
+        if self.first_step is not None:
+            object.__setattr__(self, "first_step", checks.number(self.first_step, "first_step", positive=True))
+            if not adaptive[self.method]:
+                raise InvalidInput(f"first_step is for an adaptive method; method {self.method!r} steps by dt: leave it out")
+
     @classmethod
     def resolve(
         cls,
@@ -157,12 +188,13 @@ def _tol(v: Any) -> Any:
     return np.ascontiguousarray(np.asarray(v, dtype=np.float64).reshape(-1))
 
 
-def _vector(x: Any, length: int, name: str, *, allow_inf: bool = False) -> np.ndarray:
+def _vector(x: Any, length: int, name: str, *, allow_inf: bool = False, broadcast: bool = True) -> np.ndarray:
+    """A (length,) float64 vector; a scalar is repeated only where ``broadcast`` (documented)."""
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InvalidInput(f"{name} must be numeric: {exc}") from None
-    if a.ndim == 0:
+    if a.ndim == 0 and broadcast:
         a = np.full(length, float(a))
     if a.shape != (length,):
         raise InvalidInput(f"{name} must have shape ({length},), got {a.shape}")
@@ -177,8 +209,6 @@ def _matrix(x: Any, rows: int, cols: int, name: str) -> np.ndarray:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InvalidInput(f"{name} must be numeric: {exc}") from None
-    if a.ndim == 0:
-        a = float(a) * np.eye(rows, cols)
     if a.shape != (rows, cols):
         raise InvalidInput(f"{name} must have shape ({rows}, {cols}), got {a.shape}")
     if not np.isfinite(a).all():
@@ -319,9 +349,11 @@ def _quadratures(names: Any) -> tuple[str, ...]:
 def _times(t: Any) -> np.ndarray:
     """The output grid of :meth:`Simulator.simulate`, checked with messages that name ``t``."""
     try:
-        tv = np.asarray(t, dtype=np.float64).reshape(-1)
+        tv = np.asarray(t, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InvalidInput(f"t must be a sequence of times: {exc}") from None
+    if tv.ndim != 1:
+        raise InvalidInput(f"t must be a 1-d array of times (T,), got shape {tv.shape}")
     if tv.size == 0:
         raise InvalidInput("t must hold at least one time (the integration runs from 0 to t[-1])")
     if not np.isfinite(tv).all():
@@ -523,6 +555,7 @@ class Simulator:
         first_step: float | None = None,
         max_steps: int | None = None,
         solver: SolverOptions | None = None,
+        allow_outside_box: bool = False,
     ) -> Trajectory:
         """Simulates one trajectory.
 
@@ -544,16 +577,26 @@ class Simulator:
             See :class:`SolverOptions` (whose defaults apply to every argument left None).
         solver : SolverOptions, optional
             Settings to start from.
+        allow_outside_box : bool
+            θ outside the parameter space's box is refused unless this is True (the box is
+            where the design claims anything).
 
         Returns
         -------
         Trajectory
+
+        Raises
+        ------
+        KeyboardInterrupt
+            On Ctrl-C: the engine polls for signals while it integrates.
         """
         c = self.compiled
         opts = SolverOptions.resolve(solver, method=method, rtol=rtol, atol=atol, dt=dt, first_step=first_step, max_steps=max_steps)
-        x0v = _vector(x0, c.n, "x0")
+        x0v = _vector(x0, c.n, "x0", broadcast=False)
         tv = _times(t)
-        out = self._engine.simulate(x0v, self.parameters.vector(theta), tv, t0=0.0, **opts.engine_kwargs())
+        th = self.parameters.vector(theta)
+        self._check_box(th[None, :], allow_outside_box)
+        out = self._engine.simulate(x0v, th, tv, t0=0.0, **opts.engine_kwargs())
         return Trajectory(
             t=tv,
             x=out["x"],
@@ -582,6 +625,7 @@ class Simulator:
         threads: int | None = None,
         control: _core.Control | None = None,
         progress: Callable[[int], Any] | None = None,
+        allow_outside_box: bool = False,
     ) -> SweepResult:
         """Metrics of many trajectories, in parallel in the engine (the GIL is released).
 
@@ -602,7 +646,10 @@ class Simulator:
             for use from another thread; a cancelled sweep returns with the unfinished
             samples ``cancelled``.
         progress : callable(done), optional
-            Called about every 50 ms with the number of samples finished so far.
+            Called about every 50 ms with the number of samples finished so far; an exception
+            it raises cancels the sweep and is raised.
+        allow_outside_box : bool
+            As :meth:`simulate`.
 
         Returns
         -------
@@ -616,15 +663,21 @@ class Simulator:
         """
         opts = SolverOptions.resolve(solver, method=method, rtol=rtol, atol=atol, dt=dt, first_step=first_step, max_steps=max_steps)
         th = self.parameters.matrix(theta)
-        x = np.asarray(x0, dtype=np.float64)
-        if threads is not None and (not isinstance(threads, (int, np.integer)) or threads < 1):
-            raise InvalidInput(f"threads must be a positive integer or None, got {threads!r}")
+        self._check_box(th, allow_outside_box)
+        try:
+            x = np.asarray(x0, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"x0 must be numeric, shape ({self.compiled.n},) or (N, {self.compiled.n}): {exc}") from None
+        nthreads = checks.threads(threads)
+        T = checks.number(t_final, "t_final", positive=True)
+        if progress is not None and not callable(progress):
+            raise InvalidInput(f"progress must be callable (progress(done) -> None) or None, got {type(progress).__name__}")
         try:
             status, metrics = self._engine.sweep(
                 th,
                 np.ascontiguousarray(x),
-                float(t_final),
-                threads=None if threads is None else int(threads),
+                T,
+                threads=nthreads,
                 control=control,
                 progress=progress,
                 **opts.engine_kwargs(),
@@ -633,6 +686,17 @@ class Simulator:
             exc.result = SweepResult(status=exc.status, metrics=split_metrics(self._columns, exc.metrics))
             raise
         return SweepResult(status=status, metrics=split_metrics(self._columns, metrics))
+
+    def _check_box(self, th: np.ndarray, allow: Any) -> None:
+        if not checks.flag(allow, "allow_outside_box") and self.parameters.has_box and th.shape[0]:
+            box = self.parameters.box
+            inside = box.contains(th)
+            if not inside.all():
+                i = int(np.flatnonzero(~inside)[0])
+                raise InvalidInput(
+                    f"theta (sample {i}: {dict(zip(box.names, th[i].tolist()))}) lies outside the parameter box "
+                    f"{box.to_dict()} (where the design claims anything); pass allow_outside_box=True to simulate it anyway"
+                )
 
     def sweep_in_thread(self, *args: Any, **kwargs: Any) -> tuple[threading.Thread, dict[str, Any], _core.Control]:
         """Starts :meth:`sweep` on a background thread (for programs that go on working while

@@ -13,6 +13,7 @@ python-control's ``ControlArgument`` does).
 ``SingularDecouplingMatrix``   β(x) is singular at the operating point (Assumption 5)
 ``NoSteadyState``              no steady state was found for the given set-points
 ``InfeasibleDesign``           the LMI synthesis found no (verified) solution
+``CheckpointBusy``             another process (or study) holds a checkpoint directory's lock
 ``EngineError``                the Rust engine failed internally (a bug: please report)
 ``Interrupted``                Ctrl-C stopped a sweep; it carries the finished samples
 =============================  ==========================================================
@@ -35,6 +36,7 @@ __all__ = [
     "SingularDecouplingMatrix",
     "NoSteadyState",
     "InfeasibleDesign",
+    "CheckpointBusy",
     "EngineError",
     "Interrupted",
 ]
@@ -74,6 +76,10 @@ class NoSteadyState(RobustiolError, RuntimeError):
 
 class InfeasibleDesign(RobustiolError, RuntimeError):
     """The synthesis problem has no solution, or the returned one failed verification."""
+
+
+class CheckpointBusy(RobustiolError, RuntimeError):
+    """A checkpoint directory is locked by another running study (its pid is in the message)."""
 
 
 class EngineError(RobustiolError, RuntimeError):

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import os
 import pickle
+import signal
 import sys
+import unicodedata
 import threading
 import warnings
 from collections import OrderedDict
@@ -38,7 +40,10 @@ from .specification import Specification
 from .store import Checkpoint, require
 from .study import DEFAULT_SHARD, Study, model_fingerprint, plan
 
-__all__ = ["montecarlo", "compare", "Comparison", "METRICS", "model_fingerprint", "Study", "run", "run_shard"]
+__all__ = [
+    "montecarlo", "compare", "Comparison", "METRICS", "model_fingerprint", "Study", "run", "run_shard",
+    "memory_available", "memory_need", "check_memory", "design_names",
+]
 
 
 # --- running shards ----------------------------------------------------------------------
@@ -81,7 +86,7 @@ def run_shard(
     if threads is None:
         # A pool of its own per call (not rayon's global pool, which does not survive fork()).
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    res = sim.sweep(theta, x0, t_final, threads=threads, solver=solver)
+    res = sim.sweep(theta, x0, t_final, threads=threads, solver=solver, allow_outside_box=True)
     return res.status, {k: res.metrics[k] for k in metric_names}
 
 
@@ -233,12 +238,30 @@ def run(
     executor: Executor | None = None,
     checkpoint: Any = None,
 ) -> MonteCarloResult:
-    """Runs a planned :class:`Study` (the body of :func:`montecarlo`)."""
+    """Runs a planned :class:`Study` (the body of :func:`montecarlo`).
+
+    Raises
+    ------
+    MemoryError
+        Up front, when the result arrays do not fit in the memory this process can still have
+        (:func:`memory_available`).
+    robustiol.errors.CheckpointBusy
+        When another study holds ``checkpoint``'s lock.
+    """
+    check_memory(study)
+    ckpt = None if checkpoint is None else Checkpoint(os.fspath(checkpoint), study)
+    try:
+        with _one_interrupt():
+            return _run(study, threads, progress, executor, ckpt)
+    finally:
+        if ckpt is not None:
+            ckpt.close()
+
+
+def _run(study: Study, threads: Any, progress: Any, executor: Executor | None, ckpt: Checkpoint | None) -> MonteCarloResult:
     status, metrics = _empty_outputs(study)
     done_shards: set[int] = set()
-    ckpt = None
-    if checkpoint is not None:
-        ckpt = Checkpoint(os.fspath(checkpoint), study)
+    if ckpt is not None:
         for k, (st, ms) in ckpt.load().items():
             a, b = study.shard_range(k)
             status[a:b] = st
@@ -251,9 +274,10 @@ def run(
     complete = True
 
     def store(a: int, b: int, st: np.ndarray, ms: Mapping[str, np.ndarray]) -> None:
-        status[a:b] = st
+        # Metrics first, the status last: a row is 'cancelled' until its numbers are in.
         for name in metrics:
             metrics[name][a:b] = ms[name]
+        status[a:b] = st
 
     try:
         if executor is None:
@@ -262,6 +286,10 @@ def run(
             complete = _run_executor(study, pending, threads, bar, initial, store, ckpt, executor)
     finally:
         bar.close()
+    if not complete:  # rows a Ctrl-C caught half-copied read as what their status says
+        cancelled = status == CANCELLED
+        for a in metrics.values():
+            a[cancelled] = np.nan
     return MonteCarloResult(
         theta=study.theta,
         x0=study.x0,
@@ -277,6 +305,85 @@ def run(
     )
 
 
+class _one_interrupt:
+    """While a study runs on the main thread: the first Ctrl-C interrupts it (as Python's own
+    handler does), later ones are ignored until it has returned, so a second Ctrl-C while an
+    interrupted study keeps its finished samples (and writes its checkpoint) cannot lose them."""
+
+    def __enter__(self) -> "_one_interrupt":
+        self.old: Any = None
+        self.count = 0
+        if threading.current_thread() is threading.main_thread():
+            try:
+                self.old = signal.getsignal(signal.SIGINT)
+                signal.signal(signal.SIGINT, self._handler)
+            except (ValueError, OSError):  # pragma: no cover - no signals here
+                self.old = None
+        return self
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.count += 1
+        if self.count == 1:
+            if callable(self.old) and self.old is not signal.default_int_handler:
+                self.old(signum, frame)
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+
+
+def memory_available() -> int | None:
+    """Bytes this process can still allocate, as far as the machine says: the smaller of the
+    kernel's ``MemAvailable`` (``/proc/meminfo``) and what the address-space limit
+    (``RLIMIT_AS``) leaves beyond the current size; None where neither is known."""
+    limits = []
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    limits.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft != resource.RLIM_INFINITY:
+            size = 0
+            with open("/proc/self/status") as f:
+                for line in f:
+                    if line.startswith("VmSize:"):
+                        size = int(line.split()[1]) * 1024
+            limits.append(max(0, soft - size))
+    except (ImportError, OSError, ValueError, IndexError):
+        pass
+    return min(limits) if limits else None
+
+
+def memory_need(study: Study) -> int:
+    """Bytes a local run of ``study`` allocates beyond its samples: the result (a status byte
+    and the selected metric columns per sample) and the engine's transient block (every metric
+    column of at most :data:`DEFAULT_SHARD` samples, twice while it is copied out)."""
+    width = sum(study.widths.values())
+    full = sum(w for _, w in study.sim.engine.metric_columns)
+    block = min(study.N, study.shard_size, DEFAULT_SHARD)
+    return study.N * (1 + 8 * width) + 2 * block * (1 + 8 * full)
+
+
+def check_memory(study: Study) -> None:
+    """MemoryError, before anything runs, when :func:`memory_need` exceeds :func:`memory_available`."""
+    need, avail = memory_need(study), memory_available()
+    if avail is not None and need > avail:
+        per = 1 + 8 * sum(study.widths.values())
+        raise MemoryError(
+            f"this study's results need about {need / 2**30:.2f} GiB ({study.N} samples × {per} B) but this process "
+            f"can allocate about {avail / 2**30:.2f} GiB: keep fewer metrics (metrics=[...]: each column costs "
+            "8 B per sample), or split the samples into several studies (theta= arrays, each with its own "
+            "checkpoint=) and reduce each result before the next"
+        )
+
+
 def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, done: int, store: Any, ckpt: Any,
                status: np.ndarray, metrics: Mapping[str, np.ndarray]) -> bool:
     # The engine's binding watches each sweep (Ctrl-C, progress) and hands back the finished
@@ -284,35 +391,31 @@ def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, d
     # at most DEFAULT_SHARD samples: the engine returns every metric column of its samples
     # (28 floats per CSTR sample) before the selected ones are copied out, so the transient
     # stays O(DEFAULT_SHARD), not O(N), in an unsharded study. A sample's bits do not depend
-    # on how the samples are split (tested), so neither do the results.
-    for k in pending:
-        a, b = study.shard_range(k)
-        th, x0 = study.shard_args(k)
-        for s in range(0, b - a, DEFAULT_SHARD):
-            e = min(b - a, s + DEFAULT_SHARD)
-            try:
-                res = study.sim.sweep(
-                    th[s:e], x0 if study.x0_shared else x0[s:e], study.t_final, threads=threads, solver=study.solver,
-                    progress=lambda d, base=done: bar.update(base + d),
-                )
-            except Interrupted as exc:
-                store(a + s, a + e, exc.result.status, exc.result.metrics)  # the finished samples of this block
-                _warn_interrupted()
-                return False
-            try:
+    # on how the samples are split (tested), so neither do the results. A Ctrl-C anywhere in
+    # here keeps what is stored (the block in flight, too) and ends the study.
+    try:
+        for k in pending:
+            a, b = study.shard_range(k)
+            th, x0 = study.shard_args(k)
+            for s in range(0, b - a, DEFAULT_SHARD):
+                e = min(b - a, s + DEFAULT_SHARD)
+                try:
+                    res = study.sim.sweep(
+                        th[s:e], x0 if study.x0_shared else x0[s:e], study.t_final, threads=threads, solver=study.solver,
+                        progress=lambda d, base=done: bar.update(base + d), allow_outside_box=True,
+                    )
+                except Interrupted as exc:
+                    store(a + s, a + e, exc.result.status, exc.result.metrics)  # the finished samples of this block
+                    raise
                 store(a + s, a + e, res.status, res.metrics)
                 del res
                 done += e - s
                 bar.update(done)
-            except KeyboardInterrupt:  # between sweeps: the block is kept in memory
-                _warn_interrupted()
-                return False
-        try:
             if ckpt is not None:
                 ckpt.write(k, status[a:b], {name: metrics[name][a:b] for name in metrics})
-        except KeyboardInterrupt:  # the shard is kept in memory, maybe not on disk
-            _warn_interrupted()
-            return False
+    except KeyboardInterrupt:
+        _warn_interrupted()
+        return False
     return True
 
 
@@ -343,11 +446,15 @@ def _run_executor(
                     ckpt.write(k, st, ms)
                 done += b - a
             bar.update(done)
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        # Nothing of this study keeps running once it has returned: a raising progress
+        # callback, a failed shard or Ctrl-C cancels every shard not started.
         for f in futures:
             f.cancel()
-        _warn_interrupted()
-        return False
+        if isinstance(exc, KeyboardInterrupt):
+            _warn_interrupted()
+            return False
+        raise
     return True
 
 
@@ -356,7 +463,7 @@ def _warn_interrupted() -> None:
         "Monte Carlo study interrupted: the finished samples are kept (result.complete is False; "
         "unfinished samples are 'cancelled'); rerun with the same checkpoint= to resume",
         RuntimeWarning,
-        stacklevel=4,
+        stacklevel=6,
     )
 
 
@@ -433,13 +540,14 @@ def compare(designs: Mapping[str, Any], n: int | None = None, **kwargs: Any) -> 
     """
     if not isinstance(designs, Mapping) or not designs:
         raise InvalidInput("designs must be a non-empty mapping name → simulator")
+    names = design_names(designs)
     ckpt = kwargs.pop("checkpoint", None)
     if "seed" in kwargs and kwargs["seed"] is None:  # one fresh seed for all designs
         kwargs["seed"] = int(np.random.SeedSequence().generate_state(1, np.uint64)[0]) % (2**63)
     results: dict[str, MonteCarloResult] = {}
     first: MonteCarloResult | None = None
-    for name, design in designs.items():
-        sub = None if ckpt is None else os.path.join(os.fspath(ckpt), str(name))
+    for name, design in zip(names, designs.values()):
+        sub = None if ckpt is None else os.path.join(os.fspath(ckpt), name)
         res = montecarlo(design, n, checkpoint=sub, **kwargs)
         if first is None:
             first = res
@@ -451,5 +559,29 @@ def compare(designs: Mapping[str, Any], n: int | None = None, **kwargs: Any) -> 
             )
         # Same settings, same draw: the samples agree bit for bit (checked, not assumed).
         assert np.array_equal(res.theta, first.theta) and np.array_equal(res.x0, first.x0)
-        results[str(name)] = res
+        results[name] = res
     return Comparison(results)
+
+
+def design_names(designs: Mapping[Any, Any]) -> list[str]:
+    """The names of ``designs``' keys, validated: each a non-empty ``str`` that is safe as one
+    path component (a checkpoint sub-directory: no ``/``, ``\\``, control characters, leading
+    dot or surrounding spaces, at most 100 characters), no two equal after Unicode NFC
+    normalization and case folding (case-insensitive file systems)."""
+    names: list[str] = []
+    seen: dict[str, str] = {}
+    for key in designs:
+        if not isinstance(key, str):
+            raise InvalidInput(f"designs: every name must be a str, got {key!r} ({type(key).__name__}); name it, e.g. {str(key)!r}")
+        bad = [c for c in key if c in "/\\" or unicodedata.category(c).startswith("C")]
+        if not key or key != key.strip() or key.startswith(".") or bad or len(key) > 100:
+            raise InvalidInput(
+                f"designs: the name {key!r} is not safe as a directory name (no '/', '\\', control characters, "
+                "leading '.' or surrounding spaces; 1–100 characters): rename it, e.g. 'robust-eq69'"
+            )
+        folded = unicodedata.normalize("NFC", key).casefold()
+        if folded in seen:
+            raise InvalidInput(f"designs: the names {seen[folded]!r} and {key!r} are the same up to case/normalization: rename one")
+        seen[folded] = key
+        names.append(key)
+    return names

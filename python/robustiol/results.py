@@ -353,7 +353,7 @@ class MonteCarloResult:
         if index.ndim != 1 or ((index < 0) | (index >= self.n)).any():
             raise InvalidInput(f"idx must be sample indices in [0, {self.n}), got {np.asarray(idx).tolist()}")
         solver = SolverOptions.from_settings(self.settings)
-        trs = [sim.simulate(self.x0[i], t, self.theta[i], solver=solver) for i in index]
+        trs = [sim.simulate(self.x0[i], t, self.theta[i], solver=solver, allow_outside_box=True) for i in index]
         tv = trs[0].t if trs else np.asarray(t, dtype=np.float64)
         def stack(attr: str, width: int) -> np.ndarray:
             return np.stack([getattr(tr, attr) for tr in trs]) if trs else np.zeros((0, tv.size, width))
@@ -414,9 +414,23 @@ class MonteCarloResult:
         if os.path.isdir(path):
             return cls(**read_checkpoint(path))
         pq = require("pyarrow.parquet", "MonteCarloResult.from_parquet")
-        table = pq.read_table(path)
+        if not os.path.exists(path):
+            raise InvalidInput(f"path {path!r} does not exist: pass a file written by to_parquet or a checkpoint directory")
+        try:
+            table = pq.read_table(path)
+        except Exception as exc:  # pyarrow's ArrowInvalid / OSError for a damaged or foreign file
+            raise InvalidInput(
+                f"path {path!r} is not a readable Parquet file ({type(exc).__name__}: {exc}); it is damaged or was not "
+                "written by MonteCarloResult.to_parquet — write it again from the result or its checkpoint"
+            ) from None
         meta = read_meta(table.schema.metadata, path)
-        return cls._from_table(table, meta)
+        try:
+            return cls._from_table(table, meta)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InvalidInput(
+                f"path {path!r} has robustiol metadata but not the columns it announces ({type(exc).__name__}: {exc}); "
+                "the file is damaged — write it again"
+            ) from None
 
     @classmethod
     def _from_table(cls, table: Any, meta: Mapping[str, Any]) -> "MonteCarloResult":

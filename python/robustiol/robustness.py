@@ -157,7 +157,7 @@ def worst_case(
 
     def score(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         th, xx = points(np.clip(u, 0.0, 1.0))
-        res = sim.sweep(th, xx, t_final, rtol=rtol, atol=atol, threads=threads)
+        res = sim.sweep(th, xx, t_final, rtol=rtol, atol=atol, threads=threads, allow_outside_box=True)
         count[0] += th.shape[0]
         view = MonteCarloResult(th, np.broadcast_to(xx, (th.shape[0], c.n)), res.status, res.metrics, c.parameters,
                                 c.states, specification=spec)
@@ -194,7 +194,7 @@ def worst_case(
     v, st, passed = score(u_best)
     th, xx = points(u_best)
     x0_best = np.asarray(xx, dtype=np.float64).reshape(-1, c.n)[0]
-    traj = None if t is None else sim.simulate(x0_best, t, th[0], rtol=rtol, atol=atol)
+    traj = None if t is None else sim.simulate(x0_best, t, th[0], rtol=rtol, atol=atol, allow_outside_box=True)
     return WorstCase(
         theta=th[0].copy(),
         x0=x0_best.copy(),
