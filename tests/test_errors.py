@@ -85,8 +85,10 @@ def test_exception_hierarchy():
         "SingularDecouplingMatrix",
         "NoSteadyState",
         "InfeasibleDesign",
+        "CheckpointBusy",
         "EngineError",
     }
+    assert issubclass(errors.CheckpointBusy, RuntimeError) and issubclass(errors.CheckpointBusy, RobustiolError)
 
 
 def test_engine_errors_are_the_python_classes():
