@@ -18,6 +18,7 @@ import sympy as sp
 from scipy.optimize import root
 
 from ._symbolic import magnitude
+from . import checks
 from .errors import InvalidInput, NoSteadyState
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -136,6 +137,9 @@ def steady_state(
     NoSteadyState
         When no start converged to a solution with a small residual.
     """
+    tol = checks.number(tol, "tol", positive=True)
+    tries = checks.integer(tries, "tries", minimum=1)
+    seed = checks.integer(seed, "seed", minimum=0)
     n, m = model.n, model.m
     ys = _specs(model, outputs, "outputs")
     us = _specs(model, inputs, "inputs")

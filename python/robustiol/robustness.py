@@ -21,7 +21,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .engine import METRICS, STATUS_NAMES, Trajectory
+from . import checks
+from .engine import METRICS, STATUS_NAMES, SolverOptions, Trajectory
 from .errors import InvalidInput
 from .montecarlo import montecarlo
 from .results import MonteCarloResult
@@ -131,10 +132,20 @@ def worst_case(
     c = sim.compiled
     if failures not in ("worst", "ignore"):
         raise InvalidInput(f"failures must be 'worst' or 'ignore', got {failures!r}")
-    base = metric.split("[")[0]
-    if base not in METRICS:
+    if not isinstance(metric, str) or metric.split("[")[0] not in METRICS:
         raise InvalidInput(f"unknown metric {metric!r}; the engine reports {list(METRICS)}")
+    base = metric.split("[")[0]
+    t_final = checks.number(t_final, "t_final", positive=True)
+    popsize = checks.integer(popsize, "popsize", minimum=1)
+    maxiter = checks.integer(maxiter, "maxiter", minimum=1)
+    tol = checks.number(tol, "tol", positive=True)
+    seed = checks.integer(seed, "seed", minimum=0)
+    threads = checks.threads(threads)
+    vertices = checks.flag(vertices, "vertices")
+    SolverOptions.resolve(rtol=rtol, atol=atol)  # tolerances checked before the search starts
     spec = Specification() if spec is None else spec
+    if not isinstance(spec, Specification):
+        raise InvalidInput(f"spec must be a robustiol.Specification, got {type(spec).__name__}")
     sim = sim.with_settings(**spec.band())
     sim, _ = pick_metrics(sim, [base])
     pbox = as_box(box, c.parameters, what="box")
@@ -146,9 +157,14 @@ def worst_case(
     elif x0 is None:
         raise InvalidInput("x0 or x0_box is required")
     d = free_dimensions(boxes)
-    fixed_x0 = None if x0_box is not None else np.asarray(x0, dtype=np.float64).reshape(-1)
-    if fixed_x0 is not None and fixed_x0.shape != (c.n,):
-        raise InvalidInput(f"x0 must have shape ({c.n},), got {fixed_x0.shape}")
+    fixed_x0 = None
+    if x0_box is None:
+        try:
+            fixed_x0 = np.asarray(x0, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"x0 must be numeric, shape ({c.n},): {exc}") from None
+        if fixed_x0.shape != (c.n,) or not np.isfinite(fixed_x0).all():
+            raise InvalidInput(f"x0 must be a finite initial state of shape ({c.n},), got {fixed_x0.tolist()!r}")
     count = [0]
 
     def points(u: np.ndarray) -> tuple[np.ndarray, Any]:
@@ -166,10 +182,22 @@ def worst_case(
 
     big = 1e150  # a failure's score: beyond any metric, and its square (DE's spread test) is finite
 
+    failed: list[BaseException] = []
+
     def objective(U: np.ndarray) -> np.ndarray:
-        v, _, passed = score(np.atleast_2d(U.T))
+        # SciPy rewrites a TypeError raised in here as a complaint about its map function:
+        # any error is kept and raised as it was, after the search has stopped.
+        if failed:
+            return np.full(np.atleast_2d(U.T).shape[0], big)
+        try:
+            v, _, passed = score(np.atleast_2d(U.T))
+        except Exception as exc:
+            failed.append(exc)
+            return np.full(np.atleast_2d(U.T).shape[0], big)
         bad = ~passed | ~np.isfinite(v)
         return np.where(bad, -big if failures == "worst" else big, -np.clip(v, -big / 2, big / 2))
+
+    score(np.full((1, d), 0.5))  # one trajectory at the centre: every argument meets the engine before the search
 
     if d == 0:
         u_best = np.zeros((1, 0))
@@ -183,11 +211,15 @@ def worst_case(
             search = differential_evolution(objective, rng=seed, **kw)
         except TypeError:  # SciPy < 1.15 names it seed
             search = differential_evolution(objective, seed=seed, **kw)
+        if failed:
+            raise failed[0]
         u_best = np.asarray(search.x, dtype=np.float64).reshape(1, d)
         f_best = float(search.fun)
         if vertices and d <= 12:
             corners = np.array(list(itertools.product((0.0, 1.0), repeat=d)))
             fc = objective(corners.T)
+            if failed:
+                raise failed[0]
             j = int(np.argmin(fc))
             if fc[j] < f_best:
                 u_best = corners[j : j + 1]

@@ -98,6 +98,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .analysis import h2_norm, hinf_norm
+from . import checks
 from .errors import InfeasibleDesign, InvalidInput
 from .regions import Region, as_region
 from .polytope import UncertainLinearModel
@@ -753,16 +754,16 @@ def synthesize(
         )
     if objective not in OBJECTIVES:
         raise InvalidInput(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-    for name, w in (("a", a), ("b", b)):
-        if not (isinstance(w, (int, float)) and math.isfinite(w) and w >= 0):
-            raise InvalidInput(f"{name} must be a finite number ≥ 0, got {w!r}")
+    a = checks.number(a, "a", minimum=0.0)
+    b = checks.number(b, "b", minimum=0.0)
     if objective == "mixed" and a == 0 and b == 0:
         raise InvalidInput("objective 'mixed' needs a > 0 or b > 0")
-    for name, cap in (("hinf_cap", hinf_cap), ("h2_cap", h2_cap)):
-        if cap is not None and not (math.isfinite(cap) and cap > 0):
-            raise InvalidInput(f"{name} must be a positive finite number, got {cap!r}")
-    if margin is not None and not (math.isfinite(margin) and margin > 0):
-        raise InvalidInput(f"margin must be a positive finite number, got {margin!r}")
+    if hinf_cap is not None:
+        hinf_cap = checks.number(hinf_cap, "hinf_cap", positive=True)
+    if h2_cap is not None:
+        h2_cap = checks.number(h2_cap, "h2_cap", positive=True)
+    if margin is not None:
+        margin = checks.number(margin, "margin", positive=True)
     eps = _DEFAULT_MARGIN if margin is None else float(margin)
     reg = as_region(region)
     cp = _import_cvxpy(solver)

@@ -26,7 +26,7 @@
 //! [`crate::metrics::METRICS`]).
 
 use crate::control::Control;
-use crate::error::{Error, Result};
+use crate::error::{size_mul, try_filled, Error, Result};
 use crate::integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
 use crate::kernel::{Kernel, KernelLanes};
 use crate::linalg::solve_lanes;
@@ -147,6 +147,12 @@ impl ClosedLoop {
     /// Simulates one trajectory and reports it at the times `t_eval` (sorted, within
     /// [opts.t0, opts.t_final]).
     pub fn simulate(&self, x0: &[f64], theta: &[f64], t_eval: &[f64], opts: &SolveOptions) -> Result<Trajectory> {
+        self.simulate_with(x0, theta, t_eval, opts, &Control::new())
+    }
+
+    /// [`Self::simulate`] watched by `ctl`: cancelling it stops the integration at its next
+    /// step (the trajectory's status is then `Cancelled`).
+    pub fn simulate_with(&self, x0: &[f64], theta: &[f64], t_eval: &[f64], opts: &SolveOptions, ctl: &Control) -> Result<Trajectory> {
         if t_eval.is_empty() {
             return Err(Error::input("t_eval must hold at least one time"));
         }
@@ -171,10 +177,12 @@ impl ClosedLoop {
         let dim = self.dim();
         let mut metrics = vec![f64::NAN; self.width()];
         let mut status = [Status::Cancelled as u8];
+        let tn = t_eval.len();
+        let grid = |cols: usize| try_filled("a trajectory on t_eval", size_mul("a trajectory on t_eval", tn, cols)?, f64::NAN);
         let mut rec = Recorder {
             t_eval: t_eval.to_vec(),
             next: 0,
-            states: vec![f64::NAN; t_eval.len() * dim],
+            states: grid(dim)?,
         };
         // Times at t0 are the initial state itself, even if the trajectory stops there.
         while rec.next < t_eval.len() && t_eval[rec.next] == opts.t0 {
@@ -186,19 +194,18 @@ impl ClosedLoop {
         {
             let mut lanes = ClosedLoopLanes::<1>::new(self, theta, x0, &mut metrics, &mut status, 0);
             lanes.recorder = Some(&mut rec);
-            run_lanes(&mut lanes, 0..1, &opts, &Control::new());
+            run_lanes(&mut lanes, 0..1, &opts, ctl);
         }
         // Outputs along the trajectory, from the same closed-loop evaluation.
         let (n, m, r) = (self.spec.n, self.spec.m, self.spec.r);
-        let tn = t_eval.len();
         let mut traj = Trajectory {
             t: t_eval.to_vec(),
-            x: vec![f64::NAN; tn * n],
-            xi: vec![f64::NAN; tn * self.n_int],
-            y: vec![f64::NAN; tn * m],
-            u: vec![f64::NAN; tn * m],
-            v: vec![f64::NAN; tn * m],
-            z: vec![f64::NAN; tn * r],
+            x: grid(n)?,
+            xi: grid(self.n_int)?,
+            y: grid(m)?,
+            u: grid(m)?,
+            v: grid(m)?,
+            z: grid(r)?,
             status: Status::from_u8(status[0]).unwrap_or(Status::Cancelled),
             metrics,
         };

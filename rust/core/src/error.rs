@@ -59,6 +59,9 @@ pub enum Error {
     /// The rayon thread pool could not be built.
     #[error("could not start the thread pool: {0}")]
     ThreadPool(String),
+    /// An output buffer could not be allocated (fallible allocation: the process lives on).
+    #[error("out of memory: {what} needs {bytes} bytes")]
+    OutOfMemory { what: &'static str, bytes: u128 },
 }
 
 impl Error {
@@ -70,3 +73,19 @@ impl Error {
 
 /// `Result` with the core's [`Error`](enum@Error).
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// A vector of `len` copies of `value`, allocated fallibly: [`Error::OutOfMemory`] (naming
+/// `what`) instead of the process abort of `vec![value; len]` when the memory is not there or
+/// the size overflows.
+pub fn try_filled<T: Clone>(what: &'static str, len: usize, value: T) -> Result<Vec<T>> {
+    let bytes = (len as u128) * (std::mem::size_of::<T>() as u128);
+    let mut v = Vec::new();
+    v.try_reserve_exact(len).map_err(|_| Error::OutOfMemory { what, bytes })?;
+    v.resize(len, value);
+    Ok(v)
+}
+
+/// `a · b` for buffer sizes, or [`Error::OutOfMemory`] when it overflows `usize`.
+pub fn size_mul(what: &'static str, a: usize, b: usize) -> Result<usize> {
+    a.checked_mul(b).ok_or(Error::OutOfMemory { what, bytes: (a as u128) * (b as u128) })
+}

@@ -9,13 +9,15 @@ use rayon::prelude::*;
 
 use crate::closed_loop::ClosedLoop;
 use crate::control::Control;
-use crate::error::{Error, Result};
+use crate::error::{size_mul, try_filled, Error, Result};
 use crate::integrate::SolveOptions;
 
 /// Lanes per batch in sweeps (chosen by `cargo bench --bench engine`, see the README).
 pub const LANES: usize = 8;
 /// Samples per rayon task.
 pub const CHUNK: usize = 64;
+/// Thread counts above this many per core are refused (they only cost thread start-up).
+pub const MAX_THREADS_PER_CORE: usize = 16;
 
 /// Per-sample results of a sweep.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,8 +44,16 @@ pub fn sweep(
 ) -> Result<SweepOutput> {
     let opts = cl.prepare_sweep(theta, x0, n_samples, opts)?;
     let w = cl.width();
-    let mut status = vec![crate::Status::Cancelled as u8; n_samples];
-    let mut metrics = vec![f64::NAN; n_samples * w];
+    if let Some(t) = threads {
+        let cap = MAX_THREADS_PER_CORE * std::thread::available_parallelism().map_or(1, |n| n.get());
+        if t > cap {
+            return Err(Error::input(format!(
+                "threads = {t} is more than {MAX_THREADS_PER_CORE} per core on this machine (at most {cap}); pass None for one per core"
+            )));
+        }
+    }
+    let mut status = try_filled("the status of a sweep", n_samples, crate::Status::Cancelled as u8)?;
+    let mut metrics = try_filled("the metrics of a sweep", size_mul("the metrics of a sweep", n_samples, w)?, f64::NAN)?;
     let body = |metrics: &mut [f64], status: &mut [u8]| {
         metrics
             .par_chunks_mut(CHUNK * w)

@@ -4,7 +4,7 @@
 //! a robustiol base class and the builtin they resemble (`ValueError`, `RuntimeError`). This
 //! module looks the class up by name when an error is raised.
 
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use robustiol_core::Error;
 
@@ -22,7 +22,18 @@ impl From<CoreError> for PyErr {
         let (class, msg) = match &e.0 {
             Error::Program(p) => ("InvalidProgram", format!("invalid program: {p}")),
             Error::Input(m) => ("InvalidInput", m.clone()),
-            Error::ThreadPool(m) => ("EngineError", format!("could not start the thread pool: {m}")),
+            Error::ThreadPool(m) => {
+                return PyRuntimeError::new_err(format!(
+                    "could not start the engine's worker threads ({m}): the machine refused them; pass fewer threads="
+                ))
+            }
+            Error::OutOfMemory { what, bytes } => {
+                return PyMemoryError::new_err(format!(
+                    "out of memory: {what} needs {:.3} GiB; simulate fewer samples per call (montecarlo runs them in \
+                     blocks) or a coarser t_eval",
+                    *bytes as f64 / (1u64 << 30) as f64
+                ))
+            }
         };
         raise(class, msg)
     }

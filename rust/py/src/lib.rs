@@ -421,10 +421,13 @@ impl ClosedLoopEngine {
         let t_final = t_final.or_else(|| t_eval.last().copied()).unwrap_or(f64::NAN);
         let opts = solve_options(method, t0, t_final, rtol, atol, first_step, dt, min_step, max_step, max_steps)?;
         let cl = self.inner.clone();
-        let traj = py
-            .detach(|| std::panic::catch_unwind(|| cl.simulate(&x0, &theta, &t_eval, &opts)))
-            .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))?
-            .map_err(CoreError)?;
+        let ctl = core::Control::new();
+        // Watched like a sweep: a long integration (a stiff model, a large max_steps) still
+        // answers Ctrl-C within SIGNAL_POLL.
+        let traj = match watched(py, &ctl, |_| Ok(()), || cl.simulate_with(&x0, &theta, &t_eval, &opts, &ctl)) {
+            Ok(r) => r.map_err(CoreError)?,
+            Err((e, _)) => return Err(e),
+        };
         let s = self.inner.spec();
         let tn = traj.t.len();
         let d = PyDict::new(py);
@@ -506,49 +509,19 @@ impl ClosedLoopEngine {
         let cl = self.inner.clone();
         let progress: Option<Py<PyAny>> = progress.map(Bound::unbind);
         let (th, xs) = (theta.as_slice(), x0.as_slice());
-        // The one place a running sweep is watched: the sweep runs on a scoped thread, this
-        // thread polls for Ctrl-C and reports progress.
-        let outcome: Result<core::Result<core::SweepOutput>, (PyErr, Option<core::SweepOutput>)> = py.detach(|| {
-            std::thread::scope(|scope| {
-                let (tx, rx) = mpsc::channel();
-                let (cl, opts, ctl) = (&cl, &opts, &ctl);
-                let worker = scope.spawn(move || {
-                    let r = core::sweep(cl, th, xs, n_samples, opts, threads, ctl);
-                    let _ = tx.send(());
-                    r
-                });
-                let mut reported = usize::MAX;
-                loop {
-                    match rx.recv_timeout(SIGNAL_POLL) {
-                        Err(mpsc::RecvTimeoutError::Timeout) => {
-                            let watched = Python::attach(|py| -> PyResult<()> {
-                                py.check_signals()?;
-                                if let Some(cb) = &progress {
-                                    let done = ctl.done();
-                                    if done != reported {
-                                        reported = done;
-                                        cb.call1(py, (done,))?;
-                                    }
-                                }
-                                Ok(())
-                            });
-                            if let Err(e) = watched {
-                                ctl.cancel();
-                                let partial = worker.join().ok().and_then(|r| r.ok());
-                                // A second Ctrl-C while the sweep winds down means the same.
-                                Python::attach(|py| while py.check_signals().is_err() {});
-                                return Err((e, partial));
-                            }
-                        }
-                        _ => {
-                            return worker
-                                .join()
-                                .map_err(|_| (raise("EngineError", "internal error: the engine panicked".into()), None));
-                        }
-                    }
+        let mut reported = usize::MAX;
+        let tick = |py: Python<'_>| -> PyResult<()> {
+            if let Some(cb) = &progress {
+                let done = ctl.done();
+                if done != reported {
+                    reported = done;
+                    cb.call1(py, (done,))?;
                 }
-            })
-        });
+            }
+            Ok(())
+        };
+        let outcome = watched(py, &ctl, tick, || core::sweep(&cl, th, xs, n_samples, &opts, threads, &ctl));
+        let outcome = outcome.map_err(|(e, partial)| (e, partial.and_then(|r| r.ok())));
         let out = match outcome {
             Ok(r) => r.map_err(CoreError)?,
             Err((e, partial)) => {
@@ -568,6 +541,44 @@ impl ClosedLoopEngine {
         let metrics = PyArray1::from_vec(py, out.metrics).reshape([n_samples, w])?.into_any();
         Ok((status, metrics))
     }
+}
+
+/// The one place a running computation is watched: `work` runs on a scoped thread with the
+/// GIL released, and this thread, every [`SIGNAL_POLL`], checks for signals and calls `tick`
+/// (progress). On an error from either it cancels `ctl`, waits for the worker, swallows
+/// further Ctrl-C's while the worker winds down (a second Ctrl-C means the same) and returns
+/// the error with what the worker returned. A panic of the worker is an `EngineError`.
+fn watched<T: Send>(
+    py: Python<'_>,
+    ctl: &core::Control,
+    mut tick: impl FnMut(Python<'_>) -> PyResult<()> + Send,
+    work: impl FnOnce() -> T + Send,
+) -> Result<T, (PyErr, Option<T>)> {
+    let panicked = || raise("EngineError", "internal error: the engine panicked".into());
+    py.detach(|| {
+        std::thread::scope(|scope| {
+            let (tx, rx) = mpsc::channel();
+            let worker = scope.spawn(move || {
+                let r = work();
+                let _ = tx.send(());
+                r
+            });
+            loop {
+                match rx.recv_timeout(SIGNAL_POLL) {
+                    Err(mpsc::RecvTimeoutError::Timeout) => {
+                        let seen = Python::attach(|py| py.check_signals().and_then(|()| tick(py)));
+                        if let Err(e) = seen {
+                            ctl.cancel();
+                            let partial = worker.join().ok();
+                            Python::attach(|py| while py.check_signals().is_err() {});
+                            return Err((e, partial));
+                        }
+                    }
+                    _ => return worker.join().map_err(|_| (panicked(), None)),
+                }
+            }
+        })
+    })
 }
 
 /// The names of the tableaus the engine knows, in `tableau::ALL` order.
