@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -73,34 +73,71 @@ def demo(samples: int, threads: int | None, seed: int) -> int:
     return 0
 
 
+def _count(minimum: int) -> Any:
+    """An argparse type: a decimal integer ≥ ``minimum`` (argparse names the flag on failure)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text, 10)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {v}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def _threads(text: str) -> int:
+    from .checks import threads
+    from .errors import InvalidInput
+
+    v = _count(1)(text)
+    try:
+        threads(v, "--threads")
+    except InvalidInput as exc:
+        raise argparse.ArgumentTypeError(str(exc).replace("--threads = ", "")) from None
+    return v
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line; every flag is validated before the first stage runs (exit status 2
+    and a usage line otherwise)."""
     parser = argparse.ArgumentParser(prog="robustiol", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("demo", help="CSTR Monte Carlo study of the conventional and robust designs")
-    p.add_argument("--samples", type=int, default=200_000, help="number of A2 samples (default 200000)")
-    p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the A2 sample (default 0)")
+    p.add_argument("--samples", type=_count(1), default=200_000, help="number of A2 samples (default 200000)")
+    p.add_argument("--threads", type=_threads, default=None, help="worker threads (default: all cores)")
+    p.add_argument("--seed", type=_count(0), default=0, help="seed of the A2 sample (default 0)")
+    demo_parser = p
     p = sub.add_parser("reproduce", help="the paper's CSTR from model to report (report.md, figures, results.json)")
     p.add_argument("--out", default="robustiol-reproduce", help="output folder (default ./robustiol-reproduce)")
-    p.add_argument("--samples", type=int, default=200_000, help="Monte Carlo samples per design (default 200000)")
-    p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the Sobol samples (default 0)")
+    p.add_argument("--samples", type=_count(1), default=200_000, help="Monte Carlo samples per design (default 200000)")
+    p.add_argument("--threads", type=_threads, default=None, help="worker threads (default: all cores)")
+    p.add_argument("--seed", type=_count(0), default=0, help="seed of the Sobol samples (default 0)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    reproduce_parser = p
     args = parser.parse_args(argv)
-    if args.command == "reproduce":
-        if args.samples < 1:
-            parser.error("--samples must be at least 1")
-        if args.threads is not None and args.threads < 1:
-            parser.error("--threads must be at least 1")
-        from .reproduce import reproduce
+    from .errors import InvalidInput
 
+    if args.command == "reproduce":
+        from .reproduce import check_arguments, reproduce
+
+        try:
+            check_arguments(args.out, args.samples, args.threads, args.seed)
+        except InvalidInput as exc:
+            reproduce_parser.error("--" + str(exc).replace(" = ", " ", 1))
         reproduce(args.out, samples=args.samples, threads=args.threads, seed=args.seed, figures=not args.no_figures)
         return 0
     if args.command == "demo":
-        if args.samples < 1:
-            parser.error("--samples must be at least 1")
-        if args.threads is not None and args.threads < 1:
-            parser.error("--threads must be at least 1")
+        from .montecarlo import memory_available
+
+        need = args.samples * (8 + 2 * (1 + 8 * 28))  # A2 and one design's sweep at a time
+        avail = memory_available()
+        if avail is not None and need > avail:
+            demo_parser.error(f"--samples {args.samples} needs about {need / 2**30:.1f} GiB, more than the "
+                              f"{avail / 2**30:.1f} GiB this process can allocate")
         return demo(args.samples, args.threads, args.seed)
     return 2  # pragma: no cover
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import platform
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -21,15 +22,16 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import plots
+from . import checks, plots
 from . import regions as R
-from ._core import __version__
+from ._core import __version__, metric_columns
 from .assumptions import zero_dynamics_over_theta
 from .certificate import certify
 from .closed_loop import ClosedLoop
 from .examples import cstr
 from .iolin import io_linearize
-from .montecarlo import montecarlo
+from .errors import InvalidInput
+from .montecarlo import memory_available, montecarlo
 from .operating_point import steady_state
 from .polytope import UncertainLinearModel
 from .robustness import check_certificate, robustness_margin, worst_case
@@ -123,6 +125,49 @@ def _rounds_to_printed(K: np.ndarray) -> bool:
     return bool(np.all(np.round(np.diag(K), 1) == -11.0) and np.all(np.round(K[[0, 1], [1, 0]], 3) == -0.001))
 
 
+#: Designs whose Monte Carlo results :func:`reproduce` holds at once.
+_DESIGNS = ("conventional", "conventional_fast", "robust")
+
+
+def check_arguments(out: Any, samples: Any, threads: Any, seed: Any) -> Path:
+    """Validates :func:`reproduce`'s arguments before any stage runs (what the CLI checks
+    before it starts): ``samples`` a positive integer whose studies fit in memory, ``threads``
+    (:func:`robustiol.checks.threads`), ``seed`` ≥ 0, ``out`` a directory that exists and is
+    writable or can be created. Returns ``out`` as a Path.
+
+    Raises
+    ------
+    InvalidInput
+        Naming the argument and what to pass.
+    """
+    samples = checks.integer(samples, "samples", minimum=1)
+    checks.threads(threads)
+    checks.integer(seed, "seed", minimum=0, maximum=2**63 - 1)
+    try:
+        path = Path(out)
+    except TypeError:
+        raise InvalidInput(f"out must be a path, got {out!r}") from None
+    # Every design's two studies are held at once: a status byte and every metric column per sample.
+    per_sample = 1 + 8 * sum(w for _, w in metric_columns(3, 2))
+    need = len(_DESIGNS) * (samples + max(samples // 4, 1)) * per_sample
+    avail = memory_available()
+    if avail is not None and need > avail:
+        most = int(avail // (len(_DESIGNS) * 1.25 * per_sample))
+        raise InvalidInput(
+            f"samples = {samples} needs about {need / 2**30:.1f} GiB for the Monte Carlo results of {len(_DESIGNS)} designs, "
+            f"more than the {avail / 2**30:.1f} GiB this process can allocate: pass at most about {most} samples"
+        )
+    if path.exists() and not path.is_dir():
+        raise InvalidInput(f"out = {str(path)!r} exists and is not a directory: pass a directory (it is created if missing)")
+    try:  # the folder is made now (reproduce makes it anyway) and a file written in it, as the report will be
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise InvalidInput(f"out = {str(path)!r} cannot be written ({exc.strerror or exc}): pass a writable folder") from None
+    return path
+
+
 def reproduce(
     out: str | Path = "robustiol-reproduce",
     *,
@@ -154,10 +199,8 @@ def reproduce(
     dict
         What ``results.json`` holds (numpy arrays, not yet lists).
     """
-    if samples < 1:
-        raise ValueError("samples must be at least 1")
+    out = check_arguments(out, samples, threads, seed)
     say = log or (lambda s: None)
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
     timings: dict[str, float] = {}
@@ -380,7 +423,7 @@ def reproduce(
     mc: dict[str, Any] = {}
     studies: dict[str, Any] = {}
     n_x0 = max(samples // 4, 1)
-    for name in ("conventional", "conventional_fast", "robust"):
+    for name in _DESIGNS:
         cl = designs[name]
         t0 = time.perf_counter()
         res = montecarlo(cl, samples, theta="sobol", x0=cstr.X0_FIG3, t_final=T_FINAL, seed=seed, threads=threads, spec=SPEC)
