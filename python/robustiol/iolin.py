@@ -31,8 +31,10 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 import sympy as sp
 
+from . import checks
 from ._symbolic import lie_derivative, magnitude
-from .errors import InvalidModel, RelativeDegreeError, SingularDecouplingMatrix
+from .errors import InvalidInput, InvalidModel, RelativeDegreeError, SingularDecouplingMatrix
+from .operating_point import OperatingPoint
 
 if TYPE_CHECKING:  # pragma: no cover
     from .model import Model
@@ -540,6 +542,11 @@ def io_linearize(
     InvalidModel
         No simple η works, or the given η does not.
     """
+    if op is not None and not isinstance(op, OperatingPoint):
+        raise InvalidInput(f"op must be an OperatingPoint (Model.steady_state) or None, got {type(op).__name__}")
+    points = checks.integer(points, "points", minimum=1)
+    seed = checks.integer(seed, "seed", minimum=0)
+    check_theta = checks.flag(check_theta, "check_theta")
     n, m = model.n, model.m
     states = list(model.states)
     fo = sp.Matrix(model.f_nominal)
