@@ -166,11 +166,13 @@ def _write_atomic(path: str, write: Callable[[Any], None]) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(exc, OSError) and exc.errno is not None:  # say which file, not its temporary name
+            raise OSError(exc.errno, f"cannot write {path!r}: {exc.strerror or exc}") from exc
         raise
     fsync_dir(directory)
 
