@@ -91,7 +91,9 @@ def test_kill_9_at_random_moments_then_resume_is_bitwise_an_uninterrupted_run(si
                 proc.kill()
                 proc.wait()
         killed += proc.returncode == -signal.SIGKILL
-        partial = MonteCarloResult.from_parquet(ck)  # readable at every moment
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a shard the kill kept from the manifest
+            partial = MonteCarloResult.from_parquet(ck)  # readable at every moment
         assert partial.n == N_KILL
     assert killed >= 3  # (a run may finish before its kill lands)
     with warnings.catch_warnings():
@@ -224,7 +226,10 @@ def test_a_full_disk_loses_nothing_already_written(sim, tmp_path, monkeypatch, w
     assert "shard-000002.parquet" in str(info.value) and "2 shards stored before are intact" in str(info.value)
     assert not list(ck.glob(".*tmp-*"))  # the half-written temporary file is gone
     monkeypatch.undo()
-    partial = MonteCarloResult.from_parquet(ck)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        partial = MonteCarloResult.from_parquet(ck)
+    assert len([w for w in seen if "shard-000002.parquet" in str(w.message)]) == (where == "manifest")
     assert not partial.complete and int((partial.status != 5).sum()) == 200  # shards 0 and 1, intact
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")

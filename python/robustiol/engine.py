@@ -188,8 +188,8 @@ def _tol(v: Any) -> Any:
     return np.ascontiguousarray(np.asarray(v, dtype=np.float64).reshape(-1))
 
 
-def _vector(x: Any, length: int, name: str, *, allow_inf: bool = False, broadcast: bool = True) -> np.ndarray:
-    """A (length,) float64 vector; a scalar is repeated only where ``broadcast`` (documented)."""
+def _vector(x: Any, length: int, name: str, *, allow_inf: bool = False, broadcast: bool = False) -> np.ndarray:
+    """A (length,) float64 vector, shape exact (a scalar is repeated only where ``broadcast``)."""
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
