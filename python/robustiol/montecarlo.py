@@ -311,14 +311,17 @@ class _one_interrupt:
     interrupted study keeps its finished samples (and writes its checkpoint) cannot lose them."""
 
     def __enter__(self) -> "_one_interrupt":
+        self.installed = False
         self.old: Any = None
         self.count = 0
         if threading.current_thread() is threading.main_thread():
             try:
-                self.old = signal.getsignal(signal.SIGINT)
-                signal.signal(signal.SIGINT, self._handler)
+                self.old = signal.getsignal(signal.SIGINT)  # None: a handler not set from Python
+                if self.old is not signal.SIG_IGN:  # a caller who ignores Ctrl-C keeps ignoring it
+                    signal.signal(signal.SIGINT, self._handler)
+                    self.installed = True
             except (ValueError, OSError):  # pragma: no cover - no signals here
-                self.old = None
+                pass
         return self
 
     def _handler(self, signum: int, frame: Any) -> None:
@@ -329,8 +332,8 @@ class _one_interrupt:
             raise KeyboardInterrupt
 
     def __exit__(self, *exc: Any) -> None:
-        if self.old is not None:
-            signal.signal(signal.SIGINT, self.old)
+        if self.installed:
+            signal.signal(signal.SIGINT, self.old if self.old is not None else signal.SIG_DFL)
 
 
 def memory_available() -> int | None:
