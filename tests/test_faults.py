@@ -395,10 +395,14 @@ def test_damaged_shards_are_detected_reported_and_recomputed(sim, pristine, tmp_
         assert (ck / f"shard-{k:06d}.parquet.corrupt").exists()
 
 
-def test_a_damaged_manifest_never_resumes_to_other_numbers(sim, pristine, tmp_path):
+def test_a_damaged_manifest_is_always_detected(sim, pristine, tmp_path):
+    """Every bit flip or truncation of the manifest is caught: the directory is refused (the
+    settings no longer hash to the fingerprint, the JSON does not parse, a key is off), or a
+    shard hash no longer matches and that shard is recomputed. Either way the numbers are this
+    study's."""
     src, reference = pristine
     rng = random.Random(7)
-    outcomes = {"refused": 0, "recomputed": 0, "resumed": 0}
+    outcomes = {"refused": 0, "recomputed": 0, "undetected": 0}
     for trial in range(40):
         ck = tmp_path / f"ck{trial}"
         shutil.copytree(src, ck)
@@ -410,11 +414,9 @@ def test_a_damaged_manifest_never_resumes_to_other_numbers(sim, pristine, tmp_pa
             except InvalidInput:
                 outcomes["refused"] += 1
                 continue
-        # Accepted: a flip that left the settings this study's (a hash digit, say) — the
-        # numbers are this study's, shard for shard.
         assert resumed.identical(reference)
-        outcomes["recomputed" if any("not trusted" in str(w.message) for w in seen) else "resumed"] += 1
-    assert outcomes["refused"] > 0 and sum(outcomes.values()) == 40, outcomes
+        outcomes["recomputed" if any("not trusted" in str(w.message) for w in seen) else "undetected"] += 1
+    assert outcomes["undetected"] == 0 and outcomes["refused"] > 0, outcomes
 
 
 # --- a raising progress callback ---------------------------------------------------------------------

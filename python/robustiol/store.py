@@ -39,7 +39,8 @@ import numpy as np
 
 from .engine import CANCELLED, SCALAR_METRICS
 from .errors import CheckpointBusy, InvalidInput
-from .study import FORMAT, Study
+from .specification import Specification
+from .study import FORMAT, Study, settings_fingerprint
 
 __all__ = [
     "META_KEY",
@@ -318,6 +319,8 @@ def _mismatch(path: str, theirs: Mapping[str, Any], mine: Mapping[str, Any]) -> 
                 diffs.append("model (the simulator's fingerprint: tape, K, references, limits, constants or quadratures changed)")
             else:
                 diffs.append(f"{key}: {_describe(theirs.get(key))} in the checkpoint, {_describe(mine.get(key))} now")
+    if not diffs:
+        diffs.append("the metric columns (metric_widths)")
     return (
         f"checkpoint {path!r} belongs to a different study; refusing to mix results. Differing settings: "
         + "; ".join(diffs)
@@ -357,6 +360,17 @@ def read_manifest(path: str) -> dict[str, Any]:
         raise InvalidInput(
             f"checkpoint manifest {manifest!r} is damaged (a key has the wrong type or an inconsistent value); "
             "delete the directory (or pass another checkpoint=) to start over"
+        )
+    try:
+        if s.get("specification") is not None:
+            Specification.from_dict(s["specification"])
+        consistent = [k for k, _ in man["metric_widths"]] == list(s["metrics"])
+    except (InvalidInput, TypeError, KeyError, ValueError):
+        consistent = False
+    if not consistent or man.get("format") != FORMAT or settings_fingerprint(s) != man["fingerprint"]:
+        raise InvalidInput(
+            f"checkpoint manifest {manifest!r} is damaged or of another version: its settings do not hash to its "
+            f"fingerprint, its metric columns or specification do not read, or its format is not {FORMAT}; delete the directory (or pass another checkpoint=) to start over"
         )
     return man
 
@@ -446,7 +460,9 @@ class Checkpoint:
         }
         if os.path.exists(manifest):
             theirs = read_manifest(path)
-            if theirs.get("fingerprint") != study.fingerprint or theirs["settings"].get("shard_size") != study.settings["shard_size"]:
+            if (theirs.get("fingerprint") != study.fingerprint
+                    or theirs["settings"].get("shard_size") != study.settings["shard_size"]
+                    or theirs["metric_widths"] != self.manifest["metric_widths"]):
                 raise InvalidInput(_mismatch(path, theirs["settings"], study.settings))
             self.manifest["shards"] = {str(k): v for k, v in theirs.get("shards", {}).items()}
         else:

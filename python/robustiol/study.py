@@ -28,6 +28,7 @@ __all__ = [
     "as_simulator",
     "pick_metrics",
     "model_fingerprint",
+    "settings_fingerprint",
     "FORMAT",
     "DEFAULT_SHARD",
 ]
@@ -79,7 +80,8 @@ def _array_digest(a: np.ndarray) -> str:
     return h.hexdigest()[:32]
 
 
-def _study_fingerprint(settings: Mapping[str, Any]) -> str:
+def settings_fingerprint(settings: Mapping[str, Any]) -> str:
+    """The fingerprint of a study's ``settings`` (what a checkpoint is matched against)."""
     # Everything that decides the numbers; the shard size does not (a checkpoint compares it
     # separately, since its files are shards), nor does the specification the samples are
     # judged by (its settling band, which does, is part of the simulator's fingerprint).
@@ -116,7 +118,7 @@ class Study:
         self.solver = solver
         self.metric_names = metric_names
         self.settings = settings
-        self.fingerprint = _study_fingerprint(settings)
+        self.fingerprint = settings_fingerprint(settings)
         self.shard_size = shard_size
         self.N = int(theta.shape[0])
         self.widths = {name: w for name, w in sim.engine.metric_columns if name in metric_names}
