@@ -140,7 +140,7 @@ CASES = [
     ("simulate: θ outside box", lambda c: c.cl.simulate(cstr.X0_FIG3, [0.0, 1.0], theta={"A2": 5e6}), InvalidInput, ["theta", "outside", "allow_outside_box"]),
     ("simulate: θ unknown name", lambda c: c.cl.simulate(cstr.X0_FIG3, [0.0, 1.0], theta={"A3": 1e6}), InvalidInput, ["A3"]),
     ("simulate: max_steps float", lambda c: c.cl.simulate(cstr.X0_FIG3, [0.0, 1.0], max_steps=2.7), InvalidInput, ["max_steps", "integer"]),
-    ("simulate: max_steps=-1", lambda c: c.cl.simulate(cstr.X0_FIG3, [0.0, 1.0], max_steps=-1), InvalidInput, ["max_steps", "≥ 1"]),
+    ("simulate: max_steps=-1", lambda c: c.cl.simulate(cstr.X0_FIG3, [0.0, 1.0], max_steps=-1), InvalidInput, ["max_steps", "positive integer"]),
     ("simulate: dt with dopri5", lambda c: c.cl.simulate(cstr.X0_FIG3, [0.0, 1.0], dt=0.1), InvalidInput, ["dt", "adaptive", "rk4"]),
     ("simulate: rk4 without dt", lambda c: c.cl.simulate(cstr.X0_FIG3, [0.0, 1.0], method="rk4"), InvalidInput, ["dt"]),
     ("simulate: unknown method", lambda c: c.cl.simulate(cstr.X0_FIG3, [0.0, 1.0], method="euler"), InvalidInput, ["method", "dopri5"]),

@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.linalg as sla
 
+from . import checks
 from .errors import InvalidInput
 
 __all__ = ["hinf_norm", "HinfNorm", "h2_norm", "is_stable", "sigma_max"]
@@ -124,8 +125,7 @@ def hinf_norm(
         Inconsistent shapes, or ``max_iter`` < 1.
     """
     A, B, C, D = _abcd(A, B, C, D)
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise InvalidInput(f"max_iter must be an integer ≥ 1, got {max_iter!r}")
+    max_iter = checks.integer(max_iter, "max_iter", minimum=1)
     if not (isinstance(rtol, (int, float)) and math.isfinite(rtol) and rtol > 0):
         raise InvalidInput(f"rtol must be a positive finite number, got {rtol!r}")
 

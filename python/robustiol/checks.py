@@ -35,11 +35,14 @@ def cores() -> int:
 
 def integer(v: Any, name: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
     """``v`` as an int: a Python or NumPy integer (not a bool, not a float) within the bounds."""
+    kind = {0: "a non-negative integer", 1: "a positive integer"}.get(
+        minimum, "an integer" if minimum is None else f"an integer ≥ {minimum}"  # type: ignore[arg-type]
+    )
     if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-        raise InvalidInput(f"{name} must be an integer, got {v!r} ({type(v).__name__})")
+        raise InvalidInput(f"{name} must be {kind}, got {v!r} ({type(v).__name__})")
     i = int(v)
     if minimum is not None and i < minimum:
-        raise InvalidInput(f"{name} must be ≥ {minimum}, got {i}")
+        raise InvalidInput(f"{name} must be {kind}, got {i}")
     if maximum is not None and i > maximum:
         raise InvalidInput(f"{name} must be ≤ {maximum}, got {i}")
     return i

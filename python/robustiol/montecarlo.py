@@ -32,6 +32,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from . import checks
 from .engine import CANCELLED, METRICS, SCALAR_METRICS, Simulator, SolverOptions
 from .errors import Interrupted, InvalidInput
 from .plots import compare_ecdf
@@ -216,8 +217,7 @@ def montecarlo(
         method=method, dt=dt, max_steps=max_steps, solver=solver, spec=spec,
         sharded=checkpoint is not None or executor is not None, scale=scale,
     )
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
-        raise InvalidInput(f"threads must be a positive integer or None, got {threads!r}")
+    checks.threads(threads)
     return run(study, threads=threads, progress=progress, executor=executor, checkpoint=checkpoint)
 
 

@@ -24,6 +24,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .engine import STATUS_NAMES, Simulator, SolverOptions
+from . import checks
 from .errors import InvalidInput
 from .specification import Specification, Verdict
 from .store import arrow_table, metric_columns, read_checkpoint, read_columns, read_meta, require, table_columns, write_parquet_atomic
@@ -270,8 +271,7 @@ class MonteCarloResult:
         Failed samples (status other than ``ok``) rank worse than any ``ok`` one, unless
         ``ok_only``; NaN ranks worse than any number. Ties keep the sample order.
         """
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
-            raise InvalidInput(f"k must be a non-negative integer, got {k!r}")
+        k = checks.integer(k, "k", minimum=0)
         v = np.asarray(self.values(metric), dtype=np.float64)
         key = np.where(np.isnan(v), np.inf, v)
         failed = ~self.ok

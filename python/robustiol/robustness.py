@@ -482,6 +482,4 @@ def check_certificate(
 
 
 def _check_n(n: Any) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise InvalidInput(f"n must be a positive integer, got {n!r}")
-    return int(n)
+    return checks.integer(n, "n", minimum=1)

@@ -27,6 +27,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import checks
 from .errors import InvalidInput
 from .parameters import Box
 
@@ -106,11 +107,7 @@ def scaled_box(box: Box, nominal: Any, s: float) -> Box:
 
 
 def _check_n(n: Any, what: str = "n") -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
-        raise InvalidInput(f"{what} must be a positive integer, got {n!r}")
-    if n <= 0:
-        raise InvalidInput(f"{what} must be a positive integer, got {n}")
-    return int(n)
+    return checks.integer(n, what, minimum=1)
 
 
 def sample_unit(n: Any, d: int, method: str = "uniform", seed: Any = 0) -> np.ndarray:

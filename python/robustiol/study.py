@@ -16,6 +16,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import checks
 from .engine import METRICS, QUADRATURES, SolverOptions, Simulator
 from .errors import InvalidInput
 from .parameters import ParameterSpace
@@ -172,9 +173,7 @@ def pick_metrics(sim: Simulator, metrics: Any) -> tuple[Simulator, list[str]]:
 
 
 def _positive_int(v: Any, name: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
-        raise InvalidInput(f"{name} must be a positive integer, got {v!r}")
-    return int(v)
+    return checks.integer(v, name, minimum=1)
 
 
 def _draw(how: str, n: int | None, boxes: Sequence[Box], seed: int) -> list[np.ndarray]:
@@ -235,9 +234,7 @@ def plan(
 
     if seed is None:
         seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0]) % (2**63)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InvalidInput(f"seed must be a non-negative integer (or None for a fresh one), got {seed!r}")
-    seed = int(seed)
+    seed = checks.integer(seed, "seed", minimum=0)  # (None drew a fresh one above)
 
     pbox = None if box is None else as_box(box, pnames, what="box")
     if scale is not None:

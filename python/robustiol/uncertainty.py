@@ -37,6 +37,7 @@ import numpy as np
 import sympy as sp
 
 from .bounds import BOUND_MAX_BOXES, BOUND_REL_TOL, certified_range, certified_rest_bound, range_over_box, rest_bound
+from . import checks
 from .errors import InvalidInput, InvalidModel
 from .iolin import IOLinearization
 from .operating_point import OperatingPoint
@@ -689,9 +690,7 @@ def characterize(
         raise InvalidInput(f"bound must be 'certified' or 'sampled', got {bound!r}")
     if not (math.isfinite(float(bound_tol)) and float(bound_tol) > 0):
         raise InvalidInput(f"bound_tol must be finite and > 0, got {bound_tol!r}")
-    if isinstance(bound_budget, bool) or int(bound_budget) < 1:
-        raise InvalidInput(f"bound_budget must be a positive integer, got {bound_budget!r}")
-    bound_kw = dict(rel_tol=float(bound_tol), max_boxes=int(bound_budget))
+    bound_kw = dict(rel_tol=float(bound_tol), max_boxes=checks.integer(bound_budget, "bound_budget", minimum=1))
     box_x = _region(M, op, region)
     vb = None
     if v_bound is not None:
