@@ -17,7 +17,7 @@ from scipy.linalg import expm
 
 import iolin_models
 from robustiol import ClosedLoop, chain_gains
-from robustiol.errors import InvalidInput
+from robustiol.errors import InvalidInput, InvalidModel
 from robustiol.examples import cstr
 
 RTOL, ATOL = 1e-10, 1e-12
@@ -110,7 +110,11 @@ def test_pvtol_exactly_linear_despite_unstable_zero_dynamics():
     M = iolin_models.pvtol(0.5)
     op = M.steady_state(outputs={0: 0.0, 1: 0.0}, guess=np.zeros(6))
     lin = M.io_linearize(op)
-    cl = ClosedLoop(lin, op, chain_gains(lin, [[-1, -2], [-1.5, -3]]))
+    # Refused by default, naming the zero dynamics' eigenvalues (±1.414 for this PVTOL) …
+    with pytest.raises(InvalidModel, match=r"ClosedLoop: the zero dynamics .* (non-minimum phase|undecided).*allow_non_minimum_phase=True"):
+        ClosedLoop(lin, op, chain_gains(lin, [[-1, -2], [-1.5, -3]]))
+    # … and built when asked: the point of this test is the unstable η under an exact z.
+    cl = ClosedLoop(lin, op, chain_gains(lin, [[-1, -2], [-1.5, -3]]), allow_non_minimum_phase=True)
     tr = _check_exact_linear(cl, [0.3, 0.0, -0.2, 0.1, 0.01, 0.0], 3.0, atol=1e-8)
     assert abs(tr.x[-1, 4]) > 0.05  # θ drifts away: the zero dynamics are unstable
 

@@ -16,7 +16,7 @@ import sympy as sp
 from .compile import ClosedLoopTape, compile_closed_loop
 from .engine import Simulator, SweepResult, Trajectory
 from .errors import InvalidInput
-from .iolin import IOLinearization
+from .iolin import IOLinearization, require_minimum_phase
 from .operating_point import OperatingPoint
 
 __all__ = ["ClosedLoop", "chain_gains"]
@@ -100,6 +100,9 @@ class ClosedLoop:
         State box; leaving it ends a trajectory as ``diverged``.
     compiled : ClosedLoopTape, optional
         Reuse a tape compiled for the same lin (as :meth:`with_gain` does).
+    allow_non_minimum_phase : bool
+        A loop whose zero dynamics at ``op`` are not asymptotically stable is refused (the
+        message gives the eigenvalues) unless this is True.
     **options
         Passed to :class:`Simulator` (``settle_rel``, ``settle_abs``, ``quadratures``,
         ``constants``).
@@ -121,11 +124,13 @@ class ClosedLoop:
         u_limits: Any = None,
         x_limits: Any = None,
         compiled: ClosedLoopTape | None = None,
+        allow_non_minimum_phase: bool = False,
         **options: Any,
     ):
         model = lin.model
         self.lin = lin
         self.op = op
+        require_minimum_phase(lin, op, allow_non_minimum_phase, "ClosedLoop")
         if isinstance(K, (int, float, np.number)) or (isinstance(K, np.ndarray) and K.ndim == 0):
             if isinstance(K, bool) or np.iscomplexobj(K):
                 raise InvalidInput(f"K must be a real pole (every chain's poles there) or an (m, Σr_i) gain, got {K!r}")
@@ -141,7 +146,8 @@ class ClosedLoop:
             beta=lin.beta,
             z=lin.z_flat,
         )
-        self._args = dict(integral=integral, u_limits=u_limits, x_limits=x_limits, **options)
+        self._args = dict(integral=integral, u_limits=u_limits, x_limits=x_limits,
+                          allow_non_minimum_phase=allow_non_minimum_phase, **options)
         u_min, u_max = self._limits(u_limits, list(model.inputs), "u_limits")
         x_min, x_max = self._limits(x_limits, list(model.states), "x_limits")
         Ki = None if integral is None else (

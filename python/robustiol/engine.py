@@ -44,7 +44,13 @@ __all__ = [
     "METHODS",
     "STATUS_DESCRIPTIONS",
     "CANCELLED",
+    "Control",
 ]
+
+#: Progress counter and cancellation flag of a running sweep (``robustiol._core.Control``):
+#: ``control.cancel()`` from any thread (or a signal handler) stops it with the unfinished
+#: samples ``cancelled``.
+Control = _core.Control
 
 #: Names of the per-trajectory status codes, indexed by code (from the engine).
 STATUS_NAMES: tuple[str, ...] = tuple(_core.STATUS_NAMES)

@@ -40,7 +40,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from .model import Model
     from .operating_point import OperatingPoint
 
-__all__ = ["IOLinearization", "MinimumPhase", "io_linearize", "lie_derivative", "classify_eigenvalues", "CRITICAL_REL"]
+__all__ = ["IOLinearization", "MinimumPhase", "io_linearize", "lie_derivative", "classify_eigenvalues", "CRITICAL_REL",
+           "require_minimum_phase"]
 
 _ZERO_REL = 1e-9  # |value| ≤ _ZERO_REL · Σ|terms| counts as zero (roundoff of a cancellation)
 _SIMPLIFY_OPS = 400  # larger expressions are not handed to sympy.simplify
@@ -431,6 +432,23 @@ class IOLinearization:
         """Raises :class:`SingularDecouplingMatrix` when β_o(x) is singular (Assumption 5)."""
         B = self.beta_at(x)
         _check_rank(B, np.asarray(x, dtype=float).reshape(-1), label)
+
+
+def require_minimum_phase(lin: IOLinearization, op: "OperatingPoint | None", allow: Any, what: str) -> MinimumPhase:
+    """The zero dynamics' verdict at ``op`` (:meth:`IOLinearization.is_minimum_phase`);
+    :class:`InvalidModel` with the eigenvalues when they are not asymptotically stable (non-minimum
+    phase, or undecided on the imaginary axis), unless ``allow``: the inner loop would cancel
+    unstable zeros and η would grow while z converges (paper §2, Assumption 3)."""
+    allow = checks.flag(allow, "allow_non_minimum_phase")
+    mp = lin.is_minimum_phase(op)
+    if mp.minimum_phase is not True and not allow:
+        ev = ", ".join(f"{complex(e):.4g}" for e in mp.eigenvalues)
+        raise InvalidModel(
+            f"{what}: the zero dynamics at the operating point are {mp.verdict} (eigenvalues of their Jacobian: {ev}); "
+            "an I/O-linearizing loop cancels them, so η would not stay bounded (Assumption 3). Choose other outputs "
+            "or another operating point, or pass allow_non_minimum_phase=True to go ahead anyway"
+        )
+    return mp
 
 
 def _check_rank(B: np.ndarray, x: np.ndarray, label: str) -> None:

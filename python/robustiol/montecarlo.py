@@ -19,6 +19,7 @@ trajectory's integration ended.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import signal
@@ -28,12 +29,12 @@ import threading
 import warnings
 from collections import OrderedDict
 from concurrent.futures import Executor, FIRST_COMPLETED, wait
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
 from . import checks
-from .engine import CANCELLED, METRICS, SCALAR_METRICS, Simulator, SolverOptions
+from .engine import CANCELLED, METRICS, SCALAR_METRICS, Control, Simulator, SolverOptions
 from .errors import Interrupted, InvalidInput
 from .plots import compare_ecdf
 from .results import MonteCarloResult
@@ -251,14 +252,15 @@ def run(
     check_memory(study)
     ckpt = None if checkpoint is None else Checkpoint(os.fspath(checkpoint), study)
     try:
-        with _one_interrupt():
-            return _run(study, threads, progress, executor, ckpt)
+        with _one_interrupt() as guard:
+            return _run(study, threads, progress, executor, ckpt, guard)
     finally:
         if ckpt is not None:
             ckpt.close()
 
 
-def _run(study: Study, threads: Any, progress: Any, executor: Executor | None, ckpt: Checkpoint | None) -> MonteCarloResult:
+def _run(study: Study, threads: Any, progress: Any, executor: Executor | None, ckpt: Checkpoint | None,
+         guard: "_one_interrupt") -> MonteCarloResult:
     status, metrics = _empty_outputs(study)
     done_shards: set[int] = set()
     if ckpt is not None:
@@ -274,14 +276,15 @@ def _run(study: Study, threads: Any, progress: Any, executor: Executor | None, c
     complete = True
 
     def store(a: int, b: int, st: np.ndarray, ms: Mapping[str, np.ndarray]) -> None:
-        # Metrics first, the status last: a row is 'cancelled' until its numbers are in.
-        for name in metrics:
-            metrics[name][a:b] = ms[name]
-        status[a:b] = st
+        # A Ctrl-C waits until the block is in (then interrupts): a block is stored whole.
+        with guard.deferred():
+            for name in metrics:
+                metrics[name][a:b] = ms[name]
+            status[a:b] = st
 
     try:
         if executor is None:
-            complete = _run_local(study, pending, threads, bar, initial, store, ckpt, status, metrics)
+            complete = _run_local(study, pending, threads, bar, initial, store, ckpt, status, metrics, guard)
         else:
             complete = _run_executor(study, pending, threads, bar, initial, store, ckpt, executor)
     finally:
@@ -314,6 +317,9 @@ class _one_interrupt:
         self.installed = False
         self.old: Any = None
         self.count = 0
+        self.holding = False
+        self.control: Any = None
+        self.pending: tuple[int, Any] | None = None
         if threading.current_thread() is threading.main_thread():
             try:
                 self.old = signal.getsignal(signal.SIGINT)  # None: a handler not set from Python
@@ -327,9 +333,35 @@ class _one_interrupt:
     def _handler(self, signum: int, frame: Any) -> None:
         self.count += 1
         if self.count == 1:
-            if callable(self.old) and self.old is not signal.default_int_handler:
-                self.old(signum, frame)
-            raise KeyboardInterrupt
+            if self.holding:
+                # Inside a block that must not be cut in two: the engine's sweep stops (its
+                # finished samples come back through the normal return), the interrupt follows.
+                self.pending = (signum, frame)
+                if self.control is not None:
+                    self.control.cancel()
+                return
+            self._interrupt(signum, frame)
+
+    def _interrupt(self, signum: int, frame: Any) -> None:
+        if callable(self.old) and self.old is not signal.default_int_handler:
+            self.old(signum, frame)
+        raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def deferred(self, control: Any = None) -> Iterator[None]:
+        """A block a Ctrl-C does not cut in two: one that arrives inside cancels ``control`` (a
+        running sweep) and interrupts at the block's end. Re-entrant."""
+        outer = (self.holding, self.control)
+        self.holding = True
+        if control is not None:
+            self.control = control
+        try:
+            yield
+        finally:
+            self.holding, self.control = outer
+        if not self.holding and self.pending is not None:
+            pending, self.pending = self.pending, None
+            self._interrupt(*pending)
 
     def __exit__(self, *exc: Any) -> None:
         if self.installed:
@@ -388,7 +420,7 @@ def check_memory(study: Study) -> None:
 
 
 def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, done: int, store: Any, ckpt: Any,
-               status: np.ndarray, metrics: Mapping[str, np.ndarray]) -> bool:
+               status: np.ndarray, metrics: Mapping[str, np.ndarray], guard: "_one_interrupt") -> bool:
     # The engine's binding watches each sweep (Ctrl-C, progress) and hands back the finished
     # samples of an interrupted one (robustiol.errors.Interrupted). A shard runs as sweeps of
     # at most DEFAULT_SHARD samples: the engine returns every metric column of its samples
@@ -402,15 +434,21 @@ def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, d
             th, x0 = study.shard_args(k)
             for s in range(0, b - a, DEFAULT_SHARD):
                 e = min(b - a, s + DEFAULT_SHARD)
-                try:
-                    res = study.sim.sweep(
-                        th[s:e], x0 if study.x0_shared else x0[s:e], study.t_final, threads=threads, solver=study.solver,
-                        progress=lambda d, base=done: bar.update(base + d), allow_outside_box=True,
-                    )
-                except Interrupted as exc:
-                    store(a + s, a + e, exc.result.status, exc.result.metrics)  # the finished samples of this block
-                    raise
-                store(a + s, a + e, res.status, res.metrics)
+                ctl = Control()
+                # A Ctrl-C cancels the sweep through ctl (the handler of _one_interrupt), so the
+                # block's samples come back by the normal return and are stored whole before
+                # the interrupt is raised: none is lost in the hand-over.
+                with guard.deferred(ctl):
+                    try:
+                        res = study.sim.sweep(
+                            th[s:e], x0 if study.x0_shared else x0[s:e], study.t_final, threads=threads,
+                            solver=study.solver, progress=lambda d, base=done: bar.update(base + d),
+                            allow_outside_box=True, control=ctl,
+                        )
+                    except Interrupted as exc:  # a KeyboardInterrupt from the progress callback
+                        store(a + s, a + e, exc.result.status, exc.result.metrics)  # the finished samples
+                        raise
+                    store(a + s, a + e, res.status, res.metrics)
                 del res
                 done += e - s
                 bar.update(done)

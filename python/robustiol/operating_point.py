@@ -214,7 +214,7 @@ def steady_state(
             f"no steady state found from {len(starts)} starts around {w0.tolist()}{extra}; "
             f"try a guess closer to the expected steady state"
         )
-    w = best[1]
+    w = _forced_zeros(best[1], dyn, list(model.states), rel_residual, tol)
     x = np.array(w[:n], dtype=float)
     u = np.array([us[j] if j in us else w[n + free_u.index(j)] for j in range(m)], dtype=float)
     hy = sp.lambdify([list(model.states)], [e.subs(const_subs) for e in model.h], "numpy")
@@ -222,6 +222,23 @@ def steady_state(
     return OperatingPoint(
         x=x, u=u, y=y, theta={s.name: float(v) for s, v in theta_subs.items()}, residual=best[0]
     )
+
+
+def _forced_zeros(w: np.ndarray, dyn: list[sp.Expr], states: list[sp.Symbol], rel_residual: Any, tol: float) -> np.ndarray:
+    """``w`` with exact zeros where a state equation forces them: an equation that is a
+    constant times one state (ẋ_i = c·x_j, the velocity of a mechanism) makes x_j = 0 at every
+    steady state, and the solver's −2.8e-35 there would only seed float noise downstream
+    (spurious θ-terms in Lemma 2). Kept only if the residual stays within ``tol``."""
+    out = w.copy()
+    for e in dyn:
+        syms = e.free_symbols
+        if len(syms) == 1:
+            (x_j,) = syms
+            if x_j in states and e.is_polynomial(x_j) and sp.degree(e, x_j) == 1 and e.subs(x_j, 0) == 0:
+                out[states.index(x_j)] = 0.0
+    if not np.array_equal(out, w) and rel_residual(out) <= tol:
+        return out
+    return w
 
 
 def _initial(model: "Model", guess: Any, ys: dict[int, float], us: dict[int, float], free_u: list[int]) -> np.ndarray:

@@ -18,7 +18,31 @@ import numpy as np
 
 from .errors import InvalidInput
 
-__all__ = ["UncertainLinearModel"]
+__all__ = ["UncertainLinearModel", "MAX_VERTICES", "synthesis_cost", "check_vertex_count"]
+
+#: More vertices than this are refused before they are enumerated or synthesized over
+#: (``max_vertices=`` raises the limit).
+MAX_VERTICES = 4096
+
+
+def synthesis_cost(n_vertices: int, r: int, m: int) -> tuple[float, float]:
+    """A rough estimate (seconds, GiB) of a multi-model synthesis over ``n_vertices`` vertices of
+    an r-state, m-input plant: about 13 ms and 0.4 MiB per vertex at r = m = 2 (measured with
+    cvxpy and Clarabel on 2 cores), scaled by ((r + m)/4)² (the size of each vertex's LMI)."""
+    k = n_vertices * ((r + m) / 4.0) ** 2
+    return 0.013 * k, 0.4 * k / 1024.0
+
+
+def check_vertex_count(n_vertices: int, r: int, m: int, max_vertices: int, what: str, instead: str) -> None:
+    """InvalidInput, before anything is enumerated, when ``n_vertices`` exceeds ``max_vertices``:
+    the count, the estimated cost of a synthesis over them and what to do instead."""
+    if n_vertices > max_vertices:
+        t, gib = synthesis_cost(n_vertices, r, m)
+        raise InvalidInput(
+            f"{what} has {n_vertices} vertices, more than max_vertices = {max_vertices}: a synthesis over them would take "
+            f"roughly {t:.0f} s and {gib:.1f} GiB (an estimate). Instead: {instead}; or pass max_vertices={n_vertices} "
+            "to go ahead"
+        )
 
 
 def _matrix(obj: Any, name: str, shape: tuple[int | None, int | None] | None = None) -> np.ndarray:

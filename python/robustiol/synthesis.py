@@ -101,7 +101,8 @@ from .analysis import h2_norm, hinf_norm
 from . import checks
 from .errors import InfeasibleDesign, InvalidInput
 from .regions import Region, as_region
-from .polytope import UncertainLinearModel
+from .iolin import require_minimum_phase
+from .polytope import MAX_VERTICES, UncertainLinearModel, check_vertex_count
 
 __all__ = ["synthesize", "verify", "Design", "Verification", "VertexCheck", "Certificate", "OBJECTIVES", "SOLVERS"]
 
@@ -704,6 +705,8 @@ def synthesize(
     solver: str = "CLARABEL",
     margin: float | None = None,
     channels: Mapping[str, Any] | None = None,
+    allow_non_minimum_phase: bool = False,
+    max_vertices: int = MAX_VERTICES,
 ) -> Design:
     """Multi-model mixed H2/H∞ state feedback v = K z with a pole region (Theorem 1).
 
@@ -726,6 +729,12 @@ def synthesize(
     channels : dict, optional
         Overrides of ``B1`` (n, n_w), ``C1`` (p1, n), ``D11`` (p1, n_w), ``D12`` (p1, m),
         ``C2`` (p2, n), ``D22`` (p2, m): each one matrix (every vertex) or a list of N.
+    allow_non_minimum_phase : bool
+        A characterized plant (:func:`robustiol.characterize`) whose zero dynamics at its
+        operating point are not asymptotically stable is refused unless this is True.
+    max_vertices : int
+        A plant with more vertices is refused before the LMIs are built (the message estimates
+        the time and memory and says what to do instead).
 
     Returns
     -------
@@ -754,6 +763,14 @@ def synthesize(
         )
     if objective not in OBJECTIVES:
         raise InvalidInput(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    lin, op = getattr(plant, "lin", None), getattr(plant, "op", None)
+    if lin is not None and op is not None:  # a characterized nonlinear plant: its zero dynamics
+        require_minimum_phase(lin, op, allow_non_minimum_phase, "synthesize")
+    check_vertex_count(
+        plant.n_vertices, plant.n, plant.m, checks.integer(max_vertices, "max_vertices", minimum=1), "the plant",
+        "characterize with method='multimodel' and a coarser grid, or design on a subset of the vertices "
+        "(UncertainLinearModel.from_vertices) and check the whole box afterwards (robustiol.montecarlo)",
+    )
     a = checks.number(a, "a", minimum=0.0)
     b = checks.number(b, "b", minimum=0.0)
     if objective == "mixed" and a == 0 and b == 0:

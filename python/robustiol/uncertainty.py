@@ -39,11 +39,11 @@ import sympy as sp
 from .bounds import BOUND_MAX_BOXES, BOUND_REL_TOL, certified_range, certified_rest_bound, range_over_box, rest_bound
 from . import checks
 from .errors import InvalidInput, InvalidModel
-from .iolin import IOLinearization
+from .iolin import IOLinearization, require_minimum_phase
 from .operating_point import OperatingPoint
 from .parameters import Coordinates
 from .perturbations import Perturbations, perturbations
-from .polytope import UncertainLinearModel
+from .polytope import MAX_VERTICES, UncertainLinearModel, check_vertex_count
 
 __all__ = [
     "Perturbations",
@@ -58,6 +58,9 @@ __all__ = [
 #: The ways :func:`characterize` turns A(θ), B(θ) into vertices.
 METHODS: tuple[str, ...] = ("auto", "affine", "overbound", "multimodel")
 
+
+#: Terms of A(θ), B(θ) smaller than this times their matrix's scale over Θ are float noise.
+NOISE_TOL = 1e-12
 
 class CharacterizationWarning(UserWarning):
     """A characterization result that holds with a caveat (non-affine θ, a sampled hull)."""
@@ -116,24 +119,27 @@ def _region(model: Any, op: OperatingPoint, region: Any) -> np.ndarray:
 
 
 def _split_affine(e: sp.Expr, thetas: Sequence[sp.Symbol]) -> tuple[float, list[float], list[tuple[float, sp.Expr]]]:
-    """e(θ) = c + Σ a_k θ_k + Σ b_j φ_j(θ): the affine part and the nonlinear terms."""
+    """e(θ) = c + Σ a_k θ_k + Σ b_j φ_j(θ): the affine part and the nonlinear terms.
+
+    Constant factors are evaluated before a term is classified, so an exact sqrt(2)·θ or
+    cos(π/6)·θ is affine, and terms that differ only in such a factor are one φ_j."""
     e = sp.expand(e)
     tset = set(thetas)
+    index = {t: k for k, t in enumerate(thetas)}
     c = 0.0
     a = [0.0] * len(thetas)
-    rest: list[tuple[float, sp.Expr]] = []
+    rest: dict[sp.Expr, float] = {}
     for t in sp.Add.make_args(e):
-        coeff, rem = t.as_coeff_Mul()
-        if not (rem.free_symbols & tset):
-            val = complex(sp.N(t))
-            c += val.real
+        if not (t.free_symbols & tset):
+            c += complex(sp.N(t)).real
             continue
-        if rem in tset:
-            a[list(thetas).index(rem)] += float(coeff)
-            continue
-        # split a numeric factor out of rem (e.g. 2*x -> 2, x): as_coeff_Mul did it already
-        rest.append((float(coeff), rem))
-    return c, a, rest
+        num, phi = t.as_independent(*thetas, as_Add=False)
+        coeff = complex(sp.N(num)).real
+        if phi in tset:
+            a[index[phi]] += coeff
+        else:
+            rest[phi] = rest.get(phi, 0.0) + coeff
+    return c, a, [(b, phi) for phi, b in rest.items() if b != 0.0]
 
 
 def _input_symbols(model: Any, taken: Sequence[str] = ()) -> tuple[sp.Symbol, ...]:
@@ -497,6 +503,7 @@ class _AffineSplit:
     B0: np.ndarray
     Bk: list[np.ndarray]
     nonlin: dict[sp.Expr, list[tuple[str, int, int, float]]]
+    pruned: list[tuple[str, int, int, float]] = field(default_factory=list)
 
     @property
     def affine(self) -> bool:
@@ -508,11 +515,12 @@ class _AffineSplit:
         )
 
 
-def _affine_split(first: _FirstOrder, thetas: Sequence[sp.Symbol], r: int, m: int) -> _AffineSplit:
+def _affine_split(first: _FirstOrder, thetas: Sequence[sp.Symbol], r: int, m: int, Theta: np.ndarray,
+                  noise_tol: float) -> _AffineSplit:
     p = len(thetas)
     A0 = np.zeros((r, r)); Ak = [np.zeros((r, r)) for _ in range(p)]
     B0 = np.zeros((r, m)); Bk = [np.zeros((r, m)) for _ in range(p)]
-    nonlin: dict[sp.Expr, list[tuple[str, int, int, float]]] = {}
+    terms: list[tuple[str, int, int, float, sp.Expr]] = []
     for label, Msym, Z0, Zk in (("A", first.A_theta, A0, Ak), ("B", first.B_theta, B0, Bk)):
         for i in range(Msym.shape[0]):
             for j in range(Msym.shape[1]):
@@ -520,9 +528,42 @@ def _affine_split(first: _FirstOrder, thetas: Sequence[sp.Symbol], r: int, m: in
                 Z0[i, j] = c
                 for kk in range(p):
                     Zk[kk][i, j] = a[kk]
-                for coeff, phi in rest_terms:
-                    nonlin.setdefault(phi, []).append((label, i, j, coeff))
-    return _AffineSplit(A0, Ak, B0, Bk, nonlin)
+                terms.extend((label, i, j, coeff, phi) for coeff, phi in rest_terms)
+    # Float noise (a coefficient of 1e-28 from a cancellation in floating point) would become a
+    # ψ parameter and double the vertices: terms whose largest size over Θ is below noise_tol
+    # times their matrix's scale are dropped, and reported.
+    theta_max = np.max(np.abs(Theta), axis=1) if p else np.zeros(0)
+    corners = np.array(list(itertools.product(*Theta)) if p <= 10 else
+                       np.random.default_rng(0).uniform(Theta[:, 0], Theta[:, 1], (1024, p)))
+    pts = np.vstack([corners, np.zeros((1, p)), Theta.mean(axis=1)[None, :]]) if p else np.zeros((1, 0))
+    size: dict[sp.Expr, float] = {}
+    for *_, phi in terms:
+        if phi not in size:
+            with np.errstate(all="ignore"):
+                vals = np.abs(np.asarray(sp.lambdify([list(thetas)], phi, "numpy")(pts.T), dtype=float))
+            size[phi] = float(np.max(vals)) if np.all(np.isfinite(vals)) else math.inf
+    scale = {}
+    for label, Z0, Zk in (("A", A0, Ak), ("B", B0, Bk)):
+        entry = np.abs(Z0) + sum((np.abs(Z) * t for Z, t in zip(Zk, theta_max)), np.zeros_like(Z0))
+        for lab, i, j, coeff, phi in terms:
+            if lab == label:
+                entry[i, j] += abs(coeff) * size[phi]
+        scale[label] = float(np.max(entry)) if entry.size else 0.0
+    nonlin: dict[sp.Expr, list[tuple[str, int, int, float]]] = {}
+    pruned: list[tuple[str, int, int, float]] = []  # (what, i, j, size over Θ)
+    for lab, i, j, coeff, phi in terms:
+        magnitude = abs(coeff) * size[phi]
+        if magnitude <= noise_tol * scale[lab]:
+            pruned.append((f"{lab}[{i}, {j}]: {coeff:.3g}·{phi}", i, j, magnitude))
+        else:
+            nonlin.setdefault(phi, []).append((lab, i, j, coeff))
+    for label, Zk in (("A", Ak), ("B", Bk)):
+        for kk, (Z, t) in enumerate(zip(Zk, theta_max)):
+            tiny = (np.abs(Z) * t <= noise_tol * scale[label]) & (Z != 0)
+            for i, j in zip(*np.nonzero(tiny)):
+                pruned.append((f"{label}[{i}, {j}]: {Z[i, j]:.3g}·{thetas[kk]}", int(i), int(j), float(abs(Z[i, j]) * t)))
+            Z[tiny] = 0.0
+    return _AffineSplit(A0, Ak, B0, Bk, nonlin, pruned)
 
 
 def _box_vertices(split: _AffineSplit, coords: Coordinates, Theta: np.ndarray, r: int, m: int, seed: int,
@@ -600,6 +641,9 @@ def characterize(
     starts: int = 4,
     grid: int = 5,
     seed: int = 0,
+    noise_tol: float = NOISE_TOL,
+    max_vertices: int = MAX_VERTICES,
+    allow_non_minimum_phase: bool = False,
 ) -> CharacterizedModel:
     """The uncertain linear z-subsystem ż = A(θ) z + B(θ) v + W_d d̃ (Lemmas 1–2, eqs. 9–37).
 
@@ -650,6 +694,17 @@ def characterize(
         Points per parameter for ``"multimodel"`` (endpoints included).
     seed : int
         Seed of the scrambled Sobol sequence.
+    noise_tol : float
+        Terms of A(θ), B(θ) whose largest size over Θ (sampled at its corners and centre) is
+        below ``noise_tol`` times their matrix's scale are float noise from cancellations and
+        are dropped (a note says how many, and the largest); 0 keeps every term.
+    allow_non_minimum_phase : bool
+        A linearization whose zero dynamics at ``op`` are not asymptotically stable is refused
+        (the message gives the eigenvalues) unless this is True.
+    max_vertices : int
+        The polytope (2^(p+q) vertices for p parameters and q overbounded functions ψ) or the
+        grid is refused before it is enumerated when it has more vertices than this; the
+        message estimates a synthesis's time and memory over them and says what to do instead.
 
     Returns
     -------
@@ -673,6 +728,7 @@ def characterize(
     op = op if op is not None else lin.op
     if op is None:
         raise InvalidInput("an operating point is needed: pass op (see steady_state)")
+    require_minimum_phase(lin, op, allow_non_minimum_phase, "characterize")
     M = lin.model
     n, m, r = M.n, M.m, lin.r
     x_s = np.asarray(op.x, dtype=float).reshape(-1)
@@ -688,6 +744,7 @@ def characterize(
         raise InvalidInput(f"W_d_margin must be finite and ≥ 0, got {W_d_margin!r}")
     if bound not in ("certified", "sampled"):
         raise InvalidInput(f"bound must be 'certified' or 'sampled', got {bound!r}")
+    noise_tol = checks.number(noise_tol, "noise_tol", minimum=0.0)
     if not (math.isfinite(float(bound_tol)) and float(bound_tol) > 0):
         raise InvalidInput(f"bound_tol must be finite and > 0, got {bound_tol!r}")
     bound_kw = dict(rel_tol=float(bound_tol), max_boxes=checks.integer(bound_budget, "bound_budget", minimum=1))
@@ -715,7 +772,14 @@ def characterize(
 
     # --- Lemma 2: A(θ), B(θ) (eqs. 27–32) and their affine part (eq. 37) -----------------
     first = _first_order(lin, P, coords, x_s)
-    split = _affine_split(first, thetas, r, m)
+    split = _affine_split(first, thetas, r, m, np.asarray(Theta, dtype=float).reshape(len(thetas), 2), noise_tol)
+    if split.pruned:
+        worst = max(split.pruned, key=lambda t: t[3])
+        notes.append(
+            f"float noise: {len(split.pruned)} term(s) of A(θ), B(θ) whose size over Θ is below noise_tol = {noise_tol:g} "
+            f"times their matrix's scale were dropped (largest {worst[3]:.3g}: {worst[0]}); sizes sampled at the corners "
+            "and centre of Θ"
+        )
     nonaffine = split.describe()
     if not split.affine:
         msg = (
@@ -736,13 +800,26 @@ def characterize(
         method = "affine"
 
     # --- the vertices ----------------------------------------------------------------------
+    max_vertices = checks.integer(max_vertices, "max_vertices", minimum=1)
     if method in ("affine", "overbound"):
+        q = len(split.nonlin) if method == "overbound" else 0
+        check_vertex_count(
+            2 ** (len(thetas) + q), r, m, max_vertices,
+            f"the {'overbound ' if q else ''}polytope of A(θ), B(θ) ({len(thetas)} parameters"
+            + (f" and {q} nonlinear functions ψ of θ: " + ", ".join(str(phi) for phi in list(split.nonlin)[:3])
+               + (", …" if q > 3 else "") if q else "") + ")",
+            f"method='multimodel' with grid={max(2, int(max_vertices ** (1 / max(len(thetas), 1))))} (models on a grid: "
+            "a sampled hull), or a parametrization in which A(θ), B(θ) are affine (parametrization='absolute' per "
+            "parameter), or fewer uncertain parameters",
+        )
         poly = _box_vertices(split, coords, Theta, r, m, seed, bound, bound_kw)
         if poly["psi"]:
             how = ("certified by interval branch and bound over Θ" if bound == "certified"
                    else "estimated numerically (samples and local optimization over Θ: not guaranteed)")
             notes.append(f"overbound: the ψ ranges are {how}; {2 ** len(poly['theta_box'])} vertices instead of {2 ** len(thetas)}")
     else:
+        check_vertex_count(int(grid) ** len(thetas), r, m, max_vertices, f"a {grid}^{len(thetas)} grid of models",
+                           "a coarser grid")
         poly = _grid_vertices(first, coords, Theta, grid)
         note = (
             f"multimodel: {poly['n_models']} models at the corners of Θ and a {grid}^{len(thetas)} grid; their hull is "
