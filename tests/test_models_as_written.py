@@ -1,0 +1,72 @@
+"""Models as users write them: float noise in Lemma 2, the vertex guard, exact zeros in steady
+states (issue: models as users write them)."""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from robustiol import Model, characterize, synthesize
+from robustiol.errors import InvalidInput
+from robustiol.parameters import Uncertain
+
+x, u, p, k = sp.symbols("x u p k")
+
+
+def _noisy(noise: float) -> tuple:
+    """ẋ = −p x + noise·sin(p)·x + u, y = x, p ∈ [0.8, 1.2]: A(θ) = −p + noise·sin(p), affine in
+    θ but for a term of size `noise` (as float cancellations leave them)."""
+    M = Model([x], [u], [x], [-p * x + noise * sp.sin(p) * x], [[1]], parameters={p: Uncertain(1.0, 0.8, 1.2)})
+    op = M.steady_state(inputs={"u": 0.5})
+    return M.io_linearize(op), op
+
+
+def test_float_noise_is_dropped_and_reported():
+    lin, op = _noisy(1e-20)
+    plant = characterize(lin, op, region={"x": (0.0, 1.0)}, bound="sampled")
+    assert plant.affine and plant.n_vertices == 2
+    note = [n for n in plant.notes if n.startswith("float noise")]
+    assert len(note) == 1 and "1 term(s)" in note[0] and "noise_tol = 1e-12" in note[0] and "sin" in note[0]
+    # noise_tol=0 keeps every term: the sin(p) term is then a ψ parameter, 4 vertices.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        kept = characterize(lin, op, region={"x": (0.0, 1.0)}, bound="sampled", noise_tol=0.0)
+    assert not kept.affine and kept.n_vertices == 4
+
+
+def test_a_real_nonlinear_term_is_not_noise():
+    lin, op = _noisy(1e-3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plant = characterize(lin, op, region={"x": (0.0, 1.0)}, bound="sampled")
+    assert not plant.affine and plant.n_vertices == 4
+    assert not [n for n in plant.notes if n.startswith("float noise")]
+
+
+def test_the_vertex_guard_stops_before_enumerating(cstr_setup):
+    s = cstr_setup
+    t0 = time.perf_counter()
+    with pytest.raises(InvalidInput, match=r"has 2 vertices, more than max_vertices = 1: a synthesis over them would take "
+                                           r"roughly .* s and .* GiB \(an estimate\)\. Instead: method='multimodel'.*max_vertices=2"):
+        characterize(s.lin, s.op, region=s.region, bound="sampled", max_vertices=1)
+    assert time.perf_counter() - t0 < 5.0
+    plant = characterize(s.lin, s.op, region=s.region, bound="sampled")
+    with pytest.raises(InvalidInput, match=r"the plant has 2 vertices, more than max_vertices = 1"):
+        synthesize(plant, max_vertices=1)
+    with pytest.raises(InvalidInput, match="a 5\\^1 grid of models has 5 vertices"):
+        characterize(s.lin, s.op, region=s.region, bound="sampled", method="multimodel", max_vertices=4)
+
+
+def test_steady_state_gives_exact_zeros_where_an_equation_forces_them():
+    """q̇ = w forces w = 0 at every steady state: the solver's last digits there are not kept
+    (they would seed float noise in Lemma 2)."""
+    q, w = sp.symbols("q w")
+    M = Model([q, w], [u], [q], [w, -4 * sp.sin(q) - 0.3 * w], [[0], [1]], name="pendulum")
+    for guess in ([0.4, 0.3], [0.6, -1e-3], [0.5, 2.0]):
+        op = M.steady_state(outputs={"q": 0.5}, guess=guess)
+        assert op.x[1] == 0.0 and not np.signbit(op.x[1])
+        np.testing.assert_allclose(op.u, [4 * np.sin(0.5)], rtol=1e-12)
