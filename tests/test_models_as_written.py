@@ -70,3 +70,54 @@ def test_steady_state_gives_exact_zeros_where_an_equation_forces_them():
         op = M.steady_state(outputs={"q": 0.5}, guess=guess)
         assert op.x[1] == 0.0 and not np.signbit(op.x[1])
         np.testing.assert_allclose(op.u, [4 * np.sin(0.5)], rtol=1e-12)
+
+
+def test_poles_on_the_region_boundary_within_tolerance_are_accepted_and_said():
+    """A pole 1e-9 outside a strip edge of −0.2 (the solver's accuracy) is on the boundary, not
+    a failure; 1e-3 outside is a failure. verify() of a hand-edited K shows both."""
+    import dataclasses
+
+    from robustiol import UncertainLinearModel, regions
+    from robustiol.synthesis import POLE_TOL, verify
+
+    plant = UncertainLinearModel.from_vertices([np.array([[0.0]]), np.array([[0.1]])], [np.eye(1)] * 2, W_d=np.eye(1))
+    d = synthesize(plant, region=regions.VerticalStrip(-3.0, -0.2))
+    for miss, accepted in ((1e-9, True), (1e-3, False)):
+        # the slower vertex (A = 0.1) at −0.2 + miss: just outside the strip's right edge
+        K = np.array([[-0.3 + miss]])
+        v = verify(dataclasses.replace(d, K=K))
+        pole = 0.1 + K[0, 0]
+        assert abs(pole - (-0.2 + miss)) < 1e-15
+        outside = [f for f in v.failures if "has poles outside the region" in f]
+        if accepted:
+            assert not outside and any("on the region's boundary" in n and f"{POLE_TOL:g}" in n for n in v.notes), v.notes
+        else:
+            assert outside and not v.notes
+
+
+def test_a_design_failing_only_on_the_boundary_is_solved_again_with_a_larger_margin(monkeypatch, cstr_setup):
+    """The retry of synthesize: when the only failures are poles outside the region, it solves
+    once more with 100× the margin and says so (the first verification is made to fail here)."""
+    import sys
+
+    S = sys.modules["robustiol.synthesis"]
+    from robustiol import regions
+
+    real, calls = S._verify, []
+
+    def first_fails(*args, **kwargs):
+        v = real(*args, **kwargs)
+        calls.append(v)
+        if len(calls) == 1:
+            v.failures.append("vertex 0 has poles outside the region HalfPlane(11): [(-10.99999999+0j)]")
+        return v
+
+    monkeypatch.setattr(S, "_verify", first_fails)
+    plant = characterize(cstr_setup.lin, cstr_setup.op, region=cstr_setup.region, bound="sampled")
+    d = synthesize(plant, region=regions.HalfPlane(11.0))
+    assert len(calls) == 2 and d.verification.passed
+    assert any("solved again with margin 1e-05" in n for n in d.verification.notes), d.verification.notes
+    # A margin the caller chose is not second-guessed: the failure is raised.
+    calls.clear()
+    with pytest.raises(S.InfeasibleDesign, match="poles outside the region"):
+        synthesize(plant, region=regions.HalfPlane(11.0), margin=1e-7)

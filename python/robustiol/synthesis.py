@@ -279,6 +279,9 @@ class Verification:
     margin_tol : float
         A family fails at the solver's point when its margin < −margin_tol·max(1, ‖S‖₂).
     certificate : Certificate or None
+    notes : list of str
+        What the verification accepted with its tolerance: poles on a region's boundary within
+        :data:`POLE_TOL` of its scale (the LMIs place them there up to the solver's accuracy).
     """
 
     vertices: list[VertexCheck]
@@ -294,6 +297,7 @@ class Verification:
     lmi_margins_by_vertex: dict[str, tuple[float, ...]] = field(default_factory=dict)
     margin_tol: float = _MARGIN_TOL
     certificate: Certificate | None = None
+    notes: list[str] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -757,6 +761,47 @@ def synthesize(
     ImportError
         cvxpy or the requested solver is missing (the message names the package).
     """
+    kwargs = dict(objective=objective, a=a, b=b, hinf_cap=hinf_cap, h2_cap=h2_cap, region=region, solver=solver,
+                  margin=margin, channels=channels, allow_non_minimum_phase=allow_non_minimum_phase,
+                  max_vertices=max_vertices)
+    try:
+        return _synthesize(plant, **kwargs)
+    except _PolesOnBoundary as exc:
+        # The LMIs put poles on the region's edge up to the solver's accuracy; a larger margin
+        # pulls them inside. Once, and said.
+        wider = 100.0 * exc.margin
+        design = _synthesize(plant, **{**kwargs, "margin": wider})
+        design.verification.notes.append(
+            f"with margin {exc.margin:g} the design failed only on the region's boundary ({exc.detail}); "
+            f"solved again with margin {wider:g}: this design"
+        )
+        return design
+
+
+class _PolesOnBoundary(InfeasibleDesign):
+    """A design whose only failures are poles just outside the region (synthesize retries)."""
+
+    def __init__(self, message: str, margin: float, detail: str):
+        super().__init__(message)
+        self.margin, self.detail = margin, detail
+
+
+def _synthesize(
+    plant: UncertainLinearModel,
+    *,
+    objective: str = "mixed",
+    a: float = 1.0,
+    b: float = 1.0,
+    hinf_cap: float | None = None,
+    h2_cap: float | None = None,
+    region: Region | Sequence[Region] | None = None,
+    solver: str = "CLARABEL",
+    margin: float | None = None,
+    channels: Mapping[str, Any] | None = None,
+    allow_non_minimum_phase: bool = False,
+    max_vertices: int = MAX_VERTICES,
+) -> Design:
+    """The body of :func:`synthesize` (one solve and its verification)."""
     if not isinstance(plant, UncertainLinearModel):
         raise InvalidInput(
             f"plant must be an UncertainLinearModel (UncertainLinearModel.from_vertices), got {type(plant).__name__}"
@@ -933,12 +978,12 @@ def synthesize(
         verify_time=verify_time,
     )
     if not ver.passed:
-        raise InfeasibleDesign(
-            "the design failed its own verification: "
-            + "; ".join(ver.failures)
-            + f" (solver {solver} status {status}). Relax the region or caps, increase margin, "
-            "or try another solver.\n" + design.summary()
-        )
+        msg = ("the design failed its own verification: " + "; ".join(ver.failures)
+               + f" (solver {solver} status {status}). Relax the region or caps, increase margin, "
+               "or try another solver.\n" + design.summary())
+        if margin is None and all("has poles outside the region" in f for f in ver.failures):
+            raise _PolesOnBoundary(msg, eps, "; ".join(ver.failures)[:300])
+        raise InfeasibleDesign(msg)
     return design
 
 
@@ -1260,12 +1305,17 @@ def _verify(plant, chans, reg, K, X, gamma_solver, Q, nu_solver, use_hinf, use_h
 
     # (3) poles and (4) true norms at every vertex
     checks: list[VertexCheck] = []
+    notes: list[str] = []
     for k, (Ak, Bk) in enumerate(zip(plant.A_vertices, plant.B_vertices)):
         c = chans[k]
         Acl = Ak + Bk @ K
         poles = np.linalg.eigvals(Acl)
         stable = bool(np.all(poles.real < 0))
         inside = np.asarray(reg.contains(poles), dtype=bool) if reg is not None else poles.real < 0
+        if reg is not None and not inside.all():
+            inside, accepted = _within_pole_tol(reg, poles, inside)
+            notes.extend(f"vertex {k}: pole {complex(s_):.10g} on the region's boundary, within {POLE_TOL:g} of its "
+                         f"scale (outside by {d:.3g}): accepted" for s_, d in accepted)
         hi = conv = None
         if use_hinf:
             res = hinf_norm(Acl, c["B1"], c["C1"] + c["D12"] @ K, c["D11"], max_iter=max_iter, full_output=True)
@@ -1293,7 +1343,29 @@ def _verify(plant, chans, reg, K, X, gamma_solver, Q, nu_solver, use_hinf, use_h
     h2w = max(c.h2 for c in checks) if use_h2 else None
     return Verification(checks, margins, hw, h2w, gamma, nu, rtol, failures,
                         gamma_solver=gamma_solver, nu_solver=nu_solver, lmi_margins_by_vertex=by_vertex,
-                        margin_tol=_MARGIN_TOL, certificate=cert)
+                        margin_tol=_MARGIN_TOL, certificate=cert, notes=notes)
+
+
+#: A pole outside a region by at most this times max(1, ‖L‖₂ + 2|s|‖M‖₂) of the region's LMI
+#: {s : L + sM + s̄Mᵀ ≺ 0} counts as on its boundary (the LMIs hold to the solver's accuracy).
+POLE_TOL = 1e-7
+
+
+def _within_pole_tol(reg: Region, poles: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, list[tuple[complex, float]]]:
+    """``inside`` with the poles that miss the region by less than :data:`POLE_TOL` of its scale
+    counted in, and those poles with how far outside they are (λ_max of the region's LMI)."""
+    L, M = np.asarray(reg.L, dtype=float), np.asarray(reg.M, dtype=float)
+    out = inside.copy()
+    accepted = []
+    for i in np.flatnonzero(~inside):
+        s_ = complex(poles[i])
+        F = L + s_ * M + np.conj(s_) * M.T
+        lam = float(np.max(np.linalg.eigvalsh(0.5 * (F + F.conj().T))))
+        scale = max(1.0, float(np.linalg.norm(L, 2)) + 2 * abs(s_) * float(np.linalg.norm(M, 2)))
+        if lam <= POLE_TOL * scale:
+            out[i] = True
+            accepted.append((s_, lam))
+    return out, accepted
 
 
 def verify(design: Design, *, hinf_max_iter: int | None = None) -> Verification:
