@@ -121,3 +121,27 @@ def test_a_design_failing_only_on_the_boundary_is_solved_again_with_a_larger_mar
     calls.clear()
     with pytest.raises(S.InfeasibleDesign, match="poles outside the region"):
         synthesize(plant, region=regions.HalfPlane(11.0), margin=1e-7)
+
+
+def test_the_vertex_guard_on_a_three_parameter_rational_model():
+    """A fermenter with Haldane kinetics and product inhibition, μ_max, K_s, Y_xs uncertain: the
+    overbound polytope has 3 + 8 dimensions (2048 vertices). Under max_vertices=1024 it is
+    refused in well under 5 s with the count, the cost estimate and the alternatives."""
+    X, S, P, D, Sf = sp.symbols("X S P D S_f")
+    mu, Ks, Y = sp.symbols("mu_max K_s Y_xs")
+    rate = mu * S / (Ks + S + S**2 / 10.0) * (1 - P / 50.0)
+    M = Model([X, S, P], [D, Sf], [X, S], [rate * X, -rate * X / Y, (2.2 * rate + 0.2) * X],
+              [[-X, 0], [-S, 1], [-P, 0]],
+              parameters={mu: Uncertain(0.5, 0.4, 0.6), Ks: Uncertain(1.0, 0.8, 1.2), Y: Uncertain(0.4, 0.35, 0.45)})
+    op = M.steady_state(outputs={X: 2.0, S: 1.0}, guess=[2.0, 1.0, 10.0])
+    lin = M.io_linearize(op)
+    x = op.x
+    region = {"X": (x[0] - 0.1, x[0] + 0.1), "S": (x[1] - 0.1, x[1] + 0.1), "P": (x[2] - 1, x[2] + 1)}
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the non-affinity warning
+        with pytest.raises(InvalidInput, match=r"\(3 parameters and 8 nonlinear functions ψ of θ: .*\) has 2048 vertices, "
+                                               r"more than max_vertices = 1024: a synthesis over them would take roughly "
+                                               r"27 s and 0\.8 GiB \(an estimate\)\. Instead: method='multimodel' with grid=10"):
+            characterize(lin, op, region=region, bound="sampled", max_vertices=1024)
+    assert time.perf_counter() - t0 < 5.0
