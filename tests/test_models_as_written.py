@@ -142,6 +142,13 @@ def test_the_vertex_guard_on_a_three_parameter_rational_model():
         warnings.simplefilter("ignore")  # the non-affinity warning
         with pytest.raises(InvalidInput, match=r"\(3 parameters and 8 nonlinear functions ψ of θ: .*\) has 2048 vertices, "
                                                r"more than max_vertices = 1024: a synthesis over them would take roughly "
-                                               r"27 s and 0\.8 GiB \(an estimate\)\. Instead: method='multimodel' with grid=10"):
-            characterize(lin, op, region=region, bound="sampled", max_vertices=1024)
+                                               r"27 s and 0\.8 GiB \(an estimate\)\. Instead: method='multimodel' with grid=9"):
+            characterize(lin, op, region=region, bound="sampled", max_vertices=1024, method="overbound")
     assert time.perf_counter() - t0 < 5.0
+    # method="auto" takes a grid of models instead (9^3 = 729: a synthesis of about 10 s), and says so.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plant = characterize(lin, op, region=region, bound="sampled", max_vertices=1024)
+    assert plant.method == "multimodel" and plant.n_vertices == 9**3
+    assert any("2^11 = 2048 vertices (more than max_vertices = 1024), so method='auto' took models on a 9^3 grid" in n
+               for n in plant.notes)

@@ -43,7 +43,7 @@ from .iolin import IOLinearization, require_minimum_phase
 from .operating_point import OperatingPoint
 from .parameters import Coordinates
 from .perturbations import Perturbations, perturbations
-from .polytope import MAX_VERTICES, UncertainLinearModel, check_vertex_count
+from .polytope import MAX_VERTICES, UncertainLinearModel, check_vertex_count, synthesis_cost
 
 __all__ = [
     "Perturbations",
@@ -596,6 +596,14 @@ def _box_vertices(split: _AffineSplit, coords: Coordinates, Theta: np.ndarray, r
     )
 
 
+def _grid_for(p: int, r: int, m: int, max_vertices: int, seconds: float = 10.0) -> int:
+    """Points per coordinate of a model grid whose synthesis is estimated at about ``seconds``
+    (:func:`robustiol.polytope.synthesis_cost`) and that stays within ``max_vertices``: at least 2."""
+    per_model, _ = synthesis_cost(1, r, m)
+    n_models = max(2 ** max(p, 1), min(max_vertices, int(seconds / per_model)))
+    return max(2, int(math.floor(n_models ** (1.0 / max(p, 1)) + 1e-9)))
+
+
 def _grid_vertices(first: _FirstOrder, coords: Coordinates, Theta: np.ndarray, grid: int) -> dict[str, Any]:
     """The models A(θ), B(θ) at a grid^p grid over Θ (corners included): a sampled hull."""
     fA, fB = _lambdify_theta(first.A_theta, coords.symbols), _lambdify_theta(first.B_theta, coords.symbols)
@@ -665,7 +673,9 @@ def characterize(
         contains every A(θ), B(θ) whose ψ lie in the ranges; the ranges are estimated
         numerically). ``"multimodel"``: the models at the box corners and a ``grid``^p grid (a
         :class:`CharacterizationWarning`: the hull is sampled, not guaranteed). ``"auto"``:
-        affine when it is, else overbound, with a warning.
+        affine when it is, else overbound, with a warning — or, when the overbound would have
+        more than ``max_vertices`` vertices, a multimodel grid sized for a synthesis of about
+        10 s (a note and the warning say so).
     W_d : (r,) or (r, n_d) array_like, optional
         The disturbance weight, when you have one; then the rest is not sampled.
     v_bound : float or (m,) array_like, optional
@@ -745,6 +755,7 @@ def characterize(
     if bound not in ("certified", "sampled"):
         raise InvalidInput(f"bound must be 'certified' or 'sampled', got {bound!r}")
     noise_tol = checks.number(noise_tol, "noise_tol", minimum=0.0)
+    max_vertices = checks.integer(max_vertices, "max_vertices", minimum=1)
     if not (math.isfinite(float(bound_tol)) and float(bound_tol) > 0):
         raise InvalidInput(f"bound_tol must be finite and > 0, got {bound_tol!r}")
     bound_kw = dict(rel_tol=float(bound_tol), max_boxes=checks.integer(bound_budget, "bound_budget", minimum=1))
@@ -793,14 +804,21 @@ def characterize(
                 "hull), or another parametrization"
             )
         if method == "auto":
-            method = "overbound"
-            warnings.warn(msg + "; overbounding them (method='overbound')", CharacterizationWarning, stacklevel=2)
-            notes.append(msg + "; overbounded")
+            q = len(split.nonlin)
+            if 2 ** (len(thetas) + q) <= max_vertices:
+                method = "overbound"
+                warnings.warn(msg + "; overbounding them (method='overbound')", CharacterizationWarning, stacklevel=2)
+                notes.append(msg + "; overbounded")
+            else:  # the overbound would be refused: a grid of models instead, said
+                method, grid = "multimodel", _grid_for(len(thetas), r, m, max_vertices)
+                notes.append(
+                    msg + f"; overbounding them would take 2^{len(thetas) + q} = {2 ** (len(thetas) + q)} vertices "
+                    f"(more than max_vertices = {max_vertices}), so method='auto' took models on a {grid}^{len(thetas)} grid"
+                )
     elif method == "auto":
         method = "affine"
 
     # --- the vertices ----------------------------------------------------------------------
-    max_vertices = checks.integer(max_vertices, "max_vertices", minimum=1)
     if method in ("affine", "overbound"):
         q = len(split.nonlin) if method == "overbound" else 0
         check_vertex_count(
@@ -808,7 +826,7 @@ def characterize(
             f"the {'overbound ' if q else ''}polytope of A(θ), B(θ) ({len(thetas)} parameters"
             + (f" and {q} nonlinear functions ψ of θ: " + ", ".join(str(phi) for phi in list(split.nonlin)[:3])
                + (", …" if q > 3 else "") if q else "") + ")",
-            f"method='multimodel' with grid={max(2, int(max_vertices ** (1 / max(len(thetas), 1))))} (models on a grid: "
+            f"method='multimodel' with grid={_grid_for(len(thetas), r, m, max_vertices)} (models on a grid: "
             "a sampled hull), or a parametrization in which A(θ), B(θ) are affine (parametrization='absolute' per "
             "parameter), or fewer uncertain parameters",
         )
