@@ -152,3 +152,30 @@ def test_the_vertex_guard_on_a_three_parameter_rational_model():
     assert plant.method == "multimodel" and plant.n_vertices == 9**3
     assert any("2^11 = 2048 vertices (more than max_vertices = 1024), so method='auto' took models on a 9^3 grid" in n
                for n in plant.notes)
+
+
+def test_designs_in_the_plants_units_trade_speed_for_heat_duty(cstr_setup):
+    """input_weights penalizes the physical inputs u − u_s ≈ β_o(x_s)⁻¹ v: on the CSTR a heavier
+    weight on the heat duty Q gives a slower temperature loop that asks for less heat."""
+    from robustiol import ClosedLoop, regions
+    from robustiol.examples import cstr
+
+    s = cstr_setup
+    plant = characterize(s.lin, s.op, region=s.region, bound="sampled")
+    t = np.linspace(0.0, 10.0, 401)
+    effort, settle = [], []
+    for wq in (1 / 1000, 1 / 300, 1 / 100):
+        d = synthesize(plant, objective="h2", region=regions.HalfPlane(0.5), input_weights={"Q": wq, s.M.inputs[0]: 20.0})
+        assert d.verification.passed
+        tr = ClosedLoop(s.lin, s.op, d.K).simulate(cstr.X0_FIG3, t)
+        dev = np.abs(tr.y[:, 1] - s.op.y[1])
+        effort.append(float(np.max(np.abs(tr.u[:, 1] - s.op.u[1]))))
+        settle.append(float(t[np.flatnonzero(dev > 0.02 * dev[0])[-1]]))
+    assert effort[0] > effort[1] > effort[2] and settle[0] < settle[1] < settle[2], (effort, settle)
+    # The channel is D22 = [0; diag(w) β_o(x_s)⁻¹]: checked on the design's own channels.
+    w = np.array([20.0, 1 / 100])
+    np.testing.assert_allclose(d.channels[0]["D22"][plant.n:], np.diag(w) @ np.linalg.inv(s.lin.beta_at(s.op.x)), rtol=1e-14)
+    with pytest.raises(InvalidInput, match="input_weights: 'P' is not an input"):
+        synthesize(plant, objective="h2", input_weights={"P": 1.0})
+    with pytest.raises(InvalidInput, match="input_weights or channels\\['D22'\\]"):
+        synthesize(plant, objective="h2", input_weights=[1.0, 1.0], channels={"D22": np.zeros((5, 2))})

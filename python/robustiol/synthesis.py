@@ -500,6 +500,40 @@ def _channels(plant: UncertainLinearModel, channels: Mapping[str, Any] | None) -
     return out
 
 
+def _physical_input_channel(plant: UncertainLinearModel, channels: Mapping[str, Any] | None, weights: Any) -> dict[str, Any]:
+    """``channels`` with the H2 channel's input rows D22 = [0; diag(w) β_o(x_s)⁻¹] (see
+    :func:`synthesize`'s ``input_weights``)."""
+    lin, op = getattr(plant, "lin", None), getattr(plant, "op", None)
+    if lin is None or op is None:
+        raise InvalidInput("input_weights needs a characterized plant (robustiol.characterize), which knows β_o(x_s)")
+    channels = dict(channels or {})
+    if "D22" in channels:
+        raise InvalidInput("give input_weights or channels['D22'], not both")
+    names = [s.name for s in lin.model.inputs]
+    m = len(names)
+    if isinstance(weights, Mapping):
+        w = np.zeros(m)
+        for key, val in weights.items():
+            name = getattr(key, "name", str(key))
+            if name not in names:
+                raise InvalidInput(f"input_weights: {key!r} is not an input; the inputs are {names}")
+            w[names.index(name)] = checks.number(val, f"input_weights[{name!r}]", minimum=0.0)
+    else:
+        try:
+            w = np.asarray(weights, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidInput(f"input_weights must be a mapping input → weight or an ({m},) array, got {weights!r}") from None
+        if w.shape != (m,) or not (np.isfinite(w) & (w >= 0)).all():
+            raise InvalidInput(f"input_weights must be {m} finite weights ≥ 0 (one per input {names}), got {weights!r}")
+    beta_inv = np.linalg.inv(np.asarray(lin.beta_at(op.x), dtype=float))
+    C2 = _mat(channels["C2"], "C2") if "C2" in channels else np.vstack([np.eye(plant.n), np.zeros((m, plant.n))])
+    if C2.shape[0] != plant.n + m:
+        raise InvalidInput(f"input_weights needs the default H2 outputs (z and one row per input): C2 has {C2.shape[0]} rows")
+    channels["C2"] = C2
+    channels["D22"] = np.vstack([np.zeros((plant.n, m)), np.diag(w) @ beta_inv])
+    return channels
+
+
 def _state_scaling(plant: UncertainLinearModel, chans: list[dict[str, np.ndarray]]) -> np.ndarray:
     """Diagonal state scaling (powers of two) by an Osborne iteration on max magnitudes."""
     n = plant.n
@@ -711,6 +745,7 @@ def synthesize(
     channels: Mapping[str, Any] | None = None,
     allow_non_minimum_phase: bool = False,
     max_vertices: int = MAX_VERTICES,
+    input_weights: Any = None,
 ) -> Design:
     """Multi-model mixed H2/H∞ state feedback v = K z with a pole region (Theorem 1).
 
@@ -739,6 +774,12 @@ def synthesize(
     max_vertices : int
         A plant with more vertices is refused before the LMIs are built (the message estimates
         the time and memory and says what to do instead).
+    input_weights : mapping input (Symbol or name) → weight, or (m,) array_like, optional
+        Design in the plant's units: the H2 channel penalizes w_j·u_j, the physical inputs
+        linearized at the operating point, u − u_s ≈ β_o(x_s)⁻¹ v (eq. 21 at x = x_s), instead
+        of v. A weight is 1 / (the input's acceptable excursion, in its units): ``{"Q": 1/500}``
+        for ±500 kJ/min of heat duty; inputs not named get 0. Needs a characterized plant
+        (:func:`robustiol.characterize`: it knows β_o); cannot be combined with ``channels["D22"]``.
 
     Returns
     -------
@@ -763,7 +804,7 @@ def synthesize(
     """
     kwargs = dict(objective=objective, a=a, b=b, hinf_cap=hinf_cap, h2_cap=h2_cap, region=region, solver=solver,
                   margin=margin, channels=channels, allow_non_minimum_phase=allow_non_minimum_phase,
-                  max_vertices=max_vertices)
+                  max_vertices=max_vertices, input_weights=input_weights)
     try:
         return _synthesize(plant, **kwargs)
     except _PolesOnBoundary as exc:
@@ -800,6 +841,7 @@ def _synthesize(
     channels: Mapping[str, Any] | None = None,
     allow_non_minimum_phase: bool = False,
     max_vertices: int = MAX_VERTICES,
+    input_weights: Any = None,
 ) -> Design:
     """The body of :func:`synthesize` (one solve and its verification)."""
     if not isinstance(plant, UncertainLinearModel):
@@ -831,6 +873,8 @@ def _synthesize(
     cp = _import_cvxpy(solver)
 
     n, m, N = plant.n, plant.m, plant.n_vertices
+    if input_weights is not None:
+        channels = _physical_input_channel(plant, channels, input_weights)
     chans = _channels(plant, channels)
     use_hinf = objective in ("mixed", "hinf") or hinf_cap is not None
     use_h2 = objective in ("mixed", "h2") or h2_cap is not None
