@@ -802,48 +802,6 @@ def synthesize(
     ImportError
         cvxpy or the requested solver is missing (the message names the package).
     """
-    kwargs = dict(objective=objective, a=a, b=b, hinf_cap=hinf_cap, h2_cap=h2_cap, region=region, solver=solver,
-                  margin=margin, channels=channels, allow_non_minimum_phase=allow_non_minimum_phase,
-                  max_vertices=max_vertices, input_weights=input_weights)
-    try:
-        return _synthesize(plant, **kwargs)
-    except _PolesOnBoundary as exc:
-        # The LMIs put poles on the region's edge up to the solver's accuracy; a larger margin
-        # pulls them inside. Once, and said.
-        wider = 100.0 * exc.margin
-        design = _synthesize(plant, **{**kwargs, "margin": wider})
-        design.verification.notes.append(
-            f"with margin {exc.margin:g} the design failed only on the region's boundary ({exc.detail}); "
-            f"solved again with margin {wider:g}: this design"
-        )
-        return design
-
-
-class _PolesOnBoundary(InfeasibleDesign):
-    """A design whose only failures are poles just outside the region (synthesize retries)."""
-
-    def __init__(self, message: str, margin: float, detail: str):
-        super().__init__(message)
-        self.margin, self.detail = margin, detail
-
-
-def _synthesize(
-    plant: UncertainLinearModel,
-    *,
-    objective: str = "mixed",
-    a: float = 1.0,
-    b: float = 1.0,
-    hinf_cap: float | None = None,
-    h2_cap: float | None = None,
-    region: Region | Sequence[Region] | None = None,
-    solver: str = "CLARABEL",
-    margin: float | None = None,
-    channels: Mapping[str, Any] | None = None,
-    allow_non_minimum_phase: bool = False,
-    max_vertices: int = MAX_VERTICES,
-    input_weights: Any = None,
-) -> Design:
-    """The body of :func:`synthesize` (one solve and its verification)."""
     if not isinstance(plant, UncertainLinearModel):
         raise InvalidInput(
             f"plant must be an UncertainLinearModel (UncertainLinearModel.from_vertices), got {type(plant).__name__}"
@@ -873,9 +831,8 @@ def _synthesize(
     cp = _import_cvxpy(solver)
 
     n, m, N = plant.n, plant.m, plant.n_vertices
-    if input_weights is not None:
-        channels = _physical_input_channel(plant, channels, input_weights)
-    chans = _channels(plant, channels)
+    spec = channels if input_weights is None else _physical_input_channel(plant, channels, input_weights)
+    chans = _channels(plant, spec)
     use_hinf = objective in ("mixed", "hinf") or hinf_cap is not None
     use_h2 = objective in ("mixed", "h2") or h2_cap is not None
     if objective == "mixed":
@@ -1026,7 +983,17 @@ def _synthesize(
                + f" (solver {solver} status {status}). Relax the region or caps, increase margin, "
                "or try another solver.\n" + design.summary())
         if margin is None and all("has poles outside the region" in f for f in ver.failures):
-            raise _PolesOnBoundary(msg, eps, "; ".join(ver.failures)[:300])
+            # The LMIs put poles on the region's edge up to the solver's accuracy; a larger
+            # margin pulls them inside. Once (the margin is then given), and said.
+            wider = 100.0 * eps
+            again = synthesize(plant, objective=objective, a=a, b=b, hinf_cap=hinf_cap, h2_cap=h2_cap, region=region,
+                               solver=solver, margin=wider, channels=channels, max_vertices=max_vertices,
+                               allow_non_minimum_phase=allow_non_minimum_phase, input_weights=input_weights)
+            again.verification.notes.append(
+                f"with margin {eps:g} the design failed only on the region's boundary ({'; '.join(ver.failures)[:300]}); "
+                f"solved again with margin {wider:g}: this design"
+            )
+            return again
         raise InfeasibleDesign(msg)
     return design
 
