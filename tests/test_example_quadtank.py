@@ -127,3 +127,25 @@ def test_the_closed_loop_is_the_loop_written_in_numpy(setup):
 
     ref = solve_ivp(loop, (0.0, 300.0), h0, t_eval=t, rtol=1e-11, atol=1e-12, method="DOP853")
     np.testing.assert_allclose(tr.x, ref.y.T, rtol=1e-7, atol=1e-8)
+
+
+def test_pump_voltages_in_volts_trade_against_speed():
+    """Designed in the plant's units (input_weights in 1/V): the default design (penalizing v)
+    asks the pumps for −19…26 V; a weight of 1/V keeps them within −0.1…6 V and the loop slows
+    down — the expected trade-off, monotone in the weight."""
+    M = q.model("P-")
+    v = q.SETTINGS["P-"]["v"]
+    op = M.steady_state(inputs={"v1": v[0], "v2": v[1]}, guess=list(q.SETTINGS["P-"]["h"]))
+    lin = M.io_linearize(op)
+    plant = characterize(lin, op, region={s.name: (0.9 * x, 1.1 * x) for s, x in zip(M.states, op.x)}, bound="sampled")
+    t = np.linspace(0.0, 600.0, 1201)
+    h0 = op.x + np.array([1.0, -1.0, 0.0, 0.0])
+    peak, settle = [], []
+    for w in (0.1, 0.3, 1.0):  # 1/V
+        d = synthesize(plant, region=regions.HalfPlane(0.005), input_weights={"v1": w, "v2": w})
+        tr = ClosedLoop(lin, op, d.K).simulate(h0, t)
+        dev = np.abs(tr.y[:, 0] - op.y[0])
+        peak.append(float(np.max(np.abs(tr.u - op.u))))
+        settle.append(float(t[np.flatnonzero(dev > 0.02 * dev[0])[-1]]))
+    assert peak[0] > peak[1] > peak[2] and settle[0] < settle[1] < settle[2], (peak, settle)
+    assert peak[2] < 3.5  # within ±3.5 V of the 3 V operating point at 1/V
