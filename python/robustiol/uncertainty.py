@@ -62,6 +62,7 @@ METHODS: tuple[str, ...] = ("auto", "affine", "overbound", "multimodel")
 #: Terms of A(θ), B(θ) smaller than this times their matrix's scale over Θ are float noise.
 NOISE_TOL = 1e-12
 
+
 class CharacterizationWarning(UserWarning):
     """A characterization result that holds with a caveat (non-affine θ, a sampled hull)."""
 
@@ -503,7 +504,7 @@ class _AffineSplit:
     B0: np.ndarray
     Bk: list[np.ndarray]
     nonlin: dict[sp.Expr, list[tuple[str, int, int, float]]]
-    pruned: list[tuple[str, int, int, float]] = field(default_factory=list)
+    pruned: list[tuple[str, float]] = field(default_factory=list)  # (the term, its size over Θ)
 
     @property
     def affine(self) -> bool:
@@ -550,18 +551,18 @@ def _affine_split(first: _FirstOrder, thetas: Sequence[sp.Symbol], r: int, m: in
                 entry[i, j] += abs(coeff) * size[phi]
         scale[label] = float(np.max(entry)) if entry.size else 0.0
     nonlin: dict[sp.Expr, list[tuple[str, int, int, float]]] = {}
-    pruned: list[tuple[str, int, int, float]] = []  # (what, i, j, size over Θ)
+    pruned: list[tuple[str, float]] = []
     for lab, i, j, coeff, phi in terms:
         magnitude = abs(coeff) * size[phi]
         if magnitude <= noise_tol * scale[lab]:
-            pruned.append((f"{lab}[{i}, {j}]: {coeff:.3g}·{phi}", i, j, magnitude))
+            pruned.append((f"{lab}[{i}, {j}]: {coeff:.3g}·{phi}", magnitude))
         else:
             nonlin.setdefault(phi, []).append((lab, i, j, coeff))
     for label, Zk in (("A", Ak), ("B", Bk)):
         for kk, (Z, t) in enumerate(zip(Zk, theta_max)):
             tiny = (np.abs(Z) * t <= noise_tol * scale[label]) & (Z != 0)
             for i, j in zip(*np.nonzero(tiny)):
-                pruned.append((f"{label}[{i}, {j}]: {Z[i, j]:.3g}·{thetas[kk]}", int(i), int(j), float(abs(Z[i, j]) * t)))
+                pruned.append((f"{label}[{i}, {j}]: {Z[i, j]:.3g}·{thetas[kk]}", float(abs(Z[i, j]) * t)))
             Z[tiny] = 0.0
     return _AffineSplit(A0, Ak, B0, Bk, nonlin, pruned)
 
@@ -785,10 +786,10 @@ def characterize(
     first = _first_order(lin, P, coords, x_s)
     split = _affine_split(first, thetas, r, m, np.asarray(Theta, dtype=float).reshape(len(thetas), 2), noise_tol)
     if split.pruned:
-        worst = max(split.pruned, key=lambda t: t[3])
+        worst = max(split.pruned, key=lambda t: t[1])
         notes.append(
             f"float noise: {len(split.pruned)} term(s) of A(θ), B(θ) whose size over Θ is below noise_tol = {noise_tol:g} "
-            f"times their matrix's scale were dropped (largest {worst[3]:.3g}: {worst[0]}); sizes sampled at the corners "
+            f"times their matrix's scale were dropped (largest {worst[1]:.3g}: {worst[0]}); sizes sampled at the corners "
             "and centre of Θ"
         )
     nonaffine = split.describe()
