@@ -38,7 +38,6 @@ from .operating_point import OperatingPoint
 
 if TYPE_CHECKING:  # pragma: no cover
     from .model import Model
-    from .operating_point import OperatingPoint
 
 __all__ = ["IOLinearization", "MinimumPhase", "io_linearize", "lie_derivative", "classify_eigenvalues", "CRITICAL_REL",
            "require_minimum_phase"]
