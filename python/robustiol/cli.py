@@ -132,8 +132,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.command == "demo":
         from .montecarlo import memory_available
+        from .reproduce import SAMPLE_BYTES
 
-        need = args.samples * (8 + 2 * (1 + 8 * 28))  # A2 and one design's sweep at a time
+        need = args.samples * (8 + 2 * SAMPLE_BYTES)  # A2 and one design's sweep at a time
         avail = memory_available()
         if avail is not None and need > avail:
             demo_parser.error(f"--samples {args.samples} needs about {need / 2**30:.1f} GiB, more than the "

@@ -127,6 +127,8 @@ def _rounds_to_printed(K: np.ndarray) -> bool:
 
 #: Designs whose Monte Carlo results :func:`reproduce` holds at once.
 _DESIGNS = ("conventional", "conventional_fast", "robust")
+#: Bytes of one CSTR sample's result: a status byte and every metric column (n = 3, m = 2).
+SAMPLE_BYTES = 1 + 8 * sum(w for _, w in metric_columns(3, 2))
 
 
 def check_arguments(out: Any, samples: Any, threads: Any, seed: Any) -> Path:
@@ -148,7 +150,7 @@ def check_arguments(out: Any, samples: Any, threads: Any, seed: Any) -> Path:
     except TypeError:
         raise InvalidInput(f"out must be a path, got {out!r}") from None
     # Every design's two studies are held at once: a status byte and every metric column per sample.
-    per_sample = 1 + 8 * sum(w for _, w in metric_columns(3, 2))
+    per_sample = SAMPLE_BYTES
     need = len(_DESIGNS) * (samples + max(samples // 4, 1)) * per_sample
     avail = memory_available()
     if avail is not None and need > avail:

@@ -385,6 +385,7 @@ def _read_shards(
 ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
     """The shards of a checkpoint that can be trusted (module docstring); every other shard file
     is reported (RuntimeWarning naming it) and, with ``move_aside``, renamed ``<name>.corrupt``."""
+    pa = require("pyarrow", "checkpoint=")
     pq = require("pyarrow.parquet", "checkpoint=")
     settings, fingerprint = man["settings"], man["fingerprint"]
     hashes = man.get("shards", {})
@@ -398,11 +399,14 @@ def _read_shards(
         recorded = hashes.get(str(k))
         if recorded is None:
             why = "its SHA-256 is not in the manifest (the writer stopped before recording it)"
-        elif file_sha256(p) != recorded:
-            why = "its SHA-256 differs from the one the manifest recorded (the file was changed or damaged)"
         else:
+            with open(p, "rb") as f:  # read once: hashed, then parsed from memory
+                data = f.read()
+            if hashlib.sha256(data).hexdigest() != recorded:
+                why = "its SHA-256 differs from the one the manifest recorded (the file was changed or damaged)"
+        if why is None:
             try:
-                table = pq.read_table(p)
+                table = pq.read_table(pa.BufferReader(data))
                 meta = read_meta(table.schema.metadata, p)
                 if meta.get("fingerprint") != fingerprint or (meta.get("start"), meta.get("stop")) != (a, b) or table.num_rows != b - a:
                     why = "it holds another study's samples (fingerprint or range differs)"
