@@ -194,14 +194,12 @@ def _tol(v: Any) -> Any:
     return np.ascontiguousarray(np.asarray(v, dtype=np.float64).reshape(-1))
 
 
-def _vector(x: Any, length: int, name: str, *, allow_inf: bool = False, broadcast: bool = False) -> np.ndarray:
-    """A (length,) float64 vector, shape exact (a scalar is repeated only where ``broadcast``)."""
+def _vector(x: Any, length: int, name: str, *, allow_inf: bool = False) -> np.ndarray:
+    """A (length,) float64 vector, shape exact (a scalar is refused, not repeated)."""
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InvalidInput(f"{name} must be numeric: {exc}") from None
-    if a.ndim == 0 and broadcast:
-        a = np.full(length, float(a))
     if a.shape != (length,):
         raise InvalidInput(f"{name} must have shape ({length},), got {a.shape}")
     bad = np.isnan(a) if allow_inf else ~np.isfinite(a)
@@ -598,7 +596,7 @@ class Simulator:
         """
         c = self.compiled
         opts = SolverOptions.resolve(solver, method=method, rtol=rtol, atol=atol, dt=dt, first_step=first_step, max_steps=max_steps)
-        x0v = _vector(x0, c.n, "x0", broadcast=False)
+        x0v = _vector(x0, c.n, "x0")
         tv = _times(t)
         th = self.parameters.vector(theta)
         self._check_box(th[None, :], allow_outside_box)
