@@ -97,6 +97,41 @@ def test_all_cases_in_one_tape():
     _check(exprs)
 
 
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_jacobian_is_sympys_derivative(name):
+    """Forward-mode AD on the tape (every opcode, through the cases above) against sympy's
+    symbolic derivatives evaluated by lambdify; the values are bitwise evaluate's."""
+    exprs = CASES[name]
+    pts = _points(33)
+    tape = compile_tape(exprs, SLOTS)
+    vals, jac = tape.jacobian(pts, [x, "y", 2])
+    assert vals.shape == (33, len(exprs)) and jac.shape == (33, len(exprs), 3)
+    assert np.array_equal(vals, tape.evaluate(pts))
+    real = sp.symbols("x y z", real=True)  # so that d|x|/dx is sign(x)
+    for k in range(3):
+        ds = [sp.diff(e.subs(dict(zip(SLOTS, real))), real[k]).subs(dict(zip(real, SLOTS))) for e in exprs]
+        want = _reference(ds, pts)
+        np.testing.assert_allclose(jac[:, :, k], want, rtol=1e-12, atol=1e-13 * max(1.0, float(np.max(np.abs(want)))))
+    # A subset of slots, in another order, and one point.
+    v1, j1 = tape.jacobian(pts[0], [2, 0])
+    np.testing.assert_array_equal(j1, jac[0][:, [2, 0]])
+    np.testing.assert_array_equal(v1, vals[0])
+
+
+def test_jacobian_rejects_bad_slots():
+    tape = compile_tape([x * y], SLOTS)
+    with pytest.raises(InvalidInput, match="wrt entry must be ≤ 2"):
+        tape.jacobian(_points(2), [3])
+    with pytest.raises(InvalidInput, match="w is not an input"):
+        tape.jacobian(_points(2), [sp.Symbol("w")])
+    with pytest.raises(InvalidInput, match="twice"):
+        tape.jacobian(_points(2), [0, 0])
+    with pytest.raises(InvalidInput, match=r"shape \(N, 3\)"):
+        tape.jacobian(np.zeros((2, 2)), [0])
+    vals, jac = tape.jacobian(_points(2), [])
+    assert jac.shape == (2, 1, 0)
+
+
 def test_zero_power_is_one_even_at_zero():
     tape = compile_tape([sp.Pow(x, 0, evaluate=False)], [x], cse=False)
     assert [op for op, *_ in tape.instructions()].count("powi") == 1

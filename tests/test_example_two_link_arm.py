@@ -1,6 +1,6 @@
 """The two-link planar arm (Spong et al. 2006, ch. 7) through the pipeline: an exact steady
-state (ω = 0 exactly, τ = g(q)), β = M(q)⁻¹, Lemma 2 in seconds by a model grid (the overbound
-would need 2^14 vertices), and the closed loop against computed torque written in numpy under
+state (ω = 0 exactly, τ = g(q)), β = M(q)⁻¹, Lemma 2 in seconds (numerically, from the tape,
+by automatic differentiation) on a model grid, the same models as the symbolic path's to 1e-13, and the closed loop against computed torque written in numpy under
 SciPy's solve_ivp."""
 
 from __future__ import annotations
@@ -54,8 +54,11 @@ def test_the_arm_through_the_pipeline():
         plant = characterize(lin, op, region=region, bound="sampled", samples=1024)
     seconds = time.perf_counter() - t0
     assert seconds < 30.0
-    assert plant.method == "multimodel" and not plant.affine
-    assert any("2^14 = 16384 vertices" in n and "method='auto' took models on a" in n for n in plant.notes), plant.notes
+    assert plant.method == "multimodel" and not plant.affine and plant.lemma2 == "numeric"
+    assert any("numeric Lemma 2: Δ(x, θ) and Γ(x, θ) have 5273 operations (more than LEMMA2_SYMBOLIC_OPS = 2000)" in n
+               for n in plant.notes), plant.notes
+    assert any("numeric Lemma 2 has no ψ(θ) to overbound, so method='auto' took models on a 18^2 grid" in n
+               for n in plant.notes), plant.notes
     # Lemma 2 at the first grid model (the corner θ = low of Θ: with eq. 67's θ = (p_o − p)/p_o
     # that is the heaviest, stiffest link, m₂ = 1.5 kg, I₂ = 0.1 kg m²): on the ω rows of
     # z = (q₁, ω₁, q₂, ω₂), B(θ) = β(x_s, θ) β_o(x_s)⁻¹ = M(q_s; θ)⁻¹ M(q_s; θ_o).
@@ -80,3 +83,38 @@ def test_the_arm_through_the_pipeline():
 
     ref = solve_ivp(loop, (0.0, 5.0), x0, t_eval=t, rtol=1e-11, atol=1e-12, method="DOP853")
     np.testing.assert_allclose(tr.x, ref.y.T, rtol=1e-7, atol=1e-8)
+
+
+def test_numeric_lemma_2_gives_the_symbolic_models_and_rest():
+    """lemma2="numeric" (forward-mode AD on the tape of Δ, Γ) and lemma2="symbolic" (sympy,
+    expanded and split) are two independent computations of eqs. 27–33: on the arm they give the
+    same 324 grid models, the same A(θ), B(θ) anywhere in Θ and the same rest d(x, θ, v)."""
+    M = arm.model()
+    op = M.steady_state(outputs=dict(zip(("q1", "q2"), arm.SET_POINT)), guess=[0.5, 0.5, 0.3, -0.2])
+    lin = M.io_linearize(op)
+    q_s = np.array(arm.SET_POINT)
+    region = {"q1": (q_s[0] - 0.1, q_s[0] + 0.1), "q2": (q_s[1] - 0.1, q_s[1] + 0.1), "w1": (-0.2, 0.2), "w2": (-0.2, 0.2)}
+    plants = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for path in ("symbolic", "numeric"):
+            plants[path] = characterize(lin, op, region=region, bound="sampled", samples=256, starts=1, lemma2=path)
+    sym, num = plants["symbolic"], plants["numeric"]
+    assert sym.lemma2 == "symbolic" and sym.A_theta is not None and num.A_theta is None
+    assert sym.n_vertices == num.n_vertices == 18**2
+    np.testing.assert_allclose(np.array(num.A_vertices), np.array(sym.A_vertices), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array(num.B_vertices), np.array(sym.B_vertices), rtol=0, atol=1e-12)
+    rng = np.random.default_rng(3)
+    box = np.asarray(sym.Theta)
+    for th in rng.uniform(box[:, 0], box[:, 1], (5, 2)):
+        np.testing.assert_allclose(num.A(th), sym.A(th), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(num.B(th), sym.B(th), rtol=0, atol=1e-12)
+    lo, hi = np.array([region[k] for k in ("q1", "q2", "w1", "w2")]).T
+    X = rng.uniform(lo, hi, (20, 4))
+    TH = rng.uniform(box[:, 0], box[:, 1], (20, 2))
+    V = rng.uniform(-1, 1, (20, 2))
+    d_sym = np.array([sym.rest_at(x, t, v) for x, t, v in zip(X, TH, V)])
+    np.testing.assert_allclose(num.rest_at(X, TH[0], V[0])[0], d_sym[0], rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(np.array([num.rest_at(x, t, v) for x, t, v in zip(X, TH, V)]), d_sym, rtol=1e-11, atol=1e-13)
+    # The same estimate of W_d from the same samples.
+    np.testing.assert_allclose(num.W_d_bound, sym.W_d_bound, rtol=1e-9)

@@ -179,3 +179,54 @@ def test_designs_in_the_plants_units_trade_speed_for_heat_duty(cstr_setup):
         synthesize(plant, objective="h2", input_weights={"P": 1.0})
     with pytest.raises(InvalidInput, match="input_weights or channels\\['D22'\\]"):
         synthesize(plant, objective="h2", input_weights=[1.0, 1.0], channels={"D22": np.zeros((5, 2))})
+
+
+def test_numeric_lemma_2_on_an_affine_model_gives_the_symbolic_vertices():
+    """The quadruple tank (P−) through lemma2="numeric": A(θ), B(θ) from the tape are judged
+    affine by the fit (the symbolic split proves they are), the 4 box vertices and A0, A_k equal
+    the symbolic ones, a certified W_d falls back to a sampled one with a warning, and the
+    overbound (which needs ψ(θ) as expressions) is refused."""
+    from robustiol.errors import InvalidModel
+    from robustiol.examples import quadtank as q
+    from robustiol.uncertainty import CharacterizationWarning
+
+    M = q.model("P-")
+    s = q.SETTINGS["P-"]
+    op = M.steady_state(inputs={"v1": s["v"][0], "v2": s["v"][1]}, guess=list(s["h"]))
+    lin = M.io_linearize(op)
+    region = {st.name: (0.9 * xv, 1.1 * xv) for st, xv in zip(M.states, op.x)}
+    # starts=0: W_d is the largest of the same Sobol samples on both paths (no local search whose
+    # stopping point depends on rounding).
+    sym = characterize(lin, op, region=region, bound="sampled", samples=256, starts=0, lemma2="symbolic")
+    with pytest.warns(CharacterizationWarning, match="W_d is sampled .* not certified; lemma2='symbolic' certifies it"):
+        num = characterize(lin, op, region=region, samples=256, starts=0, lemma2="numeric")
+    assert num.bound == "sampled" and num.affine and num.method == "affine" and num.n_vertices == 4
+    assert any("judged affine in θ — an affine fit reproduces them at 69 points" in n for n in num.notes), num.notes
+    np.testing.assert_allclose(np.array(num.A_vertices), np.array(sym.A_vertices), rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(np.array(num.B_vertices), np.array(sym.B_vertices), rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(num.A0, sym.A0, rtol=1e-10, atol=1e-14)
+    for a, b in zip(num.A_k, sym.A_k):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(num.W_d_bound, sym.W_d_bound, rtol=1e-12)
+    assert "evaluated numerically from the tape" in num.summary()
+    with pytest.raises(InvalidInput, match="method='overbound' needs the nonlinear functions ψ"):
+        characterize(lin, op, region=region, bound="sampled", method="overbound", lemma2="numeric")
+    with pytest.raises(InvalidInput, match="lemma2 must be one of"):
+        characterize(lin, op, region=region, bound="sampled", lemma2="fast")
+    # A non-affine model through the numeric path: method="affine" is refused with the fit's miss.
+    xx, uu, pp = sp.symbols("xx uu pp")
+    Mn = Model([xx], [uu], [xx], [-sp.exp(pp) * xx], [[1]], parameters={pp: Uncertain(1.0, 0.5, 1.5)})
+    opn = Mn.steady_state(inputs={"uu": 0.5})
+    with pytest.raises(InvalidModel, match=r"an affine fit misses A\(θ\), B\(θ\) at 67 points .*"
+                       r"Use method='multimodel' .* or lemma2='symbolic' with method='overbound'"):
+        characterize(Mn.io_linearize(opn), opn, region=[(0.0, 1.0)], bound="sampled", method="affine", lemma2="numeric")
+
+
+def test_characterize_reports_progress():
+    """progress= takes a callback (done, total): over the A, B entries split and the certified
+    bounds (r channels and r·m input-rest entries)."""
+    lin, op = _noisy(0.0)
+    calls = []
+    characterize(lin, op, region=[(0.0, 1.0)], progress=lambda d, t: calls.append((d, t)))
+    assert calls[:2] == [(1, 2), (2, 2)]  # A (1×1) and B (1×1)
+    assert calls[2:] == [(1, 2), (2, 2)]  # W_d's channel, then its input rest

@@ -57,6 +57,10 @@ class Program:
     @property
     def n_consts(self) -> int: ...
     def evaluate(self, inputs: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
+    def jacobian(
+        self, inputs: npt.NDArray[np.float64], wrt: Sequence[int]
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Values (N, n_outputs) and forward-mode Jacobians (N, n_outputs, len(wrt))."""
     def enclose(
         self, lo: npt.NDArray[np.float64], hi: npt.NDArray[np.float64]
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], bool]:

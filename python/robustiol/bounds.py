@@ -29,6 +29,7 @@ import numpy as np
 import sympy as sp
 
 from .compile import compile_tape
+from .progress import Progress
 from .errors import InvalidInput, InvalidModel
 
 __all__ = [
@@ -176,6 +177,7 @@ def certified_rest_bound(
     *,
     rel_tol: float = BOUND_REL_TOL,
     max_boxes: int = BOUND_MAX_BOXES,
+    progress: Any = None,
 ) -> tuple[list[CertifiedMax], np.ndarray, list[bool]]:
     """max over region × Θ (× |v_k| ≤ v_bound_k) of |d_i(x, θ, v)| per channel, certified
     (eq. 34: W_d), and the certified max of |Γ(x, θ) − Γ(x_s, θ)| entries (what multiplies v
@@ -193,6 +195,8 @@ def certified_rest_bound(
         v = 0 and the input rest is bounded on its own.
     rel_tol, max_boxes
         As :func:`certified_max`.
+    progress : None, bool or callable(done, total)
+        Over the r channels and r·m input-rest entries (:mod:`robustiol.progress`).
 
     Returns
     -------
@@ -206,20 +210,22 @@ def certified_rest_bound(
     symbols = [*states, *thetas, *vs]
     box = np.vstack([region, Theta, np.column_stack([-vb, vb])])
     channels = []
-    for i, d in enumerate(rest):
-        channels.append(certified_max(d, symbols, box, mode="abs", rel_tol=rel_tol, max_boxes=max_boxes,
-                                      what=f"the rest d_{i + 1} (eq. 33)"))
-    converged: list[bool] = []
-    input_bound = np.zeros((len(rest), m))
-    for i, d in enumerate(rest):
-        for j, v in enumerate(vs):
-            gij = sp.diff(d, v)
-            if gij == 0:
-                continue
-            cm = certified_max(gij, symbols, box, mode="abs", rel_tol=rel_tol, max_boxes=max_boxes,
-                               what=f"the input rest ∂d_{i + 1}/∂v_{j + 1}")
-            input_bound[i, j] = cm.upper
-            converged.append(cm.converged)
+    with Progress(progress, len(rest) * (1 + m), unit="bound", desc="W_d: certified bounds") as bar:
+        for i, d in enumerate(rest):
+            channels.append(certified_max(d, symbols, box, mode="abs", rel_tol=rel_tol, max_boxes=max_boxes,
+                                          what=f"the rest d_{i + 1} (eq. 33)"))
+            bar.step()
+        converged: list[bool] = []
+        input_bound = np.zeros((len(rest), m))
+        for i, d in enumerate(rest):
+            for j, v in enumerate(vs):
+                gij = sp.diff(d, v)
+                if gij != 0:
+                    cm = certified_max(gij, symbols, box, mode="abs", rel_tol=rel_tol, max_boxes=max_boxes,
+                                       what=f"the input rest ∂d_{i + 1}/∂v_{j + 1}")
+                    input_bound[i, j] = cm.upper
+                    converged.append(cm.converged)
+                bar.step()
     return channels, input_bound, converged
 
 _CORNERS_MAX_DIM = 12  # add the 2^d corners of the (x, θ) box to the W_d samples up to this d

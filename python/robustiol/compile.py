@@ -31,7 +31,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import sympy as sp
 
-from . import _core
+from . import _core, checks
 from .errors import InvalidInput, UnsupportedExpression
 
 __all__ = ["Tape", "compile_tape", "ClosedLoopTape", "compile_closed_loop"]
@@ -149,6 +149,41 @@ class Tape:
         x2 = np.ascontiguousarray(x.reshape(1, -1) if single else x)
         out = self.program.evaluate(x2)
         return out[0] if single else out
+
+    def jacobian(self, inputs: "np.typing.ArrayLike", wrt: Sequence[int | str | sp.Symbol]) -> tuple[np.ndarray, np.ndarray]:
+        """Values and first derivatives by forward-mode automatic differentiation in the engine.
+
+        The values are bitwise :meth:`evaluate`'s; the derivatives apply the chain rule to the
+        same operations (no symbolic work, no finite-difference error).
+
+        Parameters
+        ----------
+        inputs : (N, n_slots) or (n_slots,) array_like
+            Input slot values, one row per point.
+        wrt : sequence of k slot indices, slot names or Symbols
+            The inputs to differentiate with respect to (distinct).
+
+        Returns
+        -------
+        values : (N, n_outputs) or (n_outputs,) ndarray
+        jacobian : (N, n_outputs, k) or (n_outputs, k) ndarray
+            ``jacobian[p, i, j]`` = ∂ output_i / ∂ input ``wrt[j]`` at row p.
+        """
+        index = {s: i for i, s in enumerate(self.slots)}
+        cols = []
+        for w in wrt:
+            if isinstance(w, (sp.Symbol, str)):
+                name = w.name if isinstance(w, sp.Symbol) else w
+                if name not in index:
+                    raise InvalidInput(f"wrt: {name} is not an input of this tape; its inputs are {list(self.slots)}")
+                cols.append(index[name])
+            else:
+                cols.append(checks.integer(w, "wrt entry", minimum=0, maximum=self.n_slots - 1))
+        x = np.asarray(inputs, dtype=np.float64)
+        single = x.ndim == 1
+        x2 = np.ascontiguousarray(x.reshape(1, -1) if single else x)
+        vals, jac = self.program.jacobian(x2, cols)
+        return (vals[0], jac[0]) if single else (vals, jac)
 
     def instructions(self) -> list[tuple[str, int, int, int]]:
         """The decoded instructions ``(op, dst, a, b)``, for reading and debugging."""

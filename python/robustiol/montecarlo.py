@@ -23,7 +23,6 @@ import contextlib
 import os
 import pickle
 import signal
-import sys
 import unicodedata
 import threading
 import warnings
@@ -37,6 +36,7 @@ from . import checks
 from .engine import CANCELLED, METRICS, SCALAR_METRICS, Control, Simulator, SolverOptions
 from .errors import Interrupted, InvalidInput
 from .plots import compare_ecdf
+from .progress import Progress
 from .results import MonteCarloResult
 from .specification import Specification
 from .store import Checkpoint, require
@@ -90,33 +90,6 @@ def run_shard(
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     res = sim.sweep(theta, x0, t_final, threads=threads, solver=solver, allow_outside_box=True)
     return res.status, {k: res.metrics[k] for k in metric_names}
-
-
-class _Progress:
-    def __init__(self, progress: Any, total: int, initial: int):
-        self.total, self.cb, self.bar = total, None, None
-        if callable(progress):
-            self.cb = progress
-        elif progress is None:
-            progress = sys.stderr is not None and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
-        if progress is True:
-            try:
-                from tqdm.auto import tqdm
-            except ImportError:
-                raise ImportError("progress=True needs the package 'tqdm': pip install tqdm") from None
-            self.bar = tqdm(total=total, initial=initial, unit="sample", unit_scale=True, smoothing=0.05)
-        self.last = initial
-
-    def update(self, done: int) -> None:
-        if self.bar is not None and done != self.last:
-            self.bar.update(done - self.last)
-        if self.cb is not None and done != self.last:
-            self.cb(done, self.total)
-        self.last = done
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def montecarlo(
@@ -272,7 +245,7 @@ def _run(study: Study, threads: Any, progress: Any, executor: Executor | None, c
             done_shards.add(k)
     pending = [k for k in range(study.n_shards) if k not in done_shards]
     initial = sum(study.shard_range(k)[1] - study.shard_range(k)[0] for k in done_shards)
-    bar = _Progress(progress, study.N, initial)
+    bar = Progress(progress, study.N, initial, unit="sample")
     complete = True
 
     def store(a: int, b: int, st: np.ndarray, ms: Mapping[str, np.ndarray]) -> None:
@@ -419,7 +392,7 @@ def check_memory(study: Study) -> None:
         )
 
 
-def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, done: int, store: Any, ckpt: Any,
+def _run_local(study: Study, pending: list[int], threads: Any, bar: Progress, done: int, store: Any, ckpt: Any,
                status: np.ndarray, metrics: Mapping[str, np.ndarray], guard: "_one_interrupt") -> bool:
     # The engine's binding watches each sweep (Ctrl-C, progress) and hands back the finished
     # samples of an interrupted one (robustiol.errors.Interrupted). A shard runs as sweeps of
@@ -461,7 +434,7 @@ def _run_local(study: Study, pending: list[int], threads: Any, bar: _Progress, d
 
 
 def _run_executor(
-    study: Study, pending: list[int], threads: Any, bar: _Progress, done: int, store: Any, ckpt: Any, executor: Executor
+    study: Study, pending: list[int], threads: Any, bar: Progress, done: int, store: Any, ckpt: Any, executor: Executor
 ) -> bool:
     payload = pickle.dumps(study.sim, protocol=pickle.HIGHEST_PROTOCOL)
     key = study.settings["model"]

@@ -43,6 +43,7 @@ from .iolin import IOLinearization, require_minimum_phase
 from .operating_point import OperatingPoint
 from .parameters import Coordinates
 from .perturbations import Perturbations, perturbations
+from .progress import Progress
 from .polytope import MAX_VERTICES, UncertainLinearModel, check_vertex_count, synthesis_cost
 
 __all__ = [
@@ -58,6 +59,9 @@ __all__ = [
 #: The ways :func:`characterize` turns A(θ), B(θ) into vertices.
 METHODS: tuple[str, ...] = ("auto", "affine", "overbound", "multimodel")
 
+
+#: How :func:`characterize` computes Lemma 2.
+LEMMA2_PATHS: tuple[str, ...] = ("auto", "symbolic", "numeric")
 
 #: Terms of A(θ), B(θ) smaller than this times their matrix's scale over Θ are float noise.
 NOISE_TOL = 1e-12
@@ -197,8 +201,11 @@ class CharacterizedModel(UncertainLinearModel):
     Theta : (p, 2) ndarray
         The box Θ in θ. (``theta_box`` is Θ for ``"affine"``, the box of (θ, ψ) for
         ``"overbound"``, and None for ``"multimodel"``.)
-    A_theta, B_theta : sympy Matrix (r, r), (r, m)
-        A(θ) = F + δ(θ) (eqs. 27–28, 53) and B(θ) = B_o + Γ(x_s, θ) (eqs. 29, 32), exact.
+    A_theta, B_theta : sympy Matrix (r, r), (r, m), or None
+        A(θ) = F + δ(θ) (eqs. 27–28, 53) and B(θ) = B_o + Γ(x_s, θ) (eqs. 29, 32), exact; None
+        for the numeric Lemma 2 (then :meth:`A`, :meth:`B` evaluate them from the tape).
+    lemma2 : str
+        ``"symbolic"`` or ``"numeric"``: how Lemma 2 was computed (see :func:`characterize`).
     affine : bool
         Whether A(θ), B(θ) are affine in θ.
     nonaffine : tuple of str
@@ -209,8 +216,8 @@ class CharacterizedModel(UncertainLinearModel):
     psi : tuple of (str, sympy Expr, (float, float))
         The overbounding parameters ψ_j = φ_j(θ) and their ranges over Θ (certified with
         ``bound="certified"``, else estimates).
-    rest : (r, 1) sympy Matrix
-        The higher-order rest d(x, θ, v) = ż − A(θ)(z − z_s) − B(θ) v (eq. 33), in the states,
+    rest : (r, 1) sympy Matrix or None
+        (None for the numeric Lemma 2: :meth:`rest_at` evaluates it from the tape.) The higher-order rest d(x, θ, v) = ż − A(θ)(z − z_s) − B(θ) v (eq. 33), in the states,
         θ and the outer-loop inputs :attr:`v_symbols`, constants as numbers.
     v_symbols : tuple of m Symbol
         The symbols of v in :attr:`rest` (``v1 … vm``, with underscores appended where the
@@ -270,6 +277,8 @@ class CharacterizedModel(UncertainLinearModel):
     input_rest_bound: Any = None
     v_bound: Any = None
     notes: tuple = ()
+    lemma2: str = "symbolic"
+    _numeric: Any = None
     _fns: dict = field(default_factory=dict, repr=False)
     _zs: Any = None
 
@@ -326,6 +335,11 @@ class CharacterizedModel(UncertainLinearModel):
         return {name: float(v) for name, v in zip(self.coordinates.space.names, values)}
 
     def _fn(self, key: str) -> Callable[..., Any]:
+        if key not in self._fns and self._numeric is not None:
+            num = self._numeric
+            self._fns["A"] = lambda th: num.AB(th)[0][0]
+            self._fns["B"] = lambda th: num.AB(th)[1][0]
+            self._fns["rest"] = num.rest_fn
         if key not in self._fns:
             if key == "A":
                 self._fns[key] = _lambdify_theta(self.A_theta, self.theta)
@@ -417,8 +431,11 @@ class CharacterizedModel(UncertainLinearModel):
         if self.nonaffine:
             more = f"; … ({len(self.nonaffine)} in all)" if len(self.nonaffine) > 6 else ""
             lines.append("  not affine in θ: " + "; ".join(self.nonaffine[:6]) + more)
-        lines.append("  higher-order rest at x_s, v = 0 (the constant term): "
-                     + ", ".join(str(sp.N(e, 6)) for e in self.rest_constant))
+        if self.rest_constant is not None:
+            lines.append("  higher-order rest at x_s, v = 0 (the constant term): "
+                         + ", ".join(str(sp.N(e, 6)) for e in self.rest_constant))
+        else:
+            lines.append(f"  Lemma 2 evaluated numerically from the tape (lemma2={self.lemma2!r}); the rest: rest_at(x, θ, v)")
         states = [s.name for s in M.states]
         lines.append(
             "  region: " + ", ".join(f"{s} ∈ [{lo:.6g}, {hi:.6g}]" for s, (lo, hi) in zip(states, self.region))
@@ -495,6 +512,130 @@ def _first_order(lin: IOLinearization, P: Perturbations, coords: Coordinates, x_
     return _FirstOrder(drift, Gamma, delta, Gamma_s, sp.ImmutableMatrix(F + delta), sp.ImmutableMatrix(Bo + Gamma_s))
 
 
+#: Lemma 2 is done numerically (:class:`_NumericLemma2`) when Lemma 1's Δ(x, θ) and Γ(x, θ) together
+#: have more nodes than this (``lemma2="auto"``; :func:`_n_ops`): expanding large rational
+#: expressions symbolically is what hung on robot models. The CSTR has 44, the quadruple tank 40,
+#: the ten-state test model 310, the two-link arm 5273 (6362 with a simplified inertia inverse).
+LEMMA2_SYMBOLIC_OPS = 2000
+
+#: A(θ), B(θ) evaluated from the tape count as affine in θ when an affine fit through the corners
+#: and interior samples of Θ reproduces every sample to this relative accuracy.
+AFFINE_FIT_TOL = 1e-9
+
+
+def _n_ops(exprs: Sequence[sp.Expr]) -> int:
+    """The number of nodes of the expressions' trees (a shared subtree counted at each use)."""
+    return sum(sum(1 for _ in sp.preorder_traversal(e)) for e in exprs)
+
+
+class _NumericLemma2:
+    """Lemma 2 from the compiled tape (eqs. 27–33), with no symbolic expansion.
+
+    One tape evaluates Lemma 1's Δ(x, θ) and Γ(x, θ) (in the states and θ); forward-mode
+    automatic differentiation (:meth:`robustiol.compile.Tape.jacobian`) gives ∂Δ/∂x at
+    (x_s, θ), so that
+
+        A(θ) = F + ∂Δ/∂x(x_s, θ) · ∂x/∂(z, η)[:, :r],     B(θ) = B_o + Γ(x_s, θ)    (eqs. 28–32)
+
+    to rounding, at any θ; and the rest d(x, θ, v) of eq. 33 is evaluated from the same tape and
+    the tape of z(x)."""
+
+    def __init__(self, lin: IOLinearization, P: Perturbations, coords: Coordinates, x_s: np.ndarray):
+        from .compile import compile_tape
+
+        M = lin.model
+        self.n, self.m, self.r, self.p = M.n, M.m, lin.r, len(coords.symbols)
+        csubs = {s: sp.Float(v) for s, v in M.constants.items()}
+        p_subs = coords.substitution()
+        drift = [sp.sympify(e).subs(csubs).subs(p_subs) for e in P.drift]
+        Gamma = [sp.sympify(e).subs(csubs).subs(p_subs) for e in sp.Matrix(P.input)]
+        slots = [*M.states, *coords.symbols]
+        self.tape = compile_tape(drift + Gamma, slots)
+        self.z_tape = compile_tape([sp.sympify(e).subs(csubs) for e in lin.z_flat], list(M.states))
+        self.x_s = np.asarray(x_s, dtype=float)
+        self.dxdz = np.linalg.inv(lin.transform_jacobian(x_s))[:, :self.r]
+        self.F, self.Bo = np.asarray(lin.F, dtype=float), np.asarray(lin.B, dtype=float)
+        self.z_s = self.z_tape.evaluate(self.x_s)
+
+    def _at(self, X: np.ndarray, TH: np.ndarray, derivative: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        N, r, m = X.shape[0], self.r, self.m
+        rows = np.ascontiguousarray(np.hstack([X, TH]))
+        if derivative:
+            vals, J = self.tape.jacobian(rows, list(range(self.n)))
+            Jx: np.ndarray | None = J[:, :r, :]
+        else:
+            vals, Jx = self.tape.evaluate(rows), None
+        return vals[:, :r], vals[:, r:].reshape(N, r, m), Jx
+
+    def AB(self, TH: Any) -> tuple[np.ndarray, np.ndarray]:
+        """A(θ) (N, r, r) and B(θ) (N, r, m) at the rows of TH (N, p)."""
+        TH = np.atleast_2d(np.asarray(TH, dtype=float)).reshape(-1, self.p)
+        X = np.broadcast_to(self.x_s, (TH.shape[0], self.n))
+        _, G, Jx = self._at(X, TH, True)
+        assert Jx is not None
+        return self.F[None] + Jx @ self.dxdz, self.Bo[None] + G
+
+    def rest(self, X: Any, TH: Any, V: Any) -> np.ndarray:
+        """d(x, θ, v) = Δ(x, θ) + F z_s − δ(θ)(z(x) − z_s) + (Γ(x, θ) − Γ(x_s, θ)) v (eq. 33) at
+        the rows of X (N, n), TH (N, p), V (N, m) → (N, r)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        N = X.shape[0]
+        TH = np.ascontiguousarray(np.broadcast_to(np.atleast_2d(np.asarray(TH, dtype=float)), (N, self.p)))
+        V = np.broadcast_to(np.atleast_2d(np.asarray(V, dtype=float)), (N, self.m))
+        drift, G, _ = self._at(X, TH, False)
+        _, Gs, Jx = self._at(np.broadcast_to(self.x_s, (N, self.n)), TH, True)
+        assert Jx is not None
+        delta = Jx @ self.dxdz  # (N, r, r)
+        zbar = self.z_tape.evaluate(np.ascontiguousarray(X)) - self.z_s[None, :]
+        return (drift + (self.F @ self.z_s)[None, :] - np.einsum("nij,nj->ni", delta, zbar)
+                + np.einsum("nij,nj->ni", G - Gs, V))
+
+    def rest_fn(self, X: np.ndarray, TH: np.ndarray, vs: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`rest` in the calling convention of :func:`robustiol.bounds.rest_bound`
+        (x (n, N), θ (p, N), m arrays of N → r arrays of N)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        N = X.shape[1]
+        V = np.stack([np.broadcast_to(np.asarray(v, dtype=float), (N,)) for v in vs], axis=1) if len(vs) else np.zeros((N, 0))
+        D = self.rest(X.T, np.asarray(TH, dtype=float).reshape(self.p, N).T, V)
+        return [D[:, i] for i in range(self.r)]
+
+
+def _numeric_affine(num: _NumericLemma2, Theta: np.ndarray, seed: int) -> tuple[_AffineSplit | None, float, int]:
+    """A(θ), B(θ) from the tape judged affine or not: an affine least-squares fit through the
+    corners of Θ (a Sobol set of 2^10 when p > 10), its centre and 64 Sobol points of its interior.
+
+    Returns the split (A0, A_k, B0, B_k from the fit) when the fit reproduces every point to
+    :data:`AFFINE_FIT_TOL` times the matrices' scale, else None; and the fit's relative
+    residual and the number of points judged."""
+    from scipy.stats import qmc
+
+    p = Theta.shape[0]
+    lo, hi = Theta[:, 0], Theta[:, 1]
+    if p <= 10:
+        corners = np.array(list(itertools.product(*Theta)), dtype=float)
+    else:
+        corners = lo + (hi - lo) * qmc.Sobol(p, scramble=True, seed=seed + 1).random_base2(10)
+    inner = lo + (hi - lo) * qmc.Sobol(p, scramble=True, seed=seed).random_base2(6)
+    pts = np.vstack([corners, Theta.mean(axis=1)[None, :], inner])
+    A, B = num.AB(pts)
+    Y = np.hstack([A.reshape(len(pts), -1), B.reshape(len(pts), -1)])
+    design = np.hstack([np.ones((len(pts), 1)), pts])
+    coef, *_ = np.linalg.lstsq(design, Y, rcond=None)
+    scale = max(float(np.max(np.abs(Y))), np.finfo(float).tiny)
+    resid = float(np.max(np.abs(design @ coef - Y))) / scale
+    if resid > AFFINE_FIT_TOL:
+        return None, resid, len(pts)
+    r, m = num.r, num.m
+    rr = r * r
+
+    def mats(row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return row[:rr].reshape(r, r).copy(), row[rr:].reshape(r, m).copy()
+
+    A0, B0 = mats(coef[0])
+    ks = [mats(coef[1 + k]) for k in range(p)]
+    return _AffineSplit(A0, [a for a, _ in ks], B0, [b for _, b in ks], {}), resid, len(pts)
+
+
 @dataclass
 class _AffineSplit:
     """A(θ) = A0 + Σ θ_k A_k + Σ_j c_j ψ_j(θ) (eq. 37 and its nonlinear rest), B likewise."""
@@ -505,10 +646,11 @@ class _AffineSplit:
     Bk: list[np.ndarray]
     nonlin: dict[sp.Expr, list[tuple[str, int, int, float]]]
     pruned: list[tuple[str, float]] = field(default_factory=list)  # (the term, its size over Θ)
+    judged_affine: bool | None = None  # the numeric Lemma 2's verdict (no ψ terms to look at)
 
     @property
     def affine(self) -> bool:
-        return not self.nonlin
+        return not self.nonlin if self.judged_affine is None else self.judged_affine
 
     def describe(self) -> tuple[str, ...]:
         return tuple(
@@ -517,19 +659,21 @@ class _AffineSplit:
 
 
 def _affine_split(first: _FirstOrder, thetas: Sequence[sp.Symbol], r: int, m: int, Theta: np.ndarray,
-                  noise_tol: float) -> _AffineSplit:
+                  noise_tol: float, progress: Any = None) -> _AffineSplit:
     p = len(thetas)
     A0 = np.zeros((r, r)); Ak = [np.zeros((r, r)) for _ in range(p)]
     B0 = np.zeros((r, m)); Bk = [np.zeros((r, m)) for _ in range(p)]
     terms: list[tuple[str, int, int, float, sp.Expr]] = []
-    for label, Msym, Z0, Zk in (("A", first.A_theta, A0, Ak), ("B", first.B_theta, B0, Bk)):
-        for i in range(Msym.shape[0]):
-            for j in range(Msym.shape[1]):
-                c, a, rest_terms = _split_affine(Msym[i, j], thetas)
-                Z0[i, j] = c
-                for kk in range(p):
-                    Zk[kk][i, j] = a[kk]
-                terms.extend((label, i, j, coeff, phi) for coeff, phi in rest_terms)
+    with Progress(progress, r * (r + m), unit="entry", desc="Lemma 2: A(θ), B(θ)") as bar:
+        for label, Msym, Z0, Zk in (("A", first.A_theta, A0, Ak), ("B", first.B_theta, B0, Bk)):
+            for i in range(Msym.shape[0]):
+                for j in range(Msym.shape[1]):
+                    c, a, rest_terms = _split_affine(Msym[i, j], thetas)
+                    Z0[i, j] = c
+                    for kk in range(p):
+                        Zk[kk][i, j] = a[kk]
+                    terms.extend((label, i, j, coeff, phi) for coeff, phi in rest_terms)
+                    bar.step()
     # Float noise (a coefficient of 1e-28 from a cancellation in floating point) would become a
     # ψ parameter and double the vertices: terms whose largest size over Θ is below noise_tol
     # times their matrix's scale are dropped, and reported.
@@ -605,15 +749,21 @@ def _grid_for(p: int, r: int, m: int, max_vertices: int, seconds: float = 10.0) 
     return max(2, int(math.floor(n_models ** (1.0 / max(p, 1)) + 1e-9)))
 
 
-def _grid_vertices(first: _FirstOrder, coords: Coordinates, Theta: np.ndarray, grid: int) -> dict[str, Any]:
-    """The models A(θ), B(θ) at a grid^p grid over Θ (corners included): a sampled hull."""
-    fA, fB = _lambdify_theta(first.A_theta, coords.symbols), _lambdify_theta(first.B_theta, coords.symbols)
+def _grid_vertices(AB: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], Theta: np.ndarray, grid: int) -> dict[str, Any]:
+    """The models A(θ), B(θ) (``AB``: (N, p) θ → (N, r, r), (N, r, m)) at a grid^p grid over Θ
+    (corners included): a sampled hull."""
     axes = [np.linspace(lo, hi, int(grid)) for lo, hi in Theta]
     pts = np.array(list(itertools.product(*axes)), dtype=float)
+    A, B = AB(pts)
     return dict(
-        verts_A=[fA(t) for t in pts], verts_B=[fB(t) for t in pts], theta_box=None, names=[], psi=[],
+        verts_A=list(A), verts_B=list(B), theta_box=None, names=[], psi=[],
         A0=None, A_k=(), B0=None, B_k=(), n_models=len(pts),
     )
+
+
+def _symbolic_AB(first: _FirstOrder, coords: Coordinates) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    fA, fB = _lambdify_theta(first.A_theta, coords.symbols), _lambdify_theta(first.B_theta, coords.symbols)
+    return lambda pts: (np.array([fA(t) for t in pts]), np.array([fB(t) for t in pts]))
 
 
 def _rest(lin: IOLinearization, first: _FirstOrder, coords: Coordinates, x_s: np.ndarray,
@@ -653,6 +803,8 @@ def characterize(
     noise_tol: float = NOISE_TOL,
     max_vertices: int = MAX_VERTICES,
     allow_non_minimum_phase: bool = False,
+    lemma2: str = "auto",
+    progress: Any = None,
 ) -> CharacterizedModel:
     """The uncertain linear z-subsystem ż = A(θ) z + B(θ) v + W_d d̃ (Lemmas 1–2, eqs. 9–37).
 
@@ -712,6 +864,18 @@ def characterize(
     allow_non_minimum_phase : bool
         A linearization whose zero dynamics at ``op`` are not asymptotically stable is refused
         (the message gives the eigenvalues) unless this is True.
+    lemma2 : {"auto", "symbolic", "numeric"}
+        How A(θ), B(θ) and the rest are found. ``"symbolic"``: sympy expressions, expanded and
+        split into A_0 + Σ θ_k A_k + Σ c_j ψ_j(θ) (eq. 37); ``W_d`` can be certified.
+        ``"numeric"``: from the compiled tape of Δ(x, θ), Γ(x, θ) by forward-mode automatic
+        differentiation at x_s (no expansion; :class:`_NumericLemma2`): affinity is judged by an
+        affine fit over samples of Θ (an estimate), a non-affine model takes a grid of models
+        (``"overbound"`` needs the symbolic ψ), and W_d is sampled (``bound="certified"`` falls
+        back to ``"sampled"`` with a warning). ``"auto"``: numeric when Δ and Γ have more than
+        :data:`LEMMA2_SYMBOLIC_OPS` operations, with a note saying so.
+    progress : None, bool or callable(done, total)
+        A bar over the entries of A(θ), B(θ) being split and the channels being bounded (see
+        :mod:`robustiol.progress`; default: only on an interactive terminal).
     max_vertices : int
         The polytope (2^(p+q) vertices for p parameters and q overbounded functions ψ) or the
         grid is refused before it is enumerated when it has more vertices than this; the
@@ -756,6 +920,8 @@ def characterize(
     if bound not in ("certified", "sampled"):
         raise InvalidInput(f"bound must be 'certified' or 'sampled', got {bound!r}")
     noise_tol = checks.number(noise_tol, "noise_tol", minimum=0.0)
+    if lemma2 not in LEMMA2_PATHS:
+        raise InvalidInput(f"lemma2 must be one of {LEMMA2_PATHS}, got {lemma2!r}")
     max_vertices = checks.integer(max_vertices, "max_vertices", minimum=1)
     if not (math.isfinite(float(bound_tol)) and float(bound_tol) > 0):
         raise InvalidInput(f"bound_tol must be finite and > 0, got {bound_tol!r}")
@@ -783,8 +949,44 @@ def characterize(
         )
 
     # --- Lemma 2: A(θ), B(θ) (eqs. 27–32) and their affine part (eq. 37) -----------------
-    first = _first_order(lin, P, coords, x_s)
-    split = _affine_split(first, thetas, r, m, np.asarray(Theta, dtype=float).reshape(len(thetas), 2), noise_tol)
+    Theta_arr = np.asarray(Theta, dtype=float).reshape(len(thetas), 2)
+    size = _n_ops([*P.drift, *sp.Matrix(P.input)])
+    if lemma2 == "auto":
+        lemma2 = "numeric" if size > LEMMA2_SYMBOLIC_OPS else "symbolic"
+        if lemma2 == "numeric":
+            notes.append(
+                f"numeric Lemma 2: Δ(x, θ) and Γ(x, θ) have {size} operations (more than LEMMA2_SYMBOLIC_OPS = "
+                f"{LEMMA2_SYMBOLIC_OPS}), so A(θ), B(θ) come from their tape by automatic differentiation at x_s "
+                "instead of a symbolic expansion (lemma2='symbolic' forces it)"
+            )
+    num: _NumericLemma2 | None = None
+    first: _FirstOrder | None = None
+    if lemma2 == "numeric":
+        if method == "overbound":
+            raise InvalidInput(
+                "method='overbound' needs the nonlinear functions ψ(θ) of A(θ), B(θ) as expressions: use "
+                "lemma2='symbolic' with it, or method='multimodel' (or 'auto') with lemma2='numeric'"
+            )
+        num = _NumericLemma2(lin, P, coords, x_s)
+        split_or_none, resid, n_judged = _numeric_affine(num, Theta_arr, int(seed))
+        if split_or_none is not None:
+            split = split_or_none
+            notes.append(
+                f"numeric Lemma 2: A(θ), B(θ) judged affine in θ — an affine fit reproduces them at {n_judged} points of Θ "
+                f"(corners, centre, Sobol interior) to {resid:.2g} relative (AFFINE_FIT_TOL = {AFFINE_FIT_TOL:g}); a "
+                "judgment from samples, not a proof"
+            )
+        else:
+            split = _AffineSplit(np.zeros((r, r)), [], np.zeros((r, m)), [], {}, judged_affine=False)
+        if bound == "certified":
+            bound = "sampled"
+            msg = ("numeric Lemma 2 evaluates the rest from the tape, so W_d is sampled (an estimate from below), not "
+                   "certified; lemma2='symbolic' certifies it")
+            warnings.warn(msg, CharacterizationWarning, stacklevel=2)
+            notes.append(msg)
+    else:
+        first = _first_order(lin, P, coords, x_s)
+        split = _affine_split(first, thetas, r, m, Theta_arr, noise_tol, progress)
     if split.pruned:
         worst = max(split.pruned, key=lambda t: t[1])
         notes.append(
@@ -792,19 +994,29 @@ def characterize(
             f"times their matrix's scale were dropped (largest {worst[1]:.3g}: {worst[0]}); sizes sampled at the corners "
             "and centre of Θ"
         )
-    nonaffine = split.describe()
+    nonaffine = split.describe() if num is None else (
+        (f"an affine fit misses A(θ), B(θ) at {n_judged} points of Θ by {resid:.3g} relative",) if not split.affine else ())
     if not split.affine:
         msg = (
             "A(θ), B(θ) are not affine in θ (" + "; ".join(nonaffine[:4]) + ("; …" if len(nonaffine) > 4 else "")
             + f") with the {coords.description} parametrization, so the box vertices do not bound them (eq. 37)"
         )
+        if method == "affine" and num is not None:
+            raise InvalidModel(
+                msg + ". Use method='multimodel' (models at the corners and a grid: a sampled hull), or "
+                "lemma2='symbolic' with method='overbound' (each nonlinear function of θ a parameter with its range)"
+            )
         if method == "affine":
             raise InvalidModel(
                 msg + ". Use method='overbound' (each nonlinear function of θ becomes a parameter with its range: "
                 "a larger polytope) or method='multimodel' (models at the corners and a grid: a sampled "
                 "hull), or another parametrization"
             )
-        if method == "auto":
+        if method == "auto" and num is not None:
+            method, grid = "multimodel", _grid_for(len(thetas), r, m, max_vertices)
+            notes.append(msg + f"; numeric Lemma 2 has no ψ(θ) to overbound, so method='auto' took models on a "
+                         f"{grid}^{len(thetas)} grid")
+        elif method == "auto":
             q = len(split.nonlin)
             if 2 ** (len(thetas) + q) <= max_vertices:
                 method = "overbound"
@@ -839,7 +1051,7 @@ def characterize(
     else:
         check_vertex_count(int(grid) ** len(thetas), r, m, max_vertices, f"a {grid}^{len(thetas)} grid of models",
                            "a coarser grid")
-        poly = _grid_vertices(first, coords, Theta, grid)
+        poly = _grid_vertices(num.AB if num is not None else _symbolic_AB(first, coords), Theta, grid)
         note = (
             f"multimodel: {poly['n_models']} models at the corners of Θ and a {grid}^{len(thetas)} grid; their hull is "
             f"sampled, not guaranteed to contain every A(θ), B(θ)"
@@ -849,13 +1061,17 @@ def characterize(
 
     # --- the rest (eq. 33) and its bound W_d (eq. 34) ------------------------------------------
     vs = list(_input_symbols(M, coords.names))
-    rest, rest_constant, zs_num = _rest(lin, first, coords, x_s, vs)
+    if first is not None:
+        rest, rest_constant, zs_num = _rest(lin, first, coords, x_s, vs)
+    else:
+        assert num is not None
+        rest, rest_constant, zs_num = None, None, num.z_s
     argmax: list[dict[str, Any]] = []
     W_d_found: np.ndarray | None = None
     if W_d is None:
         if bound == "certified":
             channels, input_bound, in_conv = certified_rest_bound(
-                list(rest), list(M.states), list(thetas), vs, box_x, Theta, vb, **bound_kw)
+                list(rest), list(M.states), list(thetas), vs, box_x, Theta, vb, progress=progress, **bound_kw)
             raw = np.array([c.upper for c in channels])
             W_d_found = np.array([c.lower for c in channels])
             for c in channels:
@@ -874,7 +1090,8 @@ def characterize(
             if input_bound is not None and not all(in_conv):
                 notes.append("input rest bound: the budget ran out on some entries (valid, looser)")
         else:
-            rest_fn = sp.lambdify([list(M.states), list(thetas), vs], list(rest), "numpy", cse=True)
+            rest_fn = (num.rest_fn if num is not None
+                       else sp.lambdify([list(M.states), list(thetas), vs], list(rest), "numpy", cse=True))
             raw, argmax, input_bound = rest_bound(rest_fn, r, m, box_x, Theta, vb, int(samples), int(seed), int(starts))
             W_d_found = raw.copy()
             notes.append(
@@ -914,8 +1131,10 @@ def characterize(
         coordinates=coords,
         theta=tuple(thetas),
         Theta=Theta,
-        A_theta=first.A_theta,
-        B_theta=first.B_theta,
+        A_theta=first.A_theta if first is not None else None,
+        B_theta=first.B_theta if first is not None else None,
+        lemma2=lemma2,
+        _numeric=num,
         affine=split.affine,
         nonaffine=nonaffine,
         A0=poly["A0"],

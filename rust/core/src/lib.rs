@@ -8,6 +8,8 @@
 //!   every output over a box, with a flag for possibly undefined values);
 //! * [`bound`] — certified upper bounds of an output's maximum over a box (branch and bound
 //!   on interval enclosures and the mean-value form);
+//! * [`forward`] — forward-mode automatic differentiation of a tape (values bitwise the
+//!   interpreter's, Jacobians by the chain rule);
 //! * [`kernel`] — a program specialized for the integrator: invariant work hoisted to a
 //!   prelude, registers by liveness, bitwise the same outputs;
 //! * [`math`] — branch-free `exp`, `ln`, `powi` that vectorize over lanes (within 2 ulp of
@@ -36,6 +38,7 @@ pub mod bound;
 pub mod closed_loop;
 pub mod control;
 pub mod error;
+pub mod forward;
 pub mod integrate;
 pub mod interval;
 pub mod kernel;

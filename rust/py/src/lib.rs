@@ -109,6 +109,52 @@ impl Program {
         Ok(PyArray1::from_vec(py, out).reshape([n, no])?.into_any())
     }
 
+    /// Values and Jacobians by forward-mode automatic differentiation: at each row of `inputs`
+    /// (N, n_slots), with respect to the slots `wrt` (k distinct indices) → `(values (N,
+    /// n_outputs), jac (N, n_outputs, k))`. The values are bitwise `evaluate`'s.
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        inputs: &Bound<'py, PyAny>,
+        wrt: Vec<usize>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let a = f64_array_nd("inputs", inputs, 2)?;
+        let (n, ns) = (a.shape[0], a.shape[1]);
+        if ns != self.inner.n_slots() {
+            return Err(invalid_input(format!(
+                "inputs must have shape (N, {}), got ({n}, {ns})",
+                self.inner.n_slots()
+            )));
+        }
+        let mut seen = std::collections::HashSet::new();
+        if let Some(d) = wrt.iter().find(|&&s| !seen.insert(s)) {
+            return Err(invalid_input(format!("wrt lists slot {d} twice")));
+        }
+        let (no, k) = (self.inner.n_outputs(), wrt.len());
+        let size = n
+            .checked_mul(no)
+            .and_then(|v| v.checked_mul(k))
+            .filter(|&v| v <= isize::MAX as usize / 8)
+            .ok_or_else(|| pyo3::exceptions::PyMemoryError::new_err(format!("a Jacobian of {n} × {no} × {k} entries does not fit in memory")))?;
+        let data = a.as_slice();
+        let prog = self.inner.clone();
+        let wrt_ref = &wrt;
+        let out = py
+            .detach(|| {
+                std::panic::catch_unwind(|| {
+                    let mut vals = vec![0.0; n * no];
+                    let mut jac = vec![0.0; size];
+                    prog.jacobian_batch(data, n, wrt_ref, &mut vals, &mut jac).map(|_| (vals, jac))
+                })
+            })
+            .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))?;
+        let (vals, jac) = out.map_err(CoreError)?;
+        Ok((
+            PyArray1::from_vec(py, vals).reshape([n, no])?.into_any(),
+            PyArray1::from_vec(py, jac).reshape([n, no, k])?.into_any(),
+        ))
+    }
+
     /// Encloses every output over the box `lo ≤ slots ≤ hi` (float64 arrays of n_slots;
     /// infinite bounds allowed). Returns `(lo_out, hi_out, undefined)`: float64 arrays of
     /// n_outputs such that each output lies in [lo_out, hi_out] at every point of the box —
