@@ -92,6 +92,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -247,6 +248,49 @@ class Certificate:
 
 
 @dataclass(frozen=True)
+class BoxCheck:
+    """A design on a grid of models (``characterize(method="multimodel")``), checked afterwards
+    over the whole box Θ: the :class:`Certificate` of the design's (X, K) re-derived at the
+    plant's :attr:`~robustiol.uncertainty.CharacterizedModel.box_models`.
+
+    Attributes
+    ----------
+    kind : str
+        ``"certified"`` when the models are the vertices of a polytope containing every A(θ),
+        B(θ) of Θ (then, where the certificate holds, γ, ν and the pole region hold on all of
+        Θ for the linear model); ``"sampled"`` when they are samples of Θ (an estimate).
+    description : str
+        The models checked.
+    n_models : int
+    passed : bool
+        Whether the certificate holds at every one of them.
+    gamma, nu : float or None
+        The bounds certified there (may exceed the design's, which hold on the grid).
+    failures : list of str
+        The first failures (at most 5), when not passed.
+    seconds : float
+    """
+
+    kind: str
+    description: str
+    n_models: int
+    passed: bool
+    gamma: float | None
+    nu: float | None
+    failures: list[str]
+    seconds: float
+
+    def sentence(self) -> str:
+        if self.passed:
+            what = {"certified": "certified over all of Θ", "sampled": "holds at every sample (an estimate, not a proof)"}
+            bounds = ", ".join(f"{k} = {v:.6g}" for k, v in (("γ", self.gamma), ("ν", self.nu)) if v is not None)
+            return (f"box check ({self.kind}): the certificate of (X, K) holds at {self.description}: "
+                    f"{what[self.kind]}" + (f" ({bounds})" if bounds else ""))
+        return (f"box check ({self.kind}): the certificate of (X, K) does NOT hold at {self.description} "
+                f"({'; '.join(self.failures[:2])}): the design is certified at the grid models only")
+
+
+@dataclass(frozen=True)
 class Verification:
     """Everything :func:`synthesize` checked about its answer.
 
@@ -281,7 +325,12 @@ class Verification:
     certificate : Certificate or None
     notes : list of str
         What the verification accepted with its tolerance: poles on a region's boundary within
-        :data:`POLE_TOL` of its scale (the LMIs place them there up to the solver's accuracy).
+        :data:`POLE_TOL` of its scale (the LMIs place them there up to the solver's accuracy);
+        the box check's verdict.
+    box_check : BoxCheck or None
+        For a plant characterized on a grid of models: the same certificate over all of Θ
+        (certified at the overbound's vertices where there is one, else at samples). It does not
+        decide whether the design is returned; it says how far its evidence reaches.
     """
 
     vertices: list[VertexCheck]
@@ -298,6 +347,7 @@ class Verification:
     margin_tol: float = _MARGIN_TOL
     certificate: Certificate | None = None
     notes: list[str] = field(default_factory=list)
+    box_check: BoxCheck | None = None
 
     @property
     def passed(self) -> bool:
@@ -435,6 +485,8 @@ class Design:
                 + (f" with X scaled by {cert.x_scale:.6g}" if cert.x_scale != 1.0 else "")
                 + (f", γ at slack {cert.gamma_slack:g}" if cert.gamma_slack is not None else "")
             )
+        if v.box_check is not None:
+            lines.append(v.box_check.sentence())
         lines.append("verification: " + ("passed" if v.passed else "FAILED: " + "; ".join(v.failures)))
         return "\n".join(lines)
 
@@ -971,6 +1023,9 @@ def synthesize(
     t1 = time.perf_counter()
     ver = _verify(plant, chans, reg, K, Xo, gamma_solver, Qo, nu_solver, use_hinf, use_h2,
                   hinf_cap, h2_cap, units=units)
+    if ver.passed and getattr(plant, "box_models", None) is not None:
+        box = _box_check(plant, spec, K, Xo, reg, use_hinf, use_h2, hinf_cap, h2_cap)
+        ver = dataclasses.replace(ver, box_check=box, notes=[*ver.notes, box.sentence()])
     verify_time = time.perf_counter() - t1
     design = Design(
         K=K, gamma=ver.gamma, nu=ver.nu, X=Xo, Y=Yo, Q=Qo, objective=objective, region=reg, plant=plant,
@@ -1281,6 +1336,21 @@ def _certify(plant, chans, K, X, reg, use_hinf, use_h2, hinf_cap, h2_cap) -> Cer
             + "}, did not repair it"
         )
     return cert
+
+
+def _box_check(plant, channels, K, X, reg, use_hinf, use_h2, hinf_cap, h2_cap) -> BoxCheck:
+    """The design's certificate at the plant's box models (see :class:`BoxCheck`)."""
+    t0 = time.perf_counter()
+    bm = plant.box_models
+    check_plant = UncertainLinearModel.from_vertices(list(bm.A), list(bm.B), W_d=plant.W_d)
+    try:
+        chans = _channels(check_plant, channels)
+    except InvalidInput as exc:  # channels given per grid model do not extend to other models
+        return BoxCheck(bm.kind, bm.description, bm.n_models, False, None, None,
+                        [f"not checked: the channels are given per grid model ({exc})"], time.perf_counter() - t0)
+    cert = _certify(check_plant, chans, K, X, reg, use_hinf, use_h2, hinf_cap, h2_cap)
+    return BoxCheck(bm.kind, bm.description, bm.n_models, cert.passed, cert.gamma, cert.nu, cert.failures[:5],
+                    time.perf_counter() - t0)
 
 
 def _verify(plant, chans, reg, K, X, gamma_solver, Q, nu_solver, use_hinf, use_h2, hinf_cap, h2_cap,

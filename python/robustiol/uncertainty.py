@@ -52,6 +52,7 @@ __all__ = [
     "UncertainLinearModel",
     "CharacterizedModel",
     "CharacterizationWarning",
+    "BoxModels",
     "characterize",
     "METHODS",
 ]
@@ -206,6 +207,9 @@ class CharacterizedModel(UncertainLinearModel):
         for the numeric Lemma 2 (then :meth:`A`, :meth:`B` evaluate them from the tape).
     lemma2 : str
         ``"symbolic"`` or ``"numeric"``: how Lemma 2 was computed (see :func:`characterize`).
+    box_models : BoxModels or None
+        For ``"multimodel"``: the models over all of Θ that :func:`robustiol.synthesize` checks
+        a design on the grid at afterwards (the overbound's vertices — certified — or samples).
     affine : bool
         Whether A(θ), B(θ) are affine in θ.
     nonaffine : tuple of str
@@ -278,6 +282,7 @@ class CharacterizedModel(UncertainLinearModel):
     v_bound: Any = None
     notes: tuple = ()
     lemma2: str = "symbolic"
+    box_models: Any = None
     _numeric: Any = None
     _fns: dict = field(default_factory=dict, repr=False)
     _zs: Any = None
@@ -766,6 +771,65 @@ def _symbolic_AB(first: _FirstOrder, coords: Coordinates) -> Callable[[np.ndarra
     return lambda pts: (np.array([fA(t) for t in pts]), np.array([fB(t) for t in pts]))
 
 
+#: A design on a grid of models is checked afterwards at the vertices of the overbound polytope
+#: (the models that contain every A(θ), B(θ)) when there are at most this many; else at samples.
+BOX_CHECK_MAX_VERTICES = 1 << 16
+#: Sobol points of Θ (plus its corners, up to 2^10) for a sampled check of a grid design.
+BOX_CHECK_SAMPLES = 4096
+
+
+@dataclass(frozen=True, eq=False)
+class BoxModels:
+    """The models a design on a grid is checked at afterwards, over the whole box Θ.
+
+    Attributes
+    ----------
+    A : (N, r, r) ndarray
+    B : (N, r, m) ndarray
+    kind : str
+        ``"certified"``: the vertices of a polytope that contains every A(θ), B(θ) for θ in Θ
+        (the overbound with certified ψ ranges, or the exact box vertices of an affine model),
+        so a design whose certificate holds at all of them holds on all of Θ. ``"sampled"``:
+        A(θ), B(θ) at N points of Θ (an estimate: nothing is said between them).
+    description : str
+        Where the models come from, for notes.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    kind: str
+    description: str
+
+    @property
+    def n_models(self) -> int:
+        return int(self.A.shape[0])
+
+
+def _box_models(split: _AffineSplit | None, coords: Coordinates, Theta: np.ndarray, r: int, m: int, seed: int,
+                bound: str, bound_kw: dict[str, Any], AB: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]) -> BoxModels:
+    """:class:`BoxModels` for a grid design: the overbound's (or the affine box's) vertices when
+    they are few enough (:data:`BOX_CHECK_MAX_VERTICES`), else Sobol samples of Θ."""
+    p = Theta.shape[0]
+    if split is not None:
+        q = 0 if split.affine else len(split.nonlin)
+        if 2 ** (p + q) <= BOX_CHECK_MAX_VERTICES:
+            poly = _box_vertices(split, coords, Theta, r, m, seed, bound, bound_kw)
+            certified = bound == "certified" or q == 0
+            what = (f"the 2^{p} box vertices of the affine A(θ), B(θ)" if q == 0 else
+                    f"the 2^{p + q} vertices of the overbound polytope ({q} functions ψ of θ, their ranges "
+                    + ("certified)" if bound == "certified" else "estimated)"))
+            return BoxModels(np.array(poly["verts_A"]), np.array(poly["verts_B"]),
+                             "certified" if certified else "sampled", what)
+    from scipy.stats import qmc
+
+    lo, hi = Theta[:, 0], Theta[:, 1]
+    pts = lo + (hi - lo) * qmc.Sobol(p, scramble=True, seed=seed + 7).random_base2(int(math.log2(BOX_CHECK_SAMPLES)))
+    if p <= 10:
+        pts = np.vstack([np.array(list(itertools.product(*Theta)), dtype=float), pts])
+    A, B = AB(pts)
+    return BoxModels(A, B, "sampled", f"A(θ), B(θ) at {len(pts)} points of Θ (its corners and a Sobol set)")
+
+
 def _rest(lin: IOLinearization, first: _FirstOrder, coords: Coordinates, x_s: np.ndarray,
           v_symbols: Sequence[sp.Symbol]) -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix, np.ndarray]:
     """The rest d(x, θ, v) of eq. 33 (v as ``v_symbols``), its value at x_s, v = 0, and z_s."""
@@ -1032,6 +1096,7 @@ def characterize(
         method = "affine"
 
     # --- the vertices ----------------------------------------------------------------------
+    box_models: BoxModels | None = None
     if method in ("affine", "overbound"):
         q = len(split.nonlin) if method == "overbound" else 0
         check_vertex_count(
@@ -1051,7 +1116,13 @@ def characterize(
     else:
         check_vertex_count(int(grid) ** len(thetas), r, m, max_vertices, f"a {grid}^{len(thetas)} grid of models",
                            "a coarser grid")
-        poly = _grid_vertices(num.AB if num is not None else _symbolic_AB(first, coords), Theta, grid)
+        AB = num.AB if num is not None else _symbolic_AB(first, coords)
+        poly = _grid_vertices(AB, Theta, grid)
+        box_models = _box_models(split if num is None else None, coords, Theta_arr, r, m, int(seed), bound, bound_kw, AB)
+        notes.append(
+            f"box check: a design on these models is checked afterwards at {box_models.description} "
+            f"({box_models.kind}; see Verification.box_check)"
+        )
         note = (
             f"multimodel: {poly['n_models']} models at the corners of Θ and a {grid}^{len(thetas)} grid; their hull is "
             f"sampled, not guaranteed to contain every A(θ), B(θ)"
@@ -1134,6 +1205,7 @@ def characterize(
         A_theta=first.A_theta if first is not None else None,
         B_theta=first.B_theta if first is not None else None,
         lemma2=lemma2,
+        box_models=box_models,
         _numeric=num,
         affine=split.affine,
         nonaffine=nonaffine,

@@ -13,8 +13,11 @@ Control* (Wiley 2006), chapter 7 (its Euler–Lagrange equations): joint angles 
 Outputs: the joint angles (relative degrees (2, 2), Σr = n: no zero dynamics). Uniform links
 of 1 m and 1 kg (l_c = 0.5 m, I = m l²/12); the second link's mass m₂ (a payload: 0.8–1.5 kg)
 and inertia I₂ (0.07–0.1 kg m²) are uncertain. β(x) = M(q)⁻¹ depends on θ, and A(θ), B(θ) are
-rational in θ (through det M): overbounding every function of θ would take 2^14 vertices, so
-``characterize(method="auto")`` takes a grid of models (a sampled hull, said in its notes).
+rational in θ (through det M): Lemma 1's Δ and Γ have 5273 nodes, so ``characterize`` (with
+``lemma2="auto"``) evaluates Lemma 2 numerically from the tape, finds A(θ), B(θ) not affine, and
+takes a grid of models (a sampled hull, said in its notes; a design on it is checked afterwards
+at 4100 samples of Θ). ``lemma2="symbolic"`` gives the same models and an overbound of 2^14
+vertices for that check instead (certified, and too conservative to pass for a tight design).
 """
 
 from __future__ import annotations
