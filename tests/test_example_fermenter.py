@@ -1,8 +1,9 @@
 """The continuous fermenter of Henson & Seborg (1992) through the pipeline: the published steady
 state, the zero dynamics' eigenvalue against a numpy derivative of the product balance, Lemma 2's
 A(θ), B(θ) against central differences of a hand-written right-hand side, the overbound polytope
-(six functions of θ, 512 vertices) containing them, the vertex guard, a design on a grid checked
-afterwards at the overbound's vertices, and the closed loop against SciPy's solve_ivp."""
+containing them (six functions of θ in two independent directions: 4 vertices instead of 512), a
+design on it certified over Θ, a design on a grid checked afterwards at the overbound's vertices,
+and the closed loop against SciPy's solve_ivp."""
 
 from __future__ import annotations
 
@@ -76,8 +77,9 @@ def test_lemma_2_against_central_differences_and_inside_the_overbound(setup):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # non-affine: overbounded
         plant = characterize(lin, op, region=region)
-    assert plant.method == "overbound" and plant.bound == "certified" and len(plant.psi) == 6
-    assert plant.n_vertices == 2 ** 9
+    assert plant.method == "overbound" and plant.bound == "certified" and len(plant.psi) == 2
+    assert plant.n_vertices == 4
+    assert any("vary in 2 independent directions, not 9: 2^2 = 4 vertices instead of 2^9" in n for n in plant.notes)
     rng = np.random.default_rng(0)
     box = np.asarray(plant.Theta)
     x_s = op.x
@@ -94,44 +96,46 @@ def test_lemma_2_against_central_differences_and_inside_the_overbound(setup):
         B = np.column_stack([(zdot(x_s[:2], h * e) - zdot(x_s[:2], -h * e)) / (2 * h) for e in np.eye(2)])
         np.testing.assert_allclose(plant.A(th), A, rtol=1e-7, atol=1e-9)
         np.testing.assert_allclose(plant.B(th), B, rtol=1e-7, atol=1e-9)
-        # The overbound contains it: every ψ_j(θ) within its certified range, and A(θ) is
-        # A0 + Σ θ_k A_k + Σ ψ_j A_j exactly.
-        ext = list(th)
+        # The overbound contains it: each generator's function ψ_g(θ) within its certified range,
+        # and A(θ) = A0 + Σ ψ_g(θ) A_g exactly.
+        ext = []
         for name, expr, (lo, hi) in plant.psi:
             val = float(expr.subs(dict(zip(plant.theta, th))))
             assert lo <= val <= hi
             ext.append(val)
+        np.testing.assert_allclose(ext, plant.polytope_coordinates(th), rtol=1e-14)
         A_aff = plant.A0 + sum(t * a for t, a in zip(ext, plant.A_k))
         np.testing.assert_allclose(A_aff, plant.A(th), rtol=1e-10, atol=1e-12)
     assert np.all(plant.W_d_bound >= plant.W_d_found)
 
 
-def test_the_vertex_guard_and_a_grid_design_checked_at_the_overbound(setup):
+def test_designs_on_the_overbound_and_on_a_grid_checked_at_it(setup):
     M, op, lin, region = setup
-    t0 = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        with pytest.raises(InvalidInput, match=r"\(3 parameters and 6 nonlinear functions ψ of θ: .*\) has 512 vertices, "
-                                               r"more than max_vertices = 256: a synthesis over them would take roughly "
-                                               r".* \(an estimate\)\. Instead: method='multimodel'"):
-            characterize(lin, op, region=region, method="overbound", max_vertices=256)
-    assert time.perf_counter() - t0 < 5.0
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        plant = characterize(lin, op, region=region, max_vertices=256)
-    assert plant.method == "multimodel" and plant.n_vertices == 6 ** 3
-    bm = plant.box_models
-    assert bm.kind == "certified" and bm.n_models == 512
-    design = synthesize(plant, region=regions.VerticalStrip(-2.0, -0.2), max_vertices=256)
-    box = design.verification.box_check
-    assert box is not None and box.kind == "certified" and box.n_models == 512
-    assert box.sentence() in design.verification.notes and box.sentence() in design.summary()
-    # The verdict is the certificate's at those 512 models, re-derived here by the region LMI
-    # itself: L ⊗ X + M ⊗ (A_k + B_k K) X + (…)ᵀ ≺ 0 for the strip, at every overbound vertex.
-    X, K = design.X_certified, design.K
     reg = regions.VerticalStrip(-2.0, -0.2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        over = characterize(lin, op, region=region)
+        grid = characterize(lin, op, region=region, method="multimodel", grid=4)
+    t0 = time.perf_counter()
+    design = synthesize(over, region=reg)  # on the 4 vertices: certified for every θ in Θ
+    assert time.perf_counter() - t0 < 60.0
+    assert design.verification.passed and design.verification.box_check is None
+    assert grid.n_vertices == 4 ** 3
+    bm = grid.box_models
+    assert bm.kind == "certified" and bm.n_models == 4
+    np.testing.assert_allclose(bm.A, over.A_vertices, rtol=1e-12)  # the same overbound's vertices
+    on_grid = synthesize(grid, region=reg)
+    box = on_grid.verification.box_check
+    assert box is not None and box.kind == "certified" and box.n_models == 4
+    assert box.sentence() in on_grid.verification.notes and box.sentence() in on_grid.summary()
+    # The verdict is the certificate's at those models, re-derived here by the region LMI itself:
+    # L ⊗ X + M ⊗ (A_k + B_k K) X + (…)ᵀ ≺ 0 for the strip, at every overbound vertex.
+    X, K = on_grid.X_certified, on_grid.K
     worst = max(np.linalg.eigvalsh(reg.lmi(a + b @ K, X))[-1] for a, b in zip(bm.A, bm.B))
-    assert box.passed == (worst < 0.0)
+    if box.passed:
+        assert worst < 0.0
+    else:
+        assert worst >= 0.0 or any("region" not in f for f in box.failures)
 
 
 def test_the_closed_loop_against_solve_ivp(setup):

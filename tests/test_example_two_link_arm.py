@@ -98,7 +98,8 @@ def test_numeric_lemma_2_gives_the_symbolic_models_and_rest():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for path in ("symbolic", "numeric"):
-            plants[path] = characterize(lin, op, region=region, bound="sampled", samples=256, starts=1, lemma2=path)
+            plants[path] = characterize(lin, op, region=region, bound="sampled", samples=256, starts=1, lemma2=path,
+                                        method="multimodel", grid=18)
     sym, num = plants["symbolic"], plants["numeric"]
     assert sym.lemma2 == "symbolic" and sym.A_theta is not None and num.A_theta is None
     assert sym.n_vertices == num.n_vertices == 18**2

@@ -31,11 +31,13 @@ def test_float_noise_is_dropped_and_reported():
     assert plant.affine and plant.n_vertices == 2
     note = [n for n in plant.notes if n.startswith("float noise")]
     assert len(note) == 1 and "1 term(s)" in note[0] and "noise_tol = 1e-12" in note[0] and "sin" in note[0]
-    # noise_tol=0 keeps every term: the sin(p) term is then a ψ parameter, 4 vertices.
+    # noise_tol=0 keeps every term: A(θ) is then not affine, its sin(p) term a ψ (merged with θ's
+    # own direction, the 1 × 1 A having only one: 2 vertices, the range of θ − 1e-20·sin(p)/p_o…).
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         kept = characterize(lin, op, region={"x": (0.0, 1.0)}, bound="sampled", noise_tol=0.0)
-    assert not kept.affine and kept.n_vertices == 4
+    assert not kept.affine and kept.n_vertices == 2
+    assert len(kept.psi) == 1 and "sin" in str(kept.psi[0][1])
 
 
 def test_a_real_nonlinear_term_is_not_noise():
@@ -43,7 +45,7 @@ def test_a_real_nonlinear_term_is_not_noise():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         plant = characterize(lin, op, region={"x": (0.0, 1.0)}, bound="sampled")
-    assert not plant.affine and plant.n_vertices == 4
+    assert not plant.affine and plant.n_vertices == 2 and "sin" in str(plant.psi[0][1])
     assert not [n for n in plant.notes if n.startswith("float noise")]
 
 
@@ -123,10 +125,13 @@ def test_a_design_failing_only_on_the_boundary_is_solved_again_with_a_larger_mar
         synthesize(plant, region=regions.HalfPlane(11.0), margin=1e-7)
 
 
-def test_the_vertex_guard_on_a_three_parameter_rational_model():
-    """A fermenter with Haldane kinetics and product inhibition, μ_max, K_s, Y_xs uncertain: the
-    overbound polytope has 3 + 8 dimensions (2048 vertices). Under max_vertices=1024 it is
-    refused in well under 5 s with the count, the cost estimate and the alternatives."""
+def test_vertex_reduction_and_the_guard_on_a_three_parameter_rational_model():
+    """A fermenter with Haldane kinetics and product inhibition, μ_max, K_s, Y_xs uncertain: A(θ),
+    B(θ) hold 8 nonlinear functions ψ of θ besides the 3 θ's — an overbound box of 2^11 = 2048
+    vertices. But they vary in 4 independent directions only (no θ enters linearly; the ψ come in
+    parallel groups), so the reduced overbound has 16 vertices: each merged group one function
+    with its own range, the polytope still containing every A(θ), B(θ). The guard still stops
+    what is too large, in well under 5 s, with the count, the cost estimate and the alternatives."""
     X, S, P, D, Sf = sp.symbols("X S P D S_f")
     mu, Ks, Y = sp.symbols("mu_max K_s Y_xs")
     rate = mu * S / (Ks + S + S**2 / 10.0) * (1 - P / 50.0)
@@ -137,21 +142,36 @@ def test_the_vertex_guard_on_a_three_parameter_rational_model():
     lin = M.io_linearize(op)
     x = op.x
     region = {"X": (x[0] - 0.1, x[0] + 0.1), "S": (x[1] - 0.1, x[1] + 0.1), "P": (x[2] - 1, x[2] + 1)}
-    t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the non-affinity warning
-        with pytest.raises(InvalidInput, match=r"\(3 parameters and 8 nonlinear functions ψ of θ: .*\) has 2048 vertices, "
-                                               r"more than max_vertices = 1024: a synthesis over them would take roughly "
-                                               r"27 s and 0\.8 GiB \(an estimate\)\. Instead: method='multimodel' with grid=9"):
-            characterize(lin, op, region=region, bound="sampled", max_vertices=1024, method="overbound")
-    assert time.perf_counter() - t0 < 5.0
-    # method="auto" takes a grid of models instead (9^3 = 729: a synthesis of about 10 s), and says so.
+        plant = characterize(lin, op, region=region, bound="sampled", samples=512)
+    assert plant.method == "overbound" and plant.n_vertices == 16 and len(plant.psi) == 4
+    assert any("vertex reduction: A(θ), B(θ) vary in 4 independent directions, not 11: 2^4 = 16 vertices instead "
+               "of 2^11 (A(θ), B(θ) have no term linear in theta_mu_max, theta_K_s, theta_Y_xs)" in n for n in plant.notes)
+    rng = np.random.default_rng(1)
+    box = np.asarray(plant.Theta)
+    for th in rng.uniform(box[:, 0], box[:, 1], (20, 3)):
+        c = plant.polytope_coordinates(th)
+        assert np.all(c >= plant.theta_box[:, 0]) and np.all(c <= plant.theta_box[:, 1])
+        np.testing.assert_allclose(plant.polytope.A(c), plant.A(th), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(plant.polytope.B(c), plant.B(th), rtol=1e-9, atol=1e-12)
+    t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        plant = characterize(lin, op, region=region, bound="sampled", max_vertices=1024)
-    assert plant.method == "multimodel" and plant.n_vertices == 9**3
-    assert any("2^11 = 2048 vertices (more than max_vertices = 1024), so method='auto' took models on a 9^3 grid" in n
-               for n in plant.notes)
+        with pytest.raises(InvalidInput, match=r"\(3 parameters and 8 nonlinear functions ψ of θ: .*\) has 16 vertices, "
+                                               r"more than max_vertices = 8: a synthesis over them would take roughly "
+                                               r".* \(an estimate\)\. Instead: method='multimodel' with grid=2"):
+            characterize(lin, op, region=region, bound="sampled", max_vertices=8, method="overbound")
+    assert time.perf_counter() - t0 < 5.0
+    # method="auto" takes a grid of models instead, says so, and a design on it is checked at the
+    # 16 overbound vertices afterwards.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        grid = characterize(lin, op, region=region, bound="sampled", samples=512, max_vertices=8)
+    assert grid.method == "multimodel" and grid.n_vertices == 2**3
+    assert any("overbounding them would take 16 vertices (more than max_vertices = 8), so method='auto' took models "
+               "on a 2^3 grid" in n for n in grid.notes), grid.notes
+    assert grid.box_models.n_models == 16 and grid.box_models.kind == "sampled"  # ψ ranges sampled here
 
 
 def test_designs_in_the_plants_units_trade_speed_for_heat_duty(cstr_setup):

@@ -332,17 +332,24 @@ def test_non_affine_overbound_contains_every_A(square_case):
     with pytest.warns(CharacterizationWarning, match="not affine"):
         res = characterize(lin, op, region=[(0.5, 1.5)], samples=256)
     assert res.method == "overbound" and not res.affine
-    # δ(θ) = 8θ − 4θ² with θ ∈ [−0.5, 0.5]: ψ = θ² ∈ [0, 0.25], A = 8θ − 4ψ over the (θ, ψ) box.
-    assert len(res.psi) == 1 and sp.Symbol("theta_p", real=True) ** 2 == res.psi[0][1]
-    np.testing.assert_allclose(res.psi[0][2], (0.0, 0.25), atol=1e-9)
-    assert res.n_vertices == 4
-    np.testing.assert_allclose(res.A_k[0], [[8.0]]) and np.testing.assert_allclose(res.A_k[1], [[-4.0]])
+    # δ(θ) = 8θ − 4θ² with θ ∈ [−0.5, 0.5]. The θ and θ² directions of a 1 × 1 A are parallel, so
+    # they are one generator: ψ = θ − θ²/2 (increasing on Θ: range [−0.625, 0.375], certified),
+    # A = 8ψ — 2 vertices, A ∈ [−5, 3], the exact range (a (θ, θ²) box would give [−5, 4]).
+    assert len(res.psi) == 1 and res.parameter_names == ("psi1",)
+    t = sp.Symbol("theta_p", real=True)
+    assert sp.simplify(res.psi[0][1] - (t - t**2 / 2)) == 0
+    np.testing.assert_allclose(res.psi[0][2], (-0.625, 0.375), rtol=1e-3)
+    assert res.n_vertices == 2 and any(n.startswith("vertex reduction: A(θ), B(θ) vary in 1 independent direction")
+                                       for n in res.notes)
+    np.testing.assert_allclose(res.A_k[0], [[8.0]])
     verts = res.A_vertices[:, 0, 0]
+    np.testing.assert_allclose(sorted(verts), [-5.0, 3.0], rtol=1e-3)
     for th in np.linspace(-0.5, 0.5, 21):
         exact = res.A([th])[0, 0]
         assert exact == pytest.approx(8 * th - 4 * th**2, abs=1e-12)
         assert verts.min() - 1e-12 <= exact <= verts.max() + 1e-12
-        np.testing.assert_allclose(res.polytope.A([th, th**2]), res.A([th]), atol=1e-12)  # (θ, ψ(θ)) in the box
+        np.testing.assert_allclose(res.polytope_coordinates([th]), [th - th**2 / 2], atol=1e-15)
+        np.testing.assert_allclose(res.polytope.A(res.polytope_coordinates([th])), res.A([th]), atol=1e-12)
     _check_identity(res, points=6)
 
 
@@ -385,7 +392,9 @@ def test_bad_inputs(cstr_case, square_case):
     with pytest.raises(InvalidInput, match="parametrization='absolute'"):
         characterize(zero_nominal.io_linearize(zop), zop, region=[(0, 1)])
     ab = characterize(zero_nominal.io_linearize(zop), zop, region=[(0, 1)], parametrization="absolute", samples=64)
-    np.testing.assert_allclose(ab.A_k[0], [[0.0]]) and np.testing.assert_allclose(ab.rest_at([0.5], [0.7]), [0.7])
+    # p enters only the rest (A, B do not depend on θ): one model, not two equal vertices.
+    assert ab.A_k == () and ab.n_vertices == 1 and any("no term linear in theta_p" in n for n in ab.notes)
+    np.testing.assert_allclose(ab.rest_at([0.5], [0.7]), [0.7])
 
 
 def cstr_uncertain_E2() -> Model:
@@ -408,12 +417,12 @@ def test_uncertain_activation_energy_is_overbounded(cstr_case):
         res = characterize(lin, op, region=res_A2.region, samples=1024)
     assert res.method == "overbound" and len(res.psi) >= 1
     assert any("exp" in str(expr) for _, expr, _ in res.psi)
-    assert res.n_vertices == 2 ** (1 + len(res.psi))
-    # Every θ maps into the extended box (θ, ψ(θ)), where the vertices' interpolation is A(θ) exactly.
-    th_sym = res.theta[0]
+    # θ itself has no affine part in A (E2 enters through exp only): the generators are the ψ.
+    assert res.n_vertices == 2 ** len(res.psi) and res.parameter_names == tuple(nm for nm, _, _ in res.psi)
+    # Every θ maps into the box of the ψ ranges, where the vertices' interpolation is A(θ) exactly.
     for th in np.linspace(*res.Theta[0], 9):
-        ext = [th] + [float(expr.subs(th_sym, th)) for _, expr, _ in res.psi]
-        assert all(lo <= e <= hi for e, (lo, hi) in zip(ext[1:], (b for _, _, b in res.psi)))
+        ext = res.polytope_coordinates([th])
+        assert all(lo <= e <= hi for e, (lo, hi) in zip(ext, (b for _, _, b in res.psi)))
         np.testing.assert_allclose(UncertainLinearModel.A(res, ext), res.A([th]), rtol=1e-9, atol=1e-15)
         np.testing.assert_allclose(res.polytope.A(ext), res.A([th]), rtol=1e-9, atol=1e-15)
     # Row 2 is still −ΔH2/(ρ C_p) × row 1 (only k2 depends on E2).
@@ -534,12 +543,12 @@ def test_a_narrow_peak_is_bounded_from_above():
 
 
 def test_certified_overbound_ranges_enclose_psi(square_case):
-    """The ψ ranges of "overbound" are certified: they enclose ψ(θ) = θ² ∈ [0, 0.25] over Θ
-    (never inside it), where the sampled ones are estimates."""
+    """The ψ ranges of "overbound" are certified: they enclose ψ(θ) = θ − θ²/2 ∈ [−0.625, 0.375]
+    over Θ (never inside it), where the sampled ones are estimates."""
     M, op, lin = square_case
     res = characterize(lin, op, region=[(0.5, 1.5)], method="overbound")
     ((_, expr, (lo, hi)),) = res.psi
-    assert -1e-12 <= lo <= 0.0 and 0.25 <= hi <= 0.25 * (1 + 1e-3)
+    assert -0.625 * (1 + 1e-3) <= lo <= -0.625 and 0.375 <= hi <= 0.375 * (1 + 1e-3)
     assert any("certified by interval branch and bound" in n for n in res.notes)
     samp = characterize(lin, op, region=[(0.5, 1.5)], method="overbound", bound="sampled", samples=256)
     assert any("not guaranteed" in n for n in samp.notes)

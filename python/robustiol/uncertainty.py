@@ -328,6 +328,25 @@ class CharacterizedModel(UncertainLinearModel):
             )
         return th
 
+    def polytope_coordinates(self, theta: Any) -> np.ndarray:
+        """Where θ lies in the polytope's own coordinates (``.polytope.A`` takes them): per
+        generator, θ_k itself or the value of its function ψ(θ) (:attr:`psi`). With these,
+        ``self.polytope.A(self.polytope_coordinates(θ))`` is A(θ).
+
+        Raises
+        ------
+        InvalidInput
+            For ``"multimodel"`` (its coordinates are vertex weights, not functions of θ).
+        """
+        th = self._check_theta(theta)
+        if self.method == "multimodel" or self.theta_box is None:
+            raise InvalidInput("a 'multimodel' characterization has no polytope coordinates of θ (only vertex weights)")
+        values = dict(zip(self.coordinates.names, th))
+        psi = {name: expr for name, expr, _ in self.psi}
+        subs = dict(zip(self.theta, th))
+        return np.array([values[nm] if nm in values else float(sp.sympify(psi[nm]).subs(subs))
+                         for nm in self.parameter_names], dtype=float)
+
     def theta_of(self, parameters: Any) -> np.ndarray:
         """θ for physical parameter values (a mapping parameter → value, others nominal, or a
         (p,) array): :meth:`robustiol.parameters.Coordinates.to_theta`."""
@@ -716,33 +735,98 @@ def _affine_split(first: _FirstOrder, thetas: Sequence[sp.Symbol], r: int, m: in
     return _AffineSplit(A0, Ak, B0, Bk, nonlin, pruned)
 
 
-def _box_vertices(split: _AffineSplit, coords: Coordinates, Theta: np.ndarray, r: int, m: int, seed: int,
-                  bound: str, bound_kw: dict[str, Any]) -> dict[str, Any]:
-    """Vertices of A0 + Σ θ_k A_k (+ Σ ψ_j A_j) over the corners of Θ (× the ψ ranges, certified
-    or sampled as ``bound``)."""
-    ext_box = [tuple(b) for b in Theta]
-    names = list(coords.names)
-    A_list, B_list = list(split.Ak), list(split.Bk)
-    psi: list[tuple[str, sp.Expr, tuple[float, float]]] = []
-    for q, (phi, uses) in enumerate(split.nonlin.items()):
-        if bound == "certified":
-            lo, hi, _ = certified_range(phi, coords.symbols, Theta, what=f"ψ = {phi}", **bound_kw)
+@dataclass
+class _Generator:
+    """One direction of the polytope: A(θ), B(θ) ∋ A0 + Σ φ_g(θ) A_g over the generators g.
+
+    ``expr`` is φ_g as a combination Σ c_i e_i of the parameters θ_k and the nonlinear functions
+    ψ_j whose matrices are parallel (A_i, B_i = c_i (A_g, B_g)); ``theta`` is k when φ_g is θ_k
+    itself (a coordinate of Θ, kept as is)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    expr: sp.Expr
+    theta: int | None
+    members: int
+    linear: bool  # φ_g is linear in θ (no ψ among its members)
+
+
+#: Generators whose matrices agree to this relative accuracy (after scaling) are parallel.
+PARALLEL_TOL = 1e-12
+
+
+def _generators(split: _AffineSplit, thetas: Sequence[sp.Symbol], r: int, m: int, with_psi: bool
+                ) -> tuple[list[_Generator], list[str], int]:
+    """The polytope's generators (vertex reduction): the directions θ_k A_k (and ψ_j A_j when
+    ``with_psi``), with directions that are zero dropped and parallel ones merged into one
+    generator φ = Σ c_i e_i — whose range over Θ is then that of one function, not a box of
+    several. Returns the generators, the names of the parameters that do not enter A(θ), B(θ),
+    and the number of directions before the reduction."""
+    raw: list[tuple[np.ndarray, np.ndarray, sp.Expr, int | None, bool]] = [
+        (split.Ak[k], split.Bk[k], thetas[k], k, True) for k in range(len(thetas))]
+    if with_psi:
+        for phi, uses in split.nonlin.items():
+            Aq, Bq = np.zeros((r, r)), np.zeros((r, m))
+            for lab, i, j, coeff in uses:
+                (Aq if lab == "A" else Bq)[i, j] += coeff
+            raw.append((Aq, Bq, phi, None, False))
+    gens: list[_Generator] = []
+    absent: list[str] = []
+    for A, B, e, k, linear in raw:
+        v = np.concatenate([A.ravel(), B.ravel()])
+        big = float(np.max(np.abs(v))) if v.size else 0.0
+        if big == 0.0:
+            if k is not None:
+                absent.append(str(thetas[k]))
+            continue
+        for g in gens:
+            w = np.concatenate([g.A.ravel(), g.B.ravel()])
+            i = int(np.argmax(np.abs(w)))
+            c = v[i] / w[i]
+            if np.max(np.abs(v - c * w)) <= PARALLEL_TOL * big:
+                g.expr = g.expr + sp.Float(c) * e
+                g.theta, g.members, g.linear = None, g.members + 1, g.linear and linear
+                break
         else:
-            lo, hi = range_over_box(phi, coords.symbols, Theta, seed + q)
-        name = f"psi{q + 1}"
-        psi.append((name, phi, (lo, hi)))
-        Aq, Bq = np.zeros((r, r)), np.zeros((r, m))
-        for lab, i, j, coeff in uses:
-            (Aq if lab == "A" else Bq)[i, j] += coeff
-        A_list.append(Aq); B_list.append(Bq)
+            gens.append(_Generator(A.copy(), B.copy(), e, k, 1, linear))
+    gens.sort(key=lambda g: (g.theta is None, g.theta if g.theta is not None else 0))
+    return gens, absent, len(raw)
+
+
+def _box_vertices(split: _AffineSplit, gens: Sequence[_Generator], coords: Coordinates, Theta: np.ndarray, r: int,
+                  m: int, seed: int, bound: str, bound_kw: dict[str, Any]) -> dict[str, Any]:
+    """Vertices of A0 + Σ φ_g A_g over the corners of the generators' ranges: Θ_k for a plain
+    θ_k, the exact interval of a linear combination of θ's, the certified (or sampled, as
+    ``bound``) range of one that holds a ψ."""
+    ext_box: list[tuple[float, float]] = []
+    names: list[str] = []
+    psi: list[tuple[str, sp.Expr, tuple[float, float]]] = []
+    for g in gens:
+        if g.theta is not None:
+            ext_box.append((float(Theta[g.theta, 0]), float(Theta[g.theta, 1])))
+            names.append(coords.names[g.theta])
+            continue
+        if g.linear:  # Σ c_k θ_k over the box: exact
+            lo = hi = 0.0
+            for k, t in enumerate(coords.symbols):
+                c = float(sp.sympify(g.expr).coeff(t))
+                lo += min(c * Theta[k, 0], c * Theta[k, 1])
+                hi += max(c * Theta[k, 0], c * Theta[k, 1])
+        elif bound == "certified":
+            lo, hi, _ = certified_range(g.expr, coords.symbols, Theta, what=f"ψ = {g.expr}", **bound_kw)
+        else:
+            lo, hi = range_over_box(g.expr, coords.symbols, Theta, seed + len(psi))
+        name = f"psi{len(psi) + 1}"
+        psi.append((name, g.expr, (lo, hi)))
         ext_box.append((lo, hi)); names.append(name)
+    A_list, B_list = [g.A for g in gens], [g.B for g in gens]
     verts_A, verts_B = [], []
     for corner in itertools.product(*ext_box):
         verts_A.append(split.A0 + sum((t * a for t, a in zip(corner, A_list)), np.zeros((r, r))))
         verts_B.append(split.B0 + sum((t * b for t, b in zip(corner, B_list)), np.zeros((r, m))))
     return dict(
-        verts_A=verts_A, verts_B=verts_B, theta_box=np.array(ext_box, dtype=float), names=names, psi=psi,
-        A0=split.A0, A_k=tuple(A_list), B0=split.B0, B_k=tuple(B_list),
+        verts_A=verts_A, verts_B=verts_B, theta_box=np.array(ext_box, dtype=float).reshape(len(ext_box), 2),
+        names=names, psi=psi, A0=split.A0, A_k=tuple(A_list), B0=split.B0, B_k=tuple(B_list),
     )
 
 
@@ -811,13 +895,14 @@ def _box_models(split: _AffineSplit | None, coords: Coordinates, Theta: np.ndarr
     they are few enough (:data:`BOX_CHECK_MAX_VERTICES`), else Sobol samples of Θ."""
     p = Theta.shape[0]
     if split is not None:
-        q = 0 if split.affine else len(split.nonlin)
-        if 2 ** (p + q) <= BOX_CHECK_MAX_VERTICES:
-            poly = _box_vertices(split, coords, Theta, r, m, seed, bound, bound_kw)
+        gens, _, _ = _generators(split, coords.symbols, r, m, not split.affine)
+        if 2 ** len(gens) <= BOX_CHECK_MAX_VERTICES:
+            poly = _box_vertices(split, gens, coords, Theta, r, m, seed, bound, bound_kw)
+            q = sum(not g.linear for g in gens)
             certified = bound == "certified" or q == 0
-            what = (f"the 2^{p} box vertices of the affine A(θ), B(θ)" if q == 0 else
-                    f"the 2^{p + q} vertices of the overbound polytope ({q} functions ψ of θ, their ranges "
-                    + ("certified)" if bound == "certified" else "estimated)"))
+            what = (f"the 2^{len(gens)} box vertices of the affine A(θ), B(θ)" if split.affine else
+                    f"the 2^{len(gens)} vertices of the overbound polytope ({len(split.nonlin)} functions ψ of θ, their "
+                    "ranges " + ("certified)" if bound == "certified" else "estimated)"))
             return BoxModels(np.array(poly["verts_A"]), np.array(poly["verts_B"]),
                              "certified" if certified else "sampled", what)
     from scipy.stats import qmc
@@ -1082,14 +1167,15 @@ def characterize(
                          f"{grid}^{len(thetas)} grid")
         elif method == "auto":
             q = len(split.nonlin)
-            if 2 ** (len(thetas) + q) <= max_vertices:
+            n_over = 2 ** len(_generators(split, thetas, r, m, True)[0])
+            if n_over <= max_vertices:
                 method = "overbound"
                 warnings.warn(msg + "; overbounding them (method='overbound')", CharacterizationWarning, stacklevel=2)
                 notes.append(msg + "; overbounded")
             else:  # the overbound would be refused: a grid of models instead, said
                 method, grid = "multimodel", _grid_for(len(thetas), r, m, max_vertices)
                 notes.append(
-                    msg + f"; overbounding them would take 2^{len(thetas) + q} = {2 ** (len(thetas) + q)} vertices "
+                    msg + f"; overbounding them would take {n_over} vertices "
                     f"(more than max_vertices = {max_vertices}), so method='auto' took models on a {grid}^{len(thetas)} grid"
                 )
     elif method == "auto":
@@ -1099,8 +1185,9 @@ def characterize(
     box_models: BoxModels | None = None
     if method in ("affine", "overbound"):
         q = len(split.nonlin) if method == "overbound" else 0
+        gens, absent, n_dirs = _generators(split, thetas, r, m, method == "overbound")
         check_vertex_count(
-            2 ** (len(thetas) + q), r, m, max_vertices,
+            2 ** len(gens), r, m, max_vertices,
             f"the {'overbound ' if q else ''}polytope of A(θ), B(θ) ({len(thetas)} parameters"
             + (f" and {q} nonlinear functions ψ of θ: " + ", ".join(str(phi) for phi in list(split.nonlin)[:3])
                + (", …" if q > 3 else "") if q else "") + ")",
@@ -1108,7 +1195,16 @@ def characterize(
             "a sampled hull), or a parametrization in which A(θ), B(θ) are affine (parametrization='absolute' per "
             "parameter), or fewer uncertain parameters",
         )
-        poly = _box_vertices(split, coords, Theta, r, m, seed, bound, bound_kw)
+        poly = _box_vertices(split, gens, coords, Theta, r, m, seed, bound, bound_kw)
+        if len(gens) < n_dirs:
+            merged = [f"{g.expr}" for g in gens if g.members > 1]
+            notes.append(
+                f"vertex reduction: A(θ), B(θ) vary in {len(gens)} independent directions, not {n_dirs}: 2^{len(gens)} = "
+                f"{2 ** len(gens)} vertices instead of 2^{n_dirs}"
+                + (f" (A(θ), B(θ) have no term linear in {', '.join(absent)})" if absent else "")
+                + (f"; parallel directions merged into one function each: {'; '.join(merged[:3])}"
+                   + ("; …" if len(merged) > 3 else "") if merged else "")
+            )
         if poly["psi"]:
             how = ("certified by interval branch and bound over Θ" if bound == "certified"
                    else "estimated numerically (samples and local optimization over Θ: not guaranteed)")

@@ -21,8 +21,9 @@ negligible volume: the second input F_S (g/(L h)) replaces D·S_f, so that
 input-affine in u = (D, F_S) and the same plant at F_S = D·S_f (4.04 g/(L h) at the steady state
 above). Outputs X and S (relative degrees (1, 1)); the zero dynamics are the product's balance.
 The uncertain parameters are the kinetic ones — μ_m (±10 %), K_m and K_i (±20 %) — which put θ
-into a rational growth law: A(θ), B(θ) are not affine in θ, and the overbound (each of the six
-functions of θ that appear made a parameter with its certified range) has 2^(3+6) = 512 vertices.
+into a rational growth law: A(θ), B(θ) are not affine in θ. Six functions of θ appear, but in
+two independent directions only (no θ enters linearly), so the overbound — each direction's
+function a parameter with its certified range — has 4 vertices instead of 2^(3+6) = 512.
 """
 
 from __future__ import annotations

@@ -16,8 +16,8 @@ and inertia I₂ (0.07–0.1 kg m²) are uncertain. β(x) = M(q)⁻¹ depends on
 rational in θ (through det M): Lemma 1's Δ and Γ have 5273 nodes, so ``characterize`` (with
 ``lemma2="auto"``) evaluates Lemma 2 numerically from the tape, finds A(θ), B(θ) not affine, and
 takes a grid of models (a sampled hull, said in its notes; a design on it is checked afterwards
-at 4100 samples of Θ). ``lemma2="symbolic"`` gives the same models and an overbound of 2^14
-vertices for that check instead (certified, and too conservative to pass for a tight design).
+at 4100 samples of Θ). ``lemma2="symbolic"`` finds the same A(θ), B(θ) and, its 12 functions ψ
+of θ lying in 10 independent directions, an overbound of 2^10 vertices (in about 25 s).
 """
 
 from __future__ import annotations
