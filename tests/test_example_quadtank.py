@@ -14,7 +14,7 @@ import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from robustiol import ClosedLoop, characterize, regions, synthesize
-from robustiol.errors import InvalidModel
+from robustiol.errors import InvalidInput, InvalidModel
 from robustiol.examples import quadtank as q
 
 T1 = q.TABLE_1
@@ -130,9 +130,10 @@ def test_the_closed_loop_is_the_loop_written_in_numpy(setup):
 
 
 def test_pump_voltages_in_volts_trade_against_speed():
-    """Designed in the plant's units (input_weights in 1/V): the default design (penalizing v)
-    asks the pumps for −19…26 V; a weight of 1/V keeps them within −0.1…6 V and the loop slows
-    down — the expected trade-off, monotone in the weight."""
+    """Designed in the plant's units (input_weights in 1/V): the design on v (the paper's channel,
+    input_weights="outer") asks the pumps for −19…26 V; a weight of 1/V — the default, unit
+    weights — keeps them within −0.1…6 V and the loop slows down: the expected trade-off,
+    monotone in the weight."""
     M = q.model("P-")
     v = q.SETTINGS["P-"]["v"]
     op = M.steady_state(inputs={"v1": v[0], "v2": v[1]}, guess=list(q.SETTINGS["P-"]["h"]))
@@ -149,3 +150,14 @@ def test_pump_voltages_in_volts_trade_against_speed():
         settle.append(float(t[np.flatnonzero(dev > 0.02 * dev[0])[-1]]))
     assert peak[0] > peak[1] > peak[2] and settle[0] < settle[1] < settle[2], (peak, settle)
     assert peak[2] < 3.5  # within ±3.5 V of the 3 V operating point at 1/V
+    default = synthesize(plant, region=regions.HalfPlane(0.005))
+    np.testing.assert_allclose(default.K, d.K, rtol=1e-9, atol=1e-12)  # unit weights: the 1/V design
+    np.testing.assert_allclose(default.channels[0]["D22"], d.channels[0]["D22"], rtol=0, atol=0)
+    assert default.verification.notes[0].startswith("H2 channel: z and the physical inputs u − u_s ≈ β_o(x_s)⁻¹ v "
+                                                    "with unit weights (1 per unit of v1, v2)")
+    outer = synthesize(plant, region=regions.HalfPlane(0.005), input_weights="outer")
+    np.testing.assert_array_equal(outer.channels[0]["D22"], np.vstack([np.zeros((2, 2)), np.eye(2)]))
+    tr = ClosedLoop(lin, op, outer.K).simulate(h0, t)
+    assert float(np.max(np.abs(tr.u - op.u))) > 20.0  # the design on v: −19…26 V
+    with pytest.raises(InvalidInput, match="input_weights must be None, 'physical', 'outer'"):
+        synthesize(plant, region=regions.HalfPlane(0.005), input_weights="volts")

@@ -195,7 +195,7 @@ def test_designs_in_the_plants_units_trade_speed_for_heat_duty(cstr_setup):
     # The channel is D22 = [0; diag(w) β_o(x_s)⁻¹]: checked on the design's own channels.
     w = np.array([20.0, 1 / 100])
     np.testing.assert_allclose(d.channels[0]["D22"][plant.n:], np.diag(w) @ np.linalg.inv(s.lin.beta_at(s.op.x)), rtol=1e-14)
-    with pytest.raises(InvalidInput, match="input_weights: 'P' is not an input"):
+    with pytest.raises(InvalidInput, match=r"input_weights: 'P' is not one of \['F_V', 'Q'\]"):
         synthesize(plant, objective="h2", input_weights={"P": 1.0})
     with pytest.raises(InvalidInput, match="input_weights or channels\\['D22'\\]"):
         synthesize(plant, objective="h2", input_weights=[1.0, 1.0], channels={"D22": np.zeros((5, 2))})
@@ -250,3 +250,27 @@ def test_characterize_reports_progress():
     characterize(lin, op, region=[(0.0, 1.0)], progress=lambda d, t: calls.append((d, t)))
     assert calls[:2] == [(1, 2), (2, 2)]  # A (1×1) and B (1×1)
     assert calls[2:] == [(1, 2), (2, 2)]  # W_d's channel, then its input rest
+
+
+def test_output_weights_scale_the_performance_outputs(cstr_setup):
+    """output_weights multiplies each output's chain rows of C1 and C2: on the CSTR a heavier
+    weight on T (with the heat duty's weight fixed) buys a faster temperature loop."""
+    from robustiol import regions
+
+    s = cstr_setup
+    plant = characterize(s.lin, s.op, region=s.region, bound="sampled")
+    iw = {"Q": 1 / 300, "F_V": 20.0}
+    gains = []
+    for wT in (1.0, 10.0):
+        d = synthesize(plant, objective="h2", region=regions.HalfPlane(0.5), input_weights=iw,
+                       output_weights={"C_B": 1.0, "T": wT})
+        np.testing.assert_array_equal(d.channels[0]["C1"], np.diag([1.0, wT]))
+        np.testing.assert_array_equal(d.channels[0]["C2"][:2], np.diag([1.0, wT]))
+        gains.append(-d.K[1, 1])
+    assert gains[1] > 2 * gains[0], gains
+    with pytest.raises(InvalidInput, match=r"output_weights: 'Q' is not one of \['C_B', 'T'\]"):
+        synthesize(plant, objective="h2", output_weights={"Q": 1.0})
+    with pytest.raises(InvalidInput, match="output_weights or channels"):
+        synthesize(plant, objective="h2", output_weights=[1.0, 1.0], channels={"C1": np.eye(2)})
+    with pytest.raises(InvalidInput, match="output_weights must be 2 finite weights"):
+        synthesize(plant, objective="h2", output_weights=[1.0, -1.0])

@@ -337,7 +337,7 @@ def reproduce(
     d_region = synthesize(printed, objective="mixed", a=1.0, b=1.0, region=R.HalfPlane(DECAY_RATE))
     d_weights = synthesize(printed, objective="mixed", a=WEIGHT_RATIO, b=1.0)
     d_unit = synthesize(printed, objective="mixed", a=1.0, b=1.0)
-    d_derived = synthesize(plant, objective="mixed", a=1.0, b=1.0, region=R.HalfPlane(DECAY_RATE))
+    d_derived = synthesize(plant, objective="mixed", a=1.0, b=1.0, region=R.HalfPlane(DECAY_RATE), input_weights="outer")
     R_["synthesis"] = {
         "K_printed": EQ69_PRINTED,
         "eq67_printed_region": dict(_design_record(d_region), settings=f"a = b = 1, W_d = I, region Re s < -{DECAY_RATE:g}",

@@ -552,6 +552,68 @@ def _channels(plant: UncertainLinearModel, channels: Mapping[str, Any] | None) -
     return out
 
 
+def _input_channel(plant: UncertainLinearModel, channels: Mapping[str, Any] | None, weights: Any,
+                   user_keys: set[str]) -> tuple[Mapping[str, Any] | None, str | None]:
+    """The channels after ``input_weights`` (see :func:`synthesize`) and a note on the H2 input
+    rows when the default chose them (``user_keys``: the channels the user gave)."""
+    if isinstance(weights, str):
+        if weights not in ("physical", "outer"):
+            raise InvalidInput(f"input_weights must be None, 'physical', 'outer', a mapping input → weight or an "
+                               f"array, got {weights!r}")
+        if weights == "outer":
+            return channels, None
+        return _physical_input_channel(plant, channels, np.ones(plant.m)), None
+    if weights is not None:
+        return _physical_input_channel(plant, channels, weights), None
+    knows_beta = getattr(plant, "lin", None) is not None and getattr(plant, "op", None) is not None
+    given = user_keys & {"C2", "D22"}
+    if not knows_beta or given:
+        return channels, None
+    names = [s.name for s in plant.lin.model.inputs]
+    return _physical_input_channel(plant, channels, np.ones(plant.m)), (
+        f"H2 channel: z and the physical inputs u − u_s ≈ β_o(x_s)⁻¹ v with unit weights (1 per unit of {', '.join(names)}); "
+        "give input_weights in 1/(acceptable excursion) to trade speed against effort, or input_weights='outer' to "
+        "penalize v (the paper's channel)")
+
+
+def _weights(names: Sequence[str], weights: Any, what: str) -> np.ndarray:
+    """Weights ≥ 0 per name from a mapping (names or Symbols; unnamed get 0) or an array."""
+    k = len(names)
+    if isinstance(weights, Mapping):
+        w = np.zeros(k)
+        for key, val in weights.items():
+            name = getattr(key, "name", str(key))
+            if name not in names:
+                raise InvalidInput(f"{what}: {key!r} is not one of {list(names)}")
+            w[list(names).index(name)] = checks.number(val, f"{what}[{name!r}]", minimum=0.0)
+        return w
+    try:
+        w = np.asarray(weights, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInput(f"{what} must be a mapping name → weight or a ({k},) array, got {weights!r}") from None
+    if w.shape != (k,) or not (np.isfinite(w) & (w >= 0)).all():
+        raise InvalidInput(f"{what} must be {k} finite weights ≥ 0 (one per {list(names)}), got {weights!r}")
+    return w
+
+
+def _output_weights(plant: UncertainLinearModel, channels: Mapping[str, Any] | None, weights: Any) -> dict[str, Any]:
+    """``channels`` with C1 = diag(w_z) and C2 = [diag(w_z); 0], w_z the output weights repeated
+    over each output's chain (see :func:`synthesize`'s ``output_weights``)."""
+    lin = getattr(plant, "lin", None)
+    if lin is None:
+        raise InvalidInput("output_weights needs a characterized plant (robustiol.characterize), which knows the outputs")
+    channels = dict(channels or {})
+    if {"C1", "C2"} & set(channels):
+        raise InvalidInput("give output_weights or channels['C1'] / channels['C2'], not both")
+    names = [str(h) for h in lin.model.h]
+    w = _weights(names, weights, "output_weights")
+    wz = np.concatenate([np.full(int(r), wi) for wi, r in zip(w, lin.relative_degrees)])
+    m = plant.m
+    channels["C1"] = np.diag(wz)
+    channels["C2"] = np.vstack([np.diag(wz), np.zeros((m, plant.n))])
+    return channels
+
+
 def _physical_input_channel(plant: UncertainLinearModel, channels: Mapping[str, Any] | None, weights: Any) -> dict[str, Any]:
     """``channels`` with the H2 channel's input rows D22 = [0; diag(w) β_o(x_s)⁻¹] (see
     :func:`synthesize`'s ``input_weights``)."""
@@ -563,20 +625,7 @@ def _physical_input_channel(plant: UncertainLinearModel, channels: Mapping[str, 
         raise InvalidInput("give input_weights or channels['D22'], not both")
     names = [s.name for s in lin.model.inputs]
     m = len(names)
-    if isinstance(weights, Mapping):
-        w = np.zeros(m)
-        for key, val in weights.items():
-            name = getattr(key, "name", str(key))
-            if name not in names:
-                raise InvalidInput(f"input_weights: {key!r} is not an input; the inputs are {names}")
-            w[names.index(name)] = checks.number(val, f"input_weights[{name!r}]", minimum=0.0)
-    else:
-        try:
-            w = np.asarray(weights, dtype=float)
-        except (TypeError, ValueError):
-            raise InvalidInput(f"input_weights must be a mapping input → weight or an ({m},) array, got {weights!r}") from None
-        if w.shape != (m,) or not (np.isfinite(w) & (w >= 0)).all():
-            raise InvalidInput(f"input_weights must be {m} finite weights ≥ 0 (one per input {names}), got {weights!r}")
+    w = _weights(names, weights, "input_weights")
     beta_inv = np.linalg.inv(np.asarray(lin.beta_at(op.x), dtype=float))
     C2 = _mat(channels["C2"], "C2") if "C2" in channels else np.vstack([np.eye(plant.n), np.zeros((m, plant.n))])
     if C2.shape[0] != plant.n + m:
@@ -798,6 +847,7 @@ def synthesize(
     allow_non_minimum_phase: bool = False,
     max_vertices: int = MAX_VERTICES,
     input_weights: Any = None,
+    output_weights: Any = None,
 ) -> Design:
     """Multi-model mixed H2/H∞ state feedback v = K z with a pole region (Theorem 1).
 
@@ -826,12 +876,23 @@ def synthesize(
     max_vertices : int
         A plant with more vertices is refused before the LMIs are built (the message estimates
         the time and memory and says what to do instead).
-    input_weights : mapping input (Symbol or name) → weight, or (m,) array_like, optional
-        Design in the plant's units: the H2 channel penalizes w_j·u_j, the physical inputs
-        linearized at the operating point, u − u_s ≈ β_o(x_s)⁻¹ v (eq. 21 at x = x_s), instead
-        of v. A weight is 1 / (the input's acceptable excursion, in its units): ``{"Q": 1/500}``
-        for ±500 kJ/min of heat duty; inputs not named get 0. Needs a characterized plant
-        (:func:`robustiol.characterize`: it knows β_o); cannot be combined with ``channels["D22"]``.
+    input_weights : None, "physical", "outer", mapping input (Symbol or name) → weight, or (m,) array_like
+        What the H2 channel's input rows penalize. With weights w, the physical inputs
+        linearized at the operating point, w_j·(u − u_s)_j with u − u_s ≈ β_o(x_s)⁻¹ v (eq. 21
+        at x = x_s): D22 = [0; diag(w) β_o(x_s)⁻¹]. A weight is 1 / (the input's acceptable
+        excursion, in its units): ``{"Q": 1/500}`` for ±500 kJ/min of heat duty; inputs not
+        named get 0. ``"physical"`` is unit weights (1 per unit of each input). ``"outer"``
+        penalizes the outer input v itself (D22 = [0; I], the paper's §4 channel). ``None`` (the
+        default): ``"physical"`` for a characterized plant (:func:`robustiol.characterize`: it
+        knows β_o) unless ``channels`` gives ``C2`` or ``D22``, else ``"outer"``; the design's
+        notes say which. Weights need a characterized plant and cannot be combined with
+        ``channels["D22"]``.
+    output_weights : mapping output (Symbol or name) → weight, or (p,) array_like, optional
+        Per-output scales of the performance outputs, 1 / (an acceptable excursion in the
+        output's units): the z rows of the H∞ output (C1 = I) and of the H2 output
+        (C2 = [I; 0]) of output y_i's chain (y_i and its r_i − 1 derivatives) are multiplied by
+        w_i. Needs a characterized plant; cannot be combined with ``channels["C1"]`` or
+        ``["C2"]``.
 
     Returns
     -------
@@ -883,7 +944,9 @@ def synthesize(
     cp = _import_cvxpy(solver)
 
     n, m, N = plant.n, plant.m, plant.n_vertices
-    spec = channels if input_weights is None else _physical_input_channel(plant, channels, input_weights)
+    user_keys = set(channels or {})
+    spec = channels if output_weights is None else _output_weights(plant, channels, output_weights)
+    spec, channel_note = _input_channel(plant, spec, input_weights, user_keys)
     chans = _channels(plant, spec)
     use_hinf = objective in ("mixed", "hinf") or hinf_cap is not None
     use_h2 = objective in ("mixed", "h2") or h2_cap is not None
@@ -1023,6 +1086,8 @@ def synthesize(
     t1 = time.perf_counter()
     ver = _verify(plant, chans, reg, K, Xo, gamma_solver, Qo, nu_solver, use_hinf, use_h2,
                   hinf_cap, h2_cap, units=units)
+    if channel_note is not None:
+        ver = dataclasses.replace(ver, notes=[channel_note, *ver.notes])
     if ver.passed and getattr(plant, "box_models", None) is not None:
         box = _box_check(plant, spec, K, Xo, reg, use_hinf, use_h2, hinf_cap, h2_cap)
         ver = dataclasses.replace(ver, box_check=box, notes=[*ver.notes, box.sentence()])
@@ -1043,7 +1108,8 @@ def synthesize(
             wider = 100.0 * eps
             again = synthesize(plant, objective=objective, a=a, b=b, hinf_cap=hinf_cap, h2_cap=h2_cap, region=region,
                                solver=solver, margin=wider, channels=channels, max_vertices=max_vertices,
-                               allow_non_minimum_phase=allow_non_minimum_phase, input_weights=input_weights)
+                               allow_non_minimum_phase=allow_non_minimum_phase, input_weights=input_weights,
+                               output_weights=output_weights)
             again.verification.notes.append(
                 f"with margin {eps:g} the design failed only on the region's boundary ({'; '.join(ver.failures)[:300]}); "
                 f"solved again with margin {wider:g}: this design"

@@ -17,7 +17,7 @@ rational in θ (through det M): Lemma 1's Δ and Γ have 5273 nodes, so ``charac
 ``lemma2="auto"``) evaluates Lemma 2 numerically from the tape, finds A(θ), B(θ) not affine, and
 takes a grid of models (a sampled hull, said in its notes; a design on it is checked afterwards
 at 4100 samples of Θ). ``lemma2="symbolic"`` finds the same A(θ), B(θ) and, its 12 functions ψ
-of θ lying in 10 independent directions, an overbound of 2^10 vertices (in about 25 s).
+of θ lying in 10 independent directions, an overbound of 2^10 vertices (in about 30 s, certified).
 """
 
 from __future__ import annotations
