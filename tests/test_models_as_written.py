@@ -274,3 +274,26 @@ def test_output_weights_scale_the_performance_outputs(cstr_setup):
         synthesize(plant, objective="h2", output_weights=[1.0, 1.0], channels={"C1": np.eye(2)})
     with pytest.raises(InvalidInput, match="output_weights must be 2 finite weights"):
         synthesize(plant, objective="h2", output_weights=[1.0, -1.0])
+
+
+def test_non_minimum_phase_at_a_corner_of_theta_is_refused():
+    """ẋ₁ = −x₁ + x₂ + u, ẋ₂ = p x₂ + x₁, y = x₁: the zero dynamics (y ≡ 0) are ẋ₂ = p x₂ —
+    stable at the nominal p = −0.5, unstable at the corner p = 0.2 of Θ. characterize refuses it
+    there (the invariant zero +0.2 in the message) unless allow_non_minimum_phase=True, and notes
+    the sampled verdict when the model is minimum phase over the corners."""
+    from robustiol.errors import InvalidModel
+
+    x1, x2, uu, pp = sp.symbols("x1 x2 uu pp")
+    M = Model([x1, x2], [uu], [x1], [-x1 + x2, pp * x2 + x1], [[1], [0]], parameters={pp: Uncertain(-0.5, -1.0, 0.2)})
+    op = M.steady_state(outputs={x1: 0.0})
+    lin = M.io_linearize(op)
+    assert lin.is_minimum_phase(op).minimum_phase
+    with pytest.raises(InvalidModel, match=r"non-minimum phase at θ = \{'pp': 0\.2\} .*invariant zeros 0\.2\+0j"):
+        characterize(lin, op, region=[(-1, 1), (-1, 1)], bound="sampled")
+    plant = characterize(lin, op, region=[(-1, 1), (-1, 1)], bound="sampled", allow_non_minimum_phase=True)
+    assert plant.notes[0].startswith("zero dynamics: non-minimum phase at 1 of the 3 corners and centre of Θ")
+    M2 = Model([x1, x2], [uu], [x1], [-x1 + x2, pp * x2 + x1], [[1], [0]], parameters={pp: Uncertain(-0.5, -1.0, -0.2)})
+    op2 = M2.steady_state(outputs={x1: 0.0})
+    ok = characterize(M2.io_linearize(op2), op2, region=[(-1, 1), (-1, 1)], bound="sampled")
+    assert ok.notes[0].startswith("zero dynamics over Θ: the operating equilibrium's invariant zeros are stable at the 3 "
+                                  "corners and centre of Θ")

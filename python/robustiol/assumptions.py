@@ -43,7 +43,7 @@ from .errors import InvalidInput
 from .iolin import IOLinearization, classify_eigenvalues
 from .operating_point import OperatingPoint
 
-__all__ = ["Equilibrium", "ZeroDynamicsReport", "zero_dynamics_over_theta"]
+__all__ = ["Equilibrium", "ZeroDynamicsReport", "zero_dynamics_over_theta", "zero_dynamics_at_corners"]
 
 
 @dataclass(frozen=True)
@@ -258,6 +258,46 @@ def _invariant_zeros(model: Any, x: np.ndarray, u: np.ndarray, th: np.ndarray) -
     ev = sla.eigvals(Mp, Np)
     finite = ev[np.isfinite(ev) & (np.abs(ev) < 1e12 * (1 + np.linalg.norm(A, 2)))]
     return finite, float(np.linalg.norm(A, 2))
+
+
+def zero_dynamics_at_corners(lin: IOLinearization, op: OperatingPoint, box: np.ndarray, *, starts: int = 2,
+                             seed: int = 0) -> tuple[str, list[Equilibrium], int, int]:
+    """A quick, sampled look at the zero dynamics over Θ: the operating equilibrium (y = y_s, in
+    ``box``) at each corner of Θ and its centre (p ≤ 10; else 2^10 corners), classified by its
+    invariant zeros. An estimate — :func:`zero_dynamics_over_theta` examines a grid and certifies.
+
+    Returns
+    -------
+    verdict : str
+        ``"stable"``, ``"unstable"`` (unstable zeros at some corner) or ``"undecided"``.
+    offending : list of Equilibrium
+        The operating equilibria whose zeros are not all stable.
+    examined : int
+        θ points examined.
+    missing : int
+        θ points at which no equilibrium with y = y_s was found in the box.
+    """
+    M = lin.model
+    space = M.theta
+    if space.p == 0 or M.n == lin.r:
+        return "stable", [], 0, 0
+    thetas = _theta_points(space, 2) if space.p > 3 else np.vstack(
+        [np.array(list(itertools.product(*zip(space.low, space.high))), dtype=float), 0.5 * (space.low + space.high)])
+    x_s = np.asarray(op.x, dtype=float)
+    width = np.maximum(box[:, 1] - box[:, 0], 1e-300)
+    per: dict[int, Equilibrium] = {}
+    for k, x, u in _equilibria(M, op, box, thetas, int(starts), int(seed)):
+        d = float(np.max(np.abs(x - x_s) / width))
+        if k in per and float(np.max(np.abs(per[k].x - x_s) / width)) <= d:
+            continue
+        zeros, scale = _invariant_zeros(M, x, u, thetas[k])
+        per[k] = Equilibrium(dict(zip(space.names, map(float, thetas[k]))), x, u, zeros,
+                             classify_eigenvalues(zeros, scale), True)
+    offending = [e for e in per.values() if e.stable is not True]
+    missing = len(thetas) - len(per)
+    verdict = ("unstable" if any(e.stable is False for e in offending)
+               else "undecided" if offending or missing else "stable")
+    return verdict, offending, len(thetas), missing
 
 
 def zero_dynamics_over_theta(

@@ -39,6 +39,7 @@ import sympy as sp
 from .bounds import BOUND_MAX_BOXES, BOUND_REL_TOL, certified_range, certified_rest_bound, range_over_box, rest_bound
 from . import checks
 from .errors import InvalidInput, InvalidModel
+from .assumptions import zero_dynamics_at_corners
 from .iolin import IOLinearization, require_minimum_phase
 from .operating_point import OperatingPoint
 from .parameters import Coordinates
@@ -932,6 +933,31 @@ def _rest(lin: IOLinearization, first: _FirstOrder, coords: Coordinates, x_s: np
     return sp.ImmutableMatrix(rest), rest_constant, zs_num
 
 
+def _zero_dynamics_over_corners(lin: IOLinearization, op: OperatingPoint, box: np.ndarray, allow: bool) -> str | None:
+    """The zero dynamics at the corners of Θ (:func:`robustiol.assumptions.zero_dynamics_at_corners`):
+    :class:`InvalidModel` when they are unstable at one (unless ``allow``), else a note."""
+    if lin.model.n == lin.r:
+        return None
+    verdict, offending, examined, missing = zero_dynamics_at_corners(lin, op, box)
+    worst = [e for e in offending if e.stable is False]
+    if verdict == "unstable" and not allow:
+        e = worst[0]
+        ev = ", ".join(f"{complex(z):.4g}" for z in e.zeros)
+        raise InvalidModel(
+            f"characterize: the zero dynamics are non-minimum phase at θ = {e.theta} (a corner of Θ; invariant zeros "
+            f"{ev}) although stable at the nominal θ: the inner loop would cancel unstable zeros there, so η would not "
+            "stay bounded for every θ (Assumption 3). Shrink the box of that parameter, choose other outputs, or pass "
+            "allow_non_minimum_phase=True to go ahead anyway"
+        )
+    if verdict == "unstable":
+        return (f"zero dynamics: non-minimum phase at {len(worst)} of the {examined} corners and centre of Θ "
+                f"(e.g. θ = {worst[0].theta}); "
+                "allowed by allow_non_minimum_phase=True")
+    return (f"zero dynamics over Θ: the operating equilibrium's invariant zeros are {verdict} at the {examined} corners and "
+            f"centre of Θ" + (f" ({missing} without an equilibrium in the region)" if missing else "")
+            + " — sampled, not certified (robustiol.zero_dynamics_over_theta examines a grid and certifies)")
+
+
 def characterize(
     lin: IOLinearization,
     op: OperatingPoint | None = None,
@@ -1076,6 +1102,7 @@ def characterize(
         raise InvalidInput(f"bound_tol must be finite and > 0, got {bound_tol!r}")
     bound_kw = dict(rel_tol=float(bound_tol), max_boxes=checks.integer(bound_budget, "bound_budget", minimum=1))
     box_x = _region(M, op, region)
+    zd_note = _zero_dynamics_over_corners(lin, op, box_x, allow_non_minimum_phase)
     vb = None
     if v_bound is not None:
         vb = np.broadcast_to(np.asarray(v_bound, dtype=float), (m,)).copy()
@@ -1085,7 +1112,7 @@ def characterize(
     coords = M.theta.coordinates(parametrization, reserved=reserved)
     thetas, Theta = coords.symbols, coords.box
     P = perturbations(lin)
-    notes: list[str] = []
+    notes: list[str] = [zd_note] if zd_note else []
     op_theta = getattr(op, "theta", None) or {}
     off = {k: v for k, v in op_theta.items() if k in set(M.theta.names)
            and not math.isclose(v, M.theta.nominal[M.theta.index(k)], rel_tol=1e-12, abs_tol=0.0)}
