@@ -44,6 +44,7 @@ __all__ = ["IOLinearization", "MinimumPhase", "io_linearize", "lie_derivative", 
 
 _ZERO_REL = 1e-9  # |value| ≤ _ZERO_REL · Σ|terms| counts as zero (roundoff of a cancellation)
 _SIMPLIFY_OPS = 400  # larger expressions are not handed to sympy.simplify
+_EXPAND_OPS = 4000  # nor, beyond this, to sympy.expand (it can run for minutes on rational ones)
 
 
 #: Eigenvalues with |Re λ| ≤ CRITICAL_REL · max(1, ‖Q‖) count as on the imaginary axis: the
@@ -129,11 +130,13 @@ class _ZeroTest:
             return False  # genuinely nonzero at sampled points: no simplify needed
         # Numerically zero (or too few usable points): ask sympy, then settle disagreements
         # in high precision where underflow cannot hide a value.
-        if sp.count_ops(e) <= _SIMPLIFY_OPS:
+        ops = sp.count_ops(e)
+        if ops <= _SIMPLIFY_OPS:
             if sp.simplify(e) == 0:
                 return True
-        elif sp.expand(e) == 0:
+        elif ops <= _EXPAND_OPS and sp.expand(e) == 0:
             return True
+        # Larger ones are judged by the 30-digit evaluations below alone.
         for pt in self.points[:6]:
             subs = dict(zip(self.states, (sp.Float(c, 30) for c in pt)))
             v = sp.Abs(e.evalf(30, subs=subs))
