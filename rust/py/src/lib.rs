@@ -16,7 +16,7 @@ use pyo3::types::{PyBytes, PyDict};
 
 use robustiol_core as core;
 
-use convert::{f64_array, f64_array_nd, mat, opt_vec, vec1};
+use convert::{f64_array, f64_array_nd, mat, opt_vec, vec1, F64Array};
 use error::{interrupted, invalid_input, raise, CoreError};
 
 /// The `method="dopri5"` default written in the signatures of `simulate` and `sweep` (pyo3
@@ -47,6 +47,21 @@ const SIGNAL_POLL: Duration = Duration::from_millis(50);
 #[pyclass(module = "robustiol._core", frozen)]
 struct Program {
     inner: Arc<core::Program>,
+}
+
+impl Program {
+    /// `inputs` as an (N, n_slots) float64 array, or a clear error.
+    fn points<'py>(&self, inputs: &Bound<'py, PyAny>) -> PyResult<F64Array<'py>> {
+        let a = f64_array_nd("inputs", inputs, 2)?;
+        let (n, ns) = (a.shape[0], a.shape[1]);
+        if ns != self.inner.n_slots() {
+            return Err(invalid_input(format!(
+                "inputs must have shape (N, {}), got ({n}, {ns})",
+                self.inner.n_slots()
+            )));
+        }
+        Ok(a)
+    }
 }
 
 #[pymethods]
@@ -86,14 +101,8 @@ impl Program {
 
     /// Evaluates the program at each row of `inputs` (N, n_slots) → (N, n_outputs).
     fn evaluate<'py>(&self, py: Python<'py>, inputs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-        let a = f64_array_nd("inputs", inputs, 2)?;
-        let (n, ns) = (a.shape[0], a.shape[1]);
-        if ns != self.inner.n_slots() {
-            return Err(invalid_input(format!(
-                "inputs must have shape (N, {}), got ({n}, {ns})",
-                self.inner.n_slots()
-            )));
-        }
+        let a = self.points(inputs)?;
+        let n = a.shape[0];
         let no = self.inner.n_outputs();
         let data = a.as_slice();
         let prog = self.inner.clone();
@@ -118,14 +127,8 @@ impl Program {
         inputs: &Bound<'py, PyAny>,
         wrt: Vec<usize>,
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-        let a = f64_array_nd("inputs", inputs, 2)?;
-        let (n, ns) = (a.shape[0], a.shape[1]);
-        if ns != self.inner.n_slots() {
-            return Err(invalid_input(format!(
-                "inputs must have shape (N, {}), got ({n}, {ns})",
-                self.inner.n_slots()
-            )));
-        }
+        let a = self.points(inputs)?;
+        let n = a.shape[0];
         let mut seen = std::collections::HashSet::new();
         if let Some(d) = wrt.iter().find(|&&s| !seen.insert(s)) {
             return Err(invalid_input(format!("wrt lists slot {d} twice")));
