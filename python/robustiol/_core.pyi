@@ -117,6 +117,7 @@ class ClosedLoopEngine:
         settle_rel: float = 0.02,
         settle_abs: float | npt.NDArray[np.float64] | None = None,
         quadratures: list[str] | None = None,
+        kaw: npt.NDArray[np.float64] | None = None,
     ) -> "ClosedLoopEngine": ...
     @property
     def dim(self) -> int: ...

@@ -15,9 +15,11 @@ import sympy as sp
 
 from .compile import ClosedLoopTape, compile_closed_loop
 from .engine import Simulator, SweepResult, Trajectory
+from . import checks
 from .errors import InvalidInput
 from .iolin import IOLinearization, require_minimum_phase
 from .operating_point import OperatingPoint
+from .synthesis import Design
 
 __all__ = ["ClosedLoop", "chain_gains"]
 
@@ -89,11 +91,19 @@ class ClosedLoop:
     lin : IOLinearization
     op : OperatingPoint
         The set-point: z_ref = z(x_s), y_ref = y_s, u_ref = u_s.
-    K : (m, Σr_i) array_like or float
+    K : (m, Σr_i) array_like, float or Design
         Outer gain; a scalar k means every chain's poles at k (``chain_gains``), so
-        ``K=-1.5`` is the conventional design of Fig. 2.
+        ``K=-1.5`` is the conventional design of Fig. 2. A :class:`robustiol.synthesis.Design`
+        gives its K_z and, for an offset-free design (``synthesize(..., integral=True)``), its
+        K_i as ``integral``.
     integral : (m, m) array_like or float, optional
         Integral gain K_i on ξ̇ = y − y_s.
+    anti_windup : bool or float
+        With integral action and ``u_limits``: back-calculation, ξ̇ = y − y_s + K_aw (u − û)
+        with K_aw = ω K_i⁻¹ β_o(x_s) — the integrators follow the v the saturated inputs deliver
+        (v_delivered − v = β_o (u − û), linearized at x_s) at the rate ω (1/time). True (default):
+        ω is the magnitude of the slowest pole of the nominal loop with its integrators
+        ([[F + B K, B K_i], [C, 0]]); a number sets ω; False integrates y − y_s regardless.
     u_limits : (u_min, u_max) pair of (m,) array_like, or mapping input → (low, high), optional
         Input saturation (±inf for none).
     x_limits : (x_min, x_max), or mapping state → (low, high), optional
@@ -121,6 +131,7 @@ class ClosedLoop:
         K: Any,
         *,
         integral: Any = None,
+        anti_windup: Any = True,
         u_limits: Any = None,
         x_limits: Any = None,
         compiled: ClosedLoopTape | None = None,
@@ -131,6 +142,15 @@ class ClosedLoop:
         self.lin = lin
         self.op = op
         require_minimum_phase(lin, op, allow_non_minimum_phase, "ClosedLoop")
+        if isinstance(K, Design):
+            if K.K_i is not None:
+                if integral is not None:
+                    raise InvalidInput("the design carries its integral gain K_i: do not pass integral= as well")
+                if K.K_i.shape != (model.m, model.m):
+                    raise InvalidInput(f"the design integrates {K.K_i.shape[1]} errors; the engine integrates the "
+                                       f"{model.m} outputs y − y_s")
+                integral = K.K_i
+            K = K.K_z
         if isinstance(K, (int, float, np.number)) or (isinstance(K, np.ndarray) and K.ndim == 0):
             if isinstance(K, bool) or np.iscomplexobj(K):
                 raise InvalidInput(f"K must be a real pole (every chain's poles there) or an (m, Σr_i) gain, got {K!r}")
@@ -146,7 +166,7 @@ class ClosedLoop:
             beta=lin.beta,
             z=lin.z_flat,
         )
-        self._args = dict(integral=integral, u_limits=u_limits, x_limits=x_limits,
+        self._args = dict(integral=integral, anti_windup=anti_windup, u_limits=u_limits, x_limits=x_limits,
                           allow_non_minimum_phase=allow_non_minimum_phase, **options)
         u_min, u_max = self._limits(u_limits, list(model.inputs), "u_limits")
         x_min, x_max = self._limits(x_limits, list(model.states), "x_limits")
@@ -155,6 +175,10 @@ class ClosedLoop:
         )
         x_s = np.asarray(op.x, dtype=float)
         self.z_ref = lin.z_at(x_s)
+        K_aw = None
+        if Ki is not None and u_limits is not None and anti_windup is not False:
+            K_aw = self._back_calculation(lin, x_s, np.asarray(K, dtype=float), np.asarray(Ki, dtype=float), anti_windup)
+        self.K_aw = K_aw
         self.simulator = Simulator(
             self.compiled,
             K,
@@ -167,9 +191,30 @@ class ClosedLoop:
             u_max=u_max,
             x_min=x_min,
             x_max=x_max,
+            K_aw=K_aw,
             **options,
         )
         self.K = self.simulator.K
+
+    @staticmethod
+    def _back_calculation(lin: IOLinearization, x_s: np.ndarray, K: np.ndarray, Ki: np.ndarray, rate: Any) -> np.ndarray:
+        """K_aw = ω K_i⁻¹ β_o(x_s) (see ``anti_windup``)."""
+        m, r = Ki.shape[0], K.shape[1]
+        if np.linalg.matrix_rank(Ki) < m:
+            raise InvalidInput("anti_windup needs an invertible integral gain K_i (or pass anti_windup=False)")
+        if rate is True:
+            F, B = np.asarray(lin.F, dtype=float), np.asarray(lin.B, dtype=float)
+            C = np.zeros((m, r))
+            for i, k in enumerate(np.cumsum([0] + list(lin.relative_degrees)[:-1])):
+                C[i, int(k)] = 1.0
+            Acl = np.block([[F + B @ K, B @ Ki], [C, np.zeros((m, m))]])
+            omega = float(np.min(np.abs(np.linalg.eigvals(Acl).real)))
+            if not omega > 0:
+                raise InvalidInput("anti_windup=True: the nominal loop with its integrators is not asymptotically stable, "
+                                   "so no tracking rate follows from it; give anti_windup=ω (1/time)")
+        else:
+            omega = checks.number(rate, "anti_windup", positive=True)
+        return omega * np.linalg.solve(Ki, np.asarray(lin.beta_at(x_s), dtype=float))
 
     @staticmethod
     def _limits(spec: Any, names: list[Any], what: str) -> tuple[Any, Any]:

@@ -396,6 +396,11 @@ class Simulator:
         Integral gain on ξ̇ = y − y_ref.
     u_min, u_max : (m,) array_like, optional
         Input limits (saturation).
+    K_aw : (m, m) array_like, optional
+        Anti-windup by back-calculation: ξ̇ = y − y_ref + K_aw (u − û), û the input before the
+        limits and u after (zero while none is at a limit), so the integrators follow what the
+        actuators deliver instead of winding up. :class:`robustiol.ClosedLoop` sets it from the
+        design (``anti_windup=``); None integrates y − y_ref regardless.
     x_min, x_max : (n,) array_like, optional
         State box: leaving it ends a trajectory with status ``left_box``.
     settle_rel : float
@@ -440,12 +445,14 @@ class Simulator:
         settle_abs: Any = 0.0,
         constants: Mapping[str, float] | None = None,
         quadratures: Sequence[str] = QUADRATURES,
+        K_aw: Any = None,
     ):
         c = compiled
         self.arguments: dict[str, Any] = dict(
             K=K, z_ref=z_ref, y_ref=y_ref, u_ref=u_ref, theta_nominal=theta_nominal, parameters=parameters, Ki=Ki,
             u_min=u_min, u_max=u_max, x_min=x_min, x_max=x_max, settle_rel=settle_rel,
             settle_abs=settle_abs, constants=dict(constants or {}), quadratures=tuple(quadratures),
+            K_aw=K_aw,
         )
         self.compiled = c
         self.K = _matrix(K, c.m, c.r, "K")
@@ -476,6 +483,7 @@ class Simulator:
         self.settle_rel = float(settle_rel)
         self._settle_abs = settle_abs if np.ndim(settle_abs) == 0 else _vector(settle_abs, c.m, "settle_abs")
         self.quadratures = _quadratures(quadratures)
+        self.K_aw = None if K_aw is None else _matrix(K_aw, c.m, c.m, "K_aw")
         self._engine = self._build_engine(self.quadratures)
         self._columns = list(self._engine.metric_columns)
 
@@ -496,6 +504,7 @@ class Simulator:
             settle_rel=self.settle_rel,
             settle_abs=self._settle_abs,
             quadratures=list(quadratures),
+            kaw=self.K_aw,
             **self._limits,
         )
 

@@ -10,6 +10,7 @@ Build one from your own matrices here, or from a nonlinear model with
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -18,7 +19,8 @@ import numpy as np
 
 from .errors import InvalidInput
 
-__all__ = ["UncertainLinearModel", "MAX_VERTICES", "synthesis_cost", "check_vertex_count"]
+__all__ = ["UncertainLinearModel", "IntegralAugmented", "with_integral_action", "MAX_VERTICES", "synthesis_cost",
+           "check_vertex_count"]
 
 #: More vertices than this are refused before they are enumerated or synthesized over
 #: (``max_vertices=`` raises the limit).
@@ -332,3 +334,111 @@ class UncertainLinearModel:
             f"n_d={self.n_d}{box})"
         )
 
+
+
+@dataclass(frozen=True, eq=False)
+class IntegralAugmented(UncertainLinearModel):
+    """The polytope with integrators of the output errors: ζ = (z̄, ξ), ξ̇ = C z̄ (= y − y_s),
+
+        ζ̇ = [[A(θ), 0], [C, 0]] ζ + [[B(θ)], [0]] v + [[W_d], [0]] d̃,
+
+    so that a state feedback v = K ζ = K_z z̄ + K_i ξ on it is an offset-free design: at any
+    equilibrium of the loop ξ̇ = 0, i.e. y = y_s, whatever constant the rest of Lemma 2 leaves
+    (eq. 33's Δ(x_s, θ) under mismatch). Build with :func:`with_integral_action`.
+
+    Attributes
+    ----------
+    base : UncertainLinearModel
+        The plant without the integrators (a :class:`~robustiol.uncertainty.CharacterizedModel`
+        keeps its θ, A(θ), B(θ) and inner loop).
+    C : (m_y, n) ndarray
+        The output errors integrated, y − y_s = C z̄.
+    lin, op : the base's, when it has them (for designs in the plant's units).
+    box_models : the base's models over Θ, augmented (or None).
+    """
+
+    base: Any = None
+    C: Any = None
+    lin: Any = None
+    op: Any = None
+    box_models: Any = None
+
+    @property
+    def n_integral(self) -> int:
+        """Number of integral states ξ."""
+        return int(self.C.shape[0])
+
+    def _augment(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _augment(A, B, self.C)
+
+    def A(self, theta: Any) -> np.ndarray:
+        """The augmented A(θ), ((n + m_y), (n + m_y)), θ as the base plant takes it."""
+        return _augment(self.base.A(theta), self.base.B(theta), self.C)[0]
+
+    def B(self, theta: Any) -> np.ndarray:
+        """The augmented B(θ) = [B(θ); 0]."""
+        return _augment(self.base.A(theta), self.base.B(theta), self.C)[1]
+
+
+def _augment(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """[[A, 0], [C, 0]] and [B; 0] (stacked over a leading vertex axis when A is 3-D)."""
+    q = C.shape[0]
+    if A.ndim == 3:
+        N, n, _ = A.shape
+        Aa = np.zeros((N, n + q, n + q))
+        Aa[:, :n, :n] = A
+        Aa[:, n:, :n] = C
+        Ba = np.concatenate([B, np.zeros((N, q, B.shape[2]))], axis=1)
+        return Aa, Ba
+    n = A.shape[0]
+    Aa = np.zeros((n + q, n + q))
+    Aa[:n, :n] = A
+    Aa[n:, :n] = C
+    return Aa, np.vstack([B, np.zeros((q, B.shape[1]))])
+
+
+def with_integral_action(plant: UncertainLinearModel, C: Any = None) -> IntegralAugmented:
+    """``plant`` with integrators of the output errors (see :class:`IntegralAugmented`).
+
+    Parameters
+    ----------
+    plant : UncertainLinearModel
+    C : (m_y, n) array_like, optional
+        The integrated errors y − y_s = C z̄. Default, for a characterized plant: each output
+        y_i, the first state of its chain in z (z = (y_1, ẏ_1, …, y_2, …), eq. 4). Required
+        otherwise.
+
+    Returns
+    -------
+    IntegralAugmented
+
+    Raises
+    ------
+    InvalidInput
+        No C for a plant without chains, a C of the wrong shape, or an augmented plant that is
+        not stabilizable at some vertex (an output with a zero at s = 0 cannot be integrated).
+    """
+    if isinstance(plant, IntegralAugmented):
+        raise InvalidInput("the plant already has integral action")
+    if not isinstance(plant, UncertainLinearModel):
+        raise InvalidInput(f"plant must be an UncertainLinearModel, got {type(plant).__name__}")
+    n = plant.n
+    lin = getattr(plant, "lin", None)
+    if C is None:
+        if lin is None:
+            raise InvalidInput("C is required for a plant without output chains: y − y_s = C z̄, an (m_y, n) matrix")
+        rd = list(lin.relative_degrees)
+        C = np.zeros((len(rd), n))
+        for i, k in enumerate(np.cumsum([0] + rd[:-1])):
+            C[i, int(k)] = 1.0
+    C = _matrix(C, "C", (None, n))
+    Aa, Ba = _augment(plant.A_vertices, plant.B_vertices, C)
+    Wd = np.vstack([plant.W_d, np.zeros((C.shape[0], plant.W_d.shape[1]))])
+    bm = getattr(plant, "box_models", None)
+    if bm is not None:
+        A_b, B_b = _augment(np.asarray(bm.A), np.asarray(bm.B), C)
+        bm = dataclasses.replace(bm, A=A_b, B=B_b, description=bm.description + ", with the integrators")
+    return IntegralAugmented(
+        A_vertices=Aa, B_vertices=Ba, W_d=Wd, theta_box=plant.theta_box, parameter_names=plant.parameter_names,
+        base=plant, C=C, lin=lin, op=getattr(plant, "op", None), box_models=bm,
+    )

@@ -103,7 +103,7 @@ from . import checks
 from .errors import InfeasibleDesign, InvalidInput
 from .regions import Region, as_region
 from .iolin import require_minimum_phase
-from .polytope import MAX_VERTICES, UncertainLinearModel, check_vertex_count
+from .polytope import MAX_VERTICES, IntegralAugmented, UncertainLinearModel, check_vertex_count, with_integral_action
 
 __all__ = ["synthesize", "verify", "Design", "Verification", "VertexCheck", "Certificate", "OBJECTIVES", "SOLVERS"]
 
@@ -428,6 +428,21 @@ class Design:
     verify_time: float = 0.0
 
     @property
+    def K_z(self) -> np.ndarray:
+        """The gain on z̄, (m, n): all of :attr:`K` unless the design has integral action."""
+        if isinstance(self.plant, IntegralAugmented):
+            return self.K[:, : self.plant.base.n]
+        return self.K
+
+    @property
+    def K_i(self) -> np.ndarray | None:
+        """The gain on the integral states ξ (v = K_z z̄ + K_i ξ), (m, m_y); None without
+        integral action (``synthesize(..., integral=True)``)."""
+        if isinstance(self.plant, IntegralAugmented):
+            return self.K[:, self.plant.base.n:]
+        return None
+
+    @property
     def X_certified(self) -> np.ndarray:
         """(n, n) ndarray: the X of the certificate (``x_scale``·X)."""
         c = self.verification.certificate
@@ -608,6 +623,8 @@ def _output_weights(plant: UncertainLinearModel, channels: Mapping[str, Any] | N
     names = [str(h) for h in lin.model.h]
     w = _weights(names, weights, "output_weights")
     wz = np.concatenate([np.full(int(r), wi) for wi, r in zip(w, lin.relative_degrees)])
+    if isinstance(plant, IntegralAugmented):  # each output's integral state ξ_i weighed like its chain
+        wz = np.concatenate([wz, w])
     m = plant.m
     channels["C1"] = np.diag(wz)
     channels["C2"] = np.vstack([np.diag(wz), np.zeros((m, plant.n))])
@@ -848,6 +865,7 @@ def synthesize(
     max_vertices: int = MAX_VERTICES,
     input_weights: Any = None,
     output_weights: Any = None,
+    integral: Any = False,
 ) -> Design:
     """Multi-model mixed H2/H∞ state feedback v = K z with a pole region (Theorem 1).
 
@@ -887,6 +905,13 @@ def synthesize(
         knows β_o) unless ``channels`` gives ``C2`` or ``D22``, else ``"outer"``; the design's
         notes say which. Weights need a characterized plant and cannot be combined with
         ``channels["D22"]``.
+    integral : bool or (m_y, n) array_like
+        Offset-free design: synthesize v = K_z z̄ + K_i ξ on the plant augmented with the
+        integrators ξ̇ = y − y_s = C z̄ (:func:`robustiol.polytope.with_integral_action`; True:
+        C picks each output from its chain, an array gives C). The same LMIs and region apply
+        to the augmented vertices; the design's :attr:`Design.K_z`, :attr:`Design.K_i` feed
+        ``ClosedLoop(lin, op, design)``. The default channels then weigh ξ like z (and
+        ``output_weights`` scales each output's ξ with its chain).
     output_weights : mapping output (Symbol or name) → weight, or (p,) array_like, optional
         Per-output scales of the performance outputs, 1 / (an acceptable excursion in the
         output's units): the z rows of the H∞ output (C1 = I) and of the H2 output
@@ -943,6 +968,9 @@ def synthesize(
     reg = as_region(region)
     cp = _import_cvxpy(solver)
 
+    base_plant = plant
+    if integral is not False and integral is not None:
+        plant = with_integral_action(plant, None if integral is True else integral)
     n, m, N = plant.n, plant.m, plant.n_vertices
     user_keys = set(channels or {})
     spec = channels if output_weights is None else _output_weights(plant, channels, output_weights)
@@ -1106,10 +1134,10 @@ def synthesize(
             # The LMIs put poles on the region's edge up to the solver's accuracy; a larger
             # margin pulls them inside. Once (the margin is then given), and said.
             wider = 100.0 * eps
-            again = synthesize(plant, objective=objective, a=a, b=b, hinf_cap=hinf_cap, h2_cap=h2_cap, region=region,
+            again = synthesize(base_plant, objective=objective, a=a, b=b, hinf_cap=hinf_cap, h2_cap=h2_cap, region=region,
                                solver=solver, margin=wider, channels=channels, max_vertices=max_vertices,
                                allow_non_minimum_phase=allow_non_minimum_phase, input_weights=input_weights,
-                               output_weights=output_weights)
+                               output_weights=output_weights, integral=integral)
             again.verification.notes.append(
                 f"with margin {eps:g} the design failed only on the region's boundary ({'; '.join(ver.failures)[:300]}); "
                 f"solved again with margin {wider:g}: this design"

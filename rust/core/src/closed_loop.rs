@@ -349,6 +349,8 @@ pub struct ClosedLoopLanes<'a, const L: usize> {
     // Latest evaluation per lane.
     y_out: Vec<[f64; L]>,
     u: Vec<[f64; L]>,
+    /// u − û per input: what the limits cut off (anti-windup).
+    cut: Vec<[f64; L]>,
     v: Vec<[f64; L]>,
     /// Running metrics per lane.
     tracker: Tracker<L>,
@@ -386,6 +388,7 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             dirty: true,
             y_out: vec![[0.0; L]; m],
             u: vec![[0.0; L]; m],
+            cut: vec![[0.0; L]; m],
             v: vec![[0.0; L]; m],
             tracker: Tracker::new(&cl.layout),
             outs: vec![[0.0; L]; cl.out_reg.len()],
@@ -471,16 +474,18 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         solve_lanes(m, beta, &mut self.rhs, &mut self.col, &mut ok);
         // u within its limits, and the integrands Σ_j w(u_j − u_ref,j) of the input integrals.
         let mut input_integrand = [[0.0; L]; metrics::N_INPUT_INTEGRALS];
-        for (((uj, rj), (&lo, &hi)), &ur) in self
+        for ((((uj, rj), (&lo, &hi)), &ur), cj) in self
             .u
             .iter_mut()
             .zip(&self.rhs)
             .zip(s.u_min.iter().zip(&s.u_max))
             .zip(&s.u_ref)
+            .zip(self.cut.iter_mut())
         {
             let mut u = [0.0; L];
             for l in 0..L {
                 u[l] = rj[l].max(lo).min(hi);
+                cj[l] = u[l] - rj[l];
                 let du = u[l] - ur;
                 for (acc, &(w, _)) in input_integrand.iter_mut().zip(&metrics::INPUT_INTEGRALS) {
                     acc[l] += metrics::weight(w, du);
@@ -506,6 +511,15 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
                 e[l] = hj[l] - yr;
             }
             if cl.n_int > 0 {
+                if let Some(kaw) = &s.kaw {
+                    for (c, &kq) in self.cut.iter().zip(&kaw[j * m..(j + 1) * m]) {
+                        for l in 0..L {
+                            if c[l].is_finite() {
+                                e[l] += kq * c[l];
+                            }
+                        }
+                    }
+                }
                 dy[n + j] = e;
             }
             for &(w, k) in &metrics::ERROR_INTEGRALS {

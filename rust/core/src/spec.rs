@@ -31,6 +31,10 @@ pub struct ClosedLoopSpec {
     pub z_ref: Vec<f64>,
     /// Integral gain K_i, m×m row-major, on ξ̇ = y − y_ref; `None` for no integral action.
     pub ki: Option<Vec<f64>>,
+    /// Anti-windup by back-calculation, m×m row-major: ξ̇ = y − y_ref + K_aw (u − û), û the
+    /// unsaturated input and u its saturated value (zero while no input is at a limit), so the
+    /// integrators track what the actuators deliver instead of winding up. `None`: no anti-windup.
+    pub kaw: Option<Vec<f64>>,
     /// Output set-point, length m (metrics and integral action).
     pub y_ref: Vec<f64>,
     /// Steady-state input, length m (control effort ∫‖u − u_ref‖²).
@@ -63,6 +67,7 @@ impl ClosedLoopSpec {
             k,
             z_ref: vec![0.0; r],
             ki: None,
+            kaw: None,
             y_ref: vec![0.0; m],
             u_ref: vec![0.0; m],
             u_min: vec![f64::NEG_INFINITY; m],
@@ -119,6 +124,10 @@ impl ClosedLoopSpec {
         check_finite("K", &s.k)?;
         check_len("z_ref", &s.z_ref, s.r)?;
         check_finite("z_ref", &s.z_ref)?;
+        if let Some(kaw) = &s.kaw {
+            check_len("K_aw", kaw, s.m * s.m)?;
+            check_finite("K_aw", kaw)?;
+        }
         if let Some(ki) = &s.ki {
             check_len("Ki", ki, s.m * s.m)?;
             check_finite("Ki", ki)?;

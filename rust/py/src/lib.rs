@@ -373,7 +373,7 @@ impl ClosedLoopEngine {
     #[new]
     #[pyo3(signature = (program, *, n, m, p, r, constants, k, z_ref, y_ref, u_ref, ki=None,
                         u_min=None, u_max=None, x_min=None, x_max=None, settle_rel=0.02,
-                        settle_abs=None, quadratures=None))]
+                        settle_abs=None, quadratures=None, kaw=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         program: PyRef<'_, Program>,
@@ -394,6 +394,7 @@ impl ClosedLoopEngine {
         settle_rel: f64,
         settle_abs: Option<&Bound<'_, PyAny>>,
         quadratures: Option<Vec<String>>,
+        kaw: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let mut spec = core::ClosedLoopSpec::new(n, m, p, vec1("constants", constants)?, r, mat("K", k, m, r)?);
         spec.z_ref = vec1("z_ref", z_ref)?;
@@ -401,6 +402,10 @@ impl ClosedLoopEngine {
         spec.u_ref = vec1("u_ref", u_ref)?;
         spec.ki = match ki {
             Some(o) if !o.is_none() => Some(mat("Ki", o, m, m)?),
+            _ => None,
+        };
+        spec.kaw = match kaw {
+            Some(o) if !o.is_none() => Some(mat("K_aw", o, m, m)?),
             _ => None,
         };
         if let Some(v) = opt_vec("u_min", u_min)? {
