@@ -327,6 +327,9 @@ class Verification:
         What the verification accepted with its tolerance: poles on a region's boundary within
         :data:`POLE_TOL` of its scale (the LMIs place them there up to the solver's accuracy);
         the box check's verdict.
+    input_peaks : (m,) ndarray or None
+        With ``u_bound`` / ``v_bound``: the largest |u_j − u_s,j| (or |v_j|) over the invariant
+        ellipsoid E of X, re-derived from the returned (X, K) — exact for the linear model.
     box_check : BoxCheck or None
         For a plant characterized on a grid of models: the same certificate over all of Θ
         (certified at the overbound's vertices where there is one, else at samples). It does not
@@ -348,6 +351,7 @@ class Verification:
     certificate: Certificate | None = None
     notes: list[str] = field(default_factory=list)
     box_check: BoxCheck | None = None
+    input_peaks: np.ndarray | None = None
 
     @property
     def passed(self) -> bool:
@@ -746,7 +750,7 @@ def _normalization(plant: UncertainLinearModel, chans: list[dict[str, np.ndarray
 
 
 def _layers(use_hinf: bool, use_h2: bool, reg: Region | None) -> set[str]:
-    layers = {"region", "caps"}
+    layers = {"region", "caps", "bounds"}
     if use_hinf:
         layers.add("hinf")
     if use_h2:
@@ -866,6 +870,9 @@ def synthesize(
     input_weights: Any = None,
     output_weights: Any = None,
     integral: Any = False,
+    u_bound: Any = None,
+    v_bound: Any = None,
+    z0: Any = None,
 ) -> Design:
     """Multi-model mixed H2/H∞ state feedback v = K z with a pole region (Theorem 1).
 
@@ -912,6 +919,21 @@ def synthesize(
         to the augmented vertices; the design's :attr:`Design.K_z`, :attr:`Design.K_i` feed
         ``ClosedLoop(lin, op, design)``. The default channels then weigh ξ like z (and
         ``output_weights`` scales each output's ξ with its chain).
+    u_bound : mapping input → bound, or (m,) array_like, optional
+        Keep the physical inputs within |u_j − u_s,j| ≤ u_bound_j (linearized, u − u_s ≈
+        β_o(x_s)⁻¹ v) everywhere in the invariant ellipsoid E = {z̄ : z̄ᵀ X⁻¹ z̄ ≤ 1} of the
+        design's Lyapunov matrix X: the LMIs [[μ_j², r_j Y], [(r_j Y)ᵀ, X]] ⪰ 0 (Y = K X, r_j
+        the j-th row of β_o(x_s)⁻¹; Boyd et al. 1994, §7.2.3). E is invariant for the linear
+        loop at every vertex without the disturbance, so a trajectory of it that starts in E
+        keeps the inputs within the bound; ``z0`` puts the starts you care about in E. Needs a
+        characterized plant (inputs without a bound: ``inf``). The verification re-derives
+        max over E of |u_j − u_s,j| = √(r_j K X Kᵀ r_jᵀ) (``Verification.input_peaks``).
+    v_bound : float or (m,) array_like, optional
+        The same on the outer input v = K z̄ itself (any plant).
+    z0 : (k, n) array_like, optional
+        Initial deviations z̄0 = z(x0) − z(x_s) (for an offset-free design, with or without the
+        zero integral states) that E must contain: [[1, z̄0ᵀ], [z̄0, X]] ⪰ 0. Without it E is
+        what the LMIs leave (sized by the disturbance channel).
     output_weights : mapping output (Symbol or name) → weight, or (p,) array_like, optional
         Per-output scales of the performance outputs, 1 / (an acceptable excursion in the
         output's units): the z rows of the H∞ output (C1 = I) and of the H2 output
@@ -982,6 +1004,7 @@ def synthesize(
         use_hinf = use_hinf and (a > 0 or hinf_cap is not None)
         use_h2 = use_h2 and (b > 0 or h2_cap is not None)
     _check_well_posed(objective, use_hinf, use_h2, chans, reg, a, b, hinf_cap, h2_cap)
+    bound_rows, bound_mu, Z0 = _input_bounds(plant, u_bound, v_bound, z0)
     for k, (Ak, Bk) in enumerate(zip(plant.A_vertices, plant.B_vertices)):
         if not _stabilizable(Ak, Bk):
             raise InfeasibleDesign(
@@ -1037,6 +1060,8 @@ def synthesize(
         vec_parts.append(cp.reshape(Q, (nQ,), order="F"))
     xvec = cp.hstack(vec_parts)
 
+    sigma = cp.Parameter(pos=True, value=1.0, name="sigma")  # the level of E (input bounds)
+
     def build(layers: set[str]):
         import scipy.sparse as sparse
 
@@ -1056,6 +1081,17 @@ def synthesize(
             else:
                 cons.append(S >> eps * np.eye(dd))
             fam.append((family, k, S, sign))
+        if bound_rows is not None and "bounds" in layers:
+            # Over E_σ = {z̄ᵀ(σX)⁻¹z̄ ≤ 1} (invariant for every σ > 0, the stability LMIs being
+            # homogeneous in X): [[μ², σ r Y], [σ (r Y)ᵀ, σ X]] ⪰ 0 and [[1, z̄0ᵀ], [z̄0, σ X]] ⪰ 0,
+            # in the solve's units X = s_w² D X̃ D, Y = s_w² Ỹ D; a relative margin _BOUND_MARGIN.
+            shrink = 1.0 - _BOUND_MARGIN
+            for rj, mu in zip(bound_rows, bound_mu):
+                row = cp.reshape(sigma * (rj @ Y), (1, n), order="F")
+                cons.append(_sym(cp, cp.bmat([[np.array([[shrink * mu**2 / s_w**2]]), row], [row.T, sigma * X]])) >> 0)
+            for z in Z0:
+                col = (Dinv * z / s_w).reshape(n, 1)
+                cons.append(_sym(cp, cp.bmat([[np.array([[shrink]]), col.T], [col, sigma * X]])) >> 0)
         if "caps" in layers:
             if hinf_cap is not None:
                 cons.append(g <= (hinf_cap**2 / g_unit) * (1 - 1e-9))
@@ -1088,17 +1124,28 @@ def synthesize(
             obj = cp.Minimize(expr)
     prob = cp.Problem(obj, cons)
     t0 = time.perf_counter()
-    try:
-        with warnings.catch_warnings():  # "may be inaccurate": the verification decides
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=solver, **_SOLVER_OPTIONS[solver])
-        status = prob.status
-    except cp.error.SolverError as exc:
-        status = f"solver_error: {exc}"
+
+    def solve_at(level: float) -> tuple[str, float]:
+        sigma.value = level
+        try:
+            with warnings.catch_warnings():  # "may be inaccurate": the verification decides
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver=solver, **_SOLVER_OPTIONS[solver])
+            st = prob.status
+        except cp.error.SolverError as exc:
+            st = f"solver_error: {exc}"
+        ok = st in ("optimal", "optimal_inaccurate") and X.value is not None
+        return st, (float(prob.value) if ok else math.inf)
+
+    if bound_rows is not None and len(Z0):
+        status, sigma_used = _search_level(solve_at)
+    else:
+        status, _ = solve_at(1.0)
+        sigma_used = 1.0
     solver_time = time.perf_counter() - t0
 
     if status not in ("optimal", "optimal_inaccurate") or X.value is None:
-        raise InfeasibleDesign(_diagnose(cp, build, layers, solver, status, reg, hinf_cap, h2_cap))
+        raise InfeasibleDesign(_diagnose(cp, build, layers, solver, status, reg, hinf_cap, h2_cap, bound_rows is not None))
 
     # ------------------------------------------------------------------ unscale
     Xs = 0.5 * (X.value + X.value.T)
@@ -1114,6 +1161,8 @@ def synthesize(
     t1 = time.perf_counter()
     ver = _verify(plant, chans, reg, K, Xo, gamma_solver, Qo, nu_solver, use_hinf, use_h2,
                   hinf_cap, h2_cap, units=units)
+    if bound_rows is not None:
+        ver = _verify_bounds(ver, K, sigma_used * Xo, bound_rows, bound_mu, Z0, u_bound is not None, sigma_used)
     if channel_note is not None:
         ver = dataclasses.replace(ver, notes=[channel_note, *ver.notes])
     if ver.passed and getattr(plant, "box_models", None) is not None:
@@ -1137,7 +1186,8 @@ def synthesize(
             again = synthesize(base_plant, objective=objective, a=a, b=b, hinf_cap=hinf_cap, h2_cap=h2_cap, region=region,
                                solver=solver, margin=wider, channels=channels, max_vertices=max_vertices,
                                allow_non_minimum_phase=allow_non_minimum_phase, input_weights=input_weights,
-                               output_weights=output_weights, integral=integral)
+                               output_weights=output_weights, integral=integral, u_bound=u_bound,
+                               v_bound=v_bound, z0=z0)
             again.verification.notes.append(
                 f"with margin {eps:g} the design failed only on the region's boundary ({'; '.join(ver.failures)[:300]}); "
                 f"solved again with margin {wider:g}: this design"
@@ -1185,7 +1235,7 @@ def _np_blocks(sc, layers, reg, X, Y, g, Q, nw, p1):
     return out
 
 
-def _diagnose(cp, build, layers, solver, status, reg, hinf_cap, h2_cap) -> str:
+def _diagnose(cp, build, layers, solver, status, reg, hinf_cap, h2_cap, bounds: bool = False) -> str:
     """Find the first layer of constraints that is infeasible, for the error message."""
     head = f"the synthesis LMIs are infeasible (solver {solver}: {status})"
     steps: list[tuple[set[str], str]] = [
@@ -1201,9 +1251,13 @@ def _diagnose(cp, build, layers, solver, status, reg, hinf_cap, h2_cap) -> str:
     if ch:
         steps.append((base | ch, "the performance channels cannot be satisfied together with the "
                                  "region: relax the region or the margin"))
+    if bounds:
+        steps.append((base | ch | {"bounds"}, "the input bounds cannot hold over an ellipsoid that contains z0 with "
+                                               "this region and these channels: loosen u_bound / v_bound, start closer "
+                                               "(z0) or ask for slower poles"))
     if hinf_cap is not None or h2_cap is not None:
         caps = [c for c, v in (("hinf_cap", hinf_cap), ("h2_cap", h2_cap)) if v is not None]
-        steps.append((base | ch | {"caps"}, f"the cap(s) {', '.join(caps)} are too tight: raise them"))
+        steps.append((base | ch | {"bounds"} | {"caps"}, f"the cap(s) {', '.join(caps)} are too tight: raise them"))
     for lay, msg in steps:
         cons, _ = build(lay)
         prob = cp.Problem(cp.Minimize(0), cons)
@@ -1430,6 +1484,107 @@ def _certify(plant, chans, K, X, reg, use_hinf, use_h2, hinf_cap, h2_cap) -> Cer
             + "}, did not repair it"
         )
     return cert
+
+
+#: The input bounds and z̄0 ∈ E are imposed with this relative margin, and verified without one.
+_BOUND_MARGIN = 1e-6
+
+
+def _search_level(solve_at: Any) -> tuple[str, float]:
+    """The level σ of the ellipsoid E_σ = {z̄ᵀ(σX)⁻¹z̄ ≤ 1} that minimizes the objective with the
+    input bounds and z̄0 ∈ E_σ: a grid over 10^-6 … 10^6, then golden-section search in log σ
+    between the neighbours of the best (each point one solve; the problem is DPP, so cvxpy
+    canonicalizes it once). Leaves the solution of the best σ in the variables."""
+    grid = [10.0**k for k in range(-6, 7)]
+    vals = [solve_at(s)[1] for s in grid]
+    best = int(np.argmin(vals))
+    if not math.isfinite(vals[best]):
+        return solve_at(1.0)[0], 1.0
+    lo, hi = math.log10(grid[max(best - 1, 0)]), math.log10(grid[min(best + 1, len(grid) - 1)])
+    phi = (math.sqrt(5) - 1) / 2
+    a, b = hi - phi * (hi - lo), lo + phi * (hi - lo)
+    fa, fb = solve_at(10**a)[1], solve_at(10**b)[1]
+    for _ in range(12):
+        if fa <= fb:
+            hi, b, fb = b, a, fa
+            a = hi - phi * (hi - lo)
+            fa = solve_at(10**a)[1]
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + phi * (hi - lo)
+            fb = solve_at(10**b)[1]
+    cands = [(vals[best], grid[best]), (fa, 10**a), (fb, 10**b)]
+    _, level = min(cands, key=lambda c: c[0])
+    status, _ = solve_at(level)
+    return status, level
+
+
+def _input_bounds(plant: UncertainLinearModel, u_bound: Any, v_bound: Any, z0: Any
+                  ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray]:
+    """The rows r_j and bounds μ_j of |r_j K z̄| ≤ μ_j, and the z̄0 that E must contain."""
+    n, m = plant.n, plant.m
+    if u_bound is not None and v_bound is not None:
+        raise InvalidInput("give u_bound (physical inputs) or v_bound (the outer input v), not both")
+    rows = mu = None
+    if u_bound is not None:
+        lin, op = getattr(plant, "lin", None), getattr(plant, "op", None)
+        if lin is None or op is None:
+            raise InvalidInput("u_bound needs a characterized plant (robustiol.characterize), which knows β_o(x_s); "
+                               "use v_bound on the outer input instead")
+        names = [s.name for s in lin.model.inputs]
+        if isinstance(u_bound, Mapping):
+            mu = np.full(m, np.inf)
+            for key, val in u_bound.items():
+                name = getattr(key, "name", str(key))
+                if name not in names:
+                    raise InvalidInput(f"u_bound: {key!r} is not one of {names}")
+                mu[names.index(name)] = checks.number(val, f"u_bound[{name!r}]", positive=True, finite=False)
+        else:
+            mu = np.broadcast_to(np.asarray(u_bound, dtype=float), (m,)).copy()
+        rows = np.linalg.inv(np.asarray(lin.beta_at(op.x), dtype=float))
+    elif v_bound is not None:
+        mu = np.broadcast_to(np.asarray(v_bound, dtype=float), (m,)).copy()
+        rows = np.eye(m)
+    if mu is not None:
+        if np.any(np.isnan(mu)) or np.any(mu <= 0):
+            raise InvalidInput(f"the input bounds must be > 0 (inf for none), got {mu.tolist()}")
+        keep = np.isfinite(mu)
+        rows, mu = rows[keep], mu[keep]
+    Z0 = np.zeros((0, n))
+    if z0 is not None:
+        Z0 = np.atleast_2d(np.asarray(z0, dtype=float))
+        base_n = getattr(getattr(plant, "base", None), "n", n)
+        if Z0.shape[1] == base_n and base_n < n:  # an offset-free design: ξ0 = 0
+            Z0 = np.hstack([Z0, np.zeros((Z0.shape[0], n - base_n))])
+        if Z0.ndim != 2 or Z0.shape[1] != n or not np.all(np.isfinite(Z0)):
+            raise InvalidInput(f"z0 must be (k, {n}) finite initial deviations z̄0, got shape {np.shape(z0)}")
+    if rows is None and Z0.shape[0]:
+        raise InvalidInput("z0 is used with u_bound or v_bound (it sizes the ellipsoid they hold over)")
+    return rows, mu, Z0
+
+
+def _verify_bounds(ver: Verification, K: np.ndarray, X: np.ndarray, rows: np.ndarray, mu: np.ndarray, Z0: np.ndarray,
+                   physical: bool, level: float = 1.0) -> Verification:
+    """max over E = {z̄ᵀX⁻¹z̄ ≤ 1} (X = σ × the design's X) of |r_j K z̄| = √(r_j K X Kᵀ r_jᵀ)
+    against μ_j, and z̄0 ∈ E."""
+    what = "|u_j − u_s,j|" if physical else "|v_j|"
+    peaks = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", rows @ K, X, rows @ K), 0.0))
+    failures = list(ver.failures)
+    notes = list(ver.notes)
+    tol = 1e-12  # rounding of the formulas; the solve kept a margin of _BOUND_MARGIN
+    for j, (pk, m_) in enumerate(zip(peaks, mu)):
+        if pk > m_ * (1 + tol):
+            failures.append(f"input bound: max over the ellipsoid of {what} is {pk:.6g} > {m_:g} (row {j})")
+    levels = np.array([float(z @ np.linalg.solve(X, z)) for z in Z0])
+    if levels.size and np.max(levels) > 1 + tol:
+        failures.append(f"input bound: a z̄0 lies outside the ellipsoid (z̄0ᵀX⁻¹z̄0 = {np.max(levels):.6g} > 1)")
+    notes.append(
+        f"input bound: max over the invariant ellipsoid z̄ᵀX⁻¹z̄ ≤ {level:.4g} of {what} = "
+        + ", ".join(f"{pk:.4g} (≤ {m_:g})" for pk, m_ in zip(peaks, mu))
+        + (f"; the {len(Z0)} z̄0 inside it (largest level {np.max(levels):.4g})" if levels.size else "")
+        + " — for the linear model at every vertex, without the disturbance"
+    )
+    return dataclasses.replace(ver, failures=failures, notes=notes, input_peaks=peaks)
 
 
 def _box_check(plant, channels, K, X, reg, use_hinf, use_h2, hinf_cap, h2_cap) -> BoxCheck:
