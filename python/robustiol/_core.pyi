@@ -118,6 +118,8 @@ class ClosedLoopEngine:
         settle_abs: float | npt.NDArray[np.float64] | None = None,
         quadratures: list[str] | None = None,
         kaw: npt.NDArray[np.float64] | None = None,
+        sample_time: float | None = None,
+        delay: bool = False,
     ) -> "ClosedLoopEngine": ...
     @property
     def dim(self) -> int: ...

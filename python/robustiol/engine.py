@@ -396,6 +396,14 @@ class Simulator:
         Integral gain on ξ̇ = y − y_ref.
     u_min, u_max : (m,) array_like, optional
         Input limits (saturation).
+    sample_time : float, optional
+        Sampled-data control: the controller (inner loop, outer gain, limits) runs every T_s
+        from the state at t0 + k·T_s and holds its input in between (zero-order hold); the
+        plant is integrated continuously, each step ending at the sampling instants and the
+        step control restarting there. None (default): continuous control.
+    delay : bool
+        With ``sample_time``: one sample of computation delay (the input computed at t_k is
+        applied from t_(k+1); the first interval applies the one computed at t0).
     K_aw : (m, m) array_like, optional
         Anti-windup by back-calculation: ξ̇ = y − y_ref + K_aw (u − û), û the input before the
         limits and u after (zero while none is at a limit), so the integrators follow what the
@@ -446,13 +454,15 @@ class Simulator:
         constants: Mapping[str, float] | None = None,
         quadratures: Sequence[str] = QUADRATURES,
         K_aw: Any = None,
+        sample_time: Any = None,
+        delay: bool = False,
     ):
         c = compiled
         self.arguments: dict[str, Any] = dict(
             K=K, z_ref=z_ref, y_ref=y_ref, u_ref=u_ref, theta_nominal=theta_nominal, parameters=parameters, Ki=Ki,
             u_min=u_min, u_max=u_max, x_min=x_min, x_max=x_max, settle_rel=settle_rel,
             settle_abs=settle_abs, constants=dict(constants or {}), quadratures=tuple(quadratures),
-            K_aw=K_aw,
+            K_aw=K_aw, sample_time=sample_time, delay=delay,
         )
         self.compiled = c
         self.K = _matrix(K, c.m, c.r, "K")
@@ -484,6 +494,10 @@ class Simulator:
         self._settle_abs = settle_abs if np.ndim(settle_abs) == 0 else _vector(settle_abs, c.m, "settle_abs")
         self.quadratures = _quadratures(quadratures)
         self.K_aw = None if K_aw is None else _matrix(K_aw, c.m, c.m, "K_aw")
+        self.sample_time = None if sample_time is None else checks.number(sample_time, "sample_time", positive=True)
+        self.delay = checks.flag(delay, "delay")
+        if self.delay and self.sample_time is None:
+            raise InvalidInput("delay=True needs a sample_time (the delay is one sample)")
         self._engine = self._build_engine(self.quadratures)
         self._columns = list(self._engine.metric_columns)
 
@@ -505,6 +519,8 @@ class Simulator:
             settle_abs=self._settle_abs,
             quadratures=list(quadratures),
             kaw=self.K_aw,
+            sample_time=self.sample_time,
+            delay=self.delay,
             **self._limits,
         )
 

@@ -120,6 +120,7 @@ impl ClosedLoop {
         let mut o = opts.clone();
         o.rtol = self.expand_tolerance("rtol", &opts.rtol)?;
         o.atol = self.expand_tolerance("atol", &opts.atol)?;
+        o.sample_period = self.spec.sample_time;
         o.validate(self.dim())?;
         Ok(o)
     }
@@ -179,10 +180,13 @@ impl ClosedLoop {
         let mut status = [Status::Cancelled as u8];
         let tn = t_eval.len();
         let grid = |cols: usize| try_filled("a trajectory on t_eval", size_mul("a trajectory on t_eval", tn, cols)?, f64::NAN);
+        let sampled = self.spec.sample_time.is_some();
         let mut rec = Recorder {
             t_eval: t_eval.to_vec(),
             next: 0,
             states: grid(dim)?,
+            held: if sampled { grid(2 * self.spec.m)? } else { Vec::new() },
+            t_final: opts.t_final,
         };
         // Times at t0 are the initial state itself, even if the trajectory stops there.
         while rec.next < t_eval.len() && t_eval[rec.next] == opts.t0 {
@@ -237,6 +241,11 @@ impl ClosedLoop {
                 traj.y[ti * m + j] = one.y_out[j][0];
                 traj.u[ti * m + j] = one.u[j][0];
                 traj.v[ti * m + j] = one.v[j][0];
+                // A sampled-data loop applies the held input, not the one of this state.
+                if sampled && rec.held[ti * 2 * m].is_finite() {
+                    traj.u[ti * m + j] = rec.held[ti * 2 * m + j];
+                    traj.v[ti * m + j] = rec.held[ti * 2 * m + m + j];
+                }
             }
         }
         Ok(traj)
@@ -329,10 +338,52 @@ pub struct Trajectory {
     pub metrics: Vec<f64>,
 }
 
+/// The zero-order hold of a sampled-data loop on `L` lanes: a sampling instant pending per
+/// lane (the next evaluation is at it), the held (u, u − û, v) per input (3m), and, for a
+/// computation delay, the ones computed at the last instant.
+struct Hold<const L: usize> {
+    pending: [bool; L],
+    has_prev: [bool; L],
+    held: Vec<[f64; L]>,
+    prev: Vec<[f64; L]>,
+}
+
+impl<const L: usize> Hold<L> {
+    /// On lanes at a sampling instant the (u, u − û, v) just computed become the held ones
+    /// (with a delay, those of the previous instant); then every lane applies its held values.
+    #[inline(always)]
+    fn apply(&mut self, u: &mut [[f64; L]], cut: &mut [[f64; L]], v: &mut [[f64; L]], delay: bool) {
+        let m = u.len();
+        for l in 0..L {
+            if !self.pending[l] {
+                continue;
+            }
+            self.pending[l] = false;
+            for j in 0..m {
+                for (q, val) in [u[j][l], cut[j][l], v[j][l]].into_iter().enumerate() {
+                    let i = q * m + j;
+                    self.held[i][l] = if delay && self.has_prev[l] { self.prev[i][l] } else { val };
+                    self.prev[i][l] = val;
+                }
+            }
+            self.has_prev[l] = true;
+        }
+        for j in 0..m {
+            u[j] = self.held[j];
+            cut[j] = self.held[m + j];
+            v[j] = self.held[2 * m + j];
+        }
+    }
+}
+
 struct Recorder {
     t_eval: Vec<f64>,
     next: usize,
     states: Vec<f64>,
+    /// Sampled-data loops: the held u and v at each output time (T × 2m), NaN where not
+    /// recorded (times at t0).
+    held: Vec<f64>,
+    t_final: f64,
 }
 
 /// A closed loop on `L` lanes: its right-hand side, per-lane metrics, and where results go.
@@ -352,6 +403,8 @@ pub struct ClosedLoopLanes<'a, const L: usize> {
     /// u − û per input: what the limits cut off (anti-windup).
     cut: Vec<[f64; L]>,
     v: Vec<[f64; L]>,
+    /// Sampled-data loops: the zero-order hold.
+    zoh: Hold<L>,
     /// Running metrics per lane.
     tracker: Tracker<L>,
     // Outputs of the latest evaluation, gathered (the β block is solved in place).
@@ -390,6 +443,12 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             u: vec![[0.0; L]; m],
             cut: vec![[0.0; L]; m],
             v: vec![[0.0; L]; m],
+            zoh: Hold {
+                pending: [false; L],
+                has_prev: [false; L],
+                held: vec![[0.0; L]; 3 * m],
+                prev: vec![[0.0; L]; 3 * m],
+            },
             tracker: Tracker::new(&cl.layout),
             outs: vec![[0.0; L]; cl.out_reg.len()],
             rhs: vec![[0.0; L]; m],
@@ -423,6 +482,11 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         }
         self.dirty = true;
         self.tracker.reset(lane);
+        self.zoh.has_prev[lane] = false;
+    }
+
+    fn sample(&mut self, lane: usize) {
+        self.zoh.pending[lane] = true;
     }
 
     #[inline(always)]
@@ -474,24 +538,29 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         solve_lanes(m, beta, &mut self.rhs, &mut self.col, &mut ok);
         // u within its limits, and the integrands Σ_j w(u_j − u_ref,j) of the input integrals.
         let mut input_integrand = [[0.0; L]; metrics::N_INPUT_INTEGRALS];
-        for ((((uj, rj), (&lo, &hi)), &ur), cj) in self
+        for ((uj, rj), ((&lo, &hi), cj)) in self
             .u
             .iter_mut()
             .zip(&self.rhs)
-            .zip(s.u_min.iter().zip(&s.u_max))
-            .zip(&s.u_ref)
-            .zip(self.cut.iter_mut())
+            .zip(s.u_min.iter().zip(&s.u_max).zip(self.cut.iter_mut()))
         {
             let mut u = [0.0; L];
             for l in 0..L {
                 u[l] = rj[l].max(lo).min(hi);
                 cj[l] = u[l] - rj[l];
-                let du = u[l] - ur;
+            }
+            *uj = u;
+        }
+        if s.sample_time.is_some() {
+            self.zoh.apply(&mut self.u, &mut self.cut, &mut self.v, s.delay);
+        }
+        for (uj, &ur) in self.u.iter().zip(&s.u_ref) {
+            for l in 0..L {
+                let du = uj[l] - ur;
                 for (acc, &(w, _)) in input_integrand.iter_mut().zip(&metrics::INPUT_INTEGRALS) {
                     acc[l] += metrics::weight(w, du);
                 }
             }
-            *uj = u;
         }
         // ẋ = f + g u.
         for ((di, fi), gi) in dy[..n].iter_mut().zip(f.iter()).zip(g.chunks_exact(m)) {
@@ -584,11 +653,22 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
 
     fn accepted(&mut self, step: &StepView<'_, L>) {
         let dim = self.cl.dim();
+        let m = self.cl.spec.m;
         if let Some(rec) = self.recorder.as_deref_mut() {
             let t_end = step.t + step.h;
-            while rec.next < rec.t_eval.len() && rec.t_eval[rec.next] <= t_end {
+            let sampled = !rec.held.is_empty();
+            // A sampled loop's input jumps at the step's end (a sampling instant): an output
+            // time there takes the next step's held input, unless it is t_final.
+            let within = |t: f64| if sampled && t_end < rec.t_final { t < t_end } else { t <= t_end };
+            while rec.next < rec.t_eval.len() && within(rec.t_eval[rec.next]) {
                 let i = rec.next;
                 step.interpolate(rec.t_eval[i], &mut rec.states[i * dim..(i + 1) * dim]);
+                if sampled {
+                    for j in 0..m {
+                        rec.held[i * 2 * m + j] = self.zoh.held[j][step.lane];
+                        rec.held[i * 2 * m + m + j] = self.zoh.held[2 * m + j][step.lane];
+                    }
+                }
                 rec.next += 1;
             }
         }

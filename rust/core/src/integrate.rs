@@ -65,6 +65,11 @@ pub struct SolveOptions {
     pub max_step: f64,
     /// Attempted steps (accepted + rejected) before [`Status::StepLimit`].
     pub max_steps: u64,
+    /// Sampled-data problems: a step never crosses t0 + k·T_s; at each such instant the
+    /// problem is told ([`LaneProblem::sample`]) and the integration restarts there: f is
+    /// evaluated anew (the first-same-as-last derivative belongs to the old input) and the
+    /// next step starts from the size the error control last proposed. `None`: continuous.
+    pub sample_period: Option<f64>,
 }
 
 impl SolveOptions {
@@ -88,6 +93,7 @@ impl SolveOptions {
             min_step: 0.0,
             max_step: f64::INFINITY,
             max_steps: DEFAULT_MAX_STEPS,
+            sample_period: None,
         }
     }
 
@@ -111,6 +117,11 @@ impl SolveOptions {
         };
         finite("t0", self.t0)?;
         finite("t_final", self.t_final)?;
+        if let Some(ts) = self.sample_period {
+            if !(ts.is_finite() && ts > 0.0) {
+                return Err(Error::input(format!("the sample period must be finite and > 0, got {ts}")));
+            }
+        }
         if self.t_final <= self.t0 {
             return Err(Error::input(format!(
                 "t_final must be greater than t0, got t0 = {}, t_final = {}",
@@ -246,6 +257,10 @@ pub trait LaneProblem<const L: usize> {
     fn observe(&mut self, lane: usize, t: f64, y: &[[f64; L]]) -> Option<Status>;
     /// Called once per trajectory when it ends; `y` holds its last accepted state.
     fn finish(&mut self, lane: usize, sample: usize, outcome: &Outcome, y: &[[f64; L]]);
+    /// A sampling instant of lane `lane` (sampled-data problems, [`SolveOptions::sample_period`]):
+    /// called at the trajectory's start and at every t0 + k·T_s it reaches, just before f is
+    /// evaluated there at the state of that instant.
+    fn sample(&mut self, _lane: usize) {}
     /// Called for samples that were never started because the run was cancelled.
     fn skip(&mut self, sample: usize);
     /// Called after every accepted step, before the lane moves to the new point.
@@ -266,6 +281,10 @@ struct Lane {
     after_reject: bool,
     /// Why the latest rejection happened when it was not the error estimate.
     cause: Option<Status>,
+    /// Restarting at a sampling instant (not a new trajectory).
+    restart: bool,
+    /// Sampling instants passed (the next is t0 + k·T_s).
+    k_sample: u64,
 }
 
 impl Lane {
@@ -281,6 +300,8 @@ impl Lane {
         nfev: 0,
         after_reject: false,
         cause: None,
+        restart: false,
+        k_sample: 0,
     };
 }
 
@@ -322,6 +343,10 @@ struct Runner<'o, const L: usize> {
     t_eval: [f64; L],
     /// This step's size per lane.
     h: [f64; L],
+    /// This step ends at a sampling instant.
+    at_sample: [bool; L],
+    /// The step size planned before it was shortened to end at the sampling instant.
+    planned: [f64; L],
 }
 
 impl<'o, const L: usize> Runner<'o, L> {
@@ -350,6 +375,17 @@ impl<'o, const L: usize> Runner<'o, L> {
             f1: vec![[0.0; L]; dim],
             t_eval: [0.0; L],
             h: [0.0; L],
+            at_sample: [false; L],
+            planned: [0.0; L],
+        }
+    }
+
+    /// The next sampling instant of lane `l` (∞ for a continuous problem).
+    #[inline(always)]
+    fn next_sample(&self, l: usize) -> f64 {
+        match self.opts.sample_period {
+            Some(ts) => self.opts.t0 + (self.lanes[l].k_sample + 1) as f64 * ts,
+            None => f64::INFINITY,
         }
     }
 
@@ -442,6 +478,9 @@ impl<'o, const L: usize> Runner<'o, L> {
         while self.lanes.iter().any(|ln| ln.need_init) {
             for l in 0..L {
                 self.t_eval[l] = self.lanes[l].t;
+                if self.lanes[l].need_init && self.opts.sample_period.is_some() {
+                    problem.sample(l);
+                }
             }
             let mut fail = [None; L];
             problem.eval(&self.t_eval, &self.y, &mut self.dy, &mut fail);
@@ -457,12 +496,19 @@ impl<'o, const L: usize> Runner<'o, L> {
                 self.lanes[l].need_init = false;
                 self.lanes[l].nfev += 1;
                 let t = self.lanes[l].t;
+                let restart = std::mem::replace(&mut self.lanes[l].restart, false);
                 if let Some(st) = fail[l] {
                     self.finish(problem, ctl, l, st);
                     continue;
                 }
                 if !Self::lane_finite(&self.y, l) || !Self::lane_finite(&self.dy, l) {
                     self.finish(problem, ctl, l, Status::Diverged);
+                    continue;
+                }
+                // A restart was observed when its step was accepted, and keeps the step size
+                // the error control proposed there (its first step is then clipped to the
+                // interval); only f(t_k, y) is new.
+                if restart {
                     continue;
                 }
                 if let Some(st) = problem.observe(l, t, &self.y) {
@@ -551,7 +597,13 @@ impl<'o, const L: usize> Runner<'o, L> {
             }
             let mut hl = ln.h.min(opts.max_step).max(step_floor(opts, ln.t));
             let rest = opts.t_final - ln.t;
-            if hl >= rest || rest - hl <= 1e-10 * hl {
+            let to_sample = self.next_sample(l) - ln.t;
+            self.at_sample[l] = false;
+            if to_sample < rest && (hl >= to_sample || to_sample - hl <= 1e-10 * hl) {
+                self.planned[l] = hl;
+                hl = to_sample;
+                self.at_sample[l] = true;
+            } else if hl >= rest || rest - hl <= 1e-10 * hl {
                 hl = rest;
                 last[l] = true;
             }
@@ -732,13 +784,23 @@ impl<'o, const L: usize> Runner<'o, L> {
                 k0[l] = ks[l];
             }
         }
+        let at_sample = self.at_sample[l] && !last;
+        let t_sample = self.next_sample(l);
         let ln = &mut self.lanes[l];
-        ln.t = if last { opts.t_final } else { t + h };
+        ln.t = if last {
+            opts.t_final
+        } else if at_sample {
+            t_sample
+        } else {
+            t + h
+        };
         ln.steps += 1;
         ln.after_reject = false;
         ln.cause = None;
         if self.adaptive {
-            ln.h = h * factor;
+            // A step shortened to a sampling instant says little about the next one: its
+            // growth is capped at the size planned before the shortening.
+            ln.h = if at_sample { (h * factor).min(self.planned[l]) } else { h * factor };
         }
         let t_new = ln.t;
         let limit_hit = ln.attempts >= opts.max_steps;
@@ -753,6 +815,13 @@ impl<'o, const L: usize> Runner<'o, L> {
             self.finish(problem, ctl, l, Status::Ok);
         } else if limit_hit {
             self.finish(problem, ctl, l, Status::StepLimit);
+        } else if at_sample {
+            // A sampling instant: the held input changes, so f(t, y) is evaluated anew and
+            // the step control restarts (start_lanes, without a second observation).
+            let ln = &mut self.lanes[l];
+            ln.k_sample += 1;
+            ln.need_init = true;
+            ln.restart = true;
         }
     }
 }
@@ -850,5 +919,73 @@ mod tests {
             assert_eq!(all.out[i].1.status, Status::Ok);
             assert!((all.out[i].0 - (2.0 * lambda[i]).exp()).abs() < 1e-7);
         }
+    }
+
+    /// y' = −c·y(t_k) on [t_k, t_(k+1)): the input sampled and held. Piecewise linear, so the
+    /// integrator is exact and y(t_k) = (1 − c T_s)^k y0 — a known answer for the sampling.
+    struct Held {
+        c: Vec<f64>,
+        lane_c: [f64; 4],
+        held: [f64; 4],
+        pending: [bool; 4],
+        samples: [u32; 4],
+        out: Vec<(f64, u32, Outcome)>,
+    }
+
+    impl LaneProblem<4> for Held {
+        fn dim(&self) -> usize {
+            1
+        }
+        fn load(&mut self, lane: usize, sample: usize, y0: &mut [f64]) {
+            self.lane_c[lane] = self.c[sample];
+            self.samples[lane] = 0;
+            y0[0] = 2.0;
+        }
+        fn eval(&mut self, _t: &[f64; 4], y: &[[f64; 4]], dy: &mut [[f64; 4]], _f: &mut [Option<Status>; 4]) {
+            for l in 0..4 {
+                if self.pending[l] {
+                    self.held[l] = -self.lane_c[l] * y[0][l];
+                    self.pending[l] = false;
+                }
+                dy[0][l] = self.held[l];
+            }
+        }
+        fn observe(&mut self, _: usize, _: f64, _: &[[f64; 4]]) -> Option<Status> {
+            None
+        }
+        fn finish(&mut self, lane: usize, sample: usize, o: &Outcome, y: &[[f64; 4]]) {
+            self.out[sample] = (y[0][lane], self.samples[lane], *o);
+        }
+        fn skip(&mut self, _: usize) {}
+        fn sample(&mut self, lane: usize) {
+            self.pending[lane] = true;
+            self.samples[lane] += 1;
+        }
+    }
+
+    #[test]
+    fn sampling_instants_hold_the_input_and_restart_the_steps() {
+        let c: Vec<f64> = (0..6).map(|i| 0.5 + 0.25 * i as f64).collect();
+        let ts = 0.1;
+        for opts in [
+            SolveOptions { sample_period: Some(ts), ..SolveOptions::dopri5(0.0, 2.05, 1e-8, 1e-10) },
+            SolveOptions { sample_period: Some(ts), ..SolveOptions::rk4(0.0, 2.05, 0.03) },
+        ] {
+            let none = (0.0, 0, Outcome { status: Status::Cancelled, t_end: 0.0, steps: 0, rejected: 0, nfev: 0 });
+            let mut p = Held { c: c.clone(), lane_c: [0.0; 4], held: [0.0; 4], pending: [false; 4], samples: [0; 4], out: vec![none; 6] };
+            run_lanes(&mut p, 0..6, &opts, &Control::new());
+            for (i, &ci) in c.iter().enumerate() {
+                let (y, n_samples, o) = p.out[i];
+                assert_eq!(o.status, Status::Ok);
+                // Instants t0 and 0.1, …, 2.0 (21 of them), then 0.05 held to t_final.
+                assert_eq!(n_samples, 21);
+                let y20 = 2.0 * (1.0 - ci * ts).powi(20);
+                let want = y20 * (1.0 - ci * 0.05);
+                assert!((y - want).abs() <= 1e-12 * want.abs().max(1.0), "{i}: {y} vs {want}");
+                assert!((o.t_end - 2.05).abs() < 1e-15);
+            }
+        }
+        let bad = SolveOptions { sample_period: Some(0.0), ..SolveOptions::dopri5(0.0, 1.0, 1e-8, 1e-10) };
+        assert!(bad.validate(1).is_err());
     }
 }

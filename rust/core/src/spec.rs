@@ -35,6 +35,13 @@ pub struct ClosedLoopSpec {
     /// unsaturated input and u its saturated value (zero while no input is at a limit), so the
     /// integrators track what the actuators deliver instead of winding up. `None`: no anti-windup.
     pub kaw: Option<Vec<f64>>,
+    /// Sampled-data control: the controller (inner loop, outer gain, limits) is evaluated at
+    /// t0 + k·T_s from the state there and its input held in between (zero-order hold); the
+    /// plant (and ξ, the metric integrals) is integrated continuously. `None`: continuous.
+    pub sample_time: Option<f64>,
+    /// With `sample_time`: one sample of computation delay — the input computed at t_k is
+    /// applied from t_(k+1) (the first interval applies the one computed at t0).
+    pub delay: bool,
     /// Output set-point, length m (metrics and integral action).
     pub y_ref: Vec<f64>,
     /// Steady-state input, length m (control effort ∫‖u − u_ref‖²).
@@ -68,6 +75,8 @@ impl ClosedLoopSpec {
             z_ref: vec![0.0; r],
             ki: None,
             kaw: None,
+            sample_time: None,
+            delay: false,
             y_ref: vec![0.0; m],
             u_ref: vec![0.0; m],
             u_min: vec![f64::NEG_INFINITY; m],
@@ -127,6 +136,13 @@ impl ClosedLoopSpec {
         if let Some(kaw) = &s.kaw {
             check_len("K_aw", kaw, s.m * s.m)?;
             check_finite("K_aw", kaw)?;
+        }
+        if let Some(ts) = s.sample_time {
+            if !(ts.is_finite() && ts > 0.0) {
+                return Err(Error::input(format!("the sample time T_s must be finite and > 0, got {ts}")));
+            }
+        } else if s.delay {
+            return Err(Error::input("a computation delay needs a sample time".to_string()));
         }
         if let Some(ki) = &s.ki {
             check_len("Ki", ki, s.m * s.m)?;

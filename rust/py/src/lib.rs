@@ -358,6 +358,7 @@ fn solve_options(
         min_step,
         max_step,
         max_steps,
+        sample_period: None,
     })
 }
 
@@ -373,7 +374,7 @@ impl ClosedLoopEngine {
     #[new]
     #[pyo3(signature = (program, *, n, m, p, r, constants, k, z_ref, y_ref, u_ref, ki=None,
                         u_min=None, u_max=None, x_min=None, x_max=None, settle_rel=0.02,
-                        settle_abs=None, quadratures=None, kaw=None))]
+                        settle_abs=None, quadratures=None, kaw=None, sample_time=None, delay=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         program: PyRef<'_, Program>,
@@ -395,6 +396,8 @@ impl ClosedLoopEngine {
         settle_abs: Option<&Bound<'_, PyAny>>,
         quadratures: Option<Vec<String>>,
         kaw: Option<&Bound<'_, PyAny>>,
+        sample_time: Option<f64>,
+        delay: bool,
     ) -> PyResult<Self> {
         let mut spec = core::ClosedLoopSpec::new(n, m, p, vec1("constants", constants)?, r, mat("K", k, m, r)?);
         spec.z_ref = vec1("z_ref", z_ref)?;
@@ -404,6 +407,8 @@ impl ClosedLoopEngine {
             Some(o) if !o.is_none() => Some(mat("Ki", o, m, m)?),
             _ => None,
         };
+        spec.sample_time = sample_time;
+        spec.delay = delay;
         spec.kaw = match kaw {
             Some(o) if !o.is_none() => Some(mat("K_aw", o, m, m)?),
             _ => None,

@@ -1,0 +1,57 @@
+"""Sampled-data benchmark: cost per trajectory of the CSTR loop with a zero-order hold every
+T_s relative to the same continuous loop, measured side by side in one run (one thread, the
+same 20 000 samples of A2 uniform over the box, x0 of Fig. 3, 10 min, DP5(4) at the default
+tolerances; best of three).
+
+Each sampling instant ends a step and costs one new evaluation of f; an interval shorter than
+the continuous integrator's own step (10 min / ≈ 60 steps here) costs at least one step of its
+own, so the ratio grows like (mean continuous step) / T_s once T_s is below it.
+
+Usage::
+
+    python benches/sampled_bench.py [--n 20000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from robustiol import ClosedLoop
+from robustiol.examples import cstr
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=20000)
+    args = ap.parse_args()
+    M = cstr.model()
+    C_A, C_B, T = M.states
+    op = M.steady_state(outputs={T: 378.73}, inputs={"F_V": 0.1})
+    lin = M.io_linearize(op)
+    a2 = np.random.default_rng(0).uniform(*cstr.A2_RANGE, size=(args.n, 1))
+    rows = []
+    for name, K, ts_list in (("robust (69)", cstr.K_ROBUST, (None, 0.5, 0.2, 0.05, 0.02)),
+                             ("conventional (68)", cstr.K_CONVENTIONAL, (None, 0.5, 0.2, 0.05))):
+        base = None
+        for ts in ts_list:
+            cl = ClosedLoop(lin, op, K, sample_time=ts)
+            cl.sweep(a2[:200], cstr.X0_FIG3, 10.0, threads=1)  # warm-up
+            best, res = float("inf"), None
+            for _ in range(3):
+                t0 = time.perf_counter()
+                res = cl.sweep(a2, cstr.X0_FIG3, 10.0, threads=1)
+                best = min(best, time.perf_counter() - t0)
+            base = best if ts is None else base
+            ok = float(np.mean(res.status == 0)) if res.status.dtype.kind in "iu" else float(np.mean(res.status == "ok"))
+            rows.append((name, ts, best / args.n * 1e6, best / base, float(np.mean(res.metrics["nfev"])),
+                         float(np.mean(res.metrics["steps"])), ok))
+    print(f"{'design':<18} {'T_s (min)':>9} {'µs/traj':>9} {'ratio':>6} {'nfev':>7} {'steps':>6} {'ok':>5}")
+    for name, ts, us, ratio, nfev, steps, ok in rows:
+        print(f"{name:<18} {('continuous' if ts is None else f'{ts:g}'):>9} {us:9.1f} {ratio:6.2f} {nfev:7.0f} {steps:6.0f} {ok:5.2f}")
+
+
+if __name__ == "__main__":
+    main()
