@@ -19,3 +19,12 @@ def cstr_setup() -> SimpleNamespace:
     x = op.x
     region = {"C_A": (x[0] - 0.1, x[0] + 0.1), "C_B": (x[1] - 0.1, x[1] + 0.1), "T": (x[2] - 10, x[2] + 10)}
     return SimpleNamespace(M=M, op=op, lin=M.io_linearize(op), region=region)
+
+
+@pytest.fixture(scope="session")
+def cstr_plant(cstr_setup: SimpleNamespace) -> tuple:
+    """(lin, op, plant): the CSTR of ``cstr_setup`` characterized (Lemmas 1–2, certified W_d)."""
+    from robustiol import characterize
+
+    s = cstr_setup
+    return s.lin, s.op, characterize(s.lin, s.op, region=s.region)

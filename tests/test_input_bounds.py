@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from robustiol import ClosedLoop, characterize, regions, synthesize
+from robustiol import ClosedLoop, regions, synthesize
 from robustiol.errors import InvalidInput
 from robustiol.examples import cstr
 from robustiol.polytope import UncertainLinearModel
@@ -52,16 +52,10 @@ def test_the_outer_input_stays_within_its_bound_from_every_start_in_the_ellipsoi
         synthesize(plant, v_bound=1.0, z0=np.ones((2, 3)))
 
 
-def test_the_cstr_heat_duty_bound_trades_speed_for_heat():
+def test_the_cstr_heat_duty_bound_trades_speed_for_heat(cstr_plant):
     """u_bound={"Q": μ} keeps the linearized heat duty |Q − Q_s| ≈ |(β_o(x_s)⁻¹ K z̄)_Q| within μ
     over an ellipsoid holding Fig. 3's start: a tighter bound, a slower temperature loop."""
-    M = cstr.model()
-    C_A, C_B, T = M.states
-    op = M.steady_state(outputs={T: 378.73}, inputs={"F_V": 0.1})
-    lin = M.io_linearize(op)
-    x = op.x
-    plant = characterize(lin, op, region={"C_A": (x[0] - .1, x[0] + .1), "C_B": (x[1] - .1, x[1] + .1),
-                                          "T": (x[2] - 10, x[2] + 10)})
+    lin, op, plant = cstr_plant
     z0 = lin.z_at(np.array(cstr.X0_FIG3)) - lin.z_at(op.x)
     t = np.linspace(0.0, 10.0, 1001)
     settle, peaks = [], []

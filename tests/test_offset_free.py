@@ -9,7 +9,7 @@ import scipy.linalg as sla
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from robustiol import ClosedLoop, Model, characterize, regions, synthesize
+from robustiol import ClosedLoop, Model, regions, synthesize
 from robustiol.errors import InvalidInput
 from robustiol.examples import cstr
 from robustiol.parameters import Uncertain
@@ -39,18 +39,6 @@ def test_one_vertex_integral_h2_design_is_the_lqr_of_the_augmented_system():
         with_integral_action(plant)
     with pytest.raises(InvalidInput, match="already has integral action"):
         with_integral_action(aug, C)
-
-
-@pytest.fixture(scope="module")
-def cstr_plant():
-    M = cstr.model()
-    C_A, C_B, T = M.states
-    op = M.steady_state(outputs={T: 378.73}, inputs={"F_V": 0.1})
-    lin = M.io_linearize(op)
-    x = op.x
-    plant = characterize(lin, op, region={"C_A": (x[0] - .1, x[0] + .1), "C_B": (x[1] - .1, x[1] + .1),
-                                          "T": (x[2] - 10, x[2] + 10)})
-    return lin, op, plant
 
 
 def test_the_offset_free_cstr_design_leaves_no_offset_anywhere_in_the_box(cstr_plant):
