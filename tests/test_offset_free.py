@@ -64,6 +64,31 @@ def test_the_offset_free_cstr_design_leaves_no_offset_anywhere_in_the_box(cstr_p
     assert all(abs(o[1]) > 0.05 for o in off)  # the plain design's T offset at the box's ends (K)
     with pytest.raises(InvalidInput, match="carries its integral gain"):
         ClosedLoop(lin, op, d, integral=-1.0)
+    from robustiol import certify
+
+    with pytest.raises(InvalidInput, match="certify does not cover offset-free designs yet"):
+        certify(d)
+
+
+def test_an_integral_design_failing_only_on_the_region_lmi_is_solved_again_with_a_larger_margin():
+    """With the paper's channel and Re s < −3 (the CSTR at the README's T_s = 378.73 K) Clarabel
+    returns a point whose region LMI misses by ≈ 2e-7, the poles themselves inside: a
+    region-only failure, so the design is solved once more with 100× the default margin, and
+    says so."""
+    from robustiol import characterize
+
+    M = cstr.model()
+    op = M.steady_state(outputs={M.states[2]: 378.73}, inputs={"F_V": 0.1})
+    lin = M.io_linearize(op)
+    x = op.x
+    plant = characterize(lin, op, region={"C_A": (x[0] - .1, x[0] + .1), "C_B": (x[1] - .1, x[1] + .1),
+                                          "T": (x[2] - 10, x[2] + 10)})
+    d = synthesize(plant, region=regions.HalfPlane(3.0), integral=True, input_weights="outer")
+    assert d.verification.passed
+    assert any("failed only on the region's boundary" in n and "solved again with margin 1e-05" in n
+               for n in d.verification.notes), d.verification.notes
+    for a, b in zip(d.plant.A_vertices, d.plant.B_vertices):
+        assert np.all(np.linalg.eigvals(a + b @ d.K).real < -3.0)
 
 
 def _pi_loop():

@@ -223,6 +223,10 @@ def certify(
         The design's plant is not a characterized model, or failed verification.
     """
     plant = design.plant
+    if isinstance(getattr(plant, "base", None), CharacterizedModel):
+        raise InvalidInput("certify does not cover offset-free designs yet (synthesize(..., integral=True)): its "
+                           "argument is for v = K z̄ without integral states; certify the design without integral action, "
+                           "or check the loop by simulation (robustiol.montecarlo)")
     if not isinstance(plant, CharacterizedModel):
         raise InvalidInput("certify needs a design of a characterized model (robustiol.characterize): it reads the "
                            "region and the rest bound W_d from it")

@@ -1179,9 +1179,10 @@ def synthesize(
         msg = ("the design failed its own verification: " + "; ".join(ver.failures)
                + f" (solver {solver} status {status}). Relax the region or caps, increase margin, "
                "or try another solver.\n" + design.summary())
-        if margin is None and all("has poles outside the region" in f for f in ver.failures):
-            # The LMIs put poles on the region's edge up to the solver's accuracy; a larger
-            # margin pulls them inside. Once (the margin is then given), and said.
+        if margin is None and all(_region_failure(f) for f in ver.failures):
+            # The LMIs put poles on the region's edge (or leave the region LMI violated) up to
+            # the solver's accuracy; a larger margin pulls them strictly inside. Once (the
+            # margin is then given), and said.
             wider = 100.0 * eps
             again = synthesize(base_plant, objective=objective, a=a, b=b, hinf_cap=hinf_cap, h2_cap=h2_cap, region=region,
                                solver=solver, margin=wider, channels=channels, max_vertices=max_vertices,
@@ -1488,6 +1489,13 @@ def _certify(plant, chans, K, X, reg, use_hinf, use_h2, hinf_cap, h2_cap) -> Cer
 
 #: The input bounds and z̄0 ∈ E are imposed with this relative margin, and verified without one.
 _BOUND_MARGIN = 1e-6
+
+
+def _region_failure(failure: str) -> bool:
+    """Whether a verification failure is about the pole region only (its LMI at the solver's
+    point or in the certificate, or poles outside it): what a larger margin repairs."""
+    return ("has poles outside the region" in failure or "LMI family 'region'" in failure
+            or failure.startswith("certificate: the region LMI"))
 
 
 def _search_level(solve_at: Any) -> tuple[str, float]:
