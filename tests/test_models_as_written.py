@@ -97,9 +97,16 @@ def test_poles_on_the_region_boundary_within_tolerance_are_accepted_and_said():
             assert outside and not v.notes
 
 
-def test_a_design_failing_only_on_the_boundary_is_solved_again_with_a_larger_margin(monkeypatch, cstr_setup):
-    """The retry of synthesize: when the only failures are poles outside the region, it solves
-    once more with 100× the margin and says so (the first verification is made to fail here)."""
+@pytest.mark.parametrize("failure", [
+    "vertex 0 has poles outside the region HalfPlane(11): [(-10.99999999+0j)]",
+    "LMI family 'region' (pole-region) at vertex 0 is violated at the solver's point by 2.11e-07",
+    "certificate: the region LMI of HalfPlane(alpha=11) at vertex 0 does not hold with the returned (X, K)",
+])
+def test_a_design_failing_only_on_the_boundary_is_solved_again_with_a_larger_margin(monkeypatch, cstr_setup, failure):
+    """The retry of synthesize: when every failure is about the pole region (poles outside it, or
+    its LMI at the solver's point or in the certificate), it solves once more with 100× the
+    margin and says so (the first verification is made to fail here); any other failure is
+    raised."""
     import sys
 
     S = sys.modules["robustiol.synthesis"]
@@ -111,7 +118,7 @@ def test_a_design_failing_only_on_the_boundary_is_solved_again_with_a_larger_mar
         v = real(*args, **kwargs)
         calls.append(v)
         if len(calls) == 1:
-            v.failures.append("vertex 0 has poles outside the region HalfPlane(11): [(-10.99999999+0j)]")
+            v.failures.append(failure)
         return v
 
     monkeypatch.setattr(S, "_verify", first_fails)
@@ -121,7 +128,7 @@ def test_a_design_failing_only_on_the_boundary_is_solved_again_with_a_larger_mar
     assert any("solved again with margin 1e-05" in n for n in d.verification.notes), d.verification.notes
     # A margin the caller chose is not second-guessed: the failure is raised.
     calls.clear()
-    with pytest.raises(S.InfeasibleDesign, match="poles outside the region"):
+    with pytest.raises(S.InfeasibleDesign, match="failed its own verification"):
         synthesize(plant, region=regions.HalfPlane(11.0), margin=1e-7)
 
 

@@ -70,11 +70,13 @@ def test_the_offset_free_cstr_design_leaves_no_offset_anywhere_in_the_box(cstr_p
         certify(d)
 
 
-def test_an_integral_design_failing_only_on_the_region_lmi_is_solved_again_with_a_larger_margin():
-    """With the paper's channel and Re s < −3 (the CSTR at the README's T_s = 378.73 K) Clarabel
-    returns a point whose region LMI misses by ≈ 2e-7, the poles themselves inside: a
-    region-only failure, so the design is solved once more with 100× the default margin, and
-    says so."""
+@pytest.mark.parametrize("alpha", [3.0, 8.0, 11.0])
+@pytest.mark.parametrize("channel", ["outer", None])
+def test_fast_offset_free_designs_are_well_conditioned(alpha, channel):
+    """Fast offset-free designs (integral gains of 150–300 at Re s < −11): ξ is measured in
+    units of y/(2α) in the solve, so X's integral block is not α² times smaller than its z block;
+    unscaled, Clarabel failed (X ≻ 0 or the H∞ LMI missed by ≈ 1e-6, or a solver error) in
+    three of four cases at Re s < −8 and −11."""
     from robustiol import characterize
 
     M = cstr.model()
@@ -83,12 +85,10 @@ def test_an_integral_design_failing_only_on_the_region_lmi_is_solved_again_with_
     x = op.x
     plant = characterize(lin, op, region={"C_A": (x[0] - .1, x[0] + .1), "C_B": (x[1] - .1, x[1] + .1),
                                           "T": (x[2] - 10, x[2] + 10)})
-    d = synthesize(plant, region=regions.HalfPlane(3.0), integral=True, input_weights="outer")
-    assert d.verification.passed
-    assert any("failed only on the region's boundary" in n and "solved again with margin 1e-05" in n
-               for n in d.verification.notes), d.verification.notes
+    d = synthesize(plant, region=regions.HalfPlane(alpha), integral=True, input_weights=channel)
+    assert d.verification.passed and d.verification.certificate.passed
     for a, b in zip(d.plant.A_vertices, d.plant.B_vertices):
-        assert np.all(np.linalg.eigvals(a + b @ d.K).real < -3.0)
+        assert np.all(np.linalg.eigvals(a + b @ d.K).real < -alpha)
 
 
 def _pi_loop():

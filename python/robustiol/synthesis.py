@@ -716,10 +716,23 @@ def _pow2(x: float) -> float:
     return 2.0 ** round(math.log2(x))
 
 
-def _normalization(plant: UncertainLinearModel, chans: list[dict[str, np.ndarray]], *, pow2: bool = False) -> _Units:
+def _normalization(plant: UncertainLinearModel, chans: list[dict[str, np.ndarray]], *, pow2: bool = False,
+                   reg: Region | None = None) -> _Units:
     """Scaled vertex data (module docstring, "Numerics"); with ``pow2`` the scalars are rounded
-    to powers of two so that the whole rescaling is exact in floating point."""
+    to powers of two so that the whole rescaling is exact in floating point. With ``reg``, an
+    offset-free plant's integral states are scaled by the region's time scale (see
+    :func:`_state_scaling`)."""
     d = _state_scaling(plant, chans)
+    if isinstance(plant, IntegralAugmented) and reg is not None:
+        # ξ = ∫(y − y_s) is of the size of y times the loop's time scale 1/α (α the slowest
+        # decay the region allows): measured in units of y/(2α) (a power of two), X's integral
+        # block is of the size of its z block instead of ≈ α² times smaller (near-singular for
+        # fast regions; on the CSTR 39 of 40 region/channel/objective cases then pass, against
+        # about half before).
+        slow = -reg.real_interval()[1]
+        if math.isfinite(slow) and slow > 0:
+            d = d.copy()
+            d[plant.base.n:] *= 2.0 ** round(math.log2(0.5 / slow))
     Dinv = 1.0 / d
     sc = []  # scaled data per vertex
     for k in range(plant.n_vertices):
@@ -1013,7 +1026,7 @@ def synthesize(
             )
 
     # ------------------------------------------------------------------ scaling
-    units = _normalization(plant, chans)
+    units = _normalization(plant, chans, reg=reg)
     d, sc = units.d, units.sc
     Dinv = 1.0 / d
     s_w = units.s_w
