@@ -19,6 +19,7 @@ from . import checks
 from .errors import InvalidInput
 from .iolin import IOLinearization, require_minimum_phase
 from .operating_point import OperatingPoint
+from .polytope import chain_outputs
 from .synthesis import Design
 
 __all__ = ["ClosedLoop", "chain_gains"]
@@ -199,14 +200,12 @@ class ClosedLoop:
     @staticmethod
     def _back_calculation(lin: IOLinearization, x_s: np.ndarray, K: np.ndarray, Ki: np.ndarray, rate: Any) -> np.ndarray:
         """K_aw = ω K_i⁻¹ β_o(x_s) (see ``anti_windup``)."""
-        m, r = Ki.shape[0], K.shape[1]
+        m = Ki.shape[0]
         if np.linalg.matrix_rank(Ki) < m:
             raise InvalidInput("anti_windup needs an invertible integral gain K_i (or pass anti_windup=False)")
         if rate is True:
             F, B = np.asarray(lin.F, dtype=float), np.asarray(lin.B, dtype=float)
-            C = np.zeros((m, r))
-            for i, k in enumerate(np.cumsum([0] + list(lin.relative_degrees)[:-1])):
-                C[i, int(k)] = 1.0
+            C = chain_outputs(lin.relative_degrees)
             Acl = np.block([[F + B @ K, B @ Ki], [C, np.zeros((m, m))]])
             omega = float(np.min(np.abs(np.linalg.eigvals(Acl).real)))
             if not omega > 0:

@@ -368,9 +368,6 @@ class IntegralAugmented(UncertainLinearModel):
         """Number of integral states ξ."""
         return int(self.C.shape[0])
 
-    def _augment(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return _augment(A, B, self.C)
-
     def A(self, theta: Any) -> np.ndarray:
         """The augmented A(θ), ((n + m_y), (n + m_y)), θ as the base plant takes it."""
         return _augment(self.base.A(theta), self.base.B(theta), self.C)[0]
@@ -378,6 +375,16 @@ class IntegralAugmented(UncertainLinearModel):
     def B(self, theta: Any) -> np.ndarray:
         """The augmented B(θ) = [B(θ); 0]."""
         return _augment(self.base.A(theta), self.base.B(theta), self.C)[1]
+
+
+def chain_outputs(relative_degrees: Sequence[int]) -> np.ndarray:
+    """C with y − y_s = C z̄ for z = (y_1, ẏ_1, …, y_2, …) (eq. 4): each output is the first
+    state of its chain, an (m, Σr_i) 0/1 matrix."""
+    rd = [int(r) for r in relative_degrees]
+    C = np.zeros((len(rd), sum(rd)))
+    for i, k in enumerate(np.cumsum([0] + rd[:-1])):
+        C[i, int(k)] = 1.0
+    return C
 
 
 def _augment(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -427,10 +434,7 @@ def with_integral_action(plant: UncertainLinearModel, C: Any = None) -> Integral
     if C is None:
         if lin is None:
             raise InvalidInput("C is required for a plant without output chains: y − y_s = C z̄, an (m_y, n) matrix")
-        rd = list(lin.relative_degrees)
-        C = np.zeros((len(rd), n))
-        for i, k in enumerate(np.cumsum([0] + rd[:-1])):
-            C[i, int(k)] = 1.0
+        C = chain_outputs(lin.relative_degrees)
     C = _matrix(C, "C", (None, n))
     Aa, Ba = _augment(plant.A_vertices, plant.B_vertices, C)
     Wd = np.vstack([plant.W_d, np.zeros((C.shape[0], plant.W_d.shape[1]))])
