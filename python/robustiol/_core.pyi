@@ -120,6 +120,7 @@ class ClosedLoopEngine:
         kaw: npt.NDArray[np.float64] | None = None,
         sample_time: float | None = None,
         delay: bool = False,
+        signals: dict[str, Any] | None = None,
     ) -> "ClosedLoopEngine": ...
     @property
     def dim(self) -> int: ...

@@ -93,3 +93,18 @@ def flag(v: Any, name: str) -> bool:
     if isinstance(v, bool) or type(v).__name__ == "bool_":
         return bool(v)
     raise InvalidInput(f"{name} must be True or False, got {v!r} ({type(v).__name__})")
+
+
+def vector(v: Any, name: str) -> "np.ndarray":
+    """``v`` as a 1-d float64 array of finite numbers."""
+    import numpy as np
+
+    try:
+        a = np.array(v, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"{name} must be a 1-d array of numbers: {exc}") from None
+    if a.ndim != 1:
+        raise InvalidInput(f"{name} must be 1-d, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise InvalidInput(f"{name} has non-finite entries at {np.flatnonzero(~np.isfinite(a)).tolist()}")
+    return a

@@ -13,13 +13,14 @@ from typing import Any, Mapping
 import numpy as np
 import sympy as sp
 
-from .compile import ClosedLoopTape, compile_closed_loop
+from .compile import PLANT_SUFFIX, ClosedLoopTape, compile_closed_loop
 from .engine import Simulator, SweepResult, Trajectory
 from . import checks
 from .errors import InvalidInput
 from .iolin import IOLinearization, require_minimum_phase
 from .operating_point import OperatingPoint
 from .polytope import chain_outputs
+from .signals import CompiledSignals, SignalBuilder, as_signal, scenario_parameters
 from .synthesis import Design
 
 __all__ = ["ClosedLoop", "chain_gains"]
@@ -109,6 +110,27 @@ class ClosedLoop:
         Input saturation (±inf for none).
     x_limits : (x_min, x_max), or mapping state → (low, high), optional
         State box; leaving it ends a trajectory as ``diverged``.
+    reference : mapping output → signal, optional
+        Reference tracking: y_ref,i(t) for the outputs named (by index, by the output's
+        expression as a string, e.g. ``"T"``, or ``"y1"`` …; outputs left out keep their
+        set-point). A signal is a :class:`robustiol.signals.Signal` (``step``, ``sequence``,
+        ``ramp``, ``samples``, ``expression``), a sympy expression of t, a ``(times, values)``
+        pair (a clamped cubic spline) or a number, in the output's units. The outer loop
+        becomes v = y_ref^(r)(t) + K (z − z_ref(t)) + K_i ξ with z_ref(t) the reference's
+        derivatives 0 … r_i − 1 for output i and ξ̇ = y − y_ref(t); the derivatives are exact
+        (a step's impulses are left out: a set-point step is tracked by the loop's dynamics).
+        The metrics measure y − y_ref(t).
+    disturbances : mapping name → signal, optional
+        Disturbances at given times, keyed by the input, uncertain parameter or constant they
+        act on: an input's d(t) is added to what the plant receives (u + d, after the limits);
+        a parameter moves as θ(t) = θ + d(t), clipped to the parameter box (a ramp is a drift
+        within the box); a constant moves for the plant only (the controller keeps the
+        nominal value). Signals as for ``reference``.
+    scenario : mapping name → Uncertain, (nominal, low, high) or number, optional
+        Scenario values that scale signals (a signal's ``scale="name"``) or are the sample
+        time (``sample_time="name"``): columns of θ after the model's parameters, so they are
+        Monte Carlo dimensions (sampled over [low, high]; a number is fixed) and are given
+        per sample like θ.
     compiled : ClosedLoopTape, optional
         Reuse a tape compiled for the same lin (as :meth:`with_gain` does).
     allow_non_minimum_phase : bool
@@ -135,6 +157,9 @@ class ClosedLoop:
         anti_windup: Any = True,
         u_limits: Any = None,
         x_limits: Any = None,
+        reference: Mapping[Any, Any] | None = None,
+        disturbances: Mapping[Any, Any] | None = None,
+        scenario: Mapping[str, Any] | None = None,
         compiled: ClosedLoopTape | None = None,
         allow_non_minimum_phase: bool = False,
         **options: Any,
@@ -156,6 +181,10 @@ class ClosedLoop:
             if isinstance(K, bool) or np.iscomplexobj(K):
                 raise InvalidInput(f"K must be a real pole (every chain's poles there) or an (m, Σr_i) gain, got {K!r}")
             K = chain_gains(lin.relative_degrees, float(K))  # a Python, NumPy or 0-d scalar: the same design
+        plant_copies = [c for c in model.constants if c.name in {str(k) for k in (disturbances or {})}]
+        wanted = tuple(c.name + PLANT_SUFFIX for c in plant_copies)
+        if compiled is not None and not set(wanted) <= set(compiled.constants):
+            compiled = None  # a tape without the plant copies these disturbances need
         self.compiled = compiled if compiled is not None else compile_closed_loop(
             states=list(model.states),
             parameters=list(model.parameters),
@@ -166,8 +195,10 @@ class ClosedLoop:
             alpha=lin.alpha,
             beta=lin.beta,
             z=lin.z_flat,
+            plant_copies=plant_copies,
         )
         self._args = dict(integral=integral, anti_windup=anti_windup, u_limits=u_limits, x_limits=x_limits,
+                          reference=reference, disturbances=disturbances, scenario=scenario,
                           allow_non_minimum_phase=allow_non_minimum_phase, **options)
         u_min, u_max = self._limits(u_limits, list(model.inputs), "u_limits")
         x_min, x_max = self._limits(x_limits, list(model.states), "x_limits")
@@ -176,6 +207,9 @@ class ClosedLoop:
         )
         x_s = np.asarray(op.x, dtype=float)
         self.z_ref = lin.z_at(x_s)
+        sample_time = options.get("sample_time")
+        self.signals = self._signals(lin, op, self.compiled, reference, disturbances, scenario,
+                                     sample_time if isinstance(sample_time, str) else None)
         K_aw = None
         if Ki is not None and u_limits is not None and anti_windup is not False:
             K_aw = self._back_calculation(lin, x_s, np.asarray(K, dtype=float), np.asarray(Ki, dtype=float), anti_windup)
@@ -193,9 +227,62 @@ class ClosedLoop:
             x_min=x_min,
             x_max=x_max,
             K_aw=K_aw,
+            signals=self.signals,
             **options,
         )
         self.K = self.simulator.K
+
+    @staticmethod
+    def _signals(lin: IOLinearization, op: OperatingPoint, compiled: ClosedLoopTape, reference: Any,
+                 disturbances: Any, scenario: Any, sample_time: str | None) -> CompiledSignals | None:
+        """References and disturbances resolved against the model (see the class docstring)."""
+        model = lin.model
+        b = SignalBuilder(scenario_parameters(scenario))
+        rd = list(lin.relative_degrees)
+        first = np.concatenate([[0], np.cumsum(rd)[:-1]]).astype(int)
+        y_s = np.asarray(op.y, dtype=float)
+        outputs = [str(e) for e in model.h]
+        if reference is not None and not isinstance(reference, Mapping):
+            raise InvalidInput("reference must be a mapping output → signal, e.g. {'T': step(at=5, size=2.0)}")
+        for key, obj in (reference or {}).items():
+            if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+                i = int(key)
+                if not 0 <= i < model.m:
+                    raise InvalidInput(f"reference: output index {i} is out of range (m = {model.m})")
+            else:
+                name = str(key)
+                if name in outputs:
+                    i = outputs.index(name)
+                elif name in [f"y{k + 1}" for k in range(model.m)]:
+                    i = int(name[1:]) - 1
+                else:
+                    raise InvalidInput(f"reference: {key!r} is no output; the outputs are {outputs} (or y1 … y{model.m}, or indices)")
+            dev = as_signal(obj, f"reference[{key!r}]") - float(y_s[i])
+            for k in range(rd[i]):
+                b.add(dev.derivative(k), "z_ref", int(first[i]) + k)
+            b.add(dev.derivative(rd[i]), "feedforward", i)
+            b.add(dev, "y_ref", i)
+        if disturbances is not None and not isinstance(disturbances, Mapping):
+            raise InvalidInput("disturbances must be a mapping input/parameter/constant → signal")
+        inputs = [s.name for s in model.inputs]
+        params = list(compiled.parameters)
+        consts = list(compiled.constants)
+        space = model.theta
+        for key, obj in (disturbances or {}).items():
+            name = key.name if isinstance(key, sp.Symbol) else str(key)
+            sig = as_signal(obj, f"disturbances[{key!r}]")
+            if name in inputs:
+                b.add(sig, "input", inputs.index(name))
+            elif name in params:
+                k = params.index(name)
+                lo, hi = (space.low[k], space.high[k]) if space.has_box else (-np.inf, np.inf)
+                b.add(sig, "slot", k, lo=lo, hi=hi)
+            elif name + PLANT_SUFFIX in consts:
+                b.add(sig, "slot", len(params) + consts.index(name + PLANT_SUFFIX))
+            else:
+                raise InvalidInput(f"disturbances: {key!r} is no input ({inputs}), uncertain parameter ({params}) "
+                                   f"or constant of the model")
+        return b.build(sample_time)
 
     @staticmethod
     def _back_calculation(lin: IOLinearization, x_s: np.ndarray, K: np.ndarray, Ki: np.ndarray, rate: Any) -> np.ndarray:

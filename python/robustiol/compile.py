@@ -34,7 +34,7 @@ import sympy as sp
 from . import _core, checks
 from .errors import InvalidInput, UnsupportedExpression
 
-__all__ = ["Tape", "compile_tape", "ClosedLoopTape", "compile_closed_loop"]
+__all__ = ["Tape", "compile_tape", "ClosedLoopTape", "compile_closed_loop", "PLANT_SUFFIX"]
 
 _MAGIC = b"RBTP"
 _HEADER = struct.Struct("<4sHHIIIII")
@@ -471,6 +471,10 @@ def _as_matrix(obj: Any, rows: int, cols: int, name: str) -> sp.Matrix:
     return M
 
 
+#: Suffix of a constant's plant-side copy (:func:`compile_closed_loop`'s ``plant_copies``).
+PLANT_SUFFIX = "__plant"
+
+
 @dataclass(frozen=True)
 class ClosedLoopTape:
     """The closed loop compiled for the engine (plain data; pickles).
@@ -510,6 +514,7 @@ def compile_closed_loop(
     alpha: Any,
     beta: Any,
     z: Any,
+    plant_copies: Sequence[sp.Symbol] = (),
 ) -> ClosedLoopTape:
     """Compiles the two-loop structure of the paper (eqs. 21, 35) into one tape.
 
@@ -532,6 +537,10 @@ def compile_closed_loop(
         β_o(x) (eq. 3) at the nominal θ_o.
     z : r expressions
         Normal-form coordinates h_i, L_f h_i, … (eq. 4), nominal.
+    plant_copies : sequence of constant Symbols
+        Constants the plant's f and g read from a slot of their own, ``<name>__plant``
+        (appended to the constants, same value), so that a disturbance can move the plant's
+        value (a feed concentration) while the controller keeps the nominal one.
 
     Returns
     -------
@@ -555,6 +564,16 @@ def compile_closed_loop(
         raise InvalidInput(f"z must be a column of r ≥ 1 expressions, got shape {Z.shape}")
     r = Z.shape[0]
     const_syms = list(constants)
+    copies = list(plant_copies)
+    if set(copies) - set(const_syms):
+        raise InvalidInput(f"plant_copies must be constants, got {sorted(map(str, set(copies) - set(const_syms)))}")
+    if copies:
+        sub = {c: sp.Symbol(c.name + PLANT_SUFFIX) for c in copies}
+        F, G = F.xreplace(sub), G.xreplace(sub)
+        constants = dict(constants)
+        for c in copies:
+            constants[sub[c]] = constants[c]
+        const_syms = const_syms + [sub[c] for c in copies]
     theta_set = set(parameters)
     for name, M in (("alpha", A), ("beta", B), ("z", Z), ("h", H)):
         bad = M.free_symbols & theta_set

@@ -26,9 +26,10 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from . import _core, checks
-from .compile import ClosedLoopTape
+from .compile import PLANT_SUFFIX, ClosedLoopTape
 from .errors import Interrupted, InvalidInput
 from .parameters import ParameterSpace
+from .signals import CompiledSignals
 
 __all__ = [
     "Simulator",
@@ -232,13 +233,16 @@ class Trajectory:
     y : (T, m) ndarray
         Outputs h(x).
     u : (T, m) ndarray
-        Plant inputs (after limits).
+        The controller's inputs (after limits; an input disturbance is added at the plant,
+        not here).
     v : (T, m) ndarray
         Outer-loop inputs.
     z : (T, r) ndarray
         Normal-form coordinates.
     xi : (T, m or 0) ndarray
         Integral states.
+    y_ref : (T, m) ndarray or None
+        The reference y_ref(t) (the set-point where no signal moves it).
     status : str
         One of :data:`STATUS_NAMES`.
     metrics : dict of str → float or (m,) ndarray
@@ -253,6 +257,7 @@ class Trajectory:
     xi: np.ndarray
     status: str
     metrics: dict[str, Any]
+    y_ref: np.ndarray | None = None
 
     def plot(self, *, ax: Any = None, inputs: bool = True, labels: Sequence[str] | None = None) -> Any:
         """Plots the outputs (and inputs) against time with matplotlib (imported here).
@@ -396,11 +401,12 @@ class Simulator:
         Integral gain on ξ̇ = y − y_ref.
     u_min, u_max : (m,) array_like, optional
         Input limits (saturation).
-    sample_time : float, optional
+    sample_time : float or str, optional
         Sampled-data control: the controller (inner loop, outer gain, limits) runs every T_s
         from the state at t0 + k·T_s and holds its input in between (zero-order hold); the
         plant is integrated continuously, each step ending at the sampling instants and the
-        step control restarting there. None (default): continuous control.
+        step control restarting there. A str names a scenario value of ``signals`` that is
+        each sample's T_s (a Monte Carlo dimension). None (default): continuous control.
     delay : bool
         With ``sample_time``: one sample of computation delay (the input computed at t_k is
         applied from t_(k+1); the first interval applies the one computed at t0).
@@ -421,6 +427,10 @@ class Simulator:
         The metric integrals carried as extra integrated states (default all three). Those
         left out are reported as NaN and cost nothing; they take part in error control when
         carried, so the step sequence depends on this choice.
+    signals : CompiledSignals, optional
+        References, disturbances and drift as functions of time (:mod:`robustiol.signals`;
+        :class:`robustiol.ClosedLoop` builds them). Their scenario values are columns of θ
+        after the tape's parameters: ``parameters`` then covers both.
 
     Attributes
     ----------
@@ -456,14 +466,18 @@ class Simulator:
         K_aw: Any = None,
         sample_time: Any = None,
         delay: bool = False,
+        signals: CompiledSignals | None = None,
     ):
         c = compiled
         self.arguments: dict[str, Any] = dict(
             K=K, z_ref=z_ref, y_ref=y_ref, u_ref=u_ref, theta_nominal=theta_nominal, parameters=parameters, Ki=Ki,
             u_min=u_min, u_max=u_max, x_min=x_min, x_max=x_max, settle_rel=settle_rel,
             settle_abs=settle_abs, constants=dict(constants or {}), quadratures=tuple(quadratures),
-            K_aw=K_aw, sample_time=sample_time, delay=delay,
+            K_aw=K_aw, sample_time=sample_time, delay=delay, signals=signals,
         )
+        if signals is not None and not isinstance(signals, CompiledSignals):
+            raise InvalidInput(f"signals must be robustiol.signals.CompiledSignals, got {type(signals).__name__}")
+        self.signals = signals
         self.compiled = c
         self.K = _matrix(K, c.m, c.r, "K")
         self.z_ref = _vector(z_ref, c.r, "z_ref")
@@ -479,6 +493,8 @@ class Simulator:
         else:
             nominal = np.zeros(c.p) if theta_nominal is None else _vector(theta_nominal, c.p, "theta_nominal")
             self.parameters = ParameterSpace.from_names(c.parameters, nominal)
+        if signals is not None and signals.scenario:
+            self.parameters = _with_scenario(self.parameters, signals)
         self.theta_nominal = self.parameters.nominal.copy()
         self.Ki = None if Ki is None else _matrix(Ki, c.m, c.m, "Ki")
         self._limits: dict[str, np.ndarray | None] = {}
@@ -489,12 +505,26 @@ class Simulator:
             if key not in values:
                 raise InvalidInput(f"unknown constant {key!r}; the tape's constants are {list(values)}")
             values[key] = float(val)
+            if key + PLANT_SUFFIX in values and key + PLANT_SUFFIX not in (constants or {}):
+                values[key + PLANT_SUFFIX] = float(val)  # the plant's copy follows its constant
         self.constants = _vector([values[k] for k in c.constants], len(c.constants), "constants")
         self.settle_rel = float(settle_rel)
         self._settle_abs = settle_abs if np.ndim(settle_abs) == 0 else _vector(settle_abs, c.m, "settle_abs")
         self.quadratures = _quadratures(quadratures)
         self.K_aw = None if K_aw is None else _matrix(K_aw, c.m, c.m, "K_aw")
-        self.sample_time = None if sample_time is None else checks.number(sample_time, "sample_time", positive=True)
+        if isinstance(sample_time, str):
+            if signals is None or sample_time not in signals.scenario:
+                raise InvalidInput(f"sample_time={sample_time!r} names no scenario value of signals=")
+            if signals.sample_time != sample_time:
+                raise InvalidInput(f"sample_time={sample_time!r}: signals were built with sample_time={signals.sample_time!r}")
+            low = signals.scenario[sample_time].low
+            if not low > 0:
+                raise InvalidInput(f"the sample time {sample_time!r} must be > 0 over its range, its low end is {low}")
+            self.sample_time: float | str | None = sample_time
+        else:
+            self.sample_time = None if sample_time is None else checks.number(sample_time, "sample_time", positive=True)
+            if signals is not None and signals.sample_time is not None:
+                raise InvalidInput(f"signals name {signals.sample_time!r} the sample time: pass sample_time={signals.sample_time!r}")
         self.delay = checks.flag(delay, "delay")
         if self.delay and self.sample_time is None:
             raise InvalidInput("delay=True needs a sample_time (the delay is one sample)")
@@ -519,8 +549,9 @@ class Simulator:
             settle_abs=self._settle_abs,
             quadratures=list(quadratures),
             kaw=self.K_aw,
-            sample_time=self.sample_time,
+            sample_time=self.sample_time if not isinstance(self.sample_time, str) else None,
             delay=self.delay,
+            signals=None if self.signals is None else self.signals.engine_dict(),
             **self._limits,
         )
 
@@ -636,6 +667,7 @@ class Simulator:
             xi=out["xi"],
             status=out["status"],
             metrics=split_metrics(self._columns, out["metrics"]),
+            y_ref=out["y_ref"],
         )
 
     def sweep(
@@ -752,6 +784,23 @@ class Simulator:
         th = threading.Thread(target=run, daemon=True)
         th.start()
         return th, box, control
+
+
+def _with_scenario(space: ParameterSpace, signals: CompiledSignals) -> ParameterSpace:
+    """``space`` followed by the scenario values (their box a point where none is given)."""
+    import sympy as sp
+
+    clash = set(space.names) & set(signals.scenario)
+    if clash:
+        raise InvalidInput(f"scenario values {sorted(clash)} have the names of parameters")
+    sc = list(signals.scenario.values())
+    nominal = np.concatenate([space.nominal, [u.nominal for u in sc]])
+    symbols = list(space.symbols) + [sp.Symbol(n) for n in signals.scenario]
+    if space.low is None:
+        return ParameterSpace(symbols, nominal)
+    low = np.concatenate([space.low, [u.low for u in sc]])
+    high = np.concatenate([space.high, [u.high for u in sc]])
+    return ParameterSpace(symbols, nominal, low, high)
 
 
 def _rebuild_simulator(compiled: ClosedLoopTape, kwargs: dict[str, Any]) -> Simulator:

@@ -148,7 +148,7 @@ def worst_case(
         raise InvalidInput(f"spec must be a robustiol.Specification, got {type(spec).__name__}")
     sim = sim.with_settings(**spec.band())
     sim, _ = pick_metrics(sim, [base])
-    pbox = as_box(box, c.parameters, what="box")
+    pbox = as_box(box, sim.parameters.names, what="box")
     boxes = [pbox]
     if x0_box is not None:
         if x0 is not None:
@@ -175,7 +175,7 @@ def worst_case(
         th, xx = points(np.clip(u, 0.0, 1.0))
         res = sim.sweep(th, xx, t_final, rtol=rtol, atol=atol, threads=threads, allow_outside_box=True)
         count[0] += th.shape[0]
-        view = MonteCarloResult(th, np.broadcast_to(xx, (th.shape[0], c.n)), res.status, res.metrics, c.parameters,
+        view = MonteCarloResult(th, np.broadcast_to(xx, (th.shape[0], c.n)), res.status, res.metrics, sim.parameters.names,
                                 c.states, specification=spec)
         v = np.asarray(view.values(metric), dtype=np.float64)
         return v, res.status, view.passed
@@ -333,7 +333,7 @@ def robustness_margin(
     sim, default_box = as_simulator(sim)
     box = default_box if box is None else box
     c = sim.compiled
-    pbox = as_box(box, c.parameters, what="box")
+    pbox = as_box(box, sim.parameters.names, what="box")
     th_o = sim.parameters.vector(nominal, what="nominal")
     if not (np.isfinite(s_max) and s_max > 0) or not (tol > 0):
         raise InvalidInput(f"s_max and tol must be > 0, got {s_max!r}, {tol!r}")

@@ -72,6 +72,10 @@ def model_fingerprint(sim: Simulator) -> str:
     for key in ("u_min", "u_max", "x_min", "x_max", "settle_rel", "settle_abs"):
         _hash_array(h, key, args.get(key))
     h.update(json.dumps(sorted(args.get("quadratures", QUADRATURES))).encode())
+    # The loop as it runs in a plant: anti-windup, sampling, references and disturbances.
+    _hash_array(h, "K_aw", sim.K_aw)
+    h.update(json.dumps(["sample_time", sim.sample_time, "delay", sim.delay]).encode())
+    h.update(b"signals\0" + (b"None" if sim.signals is None else sim.signals.digest().encode()))
     return h.hexdigest()
 
 
@@ -214,9 +218,10 @@ def plan(
     if box is None:
         box = default_box
     c = sim.compiled
-    pnames = tuple(parameter_names) if parameter_names is not None else tuple(c.parameters)
-    if len(pnames) != c.p:
-        raise InvalidInput(f"parameter_names must name the {c.p} parameters, got {list(pnames)}")
+    p = sim.parameters.p  # the tape's parameters, then any scenario values
+    pnames = tuple(parameter_names) if parameter_names is not None else tuple(sim.parameters.names)
+    if len(pnames) != p:
+        raise InvalidInput(f"parameter_names must name the {p} parameters, got {list(pnames)}")
     snames = tuple(c.states)
     try:
         T = float(t_final)
@@ -268,7 +273,7 @@ def plan(
         space = sim.parameters if parameter_names is None else ParameterSpace.from_names(pnames, sim.theta_nominal)
         th = space.matrix(theta)
         if th.shape[0] == 0:
-            raise InvalidInput(f"theta must have shape (N, {c.p}) with N ≥ 1, got {th.shape}")
+            raise InvalidInput(f"theta must have shape (N, {p}) with N ≥ 1, got {th.shape}")
         if n is not None and _positive_int(n, "n") != th.shape[0]:
             raise InvalidInput(f"n = {n} but theta holds {th.shape[0]} samples")
         if pbox is not None and not pbox.contains(th).all():

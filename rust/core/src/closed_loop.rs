@@ -31,6 +31,7 @@ use crate::integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
 use crate::kernel::{Kernel, KernelLanes};
 use crate::linalg::solve_lanes;
 use crate::metrics::{self, Layout, Targets, Tracker};
+use crate::signal::Target;
 use crate::spec::{check_finite, ClosedLoopSpec};
 use crate::status::Status;
 use crate::tape::Program;
@@ -49,6 +50,13 @@ pub struct ClosedLoop {
     layout: Layout,
     /// Register holding each output of the program.
     out_reg: Vec<usize>,
+    /// The signal program specialized for its one varying slot t.
+    sig_kernel: Option<Kernel>,
+    /// The tape slots (index k of slot n + k) that signals move, each once, with the
+    /// intersection of their channels' clip ranges.
+    slots: Vec<(usize, f64, f64)>,
+    /// Per channel: its entry in `slots` (0 for channels that move no slot).
+    chan_slot: Vec<usize>,
 }
 
 impl ClosedLoop {
@@ -60,9 +68,41 @@ impl ClosedLoop {
         let off_z = s.z_offset();
         let n_int = if s.ki.is_some() { s.m } else { 0 };
         let layout = Layout::new(s.n, s.m, s.n + n_int, s.quadratures);
-        let varying: Vec<bool> = (0..program.n_slots()).map(|i| i < s.n).collect();
+        let mut slots: Vec<(usize, f64, f64)> = Vec::new();
+        for ch in &s.signals.channels {
+            if let Target::Slot(k) = ch.target {
+                match slots.iter_mut().find(|e| e.0 == k) {
+                    Some(e) => {
+                        e.1 = e.1.max(ch.lo);
+                        e.2 = e.2.min(ch.hi);
+                    }
+                    None => slots.push((k, ch.lo, ch.hi)),
+                }
+            }
+        }
+        if let Some(&(k, lo, hi)) = slots.iter().find(|e| e.1 > e.2) {
+            return Err(Error::input(format!(
+                "the clip ranges of the signals moving parameter or constant {k} do not overlap (empty [{lo}, {hi}])"
+            )));
+        }
+        // A slot a signal moves varies along the trajectory like x: its uses move to the body.
+        let varying: Vec<bool> =
+            (0..program.n_slots()).map(|i| i < s.n || slots.iter().any(|e| s.n + e.0 == i)).collect();
         let kernel = Kernel::new(&program, &varying)?;
         let out_reg = kernel.outputs().to_vec();
+        let chan_slot = s
+            .signals
+            .channels
+            .iter()
+            .map(|ch| match ch.target {
+                Target::Slot(k) => slots.iter().position(|e| e.0 == k).unwrap_or(0),
+                _ => 0,
+            })
+            .collect();
+        let sig_kernel = match &s.signals.program {
+            Some(prog) => Some(Kernel::new(prog, &[true])?),
+            None => None,
+        };
         Ok(ClosedLoop {
             program,
             kernel,
@@ -71,6 +111,9 @@ impl ClosedLoop {
             n_int,
             layout,
             out_reg,
+            sig_kernel,
+            slots,
+            chan_slot,
         })
     }
 
@@ -120,18 +163,28 @@ impl ClosedLoop {
         let mut o = opts.clone();
         o.rtol = self.expand_tolerance("rtol", &opts.rtol)?;
         o.atol = self.expand_tolerance("atol", &opts.atol)?;
-        o.sample_period = self.spec.sample_time;
+        // The sampling instants (per sample with a sample-time column) and the signals' breaks
+        // are the lanes' events (`LaneProblem::next_event`), not the options' period.
+        o.sample_period = None;
         o.validate(self.dim())?;
         Ok(o)
     }
 
     fn check_samples(&self, theta: &[f64], x0: &[f64], n_samples: usize) -> Result<()> {
-        let (n, p) = (self.spec.n, self.spec.p);
+        let (n, p) = (self.spec.n, self.spec.theta_width());
         if theta.len() != n_samples * p {
             return Err(Error::input(format!(
-                "theta must have n_samples × p = {n_samples} × {p} entries, got {}",
+                "theta must have n_samples × (parameters + scenario values) = {n_samples} × {p} entries, got {}",
                 theta.len()
             )));
+        }
+        if let Some(c) = self.spec.signals.sample_time_column {
+            let col = self.spec.p + c;
+            if let Some((i, ts)) = theta.chunks_exact(p).map(|row| row[col]).enumerate().find(|(_, ts)| !(ts.is_finite() && *ts > 0.0)) {
+                return Err(Error::input(format!(
+                    "sample {i}: the sample time T_s (theta column {col}) must be finite and > 0, got {ts}"
+                )));
+            }
         }
         if x0.len() != n && x0.len() != n_samples * n {
             return Err(Error::input(format!(
@@ -180,7 +233,7 @@ impl ClosedLoop {
         let mut status = [Status::Cancelled as u8];
         let tn = t_eval.len();
         let grid = |cols: usize| try_filled("a trajectory on t_eval", size_mul("a trajectory on t_eval", tn, cols)?, f64::NAN);
-        let sampled = self.spec.sample_time.is_some();
+        let sampled = self.spec.sampled();
         let mut rec = Recorder {
             t_eval: t_eval.to_vec(),
             next: 0,
@@ -196,7 +249,7 @@ impl ClosedLoop {
             rec.next += 1;
         }
         {
-            let mut lanes = ClosedLoopLanes::<1>::new(self, theta, x0, &mut metrics, &mut status, 0);
+            let mut lanes = ClosedLoopLanes::<1>::new(self, theta, x0, &mut metrics, &mut status, 0, opts.t0);
             lanes.recorder = Some(&mut rec);
             run_lanes(&mut lanes, 0..1, &opts, ctl);
         }
@@ -207,6 +260,7 @@ impl ClosedLoop {
             x: grid(n)?,
             xi: grid(self.n_int)?,
             y: grid(m)?,
+            y_ref: grid(m)?,
             u: grid(m)?,
             v: grid(m)?,
             z: grid(r)?,
@@ -215,7 +269,7 @@ impl ClosedLoop {
         };
         let mut dummy_m = vec![0.0; self.width()];
         let mut dummy_s = [0u8];
-        let mut one = ClosedLoopLanes::<1>::new(self, theta, x0, &mut dummy_m, &mut dummy_s, 0);
+        let mut one = ClosedLoopLanes::<1>::new(self, theta, x0, &mut dummy_m, &mut dummy_s, 0, opts.t0);
         let mut y0 = vec![0.0; dim];
         one.load(0, 0, &mut y0);
         let mut state = vec![[0.0; 1]; dim];
@@ -233,6 +287,9 @@ impl ClosedLoop {
             traj.xi[ti * self.n_int..(ti + 1) * self.n_int].copy_from_slice(&row[n..n + self.n_int]);
             for j in 0..r {
                 traj.z[ti * r + j] = one.output(self.off_z + j, 0);
+            }
+            for j in 0..m {
+                traj.y_ref[ti * m + j] = one.yr[j][0];
             }
             if fail[0].is_some() {
                 continue;
@@ -305,7 +362,7 @@ impl ClosedLoop {
         ctl: &Control,
     ) {
         let base = range.start;
-        let mut lanes = ClosedLoopLanes::<L>::new(self, theta, x0, metrics, status, base);
+        let mut lanes = ClosedLoopLanes::<L>::new(self, theta, x0, metrics, status, base, opts.t0);
         run_lanes(&mut lanes, range, opts, ctl);
     }
 
@@ -327,6 +384,8 @@ pub struct Trajectory {
     pub xi: Vec<f64>,
     /// Outputs y = h(x), T×m.
     pub y: Vec<f64>,
+    /// The reference y_ref(t), T×m (the set-point where no signal moves it).
+    pub y_ref: Vec<f64>,
     /// Inputs, T×m (after limits).
     pub u: Vec<f64>,
     /// Outer-loop inputs v, T×m.
@@ -413,6 +472,31 @@ pub struct ClosedLoopLanes<'a, const L: usize> {
     rhs: Vec<[f64; L]>,
     col: Vec<[f64; L]>,
     recorder: Option<&'a mut Recorder>,
+    /// Start of every trajectory.
+    t0: f64,
+    /// Per lane: sampling period (∞ when continuous), instants passed, the next break.
+    period: [f64; L],
+    k_sample: [u64; L],
+    next_break: [usize; L],
+    /// The samples' scenario values (columns p … of θ), per lane.
+    scen: Vec<[f64; L]>,
+    /// The value of each slot the signals move before they do (θ_k or the constant).
+    slot_base: Vec<[f64; L]>,
+    /// Scratch: the moved slots' values before the clip.
+    slot_val: Vec<[f64; L]>,
+    /// The signals w(t) of the latest evaluation, and their program's registers.
+    w: Vec<[f64; L]>,
+    sig_ws: Option<KernelLanes<L>>,
+    /// The references of the latest evaluation: z_ref(t) (r), y_ref(t) (m), the feedforward
+    /// y_ref^(r_i)(t) (m), and the input disturbances (m).
+    zr: Vec<[f64; L]>,
+    yr: Vec<[f64; L]>,
+    ff: Vec<[f64; L]>,
+    du: Vec<[f64; L]>,
+    /// The plant's input u + d(t).
+    u_plant: Vec<[f64; L]>,
+    /// One lane's y_ref(t), for the tracker.
+    yr_lane: Vec<f64>,
 }
 
 impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
@@ -423,9 +507,11 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
         metrics: &'a mut [f64],
         status: &'a mut [u8],
         base: usize,
+        t0: f64,
     ) -> Self {
         let s = &cl.spec;
         let m = s.m;
+        let sig = &s.signals;
         let mut ws = cl.kernel.lanes::<L>();
         for (c, &v) in s.constants.iter().enumerate() {
             ws.regs[s.n + s.p + c] = [v; L];
@@ -454,6 +540,80 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             rhs: vec![[0.0; L]; m],
             col: vec![[0.0; L]; 2 * m],
             recorder: None,
+            t0,
+            period: [f64::INFINITY; L],
+            k_sample: [0; L],
+            next_break: [0; L],
+            scen: vec![[0.0; L]; sig.n_scenario],
+            slot_base: vec![[0.0; L]; cl.slots.len()],
+            slot_val: vec![[0.0; L]; cl.slots.len()],
+            w: vec![[0.0; L]; sig.n_signals()],
+            sig_ws: cl.sig_kernel.as_ref().map(|k| {
+                let mut ws = k.lanes::<L>();
+                k.run_prelude(&mut ws);
+                ws
+            }),
+            zr: s.z_ref.iter().map(|&v| [v; L]).collect(),
+            yr: s.y_ref.iter().map(|&v| [v; L]).collect(),
+            ff: vec![[0.0; L]; m],
+            du: vec![[0.0; L]; m],
+            u_plant: vec![[0.0; L]; m],
+            yr_lane: s.y_ref.clone(),
+        }
+    }
+
+    /// The signals at the lanes' times: w(t), the references, the disturbances, and the
+    /// moved slots written into the kernel's registers.
+    #[inline(always)]
+    fn signals(&mut self, t: &[f64; L]) {
+        let cl = self.cl;
+        let s = &cl.spec;
+        let sig = &s.signals;
+        let mut q = 0;
+        if let (Some(kernel), Some(ws)) = (&cl.sig_kernel, self.sig_ws.as_mut()) {
+            ws.regs[0] = *t;
+            kernel.run_body(ws);
+            for (wi, &reg) in self.w.iter_mut().zip(kernel.outputs()) {
+                *wi = ws.regs[reg];
+            }
+            q = kernel.outputs().len();
+        }
+        for (wi, pc) in self.w[q..].iter_mut().zip(&sig.pieces) {
+            for l in 0..L {
+                wi[l] = pc.value(t[l]);
+            }
+        }
+        for (zr, &v) in self.zr.iter_mut().zip(&s.z_ref) {
+            *zr = [v; L];
+        }
+        for (yr, &v) in self.yr.iter_mut().zip(&s.y_ref) {
+            *yr = [v; L];
+        }
+        self.ff.iter_mut().chain(self.du.iter_mut()).for_each(|v| *v = [0.0; L]);
+        self.slot_val.copy_from_slice(&self.slot_base);
+        for (ch, &slot) in sig.channels.iter().zip(&cl.chan_slot) {
+            let mut val = self.w[ch.signal];
+            if let Some(c) = ch.scale {
+                for l in 0..L {
+                    val[l] *= self.scen[c][l];
+                }
+            }
+            let dst = match ch.target {
+                Target::ZRef(j) => &mut self.zr[j],
+                Target::Feedforward(j) => &mut self.ff[j],
+                Target::YRef(j) => &mut self.yr[j],
+                Target::Input(j) => &mut self.du[j],
+                Target::Slot(_) => &mut self.slot_val[slot],
+            };
+            for l in 0..L {
+                dst[l] += val[l];
+            }
+        }
+        for (&(k, lo, hi), v) in cl.slots.iter().zip(&self.slot_val) {
+            let reg = &mut self.ws.regs[s.n + k];
+            for l in 0..L {
+                reg[l] = v[l].max(lo).min(hi);
+            }
         }
     }
 
@@ -477,26 +637,60 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             &self.x0[sample * s.n..(sample + 1) * s.n]
         };
         y0[..s.n].copy_from_slice(x0);
+        let tw = s.theta_width();
+        let row = &self.theta[sample * tw..(sample + 1) * tw];
         for j in 0..s.p {
-            self.ws.regs[s.n + j][lane] = self.theta[sample * s.p + j];
+            self.ws.regs[s.n + j][lane] = row[j];
+        }
+        for (c, v) in self.scen.iter_mut().enumerate() {
+            v[lane] = row[s.p + c];
+        }
+        for (&(k, _, _), b) in self.cl.slots.iter().zip(self.slot_base.iter_mut()) {
+            b[lane] = if k < s.p { row[k] } else { s.constants[k - s.p] };
         }
         self.dirty = true;
         self.tracker.reset(lane);
         self.zoh.has_prev[lane] = false;
+        // A sampled loop computes its first input at t0.
+        self.zoh.pending[lane] = s.sampled();
+        self.period[lane] = match (s.signals.sample_time_column, s.sample_time) {
+            (Some(c), _) => row[s.p + c],
+            (None, Some(ts)) => ts,
+            (None, None) => f64::INFINITY,
+        };
+        self.k_sample[lane] = 0;
+        self.next_break[lane] = s.signals.breaks.partition_point(|&b| b <= self.t0);
     }
 
-    fn sample(&mut self, lane: usize) {
-        self.zoh.pending[lane] = true;
+    fn next_event(&self, lane: usize) -> f64 {
+        let instant = self.t0 + (self.k_sample[lane] + 1) as f64 * self.period[lane];
+        let brk = self.cl.spec.signals.breaks.get(self.next_break[lane]).copied().unwrap_or(f64::INFINITY);
+        instant.min(brk)
+    }
+
+    fn event(&mut self, lane: usize, t: f64) {
+        if self.t0 + (self.k_sample[lane] + 1) as f64 * self.period[lane] <= t {
+            self.k_sample[lane] += 1;
+            self.zoh.pending[lane] = true;
+        }
+        let breaks = &self.cl.spec.signals.breaks;
+        while self.next_break[lane] < breaks.len() && breaks[self.next_break[lane]] <= t {
+            self.next_break[lane] += 1;
+        }
     }
 
     #[inline(always)]
-    fn eval(&mut self, _t: &[f64; L], y: &[[f64; L]], dy: &mut [[f64; L]], fail: &mut [Option<Status>; L]) {
+    fn eval(&mut self, t: &[f64; L], y: &[[f64; L]], dy: &mut [[f64; L]], fail: &mut [Option<Status>; L]) {
         let cl = self.cl;
         let s = &cl.spec;
         let (n, m, r) = (s.n, s.m, s.r);
+        let active = s.signals.active();
         if self.dirty {
             cl.kernel.run_prelude(&mut self.ws);
             self.dirty = false;
+        }
+        if active {
+            self.signals(t);
         }
         self.ws.regs[..n].copy_from_slice(&y[..n]);
         cl.kernel.run_body(&mut self.ws);
@@ -515,9 +709,14 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         // after inlining it cannot prove that `dy` and the fields of `self` do not alias.)
         for (j, ((vj, rj), aj)) in self.v.iter_mut().zip(self.rhs.iter_mut()).zip(alpha.iter()).enumerate() {
             let mut acc = [0.0; L];
-            for ((zq, &zr), &kq) in z.iter().zip(&s.z_ref).zip(&s.k[j * r..(j + 1) * r]) {
+            for ((zq, zr), &kq) in z.iter().zip(&self.zr).zip(&s.k[j * r..(j + 1) * r]) {
                 for l in 0..L {
-                    acc[l] += kq * (zq[l] - zr);
+                    acc[l] += kq * (zq[l] - zr[l]);
+                }
+            }
+            if active {
+                for l in 0..L {
+                    acc[l] += self.ff[j][l];
                 }
             }
             if let Some(ki) = &s.ki {
@@ -551,9 +750,21 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             }
             *uj = u;
         }
-        if s.sample_time.is_some() {
+        if s.sampled() {
             self.zoh.apply(&mut self.u, &mut self.cut, &mut self.v, s.delay);
         }
+        // The plant's input: u, plus the input disturbances d(t) (not held: they act on the
+        // plant, not in the controller).
+        let u_plant: &[[f64; L]] = if active {
+            for ((up, uj), dj) in self.u_plant.iter_mut().zip(&self.u).zip(&self.du) {
+                for l in 0..L {
+                    up[l] = uj[l] + dj[l];
+                }
+            }
+            &self.u_plant
+        } else {
+            &self.u
+        };
         for (uj, &ur) in self.u.iter().zip(&s.u_ref) {
             for l in 0..L {
                 let du = uj[l] - ur;
@@ -565,7 +776,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         // ẋ = f + g u.
         for ((di, fi), gi) in dy[..n].iter_mut().zip(f.iter()).zip(g.chunks_exact(m)) {
             let mut acc = *fi;
-            for (gij, uj) in gi.iter().zip(&self.u) {
+            for (gij, uj) in gi.iter().zip(u_plant) {
                 for l in 0..L {
                     acc[l] += gij[l] * uj[l];
                 }
@@ -573,11 +784,11 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             *di = acc;
         }
         // Integral states and the integrands of the carried metric integrals.
-        for (j, ((hj, &yr), yo)) in h.iter().zip(&s.y_ref).zip(self.y_out.iter_mut()).enumerate() {
+        for (j, ((hj, yr), yo)) in h.iter().zip(&self.yr).zip(self.y_out.iter_mut()).enumerate() {
             *yo = *hj;
             let mut e = [0.0; L];
             for l in 0..L {
-                e[l] = hj[l] - yr;
+                e[l] = hj[l] - yr[l];
             }
             if cl.n_int > 0 {
                 if let Some(kaw) = &s.kaw {
@@ -622,8 +833,11 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
     #[inline(always)]
     fn observe(&mut self, l: usize, t: f64, y: &[[f64; L]]) -> Option<Status> {
         let s = &self.cl.spec;
+        for (yl, yr) in self.yr_lane.iter_mut().zip(&self.yr) {
+            *yl = yr[l];
+        }
         let targets = Targets {
-            y_ref: &s.y_ref,
+            y_ref: &self.yr_lane,
             settle_rel: s.settle_rel,
             settle_abs: &s.settle_abs,
         };

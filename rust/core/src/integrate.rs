@@ -261,6 +261,17 @@ pub trait LaneProblem<const L: usize> {
     /// called at the trajectory's start and at every t0 + k·T_s it reaches, just before f is
     /// evaluated there at the state of that instant.
     fn sample(&mut self, _lane: usize) {}
+    /// The next time after lane `lane`'s current point at which its right-hand side may jump
+    /// (a sampling instant of its own, a step of a reference or a disturbance); ∞ for none.
+    /// Asked after [`Self::load`] and after every [`Self::event`]. A step never crosses it:
+    /// it ends there, [`Self::event`] is called, and the integration restarts as at a
+    /// sampling instant of [`SolveOptions::sample_period`].
+    fn next_event(&self, _lane: usize) -> f64 {
+        f64::INFINITY
+    }
+    /// Lane `lane` reached the time `t` that [`Self::next_event`] gave, just before f is
+    /// evaluated there anew.
+    fn event(&mut self, _lane: usize, _t: f64) {}
     /// Called for samples that were never started because the run was cancelled.
     fn skip(&mut self, sample: usize);
     /// Called after every accepted step, before the lane moves to the new point.
@@ -347,6 +358,8 @@ struct Runner<'o, const L: usize> {
     at_sample: [bool; L],
     /// The step size planned before it was shortened to end at the sampling instant.
     planned: [f64; L],
+    /// The problem's next event per lane ([`LaneProblem::next_event`]).
+    event_at: [f64; L],
 }
 
 impl<'o, const L: usize> Runner<'o, L> {
@@ -377,16 +390,24 @@ impl<'o, const L: usize> Runner<'o, L> {
             h: [0.0; L],
             at_sample: [false; L],
             planned: [0.0; L],
+            event_at: [f64::INFINITY; L],
         }
     }
 
-    /// The next sampling instant of lane `l` (∞ for a continuous problem).
+    /// The next instant of [`SolveOptions::sample_period`] of lane `l` (∞ for none).
     #[inline(always)]
-    fn next_sample(&self, l: usize) -> f64 {
+    fn next_period(&self, l: usize) -> f64 {
         match self.opts.sample_period {
             Some(ts) => self.opts.t0 + (self.lanes[l].k_sample + 1) as f64 * ts,
             None => f64::INFINITY,
         }
+    }
+
+    /// The next time lane `l`'s steps must end at: a sampling instant or the problem's event
+    /// (∞ for a continuous problem without events).
+    #[inline(always)]
+    fn next_sample(&self, l: usize) -> f64 {
+        self.next_period(l).min(self.event_at[l])
     }
 
     fn load_next<P: LaneProblem<L>>(&mut self, problem: &mut P, l: usize) {
@@ -395,6 +416,7 @@ impl<'o, const L: usize> Runner<'o, L> {
             self.next += 1;
             self.y0.iter_mut().for_each(|v| *v = 0.0);
             problem.load(l, sample, &mut self.y0);
+            self.event_at[l] = problem.next_event(l);
             for (yi, &v) in self.y.iter_mut().zip(&self.y0) {
                 yi[l] = v;
             }
@@ -818,8 +840,14 @@ impl<'o, const L: usize> Runner<'o, L> {
         } else if at_sample {
             // A sampling instant: the held input changes, so f(t, y) is evaluated anew and
             // the step control restarts (start_lanes, without a second observation).
+            if self.next_period(l) <= t_new {
+                self.lanes[l].k_sample += 1;
+            }
+            if self.event_at[l] <= t_new {
+                problem.event(l, t_new);
+                self.event_at[l] = problem.next_event(l);
+            }
             let ln = &mut self.lanes[l];
-            ln.k_sample += 1;
             ln.need_init = true;
             ln.restart = true;
         }

@@ -23,6 +23,8 @@
 //!   defaults;
 //! * [`status`] — how a trajectory ends ([`Status`]);
 //! * [`control`] — cancellation flag and progress counter of a run ([`Control`]);
+//! * [`signal`] — references, disturbances and drifting parameters as functions of time,
+//!   scaled by per-sample scenario values;
 //! * [`spec`] — what a closed loop is besides its tape ([`ClosedLoopSpec`]) and its
 //!   validation;
 //! * [`metrics`] — the metrics as one table ([`METRICS`]): columns, integrals carried as
@@ -45,6 +47,7 @@ pub mod kernel;
 pub mod linalg;
 pub mod math;
 pub mod metrics;
+pub mod signal;
 pub mod simd;
 pub mod spec;
 pub mod status;
@@ -60,6 +63,7 @@ pub use integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
 pub use interval::Interval;
 pub use kernel::{Kernel, KernelLanes};
 pub use metrics::{metric_columns, MetricDef, Quadratures, METRICS};
+pub use signal::{Channel, Pieces, Signals, Target};
 pub use spec::ClosedLoopSpec;
 pub use status::Status;
 pub use sweep::{sweep, SweepOutput, CHUNK, LANES, MAX_THREADS_PER_CORE};

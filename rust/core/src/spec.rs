@@ -10,6 +10,7 @@
 
 use crate::error::{Error, Result};
 use crate::metrics::Quadratures;
+use crate::signal::Signals;
 use crate::tape::Program;
 
 /// Everything the engine needs to know about one closed loop besides the tape.
@@ -59,6 +60,9 @@ pub struct ClosedLoopSpec {
     /// Which metric integrals are carried as extra states (the others are reported as NaN
     /// and cost nothing).
     pub quadratures: Quadratures,
+    /// References, disturbances and drift as functions of time, and the per-sample scenario
+    /// values that scale them ([`crate::signal`]); empty by default.
+    pub signals: Signals,
 }
 
 impl ClosedLoopSpec {
@@ -86,6 +90,7 @@ impl ClosedLoopSpec {
             settle_rel: 0.02,
             settle_abs: vec![0.0],
             quadratures: Quadratures::default(),
+            signals: Signals::default(),
         }
     }
 
@@ -98,6 +103,16 @@ impl ClosedLoopSpec {
     /// Index of z's first entry among the tape outputs.
     pub fn z_offset(&self) -> usize {
         self.n + self.n * self.m + self.m + self.m + self.m * self.m
+    }
+
+    /// Whether the controller is sampled (a fixed T_s or one per sample).
+    pub fn sampled(&self) -> bool {
+        self.sample_time.is_some() || self.signals.sample_time_column.is_some()
+    }
+
+    /// Columns of θ per sample: the p parameters, then the scenario values.
+    pub fn theta_width(&self) -> usize {
+        self.p + self.signals.n_scenario
     }
 
     /// Checks every field, and that `program` reads n + p + n_const slots and writes the
@@ -141,9 +156,10 @@ impl ClosedLoopSpec {
             if !(ts.is_finite() && ts > 0.0) {
                 return Err(Error::input(format!("the sample time T_s must be finite and > 0, got {ts}")));
             }
-        } else if s.delay {
+        } else if s.delay && s.signals.sample_time_column.is_none() {
             return Err(Error::input("a computation delay needs a sample time".to_string()));
         }
+        s.signals.validate(s.m, s.r, s.p, s.constants.len())?;
         if let Some(ki) = &s.ki {
             check_len("Ki", ki, s.m * s.m)?;
             check_finite("Ki", ki)?;

@@ -362,6 +362,51 @@ fn solve_options(
     })
 }
 
+/// A closed loop's signals of time (`robustiol_core::signal`) from the dict the Python side
+/// builds: `program` (a Program of t, or None), `pieces` (list of (starts, degree, coeffs)),
+/// `channels` (list of (kind, index, signal, scale column or None, lo, hi), kind one of
+/// "z_ref", "feedforward", "y_ref", "input", "slot"), `breaks`, `n_scenario`,
+/// `sample_time_column`.
+fn signals_from(d: &Bound<'_, PyDict>) -> PyResult<core::Signals> {
+    let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+        d.get_item(key)?.ok_or_else(|| invalid_input(format!("signals: missing {key:?}")))
+    };
+    let program = {
+        let p = get("program")?;
+        if p.is_none() {
+            None
+        } else {
+            Some((*p.extract::<PyRef<'_, Program>>()?.inner).clone())
+        }
+    };
+    let mut pieces = Vec::new();
+    for item in get("pieces")?.try_iter()? {
+        let (starts, degree, coeffs): (Bound<'_, PyAny>, usize, Bound<'_, PyAny>) = item?.extract()?;
+        pieces.push(core::Pieces { starts: vec1("signal starts", &starts)?, degree, coeffs: vec1("signal coefficients", &coeffs)? });
+    }
+    let mut channels = Vec::new();
+    for item in get("channels")?.try_iter()? {
+        let (kind, index, signal, scale, lo, hi): (String, usize, usize, Option<usize>, f64, f64) = item?.extract()?;
+        let target = match kind.as_str() {
+            "z_ref" => core::Target::ZRef(index),
+            "feedforward" => core::Target::Feedforward(index),
+            "y_ref" => core::Target::YRef(index),
+            "input" => core::Target::Input(index),
+            "slot" => core::Target::Slot(index),
+            other => return Err(invalid_input(format!("signals: unknown channel kind {other:?}"))),
+        };
+        channels.push(core::Channel { target, signal, scale, lo, hi });
+    }
+    Ok(core::Signals {
+        program,
+        pieces,
+        channels,
+        breaks: vec1("breaks", &get("breaks")?)?,
+        n_scenario: get("n_scenario")?.extract()?,
+        sample_time_column: get("sample_time_column")?.extract()?,
+    })
+}
+
 /// The compiled closed loop of the paper (plant, inner loop eq. 21, outer gain) ready to
 /// simulate and sweep. See `robustiol_core::closed_loop` for the tape layout.
 #[pyclass(module = "robustiol._core", frozen)]
@@ -374,7 +419,8 @@ impl ClosedLoopEngine {
     #[new]
     #[pyo3(signature = (program, *, n, m, p, r, constants, k, z_ref, y_ref, u_ref, ki=None,
                         u_min=None, u_max=None, x_min=None, x_max=None, settle_rel=0.02,
-                        settle_abs=None, quadratures=None, kaw=None, sample_time=None, delay=false))]
+                        settle_abs=None, quadratures=None, kaw=None, sample_time=None, delay=false,
+                        signals=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         program: PyRef<'_, Program>,
@@ -398,6 +444,7 @@ impl ClosedLoopEngine {
         kaw: Option<&Bound<'_, PyAny>>,
         sample_time: Option<f64>,
         delay: bool,
+        signals: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let mut spec = core::ClosedLoopSpec::new(n, m, p, vec1("constants", constants)?, r, mat("K", k, m, r)?);
         spec.z_ref = vec1("z_ref", z_ref)?;
@@ -435,6 +482,9 @@ impl ClosedLoopEngine {
         };
         if let Some(names) = quadratures {
             spec.quadratures = core::Quadratures::from_names(&names).map_err(CoreError)?;
+        }
+        if let Some(d) = signals {
+            spec.signals = signals_from(d)?;
         }
         let cl = core::ClosedLoop::new((*program.inner).clone(), spec).map_err(CoreError)?;
         Ok(ClosedLoopEngine { inner: Arc::new(cl) })
@@ -496,6 +546,7 @@ impl ClosedLoopEngine {
         put2("x", traj.x, s.n)?;
         put2("xi", traj.xi, self.inner.n_int())?;
         put2("y", traj.y, s.m)?;
+        put2("y_ref", traj.y_ref, s.m)?;
         put2("u", traj.u, s.m)?;
         put2("v", traj.v, s.m)?;
         put2("z", traj.z, s.r)?;
@@ -541,10 +592,11 @@ impl ClosedLoopEngine {
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
         let s = self.inner.spec();
         let theta = f64_array_nd("theta", theta, 2)?;
-        if theta.shape[1] != s.p {
+        if theta.shape[1] != s.theta_width() {
             return Err(invalid_input(format!(
-                "theta must have shape (N, p) = (N, {}), got {:?}",
-                s.p, theta.shape
+                "theta must have shape (N, parameters + scenario values) = (N, {}), got {:?}",
+                s.theta_width(),
+                theta.shape
             )));
         }
         let n_samples = theta.shape[0];
