@@ -74,7 +74,8 @@ def test_a_smooth_reference_is_tracked_at_the_designed_rate(oscillator, kind):
 def test_a_set_point_sequence_is_a_chain_of_first_order_responses(cstr_loop):
     """CSTR, conventional design (poles at −1.5, r = (1, 1)) at the nominal A2: each set-point
     change of T is followed by T − T_ref = −ΔT e^{−1.5 (t − t_k)} exactly; the steps end
-    integration steps (breaks), so the closed form holds to 1e-7 K; C_B stays at its set-point."""
+    integration steps (breaks, the step before one seeing the value before the jump), so the
+    closed form holds to 1e-9 K; C_B stays at its set-point."""
     M, op, lin = cstr_loop
     Ts = float(op.y[1])
     times, values = [0.0, 2.0, 6.0], [Ts, Ts + 2.0, Ts - 1.0]
@@ -91,7 +92,7 @@ def test_a_set_point_sequence_is_a_chain_of_first_order_responses(cstr_loop):
         want[seg] = values[k] + (y0 - values[k]) * np.exp(-1.5 * (t[seg] - tk))
         if np.isfinite(end):
             y0 = values[k] + (y0 - values[k]) * np.exp(-1.5 * (end - tk))
-    np.testing.assert_allclose(tr.y[:, 1], want, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(tr.y[:, 1], want, rtol=0, atol=1e-9)
     np.testing.assert_allclose(tr.y[:, 0], op.y[0], atol=1e-9)
     np.testing.assert_array_equal(tr.y_ref[:, 1], sequence(times, values)(t))
     # Metrics measure y − y_ref(t): the final deviation is what is left of the last step.

@@ -27,6 +27,9 @@ certify, LoopCertificate, check_certificate
     invariant ellipsoid inside the region), and its check by simulation.
 compile_tape, Tape, compile_closed_loop, ClosedLoopTape
     sympy expressions → the engine's register program.
+signals, step, ramp, sequence, samples, expression, Signal
+    references, disturbances and drifting parameters as functions of time (exact
+    derivatives for relative degrees r > 1), scaled per sample by scenario values.
 Simulator, Trajectory, SweepResult, SolverOptions, STATUS_NAMES
     the compiled closed loop bound to its numbers and simulated by the engine (a status says
     how a trajectory's integration ended).
@@ -62,6 +65,8 @@ from . import regions
 from .synthesis import Design, synthesize
 from .certificate import LoopCertificate, certify
 from .compile import ClosedLoopTape, Tape, compile_closed_loop, compile_tape
+from . import signals
+from .signals import Signal, expression, ramp, samples, sequence, step
 from .engine import STATUS_NAMES, Simulator, SolverOptions, SweepResult, Trajectory
 from .closed_loop import ClosedLoop, chain_gains
 from .specification import Specification, Verdict
@@ -97,6 +102,13 @@ __all__ = [
     "compile_tape",
     "ClosedLoopTape",
     "compile_closed_loop",
+    "signals",
+    "Signal",
+    "step",
+    "ramp",
+    "sequence",
+    "samples",
+    "expression",
     "Simulator",
     "Trajectory",
     "SweepResult",

@@ -272,6 +272,8 @@ impl ClosedLoop {
         let mut one = ClosedLoopLanes::<1>::new(self, theta, x0, &mut dummy_m, &mut dummy_s, 0, opts.t0);
         let mut y0 = vec![0.0; dim];
         one.load(0, 0, &mut y0);
+        // The trajectory's values at its output times: every signal right-continuous.
+        one.next_break[0] = self.spec.signals.breaks.len();
         let mut state = vec![[0.0; 1]; dim];
         let mut dy = vec![[0.0; 1]; dim];
         for (ti, row) in rec.states.chunks(dim).enumerate() {
@@ -578,9 +580,17 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             }
             q = kernel.outputs().len();
         }
+        // Until a lane has passed its next break, the pieces are evaluated to the left of it:
+        // the step that ends there sees the values before the jump (see `LaneProblem::next_event`).
+        let mut limit = [f64::INFINITY; L];
+        for (l, lim) in limit.iter_mut().enumerate() {
+            if let Some(&b) = sig.breaks.get(self.next_break[l]) {
+                *lim = b;
+            }
+        }
         for (wi, pc) in self.w[q..].iter_mut().zip(&sig.pieces) {
             for l in 0..L {
-                wi[l] = pc.value(t[l]);
+                wi[l] = pc.value_before(t[l], limit[l]);
             }
         }
         for (zr, &v) in self.zr.iter_mut().zip(&s.z_ref) {

@@ -265,7 +265,9 @@ pub trait LaneProblem<const L: usize> {
     /// (a sampling instant of its own, a step of a reference or a disturbance); ∞ for none.
     /// Asked after [`Self::load`] and after every [`Self::event`]. A step never crosses it:
     /// it ends there, [`Self::event`] is called, and the integration restarts as at a
-    /// sampling instant of [`SolveOptions::sample_period`].
+    /// sampling instant of [`SolveOptions::sample_period`]. The step that ends at the event
+    /// evaluates f at its end, so until [`Self::event`] is called the problem must give the
+    /// values from before the jump there (its left limit).
     fn next_event(&self, _lane: usize) -> f64 {
         f64::INFINITY
     }
@@ -1015,5 +1017,66 @@ mod tests {
         }
         let bad = SolveOptions { sample_period: Some(0.0), ..SolveOptions::dopri5(0.0, 1.0, 1e-8, 1e-10) };
         assert!(bad.validate(1).is_err());
+    }
+
+    /// ẏ = H(t − t_jump): a right-hand side that jumps at a time the problem announces.
+    struct Jump {
+        t_jump: f64,
+        announce: bool,
+        seen: [Vec<f64>; 2],
+        out: Vec<(f64, u64)>,
+    }
+
+    impl LaneProblem<2> for Jump {
+        fn dim(&self) -> usize {
+            1
+        }
+        fn load(&mut self, lane: usize, _sample: usize, y0: &mut [f64]) {
+            self.seen[lane].clear();
+            y0[0] = 0.0;
+        }
+        fn eval(&mut self, t: &[f64; 2], _y: &[[f64; 2]], dy: &mut [[f64; 2]], _f: &mut [Option<Status>; 2]) {
+            for l in 0..2 {
+                // Announced: the jump is taken once the event is (its left limit before).
+                let after = if self.announce { !self.seen[l].is_empty() } else { t[l] >= self.t_jump };
+                dy[0][l] = if after { 1.0 } else { 0.0 };
+            }
+        }
+        fn observe(&mut self, _: usize, _: f64, _: &[[f64; 2]]) -> Option<Status> {
+            None
+        }
+        fn finish(&mut self, lane: usize, sample: usize, o: &Outcome, y: &[[f64; 2]]) {
+            self.out[sample] = (y[0][lane], o.steps);
+        }
+        fn skip(&mut self, _: usize) {}
+        fn next_event(&self, lane: usize) -> f64 {
+            if self.announce && self.seen[lane].is_empty() {
+                self.t_jump
+            } else {
+                f64::INFINITY
+            }
+        }
+        fn event(&mut self, lane: usize, t: f64) {
+            self.seen[lane].push(t);
+        }
+    }
+
+    #[test]
+    fn announced_events_end_the_steps_there() {
+        // y(t) = max(t − 1, 0) exactly: with the jump announced, a step ends at t = 1 and
+        // Dormand–Prince integrates the two constant pieces exactly; unannounced, the error
+        // control has to find the jump, with rejected steps and an error near the tolerance.
+        let opts = SolveOptions::dopri5(0.0, 2.5, 1e-6, 1e-9);
+        let mut p = Jump { t_jump: 1.0, announce: true, seen: [Vec::new(), Vec::new()], out: vec![(0.0, 0); 3] };
+        run_lanes(&mut p, 0..3, &opts, &Control::new());
+        for &(y, _) in &p.out {
+            assert!((y - 1.5).abs() <= 4.0 * f64::EPSILON, "{y}");
+        }
+        assert_eq!(p.seen[0], vec![1.0]);
+        let mut q = Jump { announce: false, ..p };
+        q.out = vec![(0.0, 0); 3];
+        run_lanes(&mut q, 0..3, &opts, &Control::new());
+        assert!(q.seen[0].is_empty());
+        assert!(q.out.iter().all(|&(y, _)| (y - 1.5).abs() > 1e-12), "{:?}", q.out);
     }
 }

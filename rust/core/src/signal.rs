@@ -66,7 +66,14 @@ impl Pieces {
     /// The value at `t` (Horner's rule in t − starts[k]).
     #[inline]
     pub fn value(&self, t: f64) -> f64 {
-        let k = self.starts.partition_point(|&s| s <= t).saturating_sub(1);
+        self.value_before(t, f64::INFINITY)
+    }
+
+    /// The value at `t` of the segments that start before `limit`: at t = limit, a jump there
+    /// is not yet taken (the left limit), which is what a step ending at a break evaluates.
+    #[inline]
+    pub fn value_before(&self, t: f64, limit: f64) -> f64 {
+        let k = self.starts.partition_point(|&s| s <= t && s < limit).saturating_sub(1);
         let d = self.degree;
         let c = &self.coeffs[k * (d + 1)..(k + 1) * (d + 1)];
         let tau = t - self.starts[k];
@@ -215,6 +222,9 @@ mod tests {
         assert_eq!(p.value(1.999), 1.0);
         assert_eq!(p.value(2.0), 3.0);
         assert_eq!(p.value(4.0), 5.0);
+        // A step ending at the break sees the left limit there.
+        assert_eq!(p.value_before(2.0, 2.0), 1.0);
+        assert_eq!(p.value_before(2.0, 3.0), 3.0);
         let bad = Pieces { starts: vec![0.0, 0.0], degree: 0, coeffs: vec![1.0, 2.0] };
         assert!(bad.validate(0).is_err());
         let short = Pieces { starts: vec![0.0], degree: 1, coeffs: vec![1.0] };
