@@ -278,3 +278,15 @@ def test_signal_arithmetic_is_exact():
     for k in range(3):
         np.testing.assert_allclose(s.derivative(k)(inner), cs(inner, k), atol=1e-12)
     assert s(-5.0) == 0.0 and s(9.0) == 1.0
+
+
+def test_a_reference_amplitude_is_a_scenario_dimension(cstr_loop):
+    """y_ref = y_s + a·(r(t) − y_s) with a per sample: at the nominal A2 the conventional loop's
+    error is a·e^{−1.5 (t − 2)} after a unit step at t = 2, so IAE = a (1 − e^{−1.5·(T − 2)})/1.5."""
+    M, op, lin = cstr_loop
+    Ts = float(op.y[1])
+    cl = ClosedLoop.conventional(lin, op, reference={"T": step(2.0, 1.0, scale="a") + Ts}, scenario={"a": (1.0, 0.0, 4.0)})
+    a = np.array([0.5, 1.0, 2.0, 4.0])
+    res = cl.sweep({"a": a}, op.x, 8.0, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(res.metrics["iae"][:, 1], a * (1 - np.exp(-1.5 * 6.0)) / 1.5, rtol=1e-8)
+    np.testing.assert_allclose(res.metrics["iae"][:, 0], 0.0, atol=1e-12)

@@ -55,7 +55,7 @@ def test_python_m_robustiol_reproduce(tmp_path):
     assert proc.returncode == 0, proc.stderr
     stages = [ln.split()[1] for ln in proc.stdout.splitlines() if ln.startswith("[")]
     assert stages == ["model", "io_linearize", "steady_state", "characterize", "assumptions", "synthesize",
-                      "verification", "simulations", "certificate", "montecarlo", "figures", "report"]
+                      "verification", "simulations", "certificate", "montecarlo", "plant", "figures", "report"]
     assert (tmp_path / "report.md").is_file() and json.loads((tmp_path / "results.json").read_text())["figures"] == []
 
 
@@ -268,6 +268,29 @@ def test_figures_and_report(run):
                    "Theorem 2's assumptions", "second equilibrium", "A certificate for the nonlinear loop",
                    "Khalil 2002, Thm 4.18", "**certified**", "bandwidth", "passes** when"):
         assert needle in text
+
+
+def test_the_plant_study(run):
+    """The CSTR as it would run in a plant (Q limited, sampled, feed step, heat loss, set-point
+    raise): without integral action the heat loss ΔQ leaves T off by ΔQ/(ρ C_p V |k|) (plus the
+    mismatch offset, below 0.07 K over the box), so neither plain design passes the 0.1 K
+    specification; the offset-free design passes everywhere and stays within its Q bound."""
+    out, r = run
+    P = r["plant"]
+    d = P["designs"]
+    rcv = 1000.0 * 4.2 * 0.01  # ρ C_p V, kJ/K
+    loss = abs(P["heat_loss"][1])
+    assert abs(d["conventional"]["final_dev_max"][1] - loss / (rcv * 1.5)) < 0.07
+    assert abs(d["robust"]["final_dev_max"][1] - loss / (rcv * 11.0)) < 0.01
+    assert d["conventional"]["fraction_passed"] == 0.0 and d["robust"]["fraction_passed"] == 0.0
+    off = d["offset-free"]
+    assert off["fraction_passed"] == 1.0 and max(off["final_dev_max"]) < 1e-3
+    assert off["Q_max"] - 331.04 <= P["offset_free_design"]["Q_bound"] and off["Q_max"] < P["Q_limits"][1]
+    assert d["robust"]["Q_max"] == pytest.approx(P["Q_limits"][1])  # the robust gain saturates
+    # The feed step moves C_A but (nearly) not the outputs: the inner loop measures C_A.
+    for x in d.values():
+        assert x["feed_step_effect_on_C_A"] > 0.05 and x["feed_step_effect_on_y"] < 1e-2
+    assert "as it would run in a plant" in (out / "report.md").read_text(encoding="utf-8")
 
 
 def test_bad_arguments(capsys):

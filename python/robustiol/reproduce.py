@@ -34,6 +34,7 @@ from .errors import InvalidInput
 from .montecarlo import memory_available, montecarlo
 from .operating_point import steady_state
 from .polytope import UncertainLinearModel
+from .signals import step
 from .robustness import check_certificate, robustness_margin, worst_case
 from .specification import Specification
 from .synthesis import synthesize
@@ -76,6 +77,31 @@ ZD_CA_RANGE = (0.0, 1.0)
 #: band floor in each output's units, since C_B starts within 0.001 of its set-point (its 2 %
 #: band alone would be 1.7e-5 kmol/m³, below the offset the paper's own design leaves).
 SPEC = Specification(settle_abs=[1e-3, 0.1])
+
+#: The CSTR as it would run in a plant (``reproduce``'s last study). The heat duty's limits
+#: (kJ/min): the steady duty Q_s ≈ 331 kJ/min heats, the conventional loop's peak cooling from
+#: Fig. 3's start is −427 kJ/min; a jacket that removes up to 600 and adds up to 1200 kJ/min
+#: (10–20 kW on the 10 L reactor) covers both with a margin, but not the −4925 kJ/min the
+#: robust gain (69) asks for.
+PLANT_Q_LIMITS = (-600.0, 1200.0)
+#: The controller's sample time (min): 1.2 s, so that |p| T_s ≈ 0.22 for the robust loop's
+#: fastest poles at −11 1/min (within the ω T_s ≈ 0.1–0.6 of Åström & Wittenmark's rule of
+#: thumb for sampling a continuous design); the robust gain's sampled loop loses stability
+#: near T_s = 0.2 min.
+PLANT_SAMPLE_TIME = 0.02
+#: The scenario: from steady operation, a feed-concentration step at t = 2 min, a heat loss on
+#: the jacket (an input disturbance) at t = 5 min, a set-point raise of T at t = 10 min; 25 min.
+PLANT_FEED_STEP = (2.0, 0.1)          # (t [min], ΔC_A0 [kmol/m³]): 10 % of C_A0
+PLANT_HEAT_LOSS = (5.0, -60.0)        # (t [min], ΔQ [kJ/min])
+PLANT_SET_POINT = (10.0, 3.0)         # (t [min], ΔT_ref [K])
+PLANT_T_FINAL = 25.0
+#: The offset-free design: integral action, Re s < −1, |Q − Q_s| ≤ 800 kJ/min over an
+#: invariant ellipsoid that contains the set-point step's initial error.
+PLANT_DECAY = 1.0
+PLANT_Q_BOUND = 800.0
+#: What a sample must do in the plant study: at t = 25 min within 0.002 kmol/m³ (C_B) and
+#: 0.1 K (T) of the (new) set-points, and settled into those bands.
+PLANT_SPEC = Specification(final_dev=[2e-3, 0.1], settle_abs=[2e-3, 0.1])
 
 
 def _jsonable(v: Any) -> Any:
@@ -206,7 +232,7 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
     timings: dict[str, float] = {}
-    stages = 12
+    stages = 13
     state = {"i": 0, "t": time.perf_counter()}
 
     def done(name: str, line: str) -> None:
@@ -475,6 +501,12 @@ def reproduce(
          f"{mcr['fraction_passed']:.4f}, median ISE(T) {mcc['ise_T_quantiles'][2]:.4g} / {mcr['ise_T_quantiles'][2]:.4g} "
          "(conventional / robust)")
 
+    # ---------------------------------------------------------------- 8. the CSTR in a plant
+    R_["plant"] = _in_the_plant(lin, op, plant, samples, seed, threads)
+    pl = R_["plant"]["designs"]
+    done("plant", "pass " + ", ".join(f"{k} {v['fraction_passed']:.4f}" for k, v in pl.items())
+         + f" (Q ∈ {list(PLANT_Q_LIMITS)} kJ/min, T_s = {PLANT_SAMPLE_TIME:g} min)")
+
     # ---------------------------------------------------------------- 9. figures
     figs: list[str] = []
     if figures:
@@ -495,6 +527,122 @@ def reproduce(
     say(f"[{state['i']}/{stages}] {'report':<16} {timings['report']:6.2f} s  report.md, results.json in {out} "
         f"(total {R_['total_seconds']:.1f} s)")
     return R_
+
+
+def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, threads: int | None) -> dict[str, Any]:
+    """The CSTR as it would run in a plant: Q limited, the controller sampled every T_s, a feed
+    step, a heat loss and a set-point raise, for the conventional, robust and offset-free
+    designs over the A2 box (see the PLANT_* constants)."""
+    dT = PLANT_SET_POINT[1]
+    t0 = time.perf_counter()
+    d_off = synthesize(plant, region=R.HalfPlane(PLANT_DECAY), integral=True, u_bound={"Q": PLANT_Q_BOUND},
+                       z0=np.array([0.0, -dT]))
+    t_design = time.perf_counter() - t0
+    common = dict(
+        reference={"T": step(PLANT_SET_POINT[0], dT) + float(op.y[1])},
+        disturbances={"CA0": step(*PLANT_FEED_STEP), "Q": step(*PLANT_HEAT_LOSS)},
+        u_limits={"Q": PLANT_Q_LIMITS},
+        sample_time=PLANT_SAMPLE_TIME,
+    )
+    loops = {
+        "conventional": ClosedLoop(lin, op, cstr.K_CONVENTIONAL, **common),
+        "robust": ClosedLoop(lin, op, cstr.K_ROBUST, **common),
+        "offset-free": ClosedLoop(lin, op, d_off, **common),
+    }
+    free = {k: v for k, v in common.items() if k == "sample_time"}
+    n = max(64, samples // 50)
+    out: dict[str, Any] = {
+        "samples": n, "Q_limits": PLANT_Q_LIMITS, "sample_time": PLANT_SAMPLE_TIME, "feed_step": PLANT_FEED_STEP,
+        "heat_loss": PLANT_HEAT_LOSS, "set_point": PLANT_SET_POINT, "t_final": PLANT_T_FINAL,
+        "spec": PLANT_SPEC.describe(),
+        "offset_free_design": {"K_z": d_off.K_z, "K_i": d_off.K_i, "passed": bool(d_off.verification.passed),
+                               "Q_peak_linearized": d_off.verification.input_peaks, "Q_bound": PLANT_Q_BOUND,
+                               "decay": PLANT_DECAY, "seconds": t_design},
+        "designs": {},
+    }
+    feed_only = {"disturbances": {"CA0": step(*PLANT_FEED_STEP)}}
+    t = np.linspace(0.0, PLANT_T_FINAL, 501)
+    for name, cl in loops.items():
+        t1 = time.perf_counter()
+        res = montecarlo(cl, n, theta="sobol", x0=op.x, t_final=PLANT_T_FINAL, seed=seed, threads=threads, spec=PLANT_SPEC)
+        secs = time.perf_counter() - t1
+        ok = res.ok
+        fin, u = res.metrics["final_dev"], res.metrics["max_abs_u"]
+        # The feed step alone, at the box's low end: what it does to the outputs and to C_A.
+        K = cstr.K_CONVENTIONAL if name == "conventional" else (cstr.K_ROBUST if name == "robust" else d_off)
+        fed = ClosedLoop(lin, op, K, **feed_only, **free).simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
+        calm = ClosedLoop(lin, op, K, **free).simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
+        out["designs"][name] = {
+            "fraction_passed": res.fraction_passed(),
+            "failed": res.verdict().counts(),
+            "fraction_ok": res.fraction_ok(),
+            "final_dev_max": np.max(fin[ok], axis=0) if ok.any() else None,
+            "max_dev_max": np.max(res.metrics["max_dev"][ok], axis=0) if ok.any() else None,
+            "Q_max": float(np.max(u[ok, 1])) if ok.any() else None,
+            "iae_T_median": float(np.median(res.metrics["iae"][ok, 1])) if ok.any() else None,
+            "seconds": secs,
+            "feed_step_effect_on_y": float(np.max(np.abs(fed.y - calm.y))),
+            "feed_step_effect_on_C_A": float(np.max(np.abs(fed.x[:, 0] - calm.x[:, 0]))),
+        }
+    return out
+
+
+def _plant_section(P: dict) -> list[str]:
+    L: list[str] = []
+    w = L.append
+    d = P["designs"]
+    c, r, o = d["conventional"], d["robust"], d["offset-free"]
+    od = P["offset_free_design"]
+    w("## The CSTR as it would run in a plant\n")
+    w(f"The paper's loop is continuous, unlimited and regulates a constant set-point. Here the same plant runs as a "
+      f"controller would run it: the heat duty limited to Q ∈ [{P['Q_limits'][0]:g}, {P['Q_limits'][1]:g}] kJ/min "
+      "(the steady duty Q_s ≈ 331 kJ/min heats; the conventional loop's peak cooling from Fig. 3's start is −427 kJ/min; "
+      "a jacket removing up to 600 and adding up to 1200 kJ/min covers both with a margin, but not the −4925 kJ/min the "
+      "robust gain asks for), the controller sampled every "
+      f"T_s = {P['sample_time']:g} min with a zero-order hold (|p| T_s ≈ {11 * P['sample_time']:.2f} for the robust "
+      "loop's poles at −11 1/min, inside the usual 0.1–0.6 for sampling a continuous design; the sampled robust loop loses "
+      "stability near T_s = 0.2 min), and from steady operation: a feed-concentration step ΔC_A0 = "
+      f"{P['feed_step'][1]:g} kmol/m³ at t = {P['feed_step'][0]:g} min, a heat loss ΔQ = {P['heat_loss'][1]:g} kJ/min on "
+      f"the jacket at t = {P['heat_loss'][0]:g} min (an input disturbance), and a set-point raise ΔT = "
+      f"{P['set_point'][1]:g} K at t = {P['set_point'][0]:g} min, to t = {P['t_final']:g} min. "
+      f"{P['samples']} Sobol samples of A2 over the box; the same samples for every design.\n")
+    w(f"The **offset-free** design is synthesized by robustiol: the polytope augmented with the integrals of the output "
+      f"errors, the same mixed H2/H∞ LMIs with Re s < −{od['decay']:g}, and |Q − Q_s| ≤ {od['Q_bound']:g} kJ/min over an "
+      f"invariant ellipsoid that contains the set-point step's initial error (linearized peak "
+      f"{float(np.max(od['Q_peak_linearized'])):.4g} kJ/min; verification {'passed' if od['passed'] else 'FAILED'}): "
+      f"K_z = {_m(od['K_z'], '{:.3g}')}, K_i = {_m(od['K_i'], '{:.3g}')}. Its integrators use back-calculation "
+      "anti-windup at the saturation limits.\n")
+    w("A sample passes when " + "; ".join(P["spec"]) + " (judged against the reference y_ref(t)). These are estimates "
+      "from simulation at the samples drawn.\n")
+    cols = (c, r, o)
+    row = lambda lab, fn: w(f"| {lab} | " + " | ".join(fn(x) for x in cols) + " |")  # noqa: E731
+    w("| | conventional (−1.5) | robust (69) | offset-free |\n|---|---|---|---|")
+    row("fraction passing the specification", lambda x: f"{x['fraction_passed']:.4f}")
+    row("fraction whose integration ended ok", lambda x: f"{x['fraction_ok']:.4f}")
+    row("max \|T − T_ref\| at 25 min [K]", lambda x: f"{x['final_dev_max'][1]:.3g}")
+    row("max \|C_B − C_B,ref\| at 25 min [kmol/m³]", lambda x: f"{x['final_dev_max'][0]:.3g}")
+    row("max \|C_B − C_B,ref\| over the run [kmol/m³]", lambda x: f"{x['max_dev_max'][0]:.3g}")
+    row("largest \|Q\| [kJ/min] (limit reached?)",
+        lambda x: f"{x['Q_max']:.4g}" + (" (at the limit)" if x["Q_max"] >= max(abs(v) for v in P["Q_limits"]) - 1e-6 else ""))
+    row("median IAE(T) [K min]", lambda x: f"{x['iae_T_median']:.3g}")
+    row("effect of the feed step alone on y / on C_A", lambda x: f"{x['feed_step_effect_on_y']:.1e} / {x['feed_step_effect_on_C_A']:.3g}")
+    w("")
+    feed_y = max(x["feed_step_effect_on_y"] for x in cols)
+    w(f"The heat loss leaves the designs without integral action with a lasting T offset (≈ ΔQ/(ρ C_p V |k|): "
+      f"{c['final_dev_max'][1]:.3g} K for the conventional loop, {r['final_dev_max'][1]:.3g} K for the robust one), so "
+      f"{'neither meets' if max(c['final_dev_max'][1], r['final_dev_max'][1]) > 0.1 else 'both still meet'} a 0.1 K "
+      f"specification; the offset-free design returns to the new set-points (within {o['final_dev_max'][1]:.2g} K) at "
+      f"every A2 of the box. Its price is coupling: during the set-point raise its C_B moves by up to "
+      f"{o['max_dev_max'][0]:.3g} kmol/m³ (the others: {c['max_dev_max'][0]:.2g}, {r['max_dev_max'][0]:.2g}), as its "
+      "gains feed the T error into F/V. "
+      f"The robust gain {'drives Q to its limit' if r['Q_max'] >= P['Q_limits'][1] - 1e-6 else 'stays inside the Q limits'} "
+      f"after the set-point raise; the offset-free design peaks at {o['Q_max']:.4g} kJ/min, within its synthesis bound "
+      f"|Q − Q_s| ≤ {od['Q_bound']:g} (a linearized bound over an ellipsoid, so this is checked here, not implied). "
+      f"The feed-concentration step moves C_A by ≈ {o['feed_step_effect_on_C_A']:.2g} kmol/m³ but the outputs by at most "
+      f"{feed_y:.1e} (at A2 = 1.8e5): it enters only dC_A/dt, and the inner loop, which measures C_A, cancels its effect "
+      "on C_B and T — exactly in continuous time; what is left is the sample-and-hold's. With C_A estimated rather than "
+      "measured the cancellation would not hold.\n")
+    return L
 
 
 def _figures(out: Path, op: Any, trajs: dict, studies: dict, t: np.ndarray) -> list[str]:
@@ -629,7 +777,12 @@ def _report(R_: dict) -> str:
          f"T offset {ce['check']['worst_offset'][1]:.3g} K) |" if ce["exists"] else f"no certificate: {ce['reasons'][0]} |"))
     w(f"| whole box ({mc['robust']['samples']} samples) | — | fraction passing {mc['conventional']['fraction_passed']:.4f} "
       f"(conventional), {mc['conventional_fast']['fraction_passed']:.4f} (conventional at −{-FAST_POLES:g}), "
-      f"{mc['robust']['fraction_passed']:.4f} (robust); estimates |\n")
+      f"{mc['robust']['fraction_passed']:.4f} (robust); estimates |")
+    if "plant" in R_:
+        pd_ = R_["plant"]["designs"]
+        w("| in a plant (Q limited, sampled, heat loss, set-point raise) | — | fraction passing "
+          + ", ".join(f"{pd_[k]['fraction_passed']:.4f} ({k})" for k in pd_) + "; estimates |")
+    w("")
 
     w("## Model, I/O linearization, operating point\n")
     w(f"* Relative degrees {tuple(mo['relative_degrees'])} (paper: both 1); β(x_s) = {_m(mo['beta_at_op'])} "
@@ -822,6 +975,8 @@ def _report(R_: dict) -> str:
       f"at −{-FAST_POLES:g} matches it (median ISE(T) {f_['ise_T_quantiles'][2]:.4g} vs {r['ise_T_quantiles'][2]:.4g}, "
       f"max T offset {f_['final_offset_T_max']:.3g} vs {r['final_offset_T_max']:.3g} K): over this box the comparison "
       "of Figs. 2–3 is one of bandwidth.\n")
+    if "plant" in R_:
+        L.extend(_plant_section(R_["plant"]))
     if R_["figures"]:
         w("## Figures\n")
         for f in R_["figures"]:
