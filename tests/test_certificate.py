@@ -42,6 +42,31 @@ def test_the_ultimate_bound_of_a_constant_disturbance_is_exact():
     assert 0.9 * c.offset_bound[0] <= chk.worst_offset[0] <= c.offset_bound[0] * (1 + 1e-6)
 
 
+def test_the_offset_free_certificate_is_restated_on_the_augmented_state():
+    """ẋ = u + θ with integral action: ζ = (x̄, ξ), ζ̇ = [[k_z, k_i], [1, 0]] ζ + (θ, 0). The
+    certificate's α, δ = 0.1 √P₁₁ (the rest in x̄'s row only), ρ = δ/α and the offset bound
+    ρ √X₁₁ are recomputed here from the design's X; the simulation check passes (the loop in
+    fact removes the offset: the integrators' doing, not part of the claim)."""
+    M, op, lin, plant, _ = _disturbed()
+    design = synthesize(plant, objective="poles", region=R.HalfPlane(1.0), integral=True)
+    c = certify(design)
+    assert c.exists and c.certified, c.summary()
+    K, X = design.K, design.X_certified
+    Acl = np.array([[0.0, 0.0], [1.0, 0.0]]) + np.array([[1.0], [0.0]]) @ K
+    L = np.linalg.cholesky(X)
+    Li = np.linalg.inv(L)
+    S = Li @ (Acl @ X + X @ Acl.T) @ Li.T
+    alpha = -0.5 * np.linalg.eigvalsh(0.5 * (S + S.T)).max()
+    assert c.alpha == pytest.approx(alpha, rel=1e-6) and c.alpha >= 1.0 * (1 - 1e-6)
+    P = np.linalg.inv(X)
+    assert c.delta == pytest.approx(0.1 * np.sqrt(P[0, 0]), rel=1e-9)
+    assert c.rho == pytest.approx(c.delta / c.alpha, rel=1e-9)
+    assert c.offset_bound[0] == pytest.approx(c.rho * np.sqrt(X[0, 0]), rel=1e-9)
+    assert c.w.tolist() == pytest.approx([0.1, 0.0]) and "ζ = (z̄, ξ)" in c.claim
+    chk = check_certificate(c, ClosedLoop(lin, op, design), 256, t_final=20.0)
+    assert chk.passed and chk.left_region == 0 and chk.worst_offset[0] < 1e-6
+
+
 def test_no_certificate_when_the_rest_is_too_large_for_the_region():
     """Region |x| ≤ 0.05 but offset 0.1/k ≈ 0.1 with a slow design: the ultimate level does not fit."""
     *_, design = _disturbed(region=((-0.05, 0.05),), decay=1.0)

@@ -66,8 +66,11 @@ def test_the_offset_free_cstr_design_leaves_no_offset_anywhere_in_the_box(cstr_p
         ClosedLoop(lin, op, d, integral=-1.0)
     from robustiol import certify
 
-    with pytest.raises(InvalidInput, match="certify does not cover offset-free designs yet"):
-        certify(d)
+    # The certificate is restated on ζ = (z̄, ξ); for this design the integral states widen the
+    # range of v on the zero dynamics' faces too much, and it says so (tests/test_certificate.py
+    # has one that exists).
+    c = certify(d)
+    assert c.X.shape == (4, 4) and not c.exists and "zero dynamics may leave the region" in c.reasons[0]
 
 
 @pytest.mark.parametrize("alpha", [3.0, 8.0, 11.0])

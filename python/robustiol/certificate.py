@@ -26,6 +26,14 @@ invariant ellipsoids). :func:`certify` computes it from a verified design:
    predicted worst offset. Otherwise there is no certificate, and :class:`LoopCertificate` says
    why (the rest too large for the decay rate, E empty, the zero dynamics leaving the region).
 
+An offset-free design (``synthesize(..., integral=True)``) is certified the same way on the
+augmented state ζ = (z̄, ξ), ξ̇ = C z̄, v = K_z z̄ + K_i ξ: the rest enters the z̄ rows only
+(w = (w_z, 0)), the region bounds z̄ only (c_region from X's z̄ block), and ξ enters the η faces
+and the input bounds through v, within the ellipsoid's bounding box. The claim is then on ζ;
+for the trajectories the engine runs (ξ(0) = 0) it covers z̄(0)ᵀ(P_z̄z̄)z̄(0) ≤ c, and
+z̄ᵀ(X_z̄z̄)⁻¹z̄ ≤ ζᵀPζ bounds what is seen of it. (That the offsets vanish at an equilibrium is
+the integrators' doing and is not part of the claim.)
+
 :func:`robustiol.robustness.check_certificate` checks the claim by simulation.
 """
 
@@ -70,7 +78,7 @@ class LoopCertificate:
         The Lyapunov matrix and its inverse: V(z̄) = z̄ᵀPz̄.
     alpha : float
         Certified decay rate of V's square root (1/time).
-    w : (r,) ndarray
+    w : (r,) ndarray, or (r + m,) for an offset-free design (zeros in the integral rows)
         The bound on |d_i| used (with the input rest at |v| ≤ ``v_max``).
     delta : float
         max √(dᵀPd) over |d_i| ≤ w_i.
@@ -223,10 +231,9 @@ def certify(
         The design's plant is not a characterized model, or failed verification.
     """
     plant = design.plant
+    vertices = plant  # the polytope the decay rate is checked on (augmented for an offset-free design)
     if isinstance(getattr(plant, "base", None), CharacterizedModel):
-        raise InvalidInput("certify does not cover offset-free designs yet (synthesize(..., integral=True)): its "
-                           "argument is for v = K z̄ without integral states; certify the design without integral action, "
-                           "or check the loop by simulation (robustiol.montecarlo)")
+        plant = plant.base
     if not isinstance(plant, CharacterizedModel):
         raise InvalidInput("certify needs a design of a characterized model (robustiol.characterize): it reads the "
                            "region and the rest bound W_d from it")
@@ -237,6 +244,8 @@ def certify(
     r, m, n = plant.n, plant.m, M.n
     K = np.asarray(design.K, dtype=float)
     X = np.asarray(design.X_certified, dtype=float)
+    nz = X.shape[0]  # r, or r + m with integral states
+    n_int = nz - r
     X = 0.5 * (X + X.T)
     P = np.linalg.inv(X)
     P = 0.5 * (P + P.T)
@@ -252,10 +261,11 @@ def certify(
     zs = np.asarray(plant._zs if plant._zs is not None else lin.z_at(op.x), dtype=float)
 
     def none(why: str, **extra: Any) -> LoopCertificate:
-        nan = np.full(r, np.nan)
+        nan = np.full(nz, np.nan)
         return LoopCertificate(False, False, (why, *reasons), "no claim beyond the linear design's", X, P,
                                extra.get("alpha", math.nan), extra.get("w", nan), extra.get("delta", math.nan),
-                               extra.get("rho", math.nan), extra.get("c_region", math.nan), np.full(m, np.nan), nan, nan,
+                               extra.get("rho", math.nan), extra.get("c_region", math.nan), np.full(m, np.nan),
+                               np.full(r, np.nan), np.full(r, np.nan),
                                extra.get("eta_faces", {}), z_names, eta_names, zs, region, Theta_phys)
 
     if plant.method == "multimodel":
@@ -270,13 +280,14 @@ def certify(
     zi = [states.index(z) for z in lin.z_flat]
     ei = [states.index(e) for e in lin.eta]
 
-    alpha = _decay_rate(plant, K, X)
+    alpha = _decay_rate(vertices, K, X)
     if not alpha > 0:
         return none(f"no decay rate: (A_k + B_k K)X + X(A_k + B_k K)ᵀ is not negative definite at every vertex with the design's X (α = {alpha:.3g})")
 
     Wd = np.asarray(plant.W_d, dtype=float)
-    w0 = np.abs(Wd).sum(axis=1)
+    w0 = np.concatenate([np.abs(Wd).sum(axis=1), np.zeros(n_int)])  # the rest enters z̄'s rows only
     G = plant.input_rest_bound if plant.v_bound is None and plant.input_rest_bound is not None else np.zeros((r, m))
+    G = np.vstack([np.asarray(G, dtype=float), np.zeros((n_int, m))])
     KXK = np.einsum("ij,jk,ik->i", K, X, K)
 
     def vmax(c: float) -> np.ndarray:
@@ -291,7 +302,7 @@ def certify(
     room = np.minimum(hi - zs, zs - lo)
     if np.any(room <= 0):
         return none("the operating point lies on the region's boundary in z")
-    c_region = float(np.min(room**2 / np.diag(X)))
+    c_region = float(np.min(room**2 / np.diag(X)[:r]))
     c_need, w, dl = c_ult(c_region)
     extra = dict(alpha=alpha, w=w, delta=dl, rho=math.sqrt(c_need), c_region=c_region)
     if c_need > c_region:
@@ -336,19 +347,23 @@ def certify(
     c_claim = c_region
     if ei:
         zbar = sp.Matrix([states[k] - sp.Float(float(v)) for k, v in zip(zi, zs)])
-        v_of_x = sp.Matrix(K.tolist()) * zbar
+        xi = [sp.Symbol(f"_xi{j}") for j in range(n_int)]  # the integral states, within E's box
+        v_of_x = sp.Matrix(K[:, :r].tolist()) * zbar
+        if n_int:
+            v_of_x += sp.Matrix(K[:, r:].tolist()) * sp.Matrix(xi)
         u_x = u_v.subs(dict(zip(vs, list(v_of_x))))
         field_ = (sp.Matrix(M.f) + sp.Matrix(M.g) * u_x).subs(csubs)
-        syms = states + params
+        syms = states + params + xi
         levels = [c_region * 10.0 ** (-k) for k in range(0, 40) if c_region * 10.0 ** (-k) > c] + [c * (1 + 1e-9)]
         for c_try in levels:
             zb = np.sqrt(c_try * np.diag(X))
             base = region.copy()
-            base[zi, 0], base[zi, 1] = np.maximum(zs - zb, lo), np.minimum(zs + zb, hi)
+            base[zi, 0], base[zi, 1] = np.maximum(zs - zb[:r], lo), np.minimum(zs + zb[:r], hi)
+            xi_box = np.column_stack([-zb[r:], zb[r:]])
             faces = {}
             for k in ei:
                 for side, sign in (("low", -1.0), ("high", 1.0)):
-                    box = np.vstack([base, Theta_phys]) if params else base.copy()
+                    box = np.vstack([base, Theta_phys, xi_box])
                     box[k] = region[k, 1] if side == "high" else region[k, 0]
                     # The outward component sign·η̇ must be < 0 on the face.
                     cm = certified_max(sign * field_[k], syms, box, mode="max", what=f"η̇ on the face {states[k]} = {side}", **kw)
@@ -360,15 +375,18 @@ def certify(
             return none("the zero dynamics may leave the region: η̇ is not certified to point inward on every face of the η box, "
                         "even with z̄ at its ultimate bound", **extra, eta_faces=faces)
         vm = vmax(c_claim)
-    X_diag = np.diag(X)
+    X_diag = np.diag(X)[:r]
     offsets = rho * np.sqrt(X_diag)
     start = np.sqrt(c_claim * X_diag)
+    zeta = "ζ = (z̄, ξ)" if n_int else "z̄"
+    V = "ζᵀX⁻¹ζ" if n_int else "z̄ᵀX⁻¹z̄"
     th_txt = ", ".join(f"{nm} ∈ [{a:.4g}, {b:.4g}]" for nm, (a, b) in zip(space.names, Theta_phys))
     claim = (
-        f"for every θ with {th_txt} and every initial state with z̄ᵀX⁻¹z̄ ≤ {c_claim:.4g}"
+        f"for every θ with {th_txt} and every initial state with {V} ≤ {c_claim:.4g}"
+        + (f" ({zeta}, the integral states included)" if n_int else "")
         + (" and η in the region" if ei else "")
-        + f", the state stays in the region and √(z̄ᵀX⁻¹z̄) ≤ e^(−{alpha:.4g} t)·√V(0) + {rho:.4g}·(1 − e^(−{alpha:.4g} t)): "
-        f"z̄ is ultimately bounded by z̄ᵀX⁻¹z̄ ≤ {rho**2:.4g}, i.e. |z̄_i| ≤ "
+        + f", the state stays in the region and √({V}) ≤ e^(−{alpha:.4g} t)·√V(0) + {rho:.4g}·(1 − e^(−{alpha:.4g} t)): "
+        f"{zeta} is ultimately bounded by {V} ≤ {rho**2:.4g}, i.e. |z̄_i| ≤ "
         + ", ".join(f"{nm} {b:.4g}" for nm, b in zip(z_names, offsets))
         + " (Khalil 2002, Thm 4.18; Boyd et al. 1994, §5.2)"
     )

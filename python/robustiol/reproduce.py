@@ -538,6 +538,7 @@ def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, thread
     d_off = synthesize(plant, region=R.HalfPlane(PLANT_DECAY), integral=True, u_bound={"Q": PLANT_Q_BOUND},
                        z0=np.array([0.0, -dT]))
     t_design = time.perf_counter() - t0
+    cert_off = certify(d_off)
     common = dict(
         reference={"T": step(PLANT_SET_POINT[0], dT) + float(op.y[1])},
         disturbances={"CA0": step(*PLANT_FEED_STEP), "Q": step(*PLANT_HEAT_LOSS)},
@@ -557,7 +558,9 @@ def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, thread
         "spec": PLANT_SPEC.describe(),
         "offset_free_design": {"K_z": d_off.K_z, "K_i": d_off.K_i, "passed": bool(d_off.verification.passed),
                                "Q_peak_linearized": d_off.verification.input_peaks, "Q_bound": PLANT_Q_BOUND,
-                               "decay": PLANT_DECAY, "seconds": t_design},
+                               "decay": PLANT_DECAY, "seconds": t_design,
+                               "certificate": {"exists": cert_off.exists, "claim": cert_off.claim,
+                                               "reasons": list(cert_off.reasons), "offset_bound": cert_off.offset_bound}},
         "designs": {},
     }
     feed_only = {"disturbances": {"CA0": step(*PLANT_FEED_STEP)}}
@@ -611,7 +614,12 @@ def _plant_section(P: dict) -> list[str]:
       f"invariant ellipsoid that contains the set-point step's initial error (linearized peak "
       f"{float(np.max(od['Q_peak_linearized'])):.4g} kJ/min; verification {'passed' if od['passed'] else 'FAILED'}): "
       f"K_z = {_m(od['K_z'], '{:.3g}')}, K_i = {_m(od['K_i'], '{:.3g}')}. Its integrators use back-calculation "
-      "anti-windup at the saturation limits.\n")
+      "anti-windup at the saturation limits. "
+      + ("Its certificate, restated on the state augmented with the integrals: " + od["certificate"]["claim"] + ".\n"
+         if od["certificate"]["exists"] else
+         "The certificate of the nonlinear loop, restated on the state augmented with the integrals, does not exist for "
+         f"it: {od['certificate']['reasons'][0]} (the integral states widen the range of v the zero dynamics see); what "
+         "follows is evidence from simulation only.\n"))
     w("A sample passes when " + "; ".join(P["spec"]) + " (judged against the reference y_ref(t)). These are estimates "
       "from simulation at the samples drawn.\n")
     cols = (c, r, o)

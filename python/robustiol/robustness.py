@@ -456,7 +456,12 @@ def check_certificate(
     gauss = np.random.default_rng(seed).standard_normal((u.shape[0], r))
     direction = gauss / np.linalg.norm(gauss, axis=1, keepdims=True)
     radius = u[:, 0] ** (1.0 / r)  # uniform in the unit ball
-    L = np.linalg.cholesky(cert.X)
+    # An offset-free design's claim is on ζ = (z̄, ξ) and the engine starts at ξ = 0: the starts
+    # are its section ξ = 0, {z̄ᵀ P_z̄z̄ z̄ ≤ c}, and what is seen at the end, z̄ᵀ (X_z̄z̄)⁻¹ z̄, is
+    # at most ζᵀ X⁻¹ ζ (a Schur complement), so checking it against the bound checks the claim.
+    P_start = cert.P[:r, :r]
+    P_end = np.linalg.inv(cert.X[:r, :r])
+    L = np.linalg.cholesky(np.linalg.inv(P_start))
     zbar = math.sqrt(cert.c_region) * (direction * radius[:, None]) @ L.T
     x0 = np.empty((u.shape[0], M.n))
     x0[:, zi] = cert.z_s + zbar
@@ -467,9 +472,9 @@ def check_certificate(
     boxed = loop.with_gain(loop.K, x_limits=(cert.region[:, 0], cert.region[:, 1]))
     res = montecarlo(boxed, theta=th, x0=x0, t_final=t_final, metrics=["final_x", "t_end"], seed=seed, threads=threads,
                      rtol=rtol, atol=atol, progress=False, spec=Specification(settled=False))
-    sqrtV0 = np.sqrt(np.einsum("ij,jk,ik->i", zbar, cert.P, zbar))
+    sqrtV0 = np.sqrt(np.einsum("ij,jk,ik->i", zbar, P_start, zbar))
     zf = res.metrics["final_x"][:, zi] - cert.z_s
-    sqrtVf = np.sqrt(np.einsum("ij,jk,ik->i", zf, cert.P, zf))
+    sqrtVf = np.sqrt(np.einsum("ij,jk,ik->i", zf, P_end, zf))
     bound = cert.sqrt_V_bound(t_final, sqrtV0)
     left = int(np.sum(res.status == STATUS_NAMES.index("left_box")))
     failed = int(np.sum(res.status != 0)) - left
