@@ -627,10 +627,10 @@ def _plant_section(P: dict) -> list[str]:
     w("| | conventional (−1.5) | robust (69) | offset-free |\n|---|---|---|---|")
     row("fraction passing the specification", lambda x: f"{x['fraction_passed']:.4f}")
     row("fraction whose integration ended ok", lambda x: f"{x['fraction_ok']:.4f}")
-    row("max \|T − T_ref\| at 25 min [K]", lambda x: f"{x['final_dev_max'][1]:.3g}")
-    row("max \|C_B − C_B,ref\| at 25 min [kmol/m³]", lambda x: f"{x['final_dev_max'][0]:.3g}")
-    row("max \|C_B − C_B,ref\| over the run [kmol/m³]", lambda x: f"{x['max_dev_max'][0]:.3g}")
-    row("largest \|Q\| [kJ/min] (limit reached?)",
+    row("max \\|T − T_ref\\| at 25 min [K]", lambda x: f"{x['final_dev_max'][1]:.3g}")
+    row("max \\|C_B − C_B,ref\\| at 25 min [kmol/m³]", lambda x: f"{x['final_dev_max'][0]:.3g}")
+    row("max \\|C_B − C_B,ref\\| over the run [kmol/m³]", lambda x: f"{x['max_dev_max'][0]:.3g}")
+    row("largest \\|Q\\| [kJ/min] (limit reached?)",
         lambda x: f"{x['Q_max']:.4g}" + (" (at the limit)" if x["Q_max"] >= max(abs(v) for v in P["Q_limits"]) - 1e-6 else ""))
     row("median IAE(T) [K min]", lambda x: f"{x['iae_T_median']:.3g}")
     row("effect of the feed step alone on y / on C_A", lambda x: f"{x['feed_step_effect_on_y']:.1e} / {x['feed_step_effect_on_C_A']:.3g}")
