@@ -376,6 +376,7 @@ class SignalBuilder:
         self._pieces: list[Signal] = []
         self._channels: list[tuple[str, int, tuple[str, int], int | None, float, float]] = []
         self._breaks: set[float] = set()
+        self._index: dict[Any, tuple[str, int]] = {}
 
     def add(self, sig: Signal, kind: str, index: int, *, lo: float = -math.inf, hi: float = math.inf, breaks: bool = True) -> None:
         """Adds ``sig`` (times its scale) to target ``kind`` ``index``; ``breaks``: its jumps end steps."""
@@ -383,12 +384,25 @@ class SignalBuilder:
             raise InvalidInput(f"signal scale {sig.scale!r} is not a scenario value; declare it in scenario= "
                                f"(known: {list(self.scenario)})")
         col = None if sig.scale is None else list(self.scenario).index(sig.scale)
+        # A signal that is identically zero adds nothing (a step's derivatives); one already
+        # collected is evaluated once for every channel that reads it (a reference's y_ref and
+        # the first entry of its z_ref).
         if sig.is_expression:
-            ref = ("e", len(self._exprs))
-            self._exprs.append((sig.expr, sig.t))
+            if sp.simplify(sig.expr) == 0:
+                return
+            key = ("e", sp.srepr(sig.expr.subs(sig.t, T)))
+            if key not in self._index:
+                self._index[key] = ("e", len(self._exprs))
+                self._exprs.append((sig.expr, sig.t))
         else:
-            ref = ("p", len(self._pieces))
-            self._pieces.append(sig)
+            co = np.asarray(sig.coeffs, dtype=float)
+            if not co.any():
+                return
+            key = ("p", np.asarray(sig.starts, dtype=float).tobytes(), co.shape, co.tobytes())
+            if key not in self._index:
+                self._index[key] = ("p", len(self._pieces))
+                self._pieces.append(sig)
+        ref = self._index[key]
         self._channels.append((kind, int(index), ref, col, float(lo), float(hi)))
         if breaks:
             self._breaks.update(sig.breaks())
