@@ -119,3 +119,38 @@ def test_numeric_lemma_2_gives_the_symbolic_models_and_rest():
     np.testing.assert_allclose(np.array([num.rest_at(x, t, v) for x, t, v in zip(X, TH, V)]), d_sym, rtol=1e-11, atol=1e-13)
     # The same estimate of W_d from the same samples.
     np.testing.assert_allclose(num.W_d_bound, sym.W_d_bound, rtol=1e-9)
+
+
+def test_the_arm_tracks_a_joint_path_at_the_designed_rate():
+    """A robot's joint path (a sympy expression of t per joint): with the nominal payload the
+    computed-torque inner loop is exact, so v = q̈_ref + K(z − z_ref(t)) leaves each joint's
+    error on ë + 5ė + 6e = 0 (poles −2, −3) — checked against the closed form to 1e-8 rad —
+    and with the heaviest payload of the box it no longer follows it (the inner loop cancels
+    the nominal gravity and inertia only: the slow design leaves a tracking error of tenths of a
+    radian there)."""
+    import sympy as sp
+
+    from robustiol import chain_gains
+    from robustiol.signals import expression
+
+    M = arm.model()
+    op = M.steady_state(outputs=dict(zip(("q1", "q2"), arm.SET_POINT)), guess=[0.5, 0.5, 0.3, -0.2])
+    lin = M.io_linearize(op)
+    t = sp.Symbol("t")
+    q1s, q2s = (float(v) for v in arm.SET_POINT)
+    path = {"q1": expression(q1s + 0.4 * sp.sin(0.8 * t), t), "q2": expression(q2s - 0.3 * (1 - sp.cos(1.2 * t)), t)}
+    K = chain_gains(lin.relative_degrees, [[-2.0, -3.0], [-2.0, -3.0]])
+    cl = ClosedLoop(lin, op, K, reference=path)
+    tt = np.linspace(0.0, 6.0, 121)
+    x0 = np.array([q1s + 0.1, q2s, 0.0, 0.0])
+    tr = cl.simulate(x0, tt, rtol=1e-11, atol=1e-13)
+    assert tr.status == "ok"
+    for j, (name, r) in enumerate(path.items()):
+        e0 = x0[j] - r(0.0)
+        de0 = x0[2 + j] - r.derivative()(0.0)
+        c2 = (de0 + 2.0 * e0) / (-1.0)
+        want = (e0 - c2) * np.exp(-2.0 * tt) + c2 * np.exp(-3.0 * tt)
+        np.testing.assert_allclose(tr.y[:, j] - r(tt), want, rtol=0, atol=1e-8)
+    heavy = cl.simulate(x0, tt, theta={"m2": float(M.theta.high[M.theta.names.index("m2")])}, rtol=1e-11, atol=1e-13)
+    err = np.abs(heavy.y - heavy.y_ref)
+    assert heavy.status == "ok" and np.abs(err - np.abs(tr.y - tr.y_ref)).max() > 1e-2
