@@ -290,3 +290,24 @@ def test_a_reference_amplitude_is_a_scenario_dimension(cstr_loop):
     res = cl.sweep({"a": a}, op.x, 8.0, rtol=1e-11, atol=1e-12)
     np.testing.assert_allclose(res.metrics["iae"][:, 1], a * (1 - np.exp(-1.5 * 6.0)) / 1.5, rtol=1e-8)
     np.testing.assert_allclose(res.metrics["iae"][:, 0], 0.0, atol=1e-12)
+
+
+def test_loops_with_signals_pickle_and_plot_their_reference(cstr_loop, tmp_path):
+    """A loop with a sympy reference and disturbances travels (to a process pool or Dask
+    worker) and simulates the same bits there; its trajectory's plot draws the reference."""
+    import pickle
+
+    M, op, lin = cstr_loop
+    t = sp.Symbol("t")
+    cl = ClosedLoop(lin, op, cstr.K_ROBUST, reference={"T": float(op.y[1]) + sp.sin(t)},
+                    disturbances={"CA0": step(1.0, 0.1)}, scenario={"a": (1.0, 0.0, 2.0)})
+    again = pickle.loads(pickle.dumps(cl))
+    tt = np.linspace(0.0, 3.0, 31)
+    a, b = cl.simulate(cstr.X0_FIG3, tt), again.simulate(cstr.X0_FIG3, tt)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert again.parameters.names == ("A2", "a")
+    mpl = pytest.importorskip("matplotlib")
+    mpl.use("Agg")
+    fig = a.plot()
+    assert len(fig.axes[1].lines) == 2 and len(fig.axes[0].lines) == 1  # T's reference moves, C_B's does not
+    fig.savefig(tmp_path / "ref.png")

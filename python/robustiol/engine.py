@@ -260,7 +260,8 @@ class Trajectory:
     y_ref: np.ndarray | None = None
 
     def plot(self, *, ax: Any = None, inputs: bool = True, labels: Sequence[str] | None = None) -> Any:
-        """Plots the outputs (and inputs) against time with matplotlib (imported here).
+        """Plots the outputs (and inputs) against time with matplotlib (imported here); a
+        reference y_ref(t) that moves is drawn dashed under its output.
 
         Parameters
         ----------
@@ -292,8 +293,11 @@ class Trajectory:
             f"u{j + 1}" for j in range(self.u.shape[1])
         ]
         series = [self.y[:, i] for i in range(m)] + ([self.u[:, j] for j in range(self.u.shape[1])] if inputs else [])
-        for a, data, name in zip(axes, series, names):
+        for i, (a, data, name) in enumerate(zip(axes, series, names)):
             a.plot(self.t, data)
+            # A reference that moves is drawn dashed under its output.
+            if i < m and self.y_ref is not None and np.ptp(self.y_ref[:, i]) > 0:
+                a.plot(self.t, self.y_ref[:, i], "--", color="0.5", lw=1.0, label="reference")
             a.set_ylabel(name)
         axes[min(len(axes), len(series)) - 1].set_xlabel("t")
         if self.status != "ok":
