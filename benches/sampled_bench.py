@@ -1,7 +1,7 @@
 """The loop as it runs in a plant, benchmarked: cost per trajectory of the CSTR loop with a
 zero-order hold every T_s, and with a reference or disturbances, each relative to the same
 plain continuous loop, measured side by side in one run (one thread, the same samples of A2
-uniform over the box, x0 of Fig. 3, 10 min, DP5(4) at the default tolerances; best of three).
+uniform over the box, x0 of Fig. 3, 10 min, DP5(4) at the default tolerances; the fastest of five rounds, the loops of a table interleaved in each).
 
 Each sampling instant ends a step and costs one new evaluation of f; an interval shorter than
 the continuous integrator's own step (10 min / ≈ 60 steps here) costs at least one step of its
@@ -30,15 +30,21 @@ from robustiol.examples import cstr
 from robustiol.signals import expression, ramp, step
 
 
-def best_of_three(cl: ClosedLoop, a2: np.ndarray):
-    """(seconds, result) of the fastest of three one-thread sweeps, after a warm-up."""
-    cl.sweep(a2[:200], cstr.X0_FIG3, 10.0, threads=1)
-    best, res = float("inf"), None
-    for _ in range(3):
-        t0 = time.perf_counter()
-        res = cl.sweep(a2, cstr.X0_FIG3, 10.0, threads=1)
-        best = min(best, time.perf_counter() - t0)
-    return best, res
+def timed(loops: dict, a2: np.ndarray, rounds: int = 5) -> dict:
+    """{name: (seconds, result)}: the fastest of ``rounds`` one-thread sweeps of each loop, the
+    loops interleaved round by round (so a slow spell of the shared machine hits all of them),
+    after a warm-up."""
+    best = {k: (float("inf"), None) for k in loops}
+    for cl in loops.values():
+        cl.sweep(a2[:200], cstr.X0_FIG3, 10.0, threads=1)
+    for _ in range(rounds):
+        for k, cl in loops.items():
+            t0 = time.perf_counter()
+            res = cl.sweep(a2, cstr.X0_FIG3, 10.0, threads=1)
+            dt = time.perf_counter() - t0
+            if dt < best[k][0]:
+                best[k] = (dt, res)
+    return best
 
 
 def main() -> None:
@@ -51,12 +57,12 @@ def main() -> None:
     lin = M.io_linearize(op)
     a2 = np.random.default_rng(0).uniform(*cstr.A2_RANGE, size=(args.n, 1))
     rows = []
-    for name, K, ts_list in (("robust (69)", cstr.K_ROBUST, (None, 0.5, 0.2, 0.05, 0.02)),
+    for name, K, ts_list in (("robust (69)", cstr.K_ROBUST, (None, 0.5, 0.05, 0.02)),
                              ("conventional (68)", cstr.K_CONVENTIONAL, (None, 0.5, 0.2, 0.05))):
-        base = None
+        runs = timed({ts: ClosedLoop(lin, op, K, sample_time=ts) for ts in ts_list}, a2)
+        base = runs[None][0]
         for ts in ts_list:
-            best, res = best_of_three(ClosedLoop(lin, op, K, sample_time=ts), a2)
-            base = best if ts is None else base
+            best, res = runs[ts]
             ok = float(np.mean(res.status == 0)) if res.status.dtype.kind in "iu" else float(np.mean(res.status == "ok"))
             rows.append((name, ts, best / args.n * 1e6, best / base, float(np.mean(res.metrics["nfev"])),
                          float(np.mean(res.metrics["steps"])), ok))
@@ -73,8 +79,9 @@ def main() -> None:
         "feed, heat steps; A2 drift": {"disturbances": {"CA0": step(2.0, 0.1), "Q": step(5.0, -60.0), "A2": ramp(0.0, 1e5)}},
     }
     rows2, base2 = [], None
-    for name, kw in loops.items():
-        best, res = best_of_three(ClosedLoop(lin, op, cstr.K_ROBUST, **kw), a2)
+    runs = timed({name: ClosedLoop(lin, op, cstr.K_ROBUST, **kw) for name, kw in loops.items()}, a2)
+    for name in loops:
+        best, res = runs[name]
         nfev = float(np.mean(res.metrics["nfev"]))
         base2 = (best, nfev) if base2 is None else base2
         rows2.append((name, best / args.n * 1e6, best / base2[0], nfev / base2[1], (best / nfev) / (base2[0] / base2[1])))
