@@ -388,7 +388,7 @@ class SignalBuilder:
         # collected is evaluated once for every channel that reads it (a reference's y_ref and
         # the first entry of its z_ref).
         if sig.is_expression:
-            if sp.simplify(sig.expr) == 0:
+            if sig.expr.is_zero:  # (sympy's derivative of a constant is 0 itself; no simplify)
                 return
             key = ("e", sp.srepr(sig.expr.subs(sig.t, T)))
             if key not in self._index:
