@@ -13,6 +13,9 @@ steady_state, OperatingPoint
     an operating point from set-points and input values.
 io_linearize, IOLinearization
     the nominal I/O linearization (paper §2: relative degrees, β, α, z, η, zero dynamics).
+Measurement
+    what the plant measures (sensors c(x) with noise, quantization, a time constant) and
+    whether the state is observable from it at an operating point.
 perturbations, Perturbations, characterize, CharacterizedModel, UncertainLinearModel
     Lemma 1 (the perturbations Δ a nominal inner loop leaves) and Lemma 2 (their first-order
     part as a polytope A(θ), B(θ), the rest bounded by W_d — a certified bound by default).
@@ -57,6 +60,7 @@ from .parameters import ParameterSpace, Uncertain
 from .model import Model
 from .operating_point import OperatingPoint, steady_state
 from .iolin import IOLinearization, io_linearize
+from .measurement import Measurement
 from .polytope import UncertainLinearModel
 from .perturbations import Perturbations, perturbations
 from .uncertainty import CharacterizedModel, characterize
@@ -86,6 +90,7 @@ __all__ = [
     "steady_state",
     "IOLinearization",
     "io_linearize",
+    "Measurement",
     "UncertainLinearModel",
     "Perturbations",
     "perturbations",
