@@ -137,3 +137,20 @@ def test_back_calculation_removes_the_windup_overshoot_and_matches_scipy():
     assert ClosedLoop(lin, op, K, integral=Ki).K_aw is None  # no limits, nothing to wind up
     with pytest.raises(InvalidInput, match="anti_windup must be"):
         ClosedLoop(lin, op, K, integral=Ki, u_limits=lim, anti_windup=-1.0)
+
+
+def test_the_error_metrics_leave_out_the_back_calculation_term():
+    """ISE and IAE measure y − y_s only: with anti-windup active (a saturating start) they equal
+    the integrals of the simulated output's error (trapezoid on a fine grid), not of the
+    integrators' rate e + K_aw (u − û)."""
+    from scipy.integrate import trapezoid
+
+    M, op, lin = _pi_loop()
+    cl = ClosedLoop(lin, op, np.array([[-2.0]]), integral=np.array([[-2.0]]),
+                    u_limits=(np.array([-1.0]), np.array([1.0])))
+    t = np.linspace(0.0, 15.0, 30001)
+    tr = cl.simulate(np.array([4.0]), t, rtol=1e-11, atol=1e-13)
+    assert np.min(tr.u) == -1.0  # the input saturates
+    e = tr.y[:, 0] - op.y[0]
+    assert tr.metrics["ise"][0] == pytest.approx(trapezoid(e**2, t), rel=1e-6)
+    assert tr.metrics["iae"][0] == pytest.approx(trapezoid(np.abs(e), t), rel=1e-5)

@@ -92,3 +92,40 @@ def test_sampled_sweeps_are_deterministic_and_validated(loop):
         ClosedLoop(lin, op, cstr.K_ROBUST, sample_time=-1.0)
     with pytest.raises(InvalidInput, match="delay=True needs a sample_time"):
         ClosedLoop(lin, op, cstr.K_ROBUST, delay=True)
+
+
+def test_a_discrete_integrator_is_the_digital_controller_written_out(loop):
+    """sample_time with discrete_integral=True: ξ_(k+1) = ξ_k + T_s e_k at each instant, held in
+    between, u_k from (x_k, ξ_k) — the same loop written with SciPy (solve_ivp interval by
+    interval, ξ updated by hand) agrees to 1e-6, and the loop is still offset-free under
+    mismatch; without it (an analog integrator) the trajectories differ."""
+    M, op, lin = loop
+    K, Ki, Ts = cstr.K_ROBUST * 0.3, -1.0 * np.eye(2), 0.05
+    cl = ClosedLoop(lin, op, K, integral=Ki, sample_time=Ts, discrete_integral=True)
+    t = np.linspace(0.0, 4.0, 81)
+    A2 = 1.8e5
+    tr = cl.simulate(cstr.X0_FIG3, t, theta={"A2": A2}, rtol=1e-11, atol=1e-13)
+    assert tr.status == "ok"
+    z_ref, y_s = lin.z_at(op.x), op.y
+    x, xi = np.array(cstr.X0_FIG3, dtype=float), np.zeros(2)
+    want, want_xi = np.full((t.size, 3), np.nan), np.full((t.size, 2), np.nan)
+    n_int = int(round(t[-1] / Ts))
+    for k in range(n_int):
+        a, b = k * Ts, (k + 1) * Ts
+        fo, go = ref.f(x, ref.A2_NOMINAL), ref.g(x)
+        u = np.linalg.solve(go[1:], K @ (x[1:] - z_ref) + Ki @ xi - fo[1:])
+        e = x[1:] - y_s
+        inside = (t >= a - 1e-12) & ((t < b - 1e-12) | ((k == n_int - 1) & (t <= b + 1e-12)))
+        rhs = lambda _t, s: ref.f(s, A2) + ref.g(s) @ u  # noqa: E731
+        sol = solve_ivp(rhs, (a, b), x, t_eval=t[inside], rtol=1e-12, atol=1e-13, method="DOP853")
+        want[inside], want_xi[inside] = sol.y.T, xi
+        x = solve_ivp(rhs, (a, b), x, rtol=1e-12, atol=1e-13, method="DOP853").y[:, -1]
+        xi = xi + Ts * e
+    np.testing.assert_allclose(tr.x, want, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(tr.xi, want_xi, rtol=1e-6, atol=1e-9)  # t_final ends the run before its update
+    analog = ClosedLoop(lin, op, K, integral=Ki, sample_time=Ts).simulate(cstr.X0_FIG3, t, theta={"A2": A2}, rtol=1e-11, atol=1e-13)
+    assert np.max(np.abs(analog.x - tr.x)) > 1e-6
+    long = cl.simulate(cstr.X0_FIG3, np.linspace(0.0, 40.0, 5), theta={"A2": A2}, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(long.y[-1], op.y, atol=1e-6)
+    with pytest.raises(InvalidInput, match="needs a sample_time and integral action"):
+        ClosedLoop(lin, op, K, integral=Ki, discrete_integral=True)

@@ -121,6 +121,7 @@ class ClosedLoopEngine:
         sample_time: float | None = None,
         delay: bool = False,
         signals: dict[str, Any] | None = None,
+        discrete_integral: bool = False,
     ) -> "ClosedLoopEngine": ...
     @property
     def dim(self) -> int: ...

@@ -414,6 +414,11 @@ class Simulator:
     delay : bool
         With ``sample_time``: one sample of computation delay (the input computed at t_k is
         applied from t_(k+1); the first interval applies the one computed at t0).
+    discrete_integral : bool
+        With ``sample_time`` and ``Ki``: the controller's integrator is discrete, as in a
+        digital controller — ξ_(k+1) = ξ_k + T_s (e_k + K_aw (u_k − û_k)) at each sampling
+        instant (forward Euler, e_k = y(t_k) − y_ref(t_k)), held in between. False (default):
+        ξ̇ = e integrated continuously (an analog integrator).
     K_aw : (m, m) array_like, optional
         Anti-windup by back-calculation: ξ̇ = y − y_ref + K_aw (u − û), û the input before the
         limits and u after (zero while none is at a limit), so the integrators follow what the
@@ -471,13 +476,14 @@ class Simulator:
         sample_time: Any = None,
         delay: bool = False,
         signals: CompiledSignals | None = None,
+        discrete_integral: bool = False,
     ):
         c = compiled
         self.arguments: dict[str, Any] = dict(
             K=K, z_ref=z_ref, y_ref=y_ref, u_ref=u_ref, theta_nominal=theta_nominal, parameters=parameters, Ki=Ki,
             u_min=u_min, u_max=u_max, x_min=x_min, x_max=x_max, settle_rel=settle_rel,
             settle_abs=settle_abs, constants=dict(constants or {}), quadratures=tuple(quadratures),
-            K_aw=K_aw, sample_time=sample_time, delay=delay, signals=signals,
+            K_aw=K_aw, sample_time=sample_time, delay=delay, signals=signals, discrete_integral=discrete_integral,
         )
         if signals is not None and not isinstance(signals, CompiledSignals):
             raise InvalidInput(f"signals must be robustiol.signals.CompiledSignals, got {type(signals).__name__}")
@@ -532,6 +538,10 @@ class Simulator:
         self.delay = checks.flag(delay, "delay")
         if self.delay and self.sample_time is None:
             raise InvalidInput("delay=True needs a sample_time (the delay is one sample)")
+        self.discrete_integral = checks.flag(discrete_integral, "discrete_integral")
+        if self.discrete_integral and (self.sample_time is None or self.Ki is None):
+            raise InvalidInput("discrete_integral=True needs a sample_time and integral action (Ki): it is the "
+                               "sampled controller's integrator")
         self._engine = self._build_engine(self.quadratures)
         self._columns = list(self._engine.metric_columns)
 
@@ -555,6 +565,7 @@ class Simulator:
             kaw=self.K_aw,
             sample_time=self.sample_time if not isinstance(self.sample_time, str) else None,
             delay=self.delay,
+            discrete_integral=self.discrete_integral,
             signals=None if self.signals is None else self.signals.engine_dict(),
             **self._limits,
         )

@@ -74,7 +74,8 @@ def model_fingerprint(sim: Simulator) -> str:
     h.update(json.dumps(sorted(args.get("quadratures", QUADRATURES))).encode())
     # The loop as it runs in a plant: anti-windup, sampling, references and disturbances.
     _hash_array(h, "K_aw", sim.K_aw)
-    h.update(json.dumps(["sample_time", sim.sample_time, "delay", sim.delay]).encode())
+    h.update(json.dumps(["sample_time", sim.sample_time, "delay", sim.delay, "discrete_integral",
+                         sim.discrete_integral]).encode())
     h.update(b"signals\0" + (b"None" if sim.signals is None else sim.signals.digest().encode()))
     return h.hexdigest()
 

@@ -407,6 +407,11 @@ struct Hold<const L: usize> {
     has_prev: [bool; L],
     held: Vec<[f64; L]>,
     prev: Vec<[f64; L]>,
+    /// The lane computed its input at this evaluation (an instant), so the error of the
+    /// instant is recorded for a discrete integrator.
+    fresh: [bool; L],
+    /// A discrete integrator's increment per unit time at the last instant, e_k + K_aw (u_k − û_k) (m).
+    rate: Vec<[f64; L]>,
 }
 
 impl<const L: usize> Hold<L> {
@@ -420,6 +425,7 @@ impl<const L: usize> Hold<L> {
                 continue;
             }
             self.pending[l] = false;
+            self.fresh[l] = true;
             for j in 0..m {
                 for (q, val) in [u[j][l], cut[j][l], v[j][l]].into_iter().enumerate() {
                     let i = q * m + j;
@@ -536,6 +542,8 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
                 has_prev: [false; L],
                 held: vec![[0.0; L]; 3 * m],
                 prev: vec![[0.0; L]; 3 * m],
+                fresh: [false; L],
+                rate: vec![[0.0; L]; m],
             },
             tracker: Tracker::new(&cl.layout),
             outs: vec![[0.0; L]; cl.out_reg.len()],
@@ -678,10 +686,17 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         instant.min(brk)
     }
 
-    fn event(&mut self, lane: usize, t: f64) {
+    fn event(&mut self, lane: usize, t: f64, y: &mut [[f64; L]]) {
+        let s = &self.cl.spec;
         if self.t0 + (self.k_sample[lane] + 1) as f64 * self.period[lane] <= t {
             self.k_sample[lane] += 1;
             self.zoh.pending[lane] = true;
+            if s.discrete_integral {
+                // ξ_(k+1) = ξ_k + T_s · (the rate recorded at the last instant).
+                for (j, r) in self.zoh.rate.iter().enumerate() {
+                    y[s.n + j][lane] += self.period[lane] * r[lane];
+                }
+            }
         }
         let breaks = &self.cl.spec.signals.breaks;
         while self.next_break[lane] < breaks.len() && breaks[self.next_break[lane]] <= t {
@@ -801,16 +816,28 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
                 e[l] = hj[l] - yr[l];
             }
             if cl.n_int > 0 {
+                // ξ's rate: the error, plus the back-calculation term (not part of the metrics).
+                let mut rate = e;
                 if let Some(kaw) = &s.kaw {
                     for (c, &kq) in self.cut.iter().zip(&kaw[j * m..(j + 1) * m]) {
                         for l in 0..L {
                             if c[l].is_finite() {
-                                e[l] += kq * c[l];
+                                rate[l] += kq * c[l];
                             }
                         }
                     }
                 }
-                dy[n + j] = e;
+                if s.discrete_integral {
+                    // The controller's integrator moves only at the instants (`event`).
+                    for l in 0..L {
+                        if self.zoh.fresh[l] {
+                            self.zoh.rate[j][l] = rate[l];
+                        }
+                    }
+                    dy[n + j] = [0.0; L];
+                } else {
+                    dy[n + j] = rate;
+                }
             }
             for &(w, k) in &metrics::ERROR_INTEGRALS {
                 if let Some(i) = cl.layout.state(k) {
@@ -818,6 +845,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
                 }
             }
         }
+        self.zoh.fresh = [false; L];
         for (v, &(_, k)) in input_integrand.iter().zip(&metrics::INPUT_INTEGRALS) {
             if let Some(i) = cl.layout.state(k) {
                 dy[i] = *v;

@@ -272,8 +272,10 @@ pub trait LaneProblem<const L: usize> {
         f64::INFINITY
     }
     /// Lane `lane` reached the time `t` that [`Self::next_event`] gave, just before f is
-    /// evaluated there anew.
-    fn event(&mut self, _lane: usize, _t: f64) {}
+    /// evaluated there anew. The problem may change the lane's state `y[i][lane]` there (a
+    /// discrete controller state updated at its sampling instant); the integration restarts
+    /// from the changed state.
+    fn event(&mut self, _lane: usize, _t: f64, _y: &mut [[f64; L]]) {}
     /// Called for samples that were never started because the run was cancelled.
     fn skip(&mut self, sample: usize);
     /// Called after every accepted step, before the lane moves to the new point.
@@ -846,7 +848,7 @@ impl<'o, const L: usize> Runner<'o, L> {
                 self.lanes[l].k_sample += 1;
             }
             if self.event_at[l] <= t_new {
-                problem.event(l, t_new);
+                problem.event(l, t_new, &mut self.y);
                 self.event_at[l] = problem.next_event(l);
             }
             let ln = &mut self.lanes[l];
@@ -1056,7 +1058,7 @@ mod tests {
                 f64::INFINITY
             }
         }
-        fn event(&mut self, lane: usize, t: f64) {
+        fn event(&mut self, lane: usize, t: f64, _y: &mut [[f64; 2]]) {
             self.seen[lane].push(t);
         }
     }

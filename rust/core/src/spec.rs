@@ -43,6 +43,10 @@ pub struct ClosedLoopSpec {
     /// With `sample_time`: one sample of computation delay — the input computed at t_k is
     /// applied from t_(k+1) (the first interval applies the one computed at t0).
     pub delay: bool,
+    /// With a sampled controller and integral action: a discrete integrator in the controller,
+    /// ξ_(k+1) = ξ_k + T_s (e_k + K_aw (u_k − û_k)) at each sampling instant (forward Euler,
+    /// e_k = y(t_k) − y_ref(t_k)), held in between; `false`: ξ̇ = e integrated continuously.
+    pub discrete_integral: bool,
     /// Output set-point, length m (metrics and integral action).
     pub y_ref: Vec<f64>,
     /// Steady-state input, length m (control effort ∫‖u − u_ref‖²).
@@ -81,6 +85,7 @@ impl ClosedLoopSpec {
             kaw: None,
             sample_time: None,
             delay: false,
+            discrete_integral: false,
             y_ref: vec![0.0; m],
             u_ref: vec![0.0; m],
             u_min: vec![f64::NEG_INFINITY; m],
@@ -160,6 +165,9 @@ impl ClosedLoopSpec {
             return Err(Error::input("a computation delay needs a sample time".to_string()));
         }
         s.signals.validate(s.m, s.r, s.p, s.constants.len())?;
+        if s.discrete_integral && !(s.sampled() && s.ki.is_some()) {
+            return Err(Error::input("a discrete integrator needs a sampled controller (a sample time) with integral action (Ki)"));
+        }
         if let Some(ki) = &s.ki {
             check_len("Ki", ki, s.m * s.m)?;
             check_finite("Ki", ki)?;

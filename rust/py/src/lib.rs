@@ -420,7 +420,7 @@ impl ClosedLoopEngine {
     #[pyo3(signature = (program, *, n, m, p, r, constants, k, z_ref, y_ref, u_ref, ki=None,
                         u_min=None, u_max=None, x_min=None, x_max=None, settle_rel=0.02,
                         settle_abs=None, quadratures=None, kaw=None, sample_time=None, delay=false,
-                        signals=None))]
+                        signals=None, discrete_integral=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         program: PyRef<'_, Program>,
@@ -445,6 +445,7 @@ impl ClosedLoopEngine {
         sample_time: Option<f64>,
         delay: bool,
         signals: Option<&Bound<'_, PyDict>>,
+        discrete_integral: bool,
     ) -> PyResult<Self> {
         let mut spec = core::ClosedLoopSpec::new(n, m, p, vec1("constants", constants)?, r, mat("K", k, m, r)?);
         spec.z_ref = vec1("z_ref", z_ref)?;
@@ -456,6 +457,7 @@ impl ClosedLoopEngine {
         };
         spec.sample_time = sample_time;
         spec.delay = delay;
+        spec.discrete_integral = discrete_integral;
         spec.kaw = match kaw {
             Some(o) if !o.is_none() => Some(mat("K_aw", o, m, m)?),
             _ => None,
