@@ -256,7 +256,7 @@ def test_figures_and_report(run):
     names = set(r["figures"])
     assert names == {"fig2_conventional.png", "fig3_robust.png", "fig4_robust.png", "envelope_conventional.png",
                      "envelope_conventional_fast.png", "envelope_robust.png", "robustness_map_A2.png",
-                     "robustness_map_x0.png"}
+                     "robustness_map_x0.png", "plant_scenario.png"}
     for name in names:
         data = (out / name).read_bytes()
         assert data[:8] == PNG and len(data) > 10_000, name

@@ -502,7 +502,7 @@ def reproduce(
          "(conventional / robust)")
 
     # ---------------------------------------------------------------- 8. the CSTR in a plant
-    R_["plant"] = _in_the_plant(lin, op, plant, samples, seed, threads)
+    R_["plant"], plant_trajs = _in_the_plant(lin, op, plant, samples, seed, threads)
     pl = R_["plant"]["designs"]
     done("plant", "pass " + ", ".join(f"{k} {v['fraction_passed']:.4f}" for k, v in pl.items())
          + f" (Q ∈ {list(PLANT_Q_LIMITS)} kJ/min, T_s = {PLANT_SAMPLE_TIME:g} min)")
@@ -510,7 +510,7 @@ def reproduce(
     # ---------------------------------------------------------------- 9. figures
     figs: list[str] = []
     if figures:
-        figs = _figures(out, op, trajs, studies, t)
+        figs = _figures(out, op, trajs, studies, t, plant_trajs)
     R_["figures"] = figs
     done("figures", f"{len(figs)} PNG files" if figures else "skipped")
 
@@ -529,10 +529,11 @@ def reproduce(
     return R_
 
 
-def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, threads: int | None) -> dict[str, Any]:
+def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, threads: int | None) -> tuple[dict[str, Any], dict]:
     """The CSTR as it would run in a plant: Q limited, the controller sampled every T_s, a feed
     step, a heat loss and a set-point raise, for the conventional, robust and offset-free
-    designs over the A2 box (see the PLANT_* constants)."""
+    designs over the A2 box (see the PLANT_* constants). Returns the results and each design's
+    trajectory at the low end of the box (for the figure)."""
     dT = PLANT_SET_POINT[1]
     t0 = time.perf_counter()
     d_off = synthesize(plant, region=R.HalfPlane(PLANT_DECAY), integral=True, u_bound={"Q": PLANT_Q_BOUND},
@@ -565,6 +566,7 @@ def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, thread
     }
     feed_only = {"disturbances": {"CA0": step(*PLANT_FEED_STEP)}}
     t = np.linspace(0.0, PLANT_T_FINAL, 501)
+    shown: dict[str, Any] = {}
     for name, cl in loops.items():
         t1 = time.perf_counter()
         res = montecarlo(cl, n, theta="sobol", x0=op.x, t_final=PLANT_T_FINAL, seed=seed, threads=threads, spec=PLANT_SPEC)
@@ -575,6 +577,7 @@ def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, thread
         K = cstr.K_CONVENTIONAL if name == "conventional" else (cstr.K_ROBUST if name == "robust" else d_off)
         fed = ClosedLoop(lin, op, K, **feed_only, **free).simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
         calm = ClosedLoop(lin, op, K, **free).simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
+        shown[name] = cl.simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
         out["designs"][name] = {
             "fraction_passed": res.fraction_passed(),
             "failed": res.verdict().counts(),
@@ -587,7 +590,7 @@ def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, thread
             "feed_step_effect_on_y": float(np.max(np.abs(fed.y - calm.y))),
             "feed_step_effect_on_C_A": float(np.max(np.abs(fed.x[:, 0] - calm.x[:, 0]))),
         }
-    return out
+    return out, shown
 
 
 def _plant_section(P: dict) -> list[str]:
@@ -653,7 +656,7 @@ def _plant_section(P: dict) -> list[str]:
     return L
 
 
-def _figures(out: Path, op: Any, trajs: dict, studies: dict, t: np.ndarray) -> list[str]:
+def _figures(out: Path, op: Any, trajs: dict, studies: dict, t: np.ndarray, plant_trajs: dict | None = None) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -731,6 +734,30 @@ def _figures(out: Path, op: Any, trajs: dict, studies: dict, t: np.ndarray) -> l
     fig.suptitle("robustness map over x0 (A2 and C_A(0) sampled too; max per cell)", fontsize="medium")
     fig.tight_layout()
     save(fig, "robustness_map_x0.png")
+
+    if plant_trajs:
+        # The plant scenario at the low end of the box: outputs with their reference, and Q.
+        fig, axes = plt.subplots(3, 1, figsize=(6.4, 7.0), sharex=True)
+        for name, tr in plant_trajs.items():
+            axes[0].plot(tr.t, tr.y[:, 0], label=name)
+            axes[1].plot(tr.t, tr.y[:, 1], label=name)
+            axes[2].plot(tr.t, tr.u[:, 1], label=name)
+        first = next(iter(plant_trajs.values()))
+        for j in range(2):
+            axes[j].plot(first.t, first.y_ref[:, j], "--", color="k", lw=0.8, label="reference")
+        for q in PLANT_Q_LIMITS:
+            axes[2].axhline(q, ls=":", color="k", lw=0.8)
+        for ax, lab in zip(axes, ("C_B [kmol/m³]", "T [K]", "Q [kJ/min]")):
+            ax.set_ylabel(lab)
+        for tk, what in ((PLANT_FEED_STEP[0], "feed step"), (PLANT_HEAT_LOSS[0], "heat loss"), (PLANT_SET_POINT[0], "set-point")):
+            for ax in axes:
+                ax.axvline(tk, color="0.7", lw=0.6)
+            axes[0].annotate(what, (tk, 1.0), xycoords=("data", "axes fraction"), fontsize="x-small", va="top")
+        axes[1].legend(fontsize="small")
+        axes[2].set_xlabel("t [min]")
+        fig.suptitle(f"in a plant: Q limited, T_s = {PLANT_SAMPLE_TIME:g} min, A2 = {cstr.A2_RANGE[0]:.3g}", fontsize="medium")
+        fig.tight_layout()
+        save(fig, "plant_scenario.png")
     return names
 
 
