@@ -64,6 +64,11 @@ def test_the_offset_free_cstr_design_leaves_no_offset_anywhere_in_the_box(cstr_p
     assert all(abs(o[1]) > 0.05 for o in off)  # the plain design's T offset at the box's ends (K)
     with pytest.raises(InvalidInput, match="carries its integral gain"):
         ClosedLoop(lin, op, d, integral=-1.0)
+    # with_gain(design) on a loop of another design takes the new design's K_i (the same tape).
+    again = cl.with_gain(d, disturbances=None)
+    assert again.compiled is cl.compiled and np.array_equal(again.simulator.Ki, d.K_i)
+    with pytest.raises(InvalidInput, match="carries its integral gain"):
+        cl.with_gain(d, integral=-1.0)
     from robustiol import certify
 
     # The certificate is restated on ζ = (z̄, ξ); for this design the integral states widen the

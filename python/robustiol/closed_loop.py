@@ -329,8 +329,11 @@ class ClosedLoop:
         return cls(lin, op, chain_gains(lin.relative_degrees, poles), **kwargs)
 
     def with_gain(self, K: Any, **kwargs: Any) -> "ClosedLoop":
-        """The same closed loop (same compiled tape) with another outer gain."""
+        """The same closed loop (same compiled tape) with another outer gain (a
+        :class:`~robustiol.synthesis.Design` brings its own K_i, replacing this loop's)."""
         args = dict(self._args, **kwargs)
+        if isinstance(K, Design) and "integral" not in kwargs:
+            args["integral"] = None
         return ClosedLoop(self.lin, self.op, K, compiled=self.compiled, **args)
 
     def __reduce__(self) -> tuple[Any, ...]:
