@@ -546,12 +546,8 @@ def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, thread
         u_limits={"Q": PLANT_Q_LIMITS},
         sample_time=PLANT_SAMPLE_TIME,
     )
-    loops = {
-        "conventional": ClosedLoop(lin, op, cstr.K_CONVENTIONAL, **common),
-        "robust": ClosedLoop(lin, op, cstr.K_ROBUST, **common),
-        "offset-free": ClosedLoop(lin, op, d_off, **common),
-    }
-    free = {k: v for k, v in common.items() if k == "sample_time"}
+    gains = {"conventional": cstr.K_CONVENTIONAL, "robust": cstr.K_ROBUST, "offset-free": d_off}
+    loops = {name: ClosedLoop(lin, op, K, **common) for name, K in gains.items()}
     n = max(64, samples // 50)
     out: dict[str, Any] = {
         "samples": n, "Q_limits": PLANT_Q_LIMITS, "sample_time": PLANT_SAMPLE_TIME, "feed_step": PLANT_FEED_STEP,
@@ -564,7 +560,7 @@ def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, thread
                                                "reasons": list(cert_off.reasons), "offset_bound": cert_off.offset_bound}},
         "designs": {},
     }
-    feed_only = {"disturbances": {"CA0": step(*PLANT_FEED_STEP)}}
+    feed_only = {"CA0": step(*PLANT_FEED_STEP)}
     t = np.linspace(0.0, PLANT_T_FINAL, 501)
     shown: dict[str, Any] = {}
     for name, cl in loops.items():
@@ -573,10 +569,11 @@ def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, thread
         secs = time.perf_counter() - t1
         ok = res.ok
         fin, u = res.metrics["final_dev"], res.metrics["max_abs_u"]
-        # The feed step alone, at the box's low end: what it does to the outputs and to C_A.
-        K = cstr.K_CONVENTIONAL if name == "conventional" else (cstr.K_ROBUST if name == "robust" else d_off)
-        fed = ClosedLoop(lin, op, K, **feed_only, **free).simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
-        calm = ClosedLoop(lin, op, K, **free).simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
+        # The feed step alone, at the box's low end: what it does to the outputs and to C_A (the
+        # same tape, without the reference, the heat loss and the limits).
+        alone = dict(reference=None, u_limits=None)
+        fed = cl.with_gain(gains[name], disturbances=feed_only, **alone).simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
+        calm = cl.with_gain(gains[name], disturbances=None, **alone).simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
         shown[name] = cl.simulate(op.x, t, theta={"A2": cstr.A2_RANGE[0]})
         out["designs"][name] = {
             "fraction_passed": res.fraction_passed(),
