@@ -14,6 +14,7 @@ steady_state, OperatingPoint
 io_linearize, IOLinearization
     the nominal I/O linearization (paper §2: relative degrees, β, α, z, η, zero dynamics).
 Measurement
+EKF
     what the plant measures (sensors c(x) with noise, quantization, a time constant) and
     whether the state is observable from it at an operating point.
 perturbations, Perturbations, characterize, CharacterizedModel, UncertainLinearModel
@@ -60,7 +61,7 @@ from .parameters import ParameterSpace, Uncertain
 from .model import Model
 from .operating_point import OperatingPoint, steady_state
 from .iolin import IOLinearization, io_linearize
-from .measurement import Measurement
+from .measurement import EKF, Measurement
 from .polytope import UncertainLinearModel
 from .perturbations import Perturbations, perturbations
 from .uncertainty import CharacterizedModel, characterize
@@ -91,6 +92,7 @@ __all__ = [
     "IOLinearization",
     "io_linearize",
     "Measurement",
+    "EKF",
     "UncertainLinearModel",
     "Perturbations",
     "perturbations",

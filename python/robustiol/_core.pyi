@@ -12,6 +12,7 @@ __all__ = [
     "ClosedLoopEngine",
     "tableau",
     "metric_columns",
+    "noise",
     "OPCODES",
     "STATUS_NAMES",
     "STATUS_DESCRIPTIONS",
@@ -122,6 +123,7 @@ class ClosedLoopEngine:
         delay: bool = False,
         signals: dict[str, Any] | None = None,
         discrete_integral: bool = False,
+        estimator: dict[str, Any] | None = None,
     ) -> "ClosedLoopEngine": ...
     @property
     def dim(self) -> int: ...
@@ -143,6 +145,7 @@ class ClosedLoopEngine:
         min_step: float = 0.0,
         max_step: float = ...,
         max_steps: int = ...,
+        sample: int = 0,
     ) -> dict[str, Any]: ...
     def sweep(
         self,
@@ -162,7 +165,9 @@ class ClosedLoopEngine:
         threads: int | None = None,
         control: Control | None = None,
         progress: Callable[[int], Any] | None = None,
+        first_sample: int = 0,
     ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]: ...
 
 def tableau(name: str) -> dict[str, Any]: ...
 def metric_columns(n: int, m: int) -> list[tuple[str, int]]: ...
+def noise(seed: int, sample: list[int], step: list[int], channel: list[int]) -> npt.NDArray[np.float64]: ...

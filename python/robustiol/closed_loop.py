@@ -18,6 +18,7 @@ from .engine import Simulator, SweepResult, Trajectory
 from . import checks
 from .errors import InvalidInput
 from .iolin import IOLinearization, require_minimum_phase
+from .measurement import EKF, Measurement
 from .operating_point import OperatingPoint
 from .polytope import chain_outputs
 from .signals import CompiledSignals, SignalBuilder, as_signal, scenario_parameters
@@ -136,6 +137,27 @@ class ClosedLoop:
     allow_non_minimum_phase : bool
         A loop whose zero dynamics at ``op`` are not asymptotically stable is refused (the
         message gives the eigenvalues) unless this is True.
+    measurement : Measurement, optional
+        Output feedback: the plant measures only these sensors, with their noise,
+        quantization and time constants, at the sampling instants (``sample_time`` is
+        required), and the controller (z, α_o, β_o) runs on the estimate x̂ of an extended
+        Kalman filter built from the same symbolic model at θ_o, compiled into the engine's
+        loop; the true state drives the plant. The metrics measure the true outputs, and
+        ``est_ise``, ``final_est_err`` the estimation error. A measurement that does not
+        observe the state at ``op`` is refused (PBH test, :meth:`Measurement.require_observable`).
+        None (default): full-state feedback, as in the paper.
+    estimator : EKF, optional
+        The filter's tuning (default ``EKF()``: the documented defaults of :meth:`EKF.resolve`).
+    initial_error : (n,) array_like or mapping state → value, optional
+        x̂(0) = x0 + initial_error, in the states' units (default 0).
+    process_noise : (n,) array_like or mapping state → σ, optional
+        Plant process noise, σ per √time per state, held over each sampling interval.
+    noise_seed : int
+        Seed of the counter-based measurement and process noise (default 0): the draw at
+        instant k of study sample i is a function of (seed, i, k, channel) only.
+    noise_scale, error_scale : str, optional
+        Names of ``scenario`` values that scale the plant's noise and the initial estimation
+        error per sample: noise level and initial error as Monte Carlo dimensions.
     **options
         Passed to :class:`Simulator` (``settle_rel``, ``settle_abs``, ``quadratures``,
         ``constants``).
@@ -162,6 +184,13 @@ class ClosedLoop:
         scenario: Mapping[str, Any] | None = None,
         compiled: ClosedLoopTape | None = None,
         allow_non_minimum_phase: bool = False,
+        measurement: Measurement | None = None,
+        estimator: EKF | None = None,
+        initial_error: Any = None,
+        process_noise: Any = None,
+        noise_seed: int = 0,
+        noise_scale: str | None = None,
+        error_scale: str | None = None,
         **options: Any,
     ):
         model = lin.model
@@ -185,6 +214,18 @@ class ClosedLoop:
         wanted = tuple(c.name + PLANT_SUFFIX for c in plant_copies)
         if compiled is not None and not set(wanted) <= set(compiled.constants):
             compiled = None  # a tape without the plant copies these disturbances need
+        if measurement is not None:
+            if not isinstance(measurement, Measurement):
+                raise InvalidInput(f"measurement must be a robustiol.Measurement, got {type(measurement).__name__}")
+            if measurement.model is not model:
+                raise InvalidInput("measurement was built for another model than this loop's")
+            measurement.require_observable(op)
+        elif estimator is not None or initial_error is not None or process_noise is not None:
+            raise InvalidInput("estimator=, initial_error= and process_noise= need measurement= (the sensors the "
+                               "estimator runs on)")
+        sensors = None if measurement is None else measurement.c
+        if compiled is not None and (compiled.q != (0 if sensors is None else measurement.q)):
+            compiled = None  # a tape built for other sensors (or none)
         self.compiled = compiled if compiled is not None else compile_closed_loop(
             states=list(model.states),
             parameters=list(model.parameters),
@@ -196,10 +237,16 @@ class ClosedLoop:
             beta=lin.beta,
             z=lin.z_flat,
             plant_copies=plant_copies,
+            sensors=sensors,
+            nominal_f=None if sensors is None else model.f_at(None),
+            nominal_g=None if sensors is None else model.g_at(None),
         )
         self._args = dict(integral=integral, anti_windup=anti_windup, u_limits=u_limits, x_limits=x_limits,
                           reference=reference, disturbances=disturbances, scenario=scenario,
-                          allow_non_minimum_phase=allow_non_minimum_phase, **options)
+                          allow_non_minimum_phase=allow_non_minimum_phase, measurement=measurement,
+                          estimator=estimator, initial_error=initial_error, process_noise=process_noise,
+                          noise_seed=noise_seed, noise_scale=noise_scale, error_scale=error_scale, **options)
+        self.measurement = measurement
         u_min, u_max = self._limits(u_limits, list(model.inputs), "u_limits")
         x_min, x_max = self._limits(x_limits, list(model.states), "x_limits")
         Ki = None if integral is None else (
@@ -214,6 +261,10 @@ class ClosedLoop:
         if Ki is not None and u_limits is not None and anti_windup is not False:
             K_aw = self._back_calculation(lin, x_s, np.asarray(K, dtype=float), np.asarray(Ki, dtype=float), anti_windup)
         self.K_aw = K_aw
+        est = None
+        if measurement is not None:
+            est = self._estimator(measurement, op, estimator, initial_error, process_noise, noise_seed, noise_scale,
+                                  error_scale, sample_time)
         self.simulator = Simulator(
             self.compiled,
             K,
@@ -228,6 +279,7 @@ class ClosedLoop:
             x_max=x_max,
             K_aw=K_aw,
             signals=self.signals,
+            estimator=est,
             **options,
         )
         self.K = self.simulator.K
@@ -283,6 +335,49 @@ class ClosedLoop:
                 raise InvalidInput(f"disturbances: {key!r} is no input ({inputs}), uncertain parameter ({params}) "
                                    f"or constant of the model")
         return b.build(sample_time)
+
+    @staticmethod
+    def _estimator(measurement: Measurement, op: OperatingPoint, estimator: Any, initial_error: Any, process_noise: Any,
+                   seed: Any, noise_scale: Any, error_scale: Any, sample_time: Any) -> dict[str, Any]:
+        """The engine's estimator mapping (see the class docstring)."""
+        model = measurement.model
+        if sample_time is None:
+            raise InvalidInput("measurement= needs sample_time=: the estimator measures at the sampling instants")
+        if estimator is None:
+            estimator = EKF()
+        if not isinstance(estimator, EKF):
+            raise InvalidInput(f"estimator must be a robustiol.EKF, got {type(estimator).__name__}")
+        states = [s.name for s in model.states]
+
+        def per_state(spec: Any, what: str) -> np.ndarray:
+            if spec is None:
+                return np.zeros(model.n)
+            if isinstance(spec, Mapping):
+                out = np.zeros(model.n)
+                for key, v in spec.items():
+                    name = key.name if isinstance(key, sp.Symbol) else str(key)
+                    if name not in states:
+                        raise InvalidInput(f"{what}: {key!r} is none of the states {states}")
+                    out[states.index(name)] = checks.number(v, f"{what}[{key!r}]")
+                return out
+            v = np.asarray(spec, dtype=float)
+            if v.shape != (model.n,) or not np.isfinite(v).all():
+                raise InvalidInput(f"{what} must be {model.n} finite numbers (one per state {states}) or a mapping "
+                                   f"state → value, got {spec!r}")
+            return v
+
+        e0 = per_state(initial_error, "initial_error")
+        sw = per_state(process_noise, "process_noise")
+        if (sw < 0).any():
+            raise InvalidInput(f"process_noise must be >= 0, got {sw.tolist()}")
+        Q, R, P0 = estimator.resolve(measurement, op, initial_error=e0, process_noise=sw)
+        return dict(
+            sigma=measurement.noise_std,
+            quantum=np.array([s.quantum or 0.0 for s in measurement.sensors]),
+            tau=np.array([s.time_constant or 0.0 for s in measurement.sensors]),
+            R=R, Q=Q, P0=P0, x0_error=e0, process_sigma=sw, seed=seed,
+            noise_scale=noise_scale, error_scale=error_scale,
+        )
 
     @staticmethod
     def _back_calculation(lin: IOLinearization, x_s: np.ndarray, K: np.ndarray, Ki: np.ndarray, rate: Any) -> np.ndarray:

@@ -34,7 +34,7 @@ import sympy as sp
 from . import _core, checks
 from .errors import InvalidInput, UnsupportedExpression
 
-__all__ = ["Tape", "compile_tape", "ClosedLoopTape", "compile_closed_loop", "PLANT_SUFFIX"]
+__all__ = ["Tape", "compile_tape", "ClosedLoopTape", "compile_closed_loop", "PLANT_SUFFIX", "HAT_SUFFIX"]
 
 _MAGIC = b"RBTP"
 _HEADER = struct.Struct("<4sHHIIIII")
@@ -483,13 +483,22 @@ class ClosedLoopTape:
     ----------
     tape : Tape
         Inputs ``x`` (n), ``θ`` (p), constants (n_const); outputs ``f`` (n), ``g`` (n×m
-        row-major), ``h`` (m), ``α_o`` (m), ``β_o`` (m×m row-major), ``z`` (r).
+        row-major), ``h`` (m), ``α_o`` (m), ``β_o`` (m×m row-major), ``z`` (r). With
+        sensors (output feedback) the inputs end with ``x̂`` (n), α_o, β_o and z are taken at
+        x̂, and the outputs go on with the estimator's: ``c(x)`` (q), ``f_o(x̂)`` (n),
+        ``g_o(x̂)`` (n×m), ``∂f_o/∂x`` (n×n), ``∂g_o/∂x`` (n×m×n, entry ((i·m + j)·n + k) =
+        ∂g_o[i,j]/∂x_k).
     n, m, p, r : int
         States, inputs (= outputs), uncertain parameters, normal-form coordinates.
     states, parameters, constants : tuple of str
         Slot names.
     constant_values : tuple of float
         Default values of the constants (overridable per :class:`Simulator`).
+    sensor_tape : Tape or None
+        With sensors: inputs ``x`` (n) and the constants; outputs ``c(x)`` (q), then
+        ``H = ∂c/∂x`` (q×n row-major) — what the filter's measurement update evaluates.
+    q : int
+        Number of sensors (0 for full-state feedback).
     """
 
     tape: Tape
@@ -501,6 +510,12 @@ class ClosedLoopTape:
     parameters: tuple[str, ...]
     constants: tuple[str, ...]
     constant_values: tuple[float, ...] = field(default=())
+    sensor_tape: Tape | None = None
+    q: int = 0
+
+
+#: Suffix of the estimate's slot of each state (:func:`compile_closed_loop`'s ``sensors``).
+HAT_SUFFIX = "__hat"
 
 
 def compile_closed_loop(
@@ -515,6 +530,9 @@ def compile_closed_loop(
     beta: Any,
     z: Any,
     plant_copies: Sequence[sp.Symbol] = (),
+    sensors: Any = None,
+    nominal_f: Any = None,
+    nominal_g: Any = None,
 ) -> ClosedLoopTape:
     """Compiles the two-loop structure of the paper (eqs. 21, 35) into one tape.
 
@@ -541,6 +559,14 @@ def compile_closed_loop(
         Constants the plant's f and g read from a slot of their own, ``<name>__plant``
         (appended to the constants, same value), so that a disturbance can move the plant's
         value (a feed concentration) while the controller keeps the nominal one.
+    sensors : q expressions, optional
+        Output feedback: the measured functions c(x) of the states and constants. The
+        controller (α_o, β_o, z) then runs on an estimate x̂ (slots ``<state>__hat``), and the
+        tape also gives what a continuous-discrete EKF needs (see :class:`ClosedLoopTape`),
+        with the Jacobians differentiated symbolically here.
+    nominal_f, nominal_g : n and n×m expressions
+        With ``sensors``: the filter's model f_o(x), g_o(x) at the nominal θ_o (states and
+        constants only).
 
     Returns
     -------
@@ -582,7 +608,44 @@ def compile_closed_loop(
                 f"{name} must not depend on the uncertain parameters (the controller is built on "
                 f"the nominal θ_o): found {sorted(map(str, bad))}"
             )
-    exprs = list(F) + list(G) + list(H) + list(A) + list(B) + list(Z)
+    hats: list[sp.Symbol] = []
+    sensor_tape = None
+    q = 0
+    est_exprs: list[Any] = []
+    est_names: list[str] = []
+    if sensors is not None:
+        Cx = sp.Matrix(sensors)
+        q = Cx.shape[0]
+        if Cx.shape[1] != 1 or q == 0:
+            raise InvalidInput(f"sensors must be a column of q ≥ 1 expressions, got shape {Cx.shape}")
+        Fo = _as_matrix(nominal_f, n, 1, "nominal_f")
+        Go = _as_matrix(nominal_g, n, m, "nominal_g")
+        allowed = set(states) | set(constants)
+        for name, M in (("sensors", Cx), ("nominal_f", Fo), ("nominal_g", Go)):
+            bad = M.free_symbols - allowed
+            if bad:
+                raise InvalidInput(f"{name} may use the states and constants only (the filter runs on the nominal "
+                                   f"model), found {sorted(map(str, bad))}")
+        hats = [sp.Symbol(s.name + HAT_SUFFIX) for s in states]
+        to_hat = dict(zip(states, hats))
+        A, B, Z = A.xreplace(to_hat), B.xreplace(to_hat), Z.xreplace(to_hat)
+        Fh, Gh = Fo.xreplace(to_hat), Go.xreplace(to_hat)
+        dF = Fh.jacobian(hats)
+        dG = sp.Matrix([Gh[i, j] for i in range(n) for j in range(m)]).jacobian(hats)
+        est_exprs = list(Cx) + list(Fh) + list(Gh) + list(dF) + list(dG)
+        est_names = (
+            [f"c[{j}]" for j in range(q)]
+            + [f"f_o[{i}]" for i in range(n)]
+            + [f"g_o[{i},{j}]" for i in range(n) for j in range(m)]
+            + [f"df_o[{i},{k}]" for i in range(n) for k in range(n)]
+            + [f"dg_o[{i},{j},{k}]" for i in range(n) for j in range(m) for k in range(n)]
+        )
+        sensor_tape = compile_tape(
+            list(Cx) + list(Cx.jacobian(states)),
+            states + const_syms,
+            output_names=[f"c[{j}]" for j in range(q)] + [f"H[{j},{k}]" for j in range(q) for k in range(n)],
+        )
+    exprs = list(F) + list(G) + list(H) + list(A) + list(B) + list(Z) + est_exprs
     names = (
         [f"f[{i}]" for i in range(n)]
         + [f"g[{i},{j}]" for i in range(n) for j in range(m)]
@@ -590,8 +653,9 @@ def compile_closed_loop(
         + [f"alpha[{j}]" for j in range(m)]
         + [f"beta[{i},{j}]" for i in range(m) for j in range(m)]
         + [f"z[{k}]" for k in range(r)]
+        + est_names
     )
-    tape = compile_tape(exprs, states + parameters + const_syms, output_names=names)
+    tape = compile_tape(exprs, states + parameters + const_syms + hats, output_names=names)
     values = []
     for c in const_syms:
         v = float(constants[c])
@@ -608,4 +672,6 @@ def compile_closed_loop(
         parameters=tuple(s.name for s in parameters),
         constants=tuple(c.name for c in const_syms),
         constant_values=tuple(values),
+        sensor_tape=sensor_tape,
+        q=q,
     )

@@ -42,6 +42,7 @@ __all__ = [
     "SCALAR_METRICS",
     "METRIC_TABLE",
     "STATE_METRICS",
+    "ESTIMATION_METRICS",
     "METHODS",
     "STATUS_DESCRIPTIONS",
     "CANCELLED",
@@ -67,6 +68,10 @@ METRIC_TABLE: tuple[tuple[str, str, str, str, str], ...] = tuple(tuple(row) for 
 METRICS: tuple[str, ...] = tuple(row[0] for row in METRIC_TABLE)
 #: The metric integrals the engine can carry as extra integrated states (kind "integral").
 QUADRATURES: tuple[str, ...] = tuple(row[0] for row in METRIC_TABLE if row[2] == "integral")
+#: The metrics of the estimation error x̂ − x: reported by loops with an estimator only (NaN,
+#: and left out of studies, without one).
+ESTIMATION_METRICS: frozenset[str] = frozenset({"est_ise", "final_est_err"})
+assert ESTIMATION_METRICS <= set(METRICS), "the engine's table names the estimation metrics"
 #: Metrics with one value per trajectory (the others have one per output, input or state).
 SCALAR_METRICS: frozenset[str] = frozenset(row[0] for row in METRIC_TABLE if row[1] == "one")
 #: Metrics with one value per state (the others per output or input, or one).
@@ -243,6 +248,12 @@ class Trajectory:
         Integral states.
     y_ref : (T, m) ndarray or None
         The reference y_ref(t) (the set-point where no signal moves it).
+    x_hat : (T, n) ndarray or None
+        With an estimator: the estimate x̂ the controller runs on (at a sampling instant the
+        estimate after that instant's measurement, the one the input held from there is
+        computed from; at the final time the filter's prediction).
+    P : (T, n, n) ndarray or None
+        With an estimator: the filter's covariance, likewise.
     status : str
         One of :data:`STATUS_NAMES`.
     metrics : dict of str → float or (m,) ndarray
@@ -258,6 +269,8 @@ class Trajectory:
     status: str
     metrics: dict[str, Any]
     y_ref: np.ndarray | None = None
+    x_hat: np.ndarray | None = None
+    P: np.ndarray | None = None
 
     def plot(self, *, ax: Any = None, inputs: bool = True, labels: Sequence[str] | None = None) -> Any:
         """Plots the outputs (and inputs) against time with matplotlib (imported here); a
@@ -440,6 +453,17 @@ class Simulator:
         References, disturbances and drift as functions of time (:mod:`robustiol.signals`;
         :class:`robustiol.ClosedLoop` builds them). Their scenario values are columns of θ
         after the tape's parameters: ``parameters`` then covers both.
+    estimator : mapping, optional
+        Output feedback through a continuous-discrete extended Kalman filter (a tape compiled
+        with ``sensors``, a ``sample_time``; :class:`robustiol.ClosedLoop` builds it from a
+        :class:`~robustiol.measurement.Measurement`): the controller runs on the estimate x̂,
+        the plant on x. Keys: ``sigma``, ``quantum``, ``tau`` (q,) — the plant's measurement
+        noise standard deviations, quantization steps and sensor time constants (0: none);
+        ``R`` (q, q), ``Q`` (n, n), ``P0`` (n, n) — the filter's measurement-noise covariance,
+        process-noise intensity and initial covariance; ``x0_error`` (n,) — x̂(0) = x0 +
+        x0_error; ``process_sigma`` (n,) — the plant's process noise, σ per √time (0: none);
+        ``seed`` (int ≥ 0) — of the counter-based noise; ``error_scale``, ``noise_scale`` —
+        names of scenario values that scale x0_error and the plant's noise per sample (or None).
 
     Attributes
     ----------
@@ -477,6 +501,7 @@ class Simulator:
         delay: bool = False,
         signals: CompiledSignals | None = None,
         discrete_integral: bool = False,
+        estimator: Mapping[str, Any] | None = None,
     ):
         c = compiled
         self.arguments: dict[str, Any] = dict(
@@ -484,6 +509,7 @@ class Simulator:
             u_min=u_min, u_max=u_max, x_min=x_min, x_max=x_max, settle_rel=settle_rel,
             settle_abs=settle_abs, constants=dict(constants or {}), quadratures=tuple(quadratures),
             K_aw=K_aw, sample_time=sample_time, delay=delay, signals=signals, discrete_integral=discrete_integral,
+            estimator=None if estimator is None else dict(estimator),
         )
         if signals is not None and not isinstance(signals, CompiledSignals):
             raise InvalidInput(f"signals must be robustiol.signals.CompiledSignals, got {type(signals).__name__}")
@@ -542,8 +568,57 @@ class Simulator:
         if self.discrete_integral and (self.sample_time is None or self.Ki is None):
             raise InvalidInput("discrete_integral=True needs a sample_time and integral action (Ki): it is the "
                                "sampled controller's integrator")
+        self.estimator = None if estimator is None else self._estimator(estimator)
         self._engine = self._build_engine(self.quadratures)
         self._columns = list(self._engine.metric_columns)
+
+    @property
+    def carried(self) -> tuple[str, ...]:
+        """The metric integrals actually carried: :attr:`quadratures`, less the estimation
+        error's without an estimator."""
+        return tuple(q for q in self.quadratures if self.estimator is not None or q not in ESTIMATION_METRICS)
+
+    def _estimator(self, spec: Mapping[str, Any]) -> dict[str, Any]:
+        """The validated ``estimator`` mapping, as the engine takes it."""
+        c = self.compiled
+        if c.sensor_tape is None:
+            raise InvalidInput("estimator= needs a tape compiled with sensors (compile_closed_loop(..., sensors=...)); "
+                               "robustiol.ClosedLoop(..., measurement=...) builds one")
+        if self.sample_time is None:
+            raise InvalidInput("an estimator needs a sample_time: the filter measures at the sampling instants")
+        if not isinstance(spec, Mapping):
+            raise InvalidInput(f"estimator must be a mapping, got {type(spec).__name__}")
+        keys = {"sigma", "quantum", "tau", "R", "Q", "P0", "x0_error", "process_sigma", "seed", "error_scale", "noise_scale"}
+        unknown = set(spec) - keys
+        if unknown:
+            raise InvalidInput(f"estimator: unknown keys {sorted(unknown)}; the keys are {sorted(keys)}")
+        q, n = c.q, c.n
+        zeros_q, zeros_n = np.zeros(q), np.zeros(n)
+        out: dict[str, Any] = {"q": q, "sensor": c.sensor_tape.program}
+        for key, length, default in (("sigma", q, zeros_q), ("quantum", q, zeros_q), ("tau", q, zeros_q),
+                                     ("x0_error", n, zeros_n), ("process_sigma", n, zeros_n)):
+            v = _vector(spec.get(key, default), length, f"estimator {key}")
+            if key != "x0_error" and (v < 0).any():
+                raise InvalidInput(f"estimator {key} must be >= 0, got {v.tolist()}")
+            out[key] = v
+        for key, size in (("R", q), ("Q", n), ("P0", n)):
+            if key not in spec:
+                raise InvalidInput(f"estimator: {key} ({size}×{size}) is required")
+            out[key] = _matrix(spec[key], size, size, f"estimator {key}")
+        seed = spec.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**64:
+            raise InvalidInput(f"estimator seed must be an integer in [0, 2**64), got {seed!r}")
+        out["seed"] = int(seed)
+        scen = list(self.signals.scenario) if self.signals is not None else []
+        for key, col in (("error_scale", "error_column"), ("noise_scale", "noise_column")):
+            name = spec.get(key)
+            if name is None:
+                out[col] = None
+            elif name not in scen:
+                raise InvalidInput(f"estimator {key}={name!r} names no scenario value (they are {scen})")
+            else:
+                out[col] = scen.index(name)
+        return out
 
     def _build_engine(self, quadratures: Sequence[str]) -> _core.ClosedLoopEngine:
         c = self.compiled
@@ -567,6 +642,7 @@ class Simulator:
             delay=self.delay,
             discrete_integral=self.discrete_integral,
             signals=None if self.signals is None else self.signals.engine_dict(),
+            estimator=self.estimator,
             **self._limits,
         )
 
@@ -631,6 +707,7 @@ class Simulator:
         max_steps: int | None = None,
         solver: SolverOptions | None = None,
         allow_outside_box: bool = False,
+        sample: int = 0,
     ) -> Trajectory:
         """Simulates one trajectory.
 
@@ -655,6 +732,10 @@ class Simulator:
         allow_outside_box : bool
             θ outside the parameter space's box is refused unless this is True (the box is
             where the design claims anything).
+        sample : int
+            The trajectory's index in a study: the key of its measurement and process noise,
+            so that ``simulate(..., sample=i)`` reproduces sample i of a sweep or study
+            exactly (default 0). Loops without noise do not depend on it.
 
         Returns
         -------
@@ -671,7 +752,7 @@ class Simulator:
         tv = _times(t)
         th = self.parameters.vector(theta)
         self._check_box(th[None, :], allow_outside_box)
-        out = self._engine.simulate(x0v, th, tv, t0=0.0, **opts.engine_kwargs())
+        out = self._engine.simulate(x0v, th, tv, t0=0.0, sample=_sample_index(sample, "sample"), **opts.engine_kwargs())
         return Trajectory(
             t=tv,
             x=out["x"],
@@ -683,6 +764,8 @@ class Simulator:
             status=out["status"],
             metrics=split_metrics(self._columns, out["metrics"]),
             y_ref=out["y_ref"],
+            x_hat=out.get("x_hat"),
+            P=out.get("P"),
         )
 
     def sweep(
@@ -702,6 +785,7 @@ class Simulator:
         control: _core.Control | None = None,
         progress: Callable[[int], Any] | None = None,
         allow_outside_box: bool = False,
+        first_sample: int = 0,
     ) -> SweepResult:
         """Metrics of many trajectories, in parallel in the engine (the GIL is released).
 
@@ -726,6 +810,10 @@ class Simulator:
             it raises cancels the sweep and is raised.
         allow_outside_box : bool
             As :meth:`simulate`.
+        first_sample : int
+            Index in its study of the first sample (a shard's start): sample i is keyed
+            ``first_sample + i`` for its noise, so a study cut into shards gives bitwise what it
+            gives in one piece (default 0).
 
         Returns
         -------
@@ -756,6 +844,7 @@ class Simulator:
                 threads=nthreads,
                 control=control,
                 progress=progress,
+                first_sample=_sample_index(first_sample, "first_sample"),
                 **opts.engine_kwargs(),
             )
         except Interrupted as exc:
@@ -799,6 +888,13 @@ class Simulator:
         th = threading.Thread(target=run, daemon=True)
         th.start()
         return th, box, control
+
+
+def _sample_index(v: Any, name: str) -> int:
+    """A study's sample index: an integer in [0, 2**64)."""
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= int(v) < 2**64:
+        raise InvalidInput(f"{name} must be an integer >= 0, got {v!r}")
+    return int(v)
 
 
 def _with_scenario(space: ParameterSpace, signals: CompiledSignals) -> ParameterSpace:

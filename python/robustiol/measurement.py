@@ -14,6 +14,10 @@ every eigenvalue λ of A, rank [A − λI; C] = n (Hautus 1969; e.g. Kailath, *L
 1980, §2.4) — with the states scaled by their operating values, so that the test does not
 depend on units. A measurement that leaves a mode unseen is refused by
 :meth:`Measurement.require_observable` with the mode and its direction in state names.
+
+:class:`EKF` holds the tuning of the continuous-discrete extended Kalman filter that
+:class:`robustiol.ClosedLoop` (``measurement=``, ``estimator=``) compiles into the engine's
+loop, and its documented defaults (:meth:`EKF.resolve`).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from .errors import InvalidInput
 from .model import Model
 from .operating_point import OperatingPoint
 
-__all__ = ["Sensor", "Measurement", "Observability", "OBSERVABILITY_TOL"]
+__all__ = ["Sensor", "Measurement", "Observability", "OBSERVABILITY_TOL", "EKF"]
 
 #: Relative tolerance of the PBH rank test: a mode counts as unseen when the smallest singular
 #: value of [A − λI; C] (states scaled by their operating values, a state near zero like a
@@ -259,3 +263,96 @@ class Observability:
     A: np.ndarray
     C: np.ndarray
     sensors: tuple[str, ...]
+
+
+def _covariance(spec: Any, names: Sequence[str], what: str) -> np.ndarray | None:
+    """A (k, k) matrix, a (k,) diagonal, a scalar (times I), or a mapping name → variance."""
+    k = len(names)
+    if spec is None:
+        return None
+    if isinstance(spec, Mapping):
+        unknown = [str(key) for key in spec if str(key) not in names]
+        if unknown:
+            raise InvalidInput(f"{what}: {unknown} are none of {list(names)}")
+        d = np.zeros(k)
+        for key, v in spec.items():
+            d[list(names).index(str(key))] = checks.number(v, f"{what}[{key!r}]")
+        return np.diag(d)
+    try:
+        a = np.asarray(spec, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInput(f"{what} must be a number, a ({k},) diagonal, a ({k}, {k}) matrix or a mapping name → variance") from None
+    if a.ndim == 0:
+        a = float(a) * np.eye(k)
+    elif a.shape == (k,):
+        a = np.diag(a)
+    if a.shape != (k, k) or not np.isfinite(a).all():
+        raise InvalidInput(f"{what} must be a number, a ({k},) diagonal or a ({k}, {k}) matrix of finite numbers, "
+                           f"got shape {np.shape(spec)}")
+    return a
+
+
+@dataclass(frozen=True)
+class EKF:
+    """Tuning of the continuous-discrete extended Kalman filter of an output-feedback loop.
+
+    Between the sampling instants the filter integrates the nominal model and
+    dP/dt = F P + P Fᵀ + Q; at each instant it takes the measurement with covariance R and
+    updates in Joseph form (Simon, *Optimal State Estimation*, 2006, §13.2; the engine's
+    ``estimate`` module). Each matrix is a (k, k) array, a (k,) diagonal, a scalar (times I)
+    or a mapping state/sensor name → variance; None takes the default of :meth:`resolve`.
+
+    Attributes
+    ----------
+    Q : (n, n), optional
+        Process-noise intensity, in x²/time: how fast the nominal model's error grows.
+    R : (q, q), optional
+        Measurement-noise covariance, in the sensors' units squared.
+    P0 : (n, n), optional
+        Covariance of the initial estimate.
+    """
+
+    Q: Any = None
+    R: Any = None
+    P0: Any = None
+
+    def resolve(self, measurement: "Measurement", op: OperatingPoint, *,
+                initial_error: Any = None, process_noise: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Q, R, P0) with the defaults filled in.
+
+        With s_k the scale of state k at the operating point (|x_s,k|, at least a thousandth
+        of the largest), the defaults are
+
+        * R = diag(σ_j² + Δ_j²/12): each sensor's noise variance plus that of its
+          quantization (uniform over a step Δ_j); a sensor with neither gets
+          (10⁻⁶ · max(|c_j(x_s)|, 1))², so that R stays positive definite;
+        * Q = diag((0.01 s_k)²) + diag(σ_w,k²): the nominal model's error growing like a random
+          walk of 1 % of the operating value per √(time unit), plus the plant's process noise
+          where it is set (tune Q to the model's uncertainty: it is the filter's one knob for
+          how far it trusts the nominal model over the measurements);
+        * P0 = diag(max(|e0_k|, 0.01 s_k)²), e0 the initial estimation error.
+        """
+        M = measurement.model
+        n = M.n
+        states = [s.name for s in M.states]
+        xs = np.asarray(op.x, dtype=float)
+        big = float(np.max(np.abs(xs))) if xs.size else 0.0
+        scale = np.maximum(np.abs(xs), 1e-3 * big) if big > 0 else np.ones(n)
+        e0 = np.zeros(n) if initial_error is None else np.asarray(initial_error, dtype=float)
+        sw = np.zeros(n) if process_noise is None else np.asarray(process_noise, dtype=float)
+        Q = _covariance(self.Q, states, "EKF Q")
+        if Q is None:
+            Q = np.diag((0.01 * scale) ** 2 + sw**2)
+        P0 = _covariance(self.P0, states, "EKF P0")
+        if P0 is None:
+            P0 = np.diag(np.maximum(np.abs(e0), 0.01 * scale) ** 2)
+        R = _covariance(self.R, measurement.names, "EKF R")
+        if R is None:
+            subs = {s: float(v) for s, v in zip(M.states, xs)}
+            subs.update({c: float(v) for c, v in M.constants.items()})
+            c_s = np.array([float(sp.sympify(e).subs(subs)) for e in measurement.c], dtype=float)
+            quant = np.array([s.quantum or 0.0 for s in measurement.sensors])
+            var = measurement.noise_std**2 + quant**2 / 12.0
+            floor = (1e-6 * np.maximum(np.abs(c_s), 1.0)) ** 2
+            R = np.diag(np.where(var > 0, var, floor))
+        return Q, R, P0

@@ -77,9 +77,11 @@ def run_shard(
     solver: SolverOptions,
     metric_names: Sequence[str],
     threads: int | None,
+    first_sample: int = 0,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """One shard on a worker: the pickled simulator (cached per process by ``key``), one
-    :meth:`Simulator.sweep` call; returns (status, selected metrics)."""
+    :meth:`Simulator.sweep` call of the study's samples ``first_sample …`` (their index keys
+    their noise); returns (status, selected metrics)."""
     sim = _worker_sim(key, payload)
     # Arrays that arrive over a wire (Dask frames) may be unaligned, which the engine's
     # binding reads as empty: hand it aligned C-contiguous copies where needed.
@@ -88,7 +90,8 @@ def run_shard(
     if threads is None:
         # A pool of its own per call (not rayon's global pool, which does not survive fork()).
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    res = sim.sweep(theta, x0, t_final, threads=threads, solver=solver, allow_outside_box=True)
+    res = sim.sweep(theta, x0, t_final, threads=threads, solver=solver, allow_outside_box=True,
+                    first_sample=first_sample)
     return res.status, {k: res.metrics[k] for k in metric_names}
 
 
@@ -416,7 +419,7 @@ def _run_local(study: Study, pending: list[int], threads: Any, bar: Progress, do
                         res = study.sim.sweep(
                             th[s:e], x0 if study.x0_shared else x0[s:e], study.t_final, threads=threads,
                             solver=study.solver, progress=lambda d, base=done: bar.update(base + d),
-                            allow_outside_box=True, control=ctl,
+                            allow_outside_box=True, control=ctl, first_sample=a + s,
                         )
                     except Interrupted as exc:  # a KeyboardInterrupt from the progress callback
                         store(a + s, a + e, exc.result.status, exc.result.metrics)  # the finished samples
@@ -448,7 +451,8 @@ def _run_executor(
             while todo and len(futures) < window:
                 k = todo.pop()
                 th, x0 = study.shard_args(k)
-                f = executor.submit(run_shard, key, payload, th, x0, study.t_final, study.solver, study.metric_names, threads)
+                f = executor.submit(run_shard, key, payload, th, x0, study.t_final, study.solver, study.metric_names, threads,
+                                    study.shard_range(k)[0])
                 futures[f] = k
             finished, _ = wait(list(futures), timeout=0.1, return_when=FIRST_COMPLETED)
             for f in finished:

@@ -17,7 +17,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import checks
-from .engine import METRICS, QUADRATURES, SolverOptions, Simulator
+from .engine import ESTIMATION_METRICS, METRICS, QUADRATURES, SolverOptions, Simulator
 from .errors import InvalidInput
 from .parameters import ParameterSpace
 from .specification import Specification
@@ -71,12 +71,19 @@ def model_fingerprint(sim: Simulator) -> str:
     _hash_array(h, "Ki", sim.Ki)
     for key in ("u_min", "u_max", "x_min", "x_max", "settle_rel", "settle_abs"):
         _hash_array(h, key, args.get(key))
-    h.update(json.dumps(sorted(args.get("quadratures", QUADRATURES))).encode())
+    h.update(json.dumps(sorted(sim.carried)).encode())
     # The loop as it runs in a plant: anti-windup, sampling, references and disturbances.
     _hash_array(h, "K_aw", sim.K_aw)
     h.update(json.dumps(["sample_time", sim.sample_time, "delay", sim.delay, "discrete_integral",
                          sim.discrete_integral]).encode())
     h.update(b"signals\0" + (b"None" if sim.signals is None else sim.signals.digest().encode()))
+    # Output feedback: the sensors, the plant's noise and the filter's tuning.
+    if sim.estimator is not None:
+        est = sim.estimator
+        h.update(b"estimator\0" + c.sensor_tape.code)
+        for key in ("sigma", "quantum", "tau", "R", "Q", "P0", "x0_error", "process_sigma"):
+            _hash_array(h, key, est[key])
+        h.update(json.dumps([est["seed"], est["error_column"], est["noise_column"]]).encode())
     return h.hexdigest()
 
 
@@ -156,9 +163,10 @@ def as_simulator(obj: Any) -> tuple[Simulator, dict[str, list[float]] | None]:
 def pick_metrics(sim: Simulator, metrics: Any) -> tuple[Simulator, list[str]]:
     """The metrics to keep (canonical order; default: all the simulator carries) and a simulator
     that carries exactly the integrals among them (:meth:`Simulator.with_quadratures`)."""
-    carried = [q for q in QUADRATURES if q in sim.quadratures]
+    carried = [q for q in QUADRATURES if q in sim.carried]
     if metrics is None:
-        names = [m for m in METRICS if m not in QUADRATURES or m in carried]
+        names = [m for m in METRICS if (m not in QUADRATURES or m in carried)
+                 and (sim.estimator is not None or m not in ESTIMATION_METRICS)]
         return sim, names
     if isinstance(metrics, str):
         metrics = [metrics]
@@ -169,6 +177,9 @@ def pick_metrics(sim: Simulator, metrics: Any) -> tuple[Simulator, list[str]]:
     if len(set(names)) != len(names):
         raise InvalidInput(f"metrics lists a name twice: {names}")
     names = [m for m in METRICS if m in names]  # canonical order
+    if sim.estimator is None and set(names) & ESTIMATION_METRICS:
+        raise InvalidInput(f"metrics {sorted(set(names) & ESTIMATION_METRICS)} are the estimation error's: they need a "
+                           "loop with an estimator (ClosedLoop(..., measurement=...))")
     need = [q for q in QUADRATURES if q in names]
     if need != carried:
         # Integrals not asked for are not carried (they cost nothing); the step sequence then

@@ -27,6 +27,7 @@
 
 use crate::control::Control;
 use crate::error::{size_mul, try_filled, Error, Result};
+use crate::estimate::{self, packed, Update};
 use crate::integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
 use crate::kernel::{Kernel, KernelLanes};
 use crate::linalg::solve_lanes;
@@ -57,6 +58,10 @@ pub struct ClosedLoop {
     slots: Vec<(usize, f64, f64)>,
     /// Per channel: its entry in `slots` (0 for channels that move no slot).
     chan_slot: Vec<usize>,
+    /// With an estimator: the first integrated state of x̂ (then P packed, then the sensor
+    /// lags), and the number of those states (0 without).
+    off_hat: usize,
+    n_est: usize,
 }
 
 impl ClosedLoop {
@@ -67,7 +72,9 @@ impl ClosedLoop {
         let s = &spec;
         let off_z = s.z_offset();
         let n_int = if s.ki.is_some() { s.m } else { 0 };
-        let layout = Layout::new(s.n, s.m, s.n + n_int, s.quadratures);
+        let n_est = s.estimator.as_ref().map_or(0, |e| e.n_states(s.n));
+        let off_hat = s.n + n_int;
+        let layout = Layout::new(s.n, s.m, s.n + n_int + n_est, s.quadratures, s.estimator.is_some());
         let mut slots: Vec<(usize, f64, f64)> = Vec::new();
         for ch in &s.signals.channels {
             if let Target::Slot(k) = ch.target {
@@ -86,8 +93,11 @@ impl ClosedLoop {
             )));
         }
         // A slot a signal moves varies along the trajectory like x: its uses move to the body.
-        let varying: Vec<bool> =
-            (0..program.n_slots()).map(|i| i < s.n || slots.iter().any(|e| s.n + e.0 == i)).collect();
+        // With an estimator the slots of x̂ (after the constants) vary too.
+        let hat = s.n + s.p + s.constants.len();
+        let varying: Vec<bool> = (0..program.n_slots())
+            .map(|i| i < s.n || i >= hat || slots.iter().any(|e| s.n + e.0 == i))
+            .collect();
         let kernel = Kernel::new(&program, &varying)?;
         let out_reg = kernel.outputs().to_vec();
         let chan_slot = s
@@ -114,6 +124,8 @@ impl ClosedLoop {
             sig_kernel,
             slots,
             chan_slot,
+            off_hat,
+            n_est,
         })
     }
 
@@ -141,8 +153,9 @@ impl ClosedLoop {
         &self.layout
     }
 
-    /// Per-plant-state tolerances (length 1 or n) expanded to every integrated state; the
-    /// integral and metric states get the smallest plant tolerance.
+    /// Per-plant-state tolerances (length 1 or n) expanded to every integrated state; an
+    /// estimate x̂_k gets x_k's, the integral, covariance and metric states the smallest plant
+    /// tolerance.
     pub fn expand_tolerance(&self, name: &str, tol: &[f64]) -> Result<Vec<f64>> {
         let n = self.spec.n;
         let base: Vec<f64> = match tol.len() {
@@ -153,8 +166,11 @@ impl ClosedLoop {
             }
         };
         let small = base.iter().copied().fold(f64::INFINITY, f64::min);
-        let mut out = base;
+        let mut out = base.clone();
         out.resize(self.dim(), small);
+        if self.n_est > 0 {
+            out[self.off_hat..self.off_hat + n].copy_from_slice(&base);
+        }
         Ok(out)
     }
 
@@ -201,12 +217,15 @@ impl ClosedLoop {
     /// Simulates one trajectory and reports it at the times `t_eval` (sorted, within
     /// [opts.t0, opts.t_final]).
     pub fn simulate(&self, x0: &[f64], theta: &[f64], t_eval: &[f64], opts: &SolveOptions) -> Result<Trajectory> {
-        self.simulate_with(x0, theta, t_eval, opts, &Control::new())
+        self.simulate_with(x0, theta, t_eval, opts, &Control::new(), 0)
     }
 
     /// [`Self::simulate`] watched by `ctl`: cancelling it stops the integration at its next
-    /// step (the trajectory's status is then `Cancelled`).
-    pub fn simulate_with(&self, x0: &[f64], theta: &[f64], t_eval: &[f64], opts: &SolveOptions, ctl: &Control) -> Result<Trajectory> {
+    /// step (the trajectory's status is then `Cancelled`). `sample` is the trajectory's index
+    /// in a study, the key of its noise ([`crate::estimate::normal`]): with it, sample i of a
+    /// sweep is reproduced exactly.
+    pub fn simulate_with(&self, x0: &[f64], theta: &[f64], t_eval: &[f64], opts: &SolveOptions, ctl: &Control, sample: u64) -> Result<Trajectory> {
+        let first_sample = sample;
         if t_eval.is_empty() {
             return Err(Error::input("t_eval must hold at least one time"));
         }
@@ -241,15 +260,19 @@ impl ClosedLoop {
             held: if sampled { grid(2 * self.spec.m)? } else { Vec::new() },
             t_final: opts.t_final,
         };
-        // Times at t0 are the initial state itself, even if the trajectory stops there.
+        let mut dummy_m = vec![0.0; self.width()];
+        let mut dummy_s = [0u8];
+        let mut one = ClosedLoopLanes::<1>::new(self, theta, x0, &mut dummy_m, &mut dummy_s, 0, opts.t0, first_sample);
+        let mut y0 = vec![0.0; dim];
+        one.load(0, 0, &mut y0);
+        // Times at t0 are the initial state itself (with an estimator, after the measurement
+        // at t0), even if the trajectory stops there.
         while rec.next < t_eval.len() && t_eval[rec.next] == opts.t0 {
-            let row = &mut rec.states[rec.next * dim..(rec.next + 1) * dim];
-            row.iter_mut().for_each(|v| *v = 0.0);
-            row[..self.spec.n].copy_from_slice(x0);
+            rec.states[rec.next * dim..(rec.next + 1) * dim].copy_from_slice(&y0);
             rec.next += 1;
         }
         {
-            let mut lanes = ClosedLoopLanes::<1>::new(self, theta, x0, &mut metrics, &mut status, 0, opts.t0);
+            let mut lanes = ClosedLoopLanes::<1>::new(self, theta, x0, &mut metrics, &mut status, 0, opts.t0, first_sample);
             lanes.recorder = Some(&mut rec);
             run_lanes(&mut lanes, 0..1, &opts, ctl);
         }
@@ -264,14 +287,11 @@ impl ClosedLoop {
             u: grid(m)?,
             v: grid(m)?,
             z: grid(r)?,
+            x_hat: if self.n_est > 0 { grid(n)? } else { Vec::new() },
+            p: if self.n_est > 0 { grid(n * n)? } else { Vec::new() },
             status: Status::from_u8(status[0]).unwrap_or(Status::Cancelled),
             metrics,
         };
-        let mut dummy_m = vec![0.0; self.width()];
-        let mut dummy_s = [0u8];
-        let mut one = ClosedLoopLanes::<1>::new(self, theta, x0, &mut dummy_m, &mut dummy_s, 0, opts.t0);
-        let mut y0 = vec![0.0; dim];
-        one.load(0, 0, &mut y0);
         // The trajectory's values at its output times: every signal right-continuous.
         one.next_break[0] = self.spec.signals.breaks.len();
         let mut state = vec![[0.0; 1]; dim];
@@ -287,6 +307,15 @@ impl ClosedLoop {
             one.eval(&[t_eval[ti]], &state, &mut dy, &mut fail);
             traj.x[ti * n..(ti + 1) * n].copy_from_slice(&row[..n]);
             traj.xi[ti * self.n_int..(ti + 1) * self.n_int].copy_from_slice(&row[n..n + self.n_int]);
+            if self.n_est > 0 {
+                let est = &row[self.off_hat..];
+                traj.x_hat[ti * n..(ti + 1) * n].copy_from_slice(&est[..n]);
+                for i in 0..n {
+                    for j in 0..n {
+                        traj.p[(ti * n + i) * n + j] = est[n + packed(n, i, j)];
+                    }
+                }
+            }
             for j in 0..r {
                 traj.z[ti * r + j] = one.output(self.off_z + j, 0);
             }
@@ -311,7 +340,8 @@ impl ClosedLoop {
     }
 
     /// Runs samples `range` on `L` lanes, writing metrics rows and status codes for those
-    /// samples into `metrics` (len(range) × width) and `status` (len(range)). Uses the widest
+    /// samples into `metrics` (len(range) × width) and `status` (len(range)); sample i of the
+    /// range is sample `first_sample + i` of its study (the key of its noise). Uses the widest
     /// SIMD instruction set of this CPU that gives bitwise the same results (see [`crate::simd`]).
     #[allow(clippy::too_many_arguments)]
     pub fn run_range<const L: usize>(
@@ -323,14 +353,15 @@ impl ClosedLoop {
         metrics: &mut [f64],
         status: &mut [u8],
         ctl: &Control,
+        first_sample: u64,
     ) {
         #[cfg(target_arch = "x86_64")]
         if crate::simd::level() == crate::simd::Level::Avx2 {
             // SAFETY: the CPU supports AVX2 (checked at run time by `simd::level`).
-            unsafe { self.run_range_avx2::<L>(theta, x0, range, opts, metrics, status, ctl) };
+            unsafe { self.run_range_avx2::<L>(theta, x0, range, opts, metrics, status, ctl, first_sample) };
             return;
         }
-        self.run_range_impl::<L>(theta, x0, range, opts, metrics, status, ctl);
+        self.run_range_impl::<L>(theta, x0, range, opts, metrics, status, ctl, first_sample);
     }
 
     /// [`Self::run_range_impl`] compiled for AVX2 (no FMA: the same IEEE operations in the
@@ -347,8 +378,9 @@ impl ClosedLoop {
         metrics: &mut [f64],
         status: &mut [u8],
         ctl: &Control,
+        first_sample: u64,
     ) {
-        self.run_range_impl::<L>(theta, x0, range, opts, metrics, status, ctl);
+        self.run_range_impl::<L>(theta, x0, range, opts, metrics, status, ctl, first_sample);
     }
 
     #[inline(always)]
@@ -362,9 +394,10 @@ impl ClosedLoop {
         metrics: &mut [f64],
         status: &mut [u8],
         ctl: &Control,
+        first_sample: u64,
     ) {
         let base = range.start;
-        let mut lanes = ClosedLoopLanes::<L>::new(self, theta, x0, metrics, status, base, opts.t0);
+        let mut lanes = ClosedLoopLanes::<L>::new(self, theta, x0, metrics, status, base, opts.t0, first_sample);
         run_lanes(&mut lanes, range, opts, ctl);
     }
 
@@ -392,8 +425,13 @@ pub struct Trajectory {
     pub u: Vec<f64>,
     /// Outer-loop inputs v, T×m.
     pub v: Vec<f64>,
-    /// Normal-form coordinates, T×r.
+    /// Normal-form coordinates, T×r (at the estimate x̂ with an estimator: the controller's).
     pub z: Vec<f64>,
+    /// With an estimator: the estimate x̂, T×n, and its covariance P, T×n×n (empty without).
+    /// At a sampling instant they are the estimate after that instant's measurement (the one
+    /// the held input is computed from, like `u`); at t_final the prediction.
+    pub x_hat: Vec<f64>,
+    pub p: Vec<f64>,
     pub status: Status,
     /// The trajectory's metrics row (see [`crate::metric_columns`]).
     pub metrics: Vec<f64>,
@@ -505,6 +543,18 @@ pub struct ClosedLoopLanes<'a, const L: usize> {
     u_plant: Vec<[f64; L]>,
     /// One lane's y_ref(t), for the tracker.
     yr_lane: Vec<f64>,
+    /// With an estimator: the measurement update's scratch, one lane's x, sensor lags and
+    /// [x̂, P] copied out of the state, each lane's study-wide sample index (the noise key)
+    /// and noise scale, the plant's held process noise (n), and F = ∂(f_o + g_o u)/∂x (n×n).
+    upd: Option<Update>,
+    x_lane: Vec<f64>,
+    lag_lane: Vec<f64>,
+    est_lane: Vec<f64>,
+    first_sample: u64,
+    sample_id: [u64; L],
+    noise_scale: [f64; L],
+    w_proc: Vec<[f64; L]>,
+    jac: Vec<[f64; L]>,
 }
 
 impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
@@ -516,8 +566,10 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
         status: &'a mut [u8],
         base: usize,
         t0: f64,
+        first_sample: u64,
     ) -> Self {
         let s = &cl.spec;
+        let n = s.n;
         let m = s.m;
         let sig = &s.signals;
         let mut ws = cl.kernel.lanes::<L>();
@@ -569,6 +621,41 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             du: vec![[0.0; L]; m],
             u_plant: vec![[0.0; L]; m],
             yr_lane: s.y_ref.clone(),
+            upd: s.estimator.as_ref().map(|e| Update::new(e, n, &s.constants)),
+            x_lane: vec![0.0; n],
+            lag_lane: vec![0.0; s.estimator.as_ref().map_or(0, |e| e.n_lags())],
+            est_lane: vec![0.0; if s.estimator.is_some() { n + n * (n + 1) / 2 } else { 0 }],
+            first_sample,
+            sample_id: [0; L],
+            noise_scale: [1.0; L],
+            w_proc: vec![[0.0; L]; if s.estimator.is_some() { n } else { 0 }],
+            jac: vec![[0.0; L]; if s.estimator.is_some() { n * n } else { 0 }],
+        }
+    }
+
+    /// The measurement update of `lane` at instant `step` (0 at t0) on its state `y` (one
+    /// lane's column: x, ξ, x̂, P, lags, …), and the plant's process noise for the interval
+    /// that starts there.
+    fn measure(&mut self, lane: usize, step: u64, y: &mut [f64]) {
+        let cl = self.cl;
+        let (Some(e), Some(upd)) = (&cl.spec.estimator, self.upd.as_mut()) else {
+            return;
+        };
+        let n = cl.spec.n;
+        let (x, rest) = y.split_at_mut(n);
+        let (est, tail) = rest[cl.off_hat - n..].split_at_mut(self.est_lane.len());
+        let lag = &tail[..self.lag_lane.len()];
+        let id = self.sample_id[lane];
+        upd.update(e, x, lag, est, id, step, self.noise_scale[lane]);
+        if e.process_sigma.iter().any(|&v| v > 0.0) {
+            let per = self.period[lane].sqrt();
+            for (i, (w, &sd)) in self.w_proc.iter_mut().zip(&e.process_sigma).enumerate() {
+                w[lane] = if sd > 0.0 {
+                    self.noise_scale[lane] * sd / per * estimate::normal(e.seed, id, step, (e.q + i) as u64)
+                } else {
+                    0.0
+                };
+            }
         }
     }
 
@@ -678,6 +765,25 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         };
         self.k_sample[lane] = 0;
         self.next_break[lane] = s.signals.breaks.partition_point(|&b| b <= self.t0);
+        if let Some(e) = &s.estimator {
+            // x̂(t0) = x0 + e0, P(t0) = P0, the sensor lags at c(x0); then the measurement at t0.
+            let n = s.n;
+            self.sample_id[lane] = self.first_sample + sample as u64;
+            self.noise_scale[lane] = e.noise_column.map_or(1.0, |c| row[s.p + c]);
+            let err_scale = e.error_column.map_or(1.0, |c| row[s.p + c]);
+            let off = self.cl.off_hat;
+            for i in 0..n {
+                y0[off + i] = x0[i] + err_scale * e.x0_error[i];
+                for j in i..n {
+                    y0[off + n + packed(n, i, j)] = e.p0[i * n + j];
+                }
+            }
+            let lag_at = off + self.est_lane.len();
+            if let Some(upd) = self.upd.as_mut() {
+                upd.initial_lags(e, x0, &mut y0[lag_at..lag_at + self.lag_lane.len()]);
+            }
+            self.measure(lane, 0, y0);
+        }
     }
 
     fn next_event(&self, lane: usize) -> f64 {
@@ -696,6 +802,19 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
                 for (j, r) in self.zoh.rate.iter().enumerate() {
                     y[s.n + j][lane] += self.period[lane] * r[lane];
                 }
+            }
+            if s.estimator.is_some() {
+                // The filter's measurement update, on this lane's column of the state.
+                let (n, off) = (s.n, self.cl.off_hat);
+                let len = off + self.est_lane.len() + self.lag_lane.len();
+                let mut col = std::mem::take(&mut self.x_lane);
+                col.clear();
+                col.extend(y[..len].iter().map(|v| v[lane]));
+                self.measure(lane, self.k_sample[lane], &mut col);
+                for (dst, &v) in y[n..len].iter_mut().zip(&col[n..]) {
+                    dst[lane] = v;
+                }
+                self.x_lane = col;
             }
         }
         let breaks = &self.cl.spec.signals.breaks;
@@ -718,6 +837,11 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             self.signals(t);
         }
         self.ws.regs[..n].copy_from_slice(&y[..n]);
+        if cl.n_est > 0 {
+            // The controller's (and the filter's) state: x̂, in the slots after the constants.
+            let hat = n + s.p + s.constants.len();
+            self.ws.regs[hat..hat + n].copy_from_slice(&y[cl.off_hat..cl.off_hat + n]);
+        }
         cl.kernel.run_body(&mut self.ws);
         // Gather the outputs into one buffer and cut it into the blocks of the tape layout;
         // everything below runs on all lanes at once (structure of arrays).
@@ -728,7 +852,8 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         let (g, rest) = rest.split_at_mut(n * m);
         let (h, rest) = rest.split_at_mut(m);
         let (alpha, rest) = rest.split_at_mut(m);
-        let (beta, z) = rest.split_at_mut(m * m);
+        let (beta, rest) = rest.split_at_mut(m * m);
+        let (z, est_out) = rest.split_at_mut(r);
         // v = K (z − z_ref) + K_i ξ, and the right-hand side v − α_o of eq. (21).
         // (Accumulating in locals, stored once, lets the compiler keep them in registers:
         // after inlining it cannot prove that `dy` and the fields of `self` do not alias.)
@@ -808,6 +933,76 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             }
             *di = acc;
         }
+        if let Some(e) = &s.estimator {
+            let off = cl.off_hat;
+            let np = n * (n + 1) / 2;
+            let (c_x, rest) = est_out.split_at(e.q);
+            let (f_o, rest) = rest.split_at(n);
+            let (g_o, rest) = rest.split_at(n * m);
+            let (f_x, g_x) = rest.split_at(n * n);
+            // The plant's process noise, held over the sampling interval.
+            for (d, w) in dy[..n].iter_mut().zip(&self.w_proc) {
+                for l in 0..L {
+                    d[l] += w[l];
+                }
+            }
+            // The filter's prediction: dx̂/dt = f_o(x̂) + g_o(x̂) u with the applied (held) u,
+            // F = ∂f_o/∂x + Σ_j ∂g_o[·,j]/∂x u_j, and dP/dt = F P + P Fᵀ + Q (upper triangle).
+            for i in 0..n {
+                let mut acc = f_o[i];
+                for (gij, uj) in g_o[i * m..(i + 1) * m].iter().zip(&self.u) {
+                    for l in 0..L {
+                        acc[l] += gij[l] * uj[l];
+                    }
+                }
+                dy[off + i] = acc;
+                for k in 0..n {
+                    let mut acc = f_x[i * n + k];
+                    for (j, uj) in self.u.iter().enumerate() {
+                        let d = &g_x[(i * m + j) * n + k];
+                        for l in 0..L {
+                            acc[l] += d[l] * uj[l];
+                        }
+                    }
+                    self.jac[i * n + k] = acc;
+                }
+            }
+            let pp = &y[off + n..off + n + np];
+            for i in 0..n {
+                for j in i..n {
+                    let mut acc = [e.q_cov[i * n + j]; L];
+                    for k in 0..n {
+                        let (pkj, pik) = (&pp[packed(n, k, j)], &pp[packed(n, i, k)]);
+                        let (fik, fjk) = (&self.jac[i * n + k], &self.jac[j * n + k]);
+                        for l in 0..L {
+                            acc[l] += fik[l] * pkj[l] + pik[l] * fjk[l];
+                        }
+                    }
+                    dy[off + n + packed(n, i, j)] = acc;
+                }
+            }
+            // The sensors' lags: ds/dt = (c(x) − s)/τ.
+            let mut st = off + n + np;
+            for (cj, &tau) in c_x.iter().zip(&e.tau) {
+                if tau > 0.0 {
+                    for l in 0..L {
+                        dy[st][l] = (cj[l] - y[st][l]) / tau;
+                    }
+                    st += 1;
+                }
+            }
+            for &(w, k) in &metrics::ESTIMATE_INTEGRALS {
+                if let Some(i) = cl.layout.state(k) {
+                    for c in 0..n {
+                        let mut d = [0.0; L];
+                        for l in 0..L {
+                            d[l] = y[off + c][l] - y[c][l];
+                        }
+                        dy[i + c] = metrics::weigh(w, &d);
+                    }
+                }
+            }
+        }
         // Integral states and the integrands of the carried metric integrals.
         for (j, ((hj, yr), yo)) in h.iter().zip(&self.yr).zip(self.y_out.iter_mut()).enumerate() {
             *yo = *hj;
@@ -879,7 +1074,8 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             settle_rel: s.settle_rel,
             settle_abs: &s.settle_abs,
         };
-        self.tracker.observe(l, t, &self.y_out, &self.u, &y[..s.n], &targets);
+        let x_hat: &[[f64; L]] = if self.cl.n_est > 0 { &y[self.cl.off_hat..self.cl.off_hat + s.n] } else { &[] };
+        self.tracker.observe(l, t, &self.y_out, &self.u, &y[..s.n], x_hat, &targets);
         for i in 0..s.n {
             let x = y[i][l];
             if x < s.x_min[i] || x > s.x_max[i] {

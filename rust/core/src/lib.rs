@@ -25,6 +25,8 @@
 //! * [`control`] — cancellation flag and progress counter of a run ([`Control`]);
 //! * [`signal`] — references, disturbances and drifting parameters as functions of time,
 //!   scaled by per-sample scenario values;
+//! * [`estimate`] — output feedback: noisy sampled measurements (counter-based noise) and the
+//!   continuous-discrete extended Kalman filter the controller runs on;
 //! * [`spec`] — what a closed loop is besides its tape ([`ClosedLoopSpec`]) and its
 //!   validation;
 //! * [`metrics`] — the metrics as one table ([`METRICS`]): columns, integrals carried as
@@ -40,6 +42,7 @@ pub mod bound;
 pub mod closed_loop;
 pub mod control;
 pub mod error;
+pub mod estimate;
 pub mod forward;
 pub mod integrate;
 pub mod interval;
@@ -59,6 +62,7 @@ pub use bound::{maximize, MaximizeOptions, Maximum, Objective};
 pub use closed_loop::{ClosedLoop, Trajectory};
 pub use control::Control;
 pub use error::{try_filled, Error, ProgramError, Result};
+pub use estimate::Estimator;
 pub use integrate::{run_lanes, LaneProblem, Outcome, SolveOptions, StepView};
 pub use interval::Interval;
 pub use kernel::{Kernel, KernelLanes};
@@ -66,5 +70,5 @@ pub use metrics::{metric_columns, MetricDef, Quadratures, METRICS};
 pub use signal::{Channel, Pieces, Signals, Target};
 pub use spec::ClosedLoopSpec;
 pub use status::Status;
-pub use sweep::{sweep, SweepOutput, CHUNK, LANES, MAX_THREADS_PER_CORE};
+pub use sweep::{sweep, sweep_from, SweepOutput, CHUNK, LANES, MAX_THREADS_PER_CORE};
 pub use tape::{Instr, Op, Program};

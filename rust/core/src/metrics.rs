@@ -18,9 +18,10 @@
 //!   initializes them;
 //! * [`Kind::Outcome`] — what the integrator reports when the trajectory ends.
 //!
-//! The integrated state of a closed loop is `[x (n), ξ (m, with integral action), then each
-//! selected integral metric in table order (m or 1 states each)]`, i.e. today `[x, ξ, ISE (m),
-//! IAE (m), effort (1)]`. The order matters beyond bookkeeping: the states enter the RMS error
+//! The integrated state of a closed loop is `[x (n), ξ (m, with integral action), an
+//! estimator's states (x̂, P, sensor lags; [`crate::estimate`]), then each selected integral
+//! metric in table order (m, n or 1 states each)]`, i.e. today `[x, ξ, ISE (m), IAE (m),
+//! effort (1)]` without an estimator. The order matters beyond bookkeeping: the states enter the RMS error
 //! norm, so reordering them changes the steps taken.
 
 use crate::error::{Error, Result};
@@ -57,6 +58,9 @@ pub enum Integrand {
     Error(Weight),
     /// Σ_j w(u_j − u_ref,j) over the inputs (after the limits), one column.
     Input(Weight),
+    /// w(x̂_k − x_k), one column (and one state) per state: the estimation error of a loop
+    /// with an estimator ([`crate::estimate`]); not carried (NaN) without one.
+    Estimate(Weight),
 }
 
 /// The pointwise weight of an integrand.
@@ -91,6 +95,8 @@ pub enum Update {
     MaxState,
     /// x_k at the last accepted point, per state.
     LastState,
+    /// |x̂_k − x_k| at the last accepted point, per state (NaN without an estimator).
+    LastEstimateError,
 }
 
 /// What the columns of a metric are indexed by.
@@ -148,7 +154,7 @@ impl Update {
         match self {
             Update::MaxAbsError | Update::LastAbsError | Update::Settling | Update::Overshoot => Columns::Output,
             Update::MaxAbsInput => Columns::Input,
-            Update::MinState | Update::MaxState | Update::LastState => Columns::State,
+            Update::MinState | Update::MaxState | Update::LastState | Update::LastEstimateError => Columns::State,
         }
     }
 }
@@ -158,6 +164,7 @@ impl MetricDef {
     pub const fn columns(&self) -> Columns {
         match self.kind {
             Kind::Integral(Integrand::Error(_)) => Columns::Output,
+            Kind::Integral(Integrand::Estimate(_)) => Columns::State,
             Kind::Integral(Integrand::Input(_)) | Kind::Outcome(_) => Columns::One,
             Kind::Running(u) => u.columns(),
         }
@@ -183,7 +190,7 @@ impl MetricDef {
 
 /// Every metric, in column order (metrics added later come last, so that the columns of the
 /// earlier ones keep their places).
-pub const METRICS: [MetricDef; 15] = [
+pub const METRICS: [MetricDef; 17] = [
     MetricDef {
         name: "ise",
         kind: Kind::Integral(Integrand::Error(Weight::Square)),
@@ -274,6 +281,18 @@ pub const METRICS: [MetricDef; 15] = [
         unit: "x",
         description: "each state x_k at the last accepted point",
     },
+    MetricDef {
+        name: "est_ise",
+        kind: Kind::Integral(Integrand::Estimate(Weight::Square)),
+        unit: "x²·t",
+        description: "integral squared estimation error ∫ (x̂_k − x_k)² dt per state (loops with an estimator; NaN without)",
+    },
+    MetricDef {
+        name: "final_est_err",
+        kind: Kind::Running(Update::LastEstimateError),
+        unit: "x",
+        description: "estimation error |x̂_k − x_k| at the last accepted point per state (loops with an estimator; NaN without)",
+    },
 ];
 
 /// Number of running metrics of [`METRICS`] whose columns are outputs or inputs
@@ -326,7 +345,12 @@ const fn count_integrals(per_output: bool) -> usize {
     let (mut n, mut k) = (0, 0);
     while k < METRICS.len() {
         if let Kind::Integral(i) = METRICS[k].kind {
-            if matches!(i, Integrand::Error(_)) == per_output {
+            let counted = match i {
+                Integrand::Error(_) => per_output,
+                Integrand::Input(_) => !per_output,
+                Integrand::Estimate(_) => false,
+            };
+            if counted {
                 n += 1;
             }
         }
@@ -347,11 +371,12 @@ const fn integrals<const N: usize>(per_output: bool) -> [(Weight, usize); N] {
     let (mut i, mut k) = (0, 0);
     while k < METRICS.len() {
         if let Kind::Integral(integrand) = METRICS[k].kind {
-            let (w, of_error) = match integrand {
-                Integrand::Error(w) => (w, true),
-                Integrand::Input(w) => (w, false),
+            let (w, take) = match integrand {
+                Integrand::Error(w) => (w, per_output),
+                Integrand::Input(w) => (w, !per_output),
+                Integrand::Estimate(_) => (Weight::Square, false),
             };
-            if of_error == per_output {
+            if take {
                 out[i] = (w, k);
                 i += 1;
             }
@@ -366,6 +391,21 @@ const fn integrals<const N: usize>(per_output: bool) -> [(Weight, usize); N] {
 pub(crate) const ERROR_INTEGRALS: [(Weight, usize); N_ERROR_INTEGRALS] = integrals(true);
 /// The integrals of the inputs: weight and index in [`METRICS`].
 pub(crate) const INPUT_INTEGRALS: [(Weight, usize); N_INPUT_INTEGRALS] = integrals(false);
+
+/// The integrals of the estimation error: weight and index in [`METRICS`].
+pub(crate) const ESTIMATE_INTEGRALS: [(Weight, usize); 1] = {
+    let mut out = [(Weight::Square, 0); 1];
+    let (mut i, mut k) = (0, 0);
+    while k < METRICS.len() {
+        if let Kind::Integral(Integrand::Estimate(w)) = METRICS[k].kind {
+            out[i] = (w, k);
+            i += 1;
+        }
+        k += 1;
+    }
+    assert!(i == 1, "ESTIMATE_INTEGRALS lists every estimation-error integral");
+    out
+};
 
 /// Names and widths of the metric columns of a sweep with `n` states and `m` outputs, in the
 /// order of [`crate::SweepOutput::metrics`].
@@ -469,15 +509,17 @@ pub struct Layout {
 
 impl Layout {
     /// The layout for `n` states and `m` outputs, with the carried integrals' states from
-    /// `first_state` on (after x and ξ), in table order.
-    pub fn new(n: usize, m: usize, first_state: usize, q: Quadratures) -> Layout {
+    /// `first_state` on (after x, ξ and an estimator's states), in table order. The integrals
+    /// of the estimation error are carried only when `estimated` (a loop with an estimator).
+    pub fn new(n: usize, m: usize, first_state: usize, q: Quadratures, estimated: bool) -> Layout {
         let mut col = [0; METRICS.len()];
         let mut state = [None; METRICS.len()];
         let (mut c, mut next) = (0, first_state);
         for (k, d) in METRICS.iter().enumerate() {
             col[k] = c;
             c += d.width(n, m);
-            if d.is_integral() && q.carries(k) {
+            let applies = estimated || !matches!(d.kind, Kind::Integral(Integrand::Estimate(_)));
+            if d.is_integral() && q.carries(k) && applies {
                 state[k] = Some(next);
                 next += d.width(n, m);
             }
@@ -580,9 +622,11 @@ impl<const L: usize> Tracker<L> {
     }
 
     /// Updates the running metrics of `lane` at the accepted point at time `t` with outputs
-    /// `y`, inputs `u` (the latest evaluation, which was at that point) and states `x`.
+    /// `y`, inputs `u` (the latest evaluation, which was at that point), states `x` and their
+    /// estimates `x_hat` (empty without an estimator).
     #[inline(always)]
-    pub fn observe(&mut self, lane: usize, t: f64, y: &[[f64; L]], u: &[[f64; L]], x: &[[f64; L]], tg: &Targets<'_>) {
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(&mut self, lane: usize, t: f64, y: &[[f64; L]], u: &[[f64; L]], x: &[[f64; L]], x_hat: &[[f64; L]], tg: &Targets<'_>) {
         let l = lane;
         let first = self.first[l];
         self.first[l] = false;
@@ -625,11 +669,11 @@ impl<const L: usize> Tracker<L> {
                         let past = (-dir[l] * es).max(0.0);
                         *a = if first { past } else { a.max(past) };
                     }
-                    Update::MinState | Update::MaxState | Update::LastState => {}
+                    Update::MinState | Update::MaxState | Update::LastState | Update::LastEstimateError => {}
                 }
             }
         }
-        for (acc, xk) in self.state_acc.iter_mut().zip(x) {
+        for (k, (acc, xk)) in self.state_acc.iter_mut().zip(x).enumerate() {
             let v = xk[l];
             for (a, &(update, _)) in acc.iter_mut().zip(&STATE_RUNNING) {
                 let a = &mut a[l];
@@ -637,6 +681,11 @@ impl<const L: usize> Tracker<L> {
                     Update::MinState => *a = if first { v } else { a.min(v) },
                     Update::MaxState => *a = if first { v } else { a.max(v) },
                     Update::LastState => *a = v,
+                    Update::LastEstimateError => {
+                        if let Some(xh) = x_hat.get(k) {
+                            *a = (xh[l] - v).abs();
+                        }
+                    }
                     _ => {}
                 }
             }
@@ -700,6 +749,8 @@ mod tests {
                 ("min_x", 3),
                 ("max_x", 3),
                 ("final_x", 3),
+                ("est_ise", 3),
+                ("final_est_err", 3),
             ]
         );
         for (i, a) in METRICS.iter().enumerate() {
@@ -710,9 +761,9 @@ mod tests {
 
     #[test]
     fn quadratures_by_name() {
-        assert_eq!(Quadratures::names().collect::<Vec<_>>(), ["ise", "iae", "effort"]);
+        assert_eq!(Quadratures::names().collect::<Vec<_>>(), ["ise", "iae", "effort", "est_ise"]);
         assert_eq!(Quadratures::default(), Quadratures::ALL);
-        assert_eq!(Quadratures::from_names(&["effort", "ise", "iae"]).unwrap(), Quadratures::ALL);
+        assert_eq!(Quadratures::from_names(&["effort", "ise", "iae", "est_ise"]).unwrap(), Quadratures::ALL);
         assert_eq!(Quadratures::from_names::<&str>(&[]).unwrap(), Quadratures::NONE);
         let q = Quadratures::from_names(&["iae", "iae"]).unwrap();
         assert_eq!(q.selected(), ["iae"]);
@@ -720,7 +771,7 @@ mod tests {
         for bad in ["nope", "max_dev", "ISE", ""] {
             match Quadratures::from_names(&["ise", bad]) {
                 Err(Error::Input(msg)) => {
-                    assert_eq!(msg, format!("unknown quadrature {bad:?}; choose from \"ise\", \"iae\", \"effort\""))
+                    assert_eq!(msg, format!("unknown quadrature {bad:?}; choose from \"ise\", \"iae\", \"effort\", \"est_ise\""))
                 }
                 other => panic!("{bad}: {other:?}"),
             }
@@ -730,18 +781,22 @@ mod tests {
     #[test]
     fn integrated_states_follow_the_table() {
         // [x (3), ξ (2)] then ISE (2), IAE (2), effort (1).
-        let all = Layout::new(3, 2, 5, Quadratures::ALL);
-        assert_eq!((all.dim(), all.width()), (10, 17 + 2 + 9));
+        let all = Layout::new(3, 2, 5, Quadratures::ALL, false);
+        assert_eq!((all.dim(), all.width()), (10, 17 + 2 + 9 + 6));
+        assert_eq!(all.state(15), None, "no estimator, no estimation-error states");
+        let est = Layout::new(3, 2, 14, Quadratures::ALL, true);
+        assert_eq!((est.dim(), est.state(15)), (14 + 5 + 3, Some(19)));
+        assert_eq!(ESTIMATE_INTEGRALS, [(Weight::Square, 15)]);
         assert_eq!((all.state(0), all.state(1), all.state(2)), (Some(5), Some(7), Some(9)));
         assert_eq!(ERROR_INTEGRALS, [(Weight::Square, 0), (Weight::Abs, 1)]);
         assert_eq!(INPUT_INTEGRALS, [(Weight::Square, 2)]);
         assert_eq!(RUNNING.map(|r| r.1), [3, 4, 5, 6, 11]);
-        assert_eq!(STATE_RUNNING.map(|r| r.1), [12, 13, 14]);
-        let some = Layout::new(1, 2, 3, Quadratures::from_names(&["effort", "iae"]).unwrap());
-        assert_eq!((some.dim(), some.width()), (6, 17 + 2 + 3));
+        assert_eq!(STATE_RUNNING.map(|r| r.1), [12, 13, 14, 16]);
+        let some = Layout::new(1, 2, 3, Quadratures::from_names(&["effort", "iae"]).unwrap(), false);
+        assert_eq!((some.dim(), some.width()), (6, 17 + 2 + 3 + 2));
         assert_eq!((some.state(0), some.state(1), some.state(2)), (None, Some(3), Some(5)));
-        let none = Layout::new(3, 3, 3, Quadratures::NONE);
-        assert_eq!((none.dim(), none.width()), (3, 7 * 3 + 5 + 3 * 3));
+        let none = Layout::new(3, 3, 3, Quadratures::NONE, true);
+        assert_eq!((none.dim(), none.width()), (3, 7 * 3 + 5 + 3 * 3 + 2 * 3));
         assert!((0..METRICS.len()).all(|k| none.state(k).is_none()));
         assert_eq!(all.column(3), 5);
     }

@@ -9,6 +9,7 @@
 //! `closed_loop.rs`.
 
 use crate::error::{Error, Result};
+use crate::estimate::Estimator;
 use crate::metrics::Quadratures;
 use crate::signal::Signals;
 use crate::tape::Program;
@@ -67,6 +68,11 @@ pub struct ClosedLoopSpec {
     /// References, disturbances and drift as functions of time, and the per-sample scenario
     /// values that scale them ([`crate::signal`]); empty by default.
     pub signals: Signals,
+    /// Output feedback: the controller runs on the estimate x̂ of a continuous-discrete EKF
+    /// fed by noisy sampled measurements ([`crate::estimate`]); needs a sampled controller.
+    /// The tape then reads x̂ (n slots after the constants), evaluates α_o, β_o and z at x̂,
+    /// and has the estimator's outputs after z ([`Estimator::n_outputs`]). `None`: full state.
+    pub estimator: Option<Estimator>,
 }
 
 impl ClosedLoopSpec {
@@ -96,13 +102,19 @@ impl ClosedLoopSpec {
             settle_abs: vec![0.0],
             quadratures: Quadratures::default(),
             signals: Signals::default(),
+            estimator: None,
         }
     }
 
     /// Number of tape outputs the layout needs: f (n), g (n×m), h (m), α_o (m), β_o (m×m),
-    /// z (r).
+    /// z (r), then the estimator's (see [`Estimator::n_outputs`]).
     pub fn n_outputs(&self) -> usize {
-        self.z_offset() + self.r
+        self.z_offset() + self.r + self.estimator.as_ref().map_or(0, |e| e.n_outputs(self.n, self.m))
+    }
+
+    /// Number of tape slots: x (n), θ (p), the constants, and x̂ (n) with an estimator.
+    pub fn n_slots(&self) -> usize {
+        self.n + self.p + self.constants.len() + if self.estimator.is_some() { self.n } else { 0 }
     }
 
     /// Index of z's first entry among the tape outputs.
@@ -131,22 +143,31 @@ impl ClosedLoopSpec {
                 s.n, s.m
             )));
         }
-        let slots = s.n + s.p + s.constants.len();
+        let slots = s.n_slots();
         if program.n_slots() != slots {
             return Err(Error::input(format!(
-                "the program reads {} slots but the closed loop supplies n + p + n_const = {} + {} + {} = {slots}",
+                "the program reads {} slots but the closed loop supplies n + p + n_const{} = {} + {} + {}{} = {slots}",
                 program.n_slots(),
+                if s.estimator.is_some() { " + n (x̂)" } else { "" },
                 s.n,
                 s.p,
-                s.constants.len()
+                s.constants.len(),
+                if s.estimator.is_some() { format!(" + {}", s.n) } else { String::new() },
             )));
         }
         let outs = s.n_outputs();
         if program.n_outputs() != outs {
             return Err(Error::input(format!(
-                "the program has {} outputs but f, g, h, alpha, beta, z need n + n·m + m + m + m·m + r = {outs}",
-                program.n_outputs()
+                "the program has {} outputs but f, g, h, alpha, beta, z{} need {outs}",
+                program.n_outputs(),
+                if s.estimator.is_some() { " and the estimator's" } else { "" },
             )));
+        }
+        if let Some(e) = &s.estimator {
+            if !s.sampled() {
+                return Err(Error::input("an estimator needs a sampled controller (a sample time): it measures at the sampling instants"));
+            }
+            e.validate(s.n, s.constants.len(), s.signals.n_scenario)?;
         }
         check_finite("constants", &s.constants)?;
         check_len("K", &s.k, s.m * s.r)?;

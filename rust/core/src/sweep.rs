@@ -42,6 +42,23 @@ pub fn sweep(
     threads: Option<usize>,
     ctl: &Control,
 ) -> Result<SweepOutput> {
+    sweep_from(cl, theta, x0, n_samples, 0, opts, threads, ctl)
+}
+
+/// [`sweep`] of samples that are samples `first_sample …` of a larger study (a shard): the
+/// sample index keys a loop's measurement and process noise ([`crate::estimate::normal`]),
+/// so a study cut into shards gives bitwise the numbers it gives in one piece.
+#[allow(clippy::too_many_arguments)]
+pub fn sweep_from(
+    cl: &ClosedLoop,
+    theta: &[f64],
+    x0: &[f64],
+    n_samples: usize,
+    first_sample: u64,
+    opts: &SolveOptions,
+    threads: Option<usize>,
+    ctl: &Control,
+) -> Result<SweepOutput> {
     let opts = cl.prepare_sweep(theta, x0, n_samples, opts)?;
     let w = cl.width();
     if let Some(t) = threads {
@@ -62,7 +79,7 @@ pub fn sweep(
             .for_each(|(c, (mrows, st))| {
                 let start = c * CHUNK;
                 let range = start..start + st.len();
-                cl.run_range::<LANES>(theta, x0, range, &opts, mrows, st, ctl);
+                cl.run_range::<LANES>(theta, x0, range, &opts, mrows, st, ctl, first_sample);
             });
     };
     match threads {

@@ -58,7 +58,7 @@ fn a_cancelled_simulation_stops_cancelled() {
     let grid: Vec<f64> = (0..=10).map(|i| fx.t_final * i as f64 / 10.0).collect();
     let ctl = Control::new();
     ctl.cancel();
-    let t = cl.simulate_with(&fx.x0, &[1e6], &grid, &fx.options(), &ctl).unwrap();
+    let t = cl.simulate_with(&fx.x0, &[1e6], &grid, &fx.options(), &ctl, 0).unwrap();
     assert_eq!(t.status, Status::Cancelled);
     assert!(t.x[fx.n..].iter().all(|v| v.is_nan()), "nothing after t0 is reported");
     let free = cl.simulate(&fx.x0, &[1e6], &grid, &fx.options()).unwrap();

@@ -22,7 +22,7 @@
 #[path = "../benches/native/mod.rs"]
 mod native;
 
-use native::{a2_samples, Fixture, SEED, WIDTH};
+use native::{a2_samples, Fixture, FULL_STATE_WIDTH, SEED, WIDTH};
 use robustiol_core::{metric_columns, sweep, Control, Status};
 
 const N: usize = 20;
@@ -57,7 +57,7 @@ fn native_baseline_is_the_engines_computation() {
         6 | 8 | 18 => fx.y_ref[1],
         _ => v,
     };
-    let compared: Vec<usize> = (0..9).chain(11..13).chain(17..WIDTH).collect();
+    let compared: Vec<usize> = (0..9).chain(11..13).chain(17..FULL_STATE_WIDTH).collect();
     let mut same_steps = 0;
     let mut worst_same = 0.0f64; // tolerance units, samples with identical step counts
     let mut worst_diff = 0.0f64; // tolerance units, samples with other step counts
@@ -73,6 +73,7 @@ fn native_baseline_is_the_engines_computation() {
         let eng = &out.metrics[i * WIDTH..(i + 1) * WIDTH];
         let mine = res.metrics();
         assert_eq!(eng[13], mine[13], "t_end, sample {i}");
+        assert!(eng[FULL_STATE_WIDTH..].iter().all(|v| v.is_nan()), "no estimator, no estimation error: {:?}", &eng[FULL_STATE_WIDTH..]);
 
         // Steps, rejections, evaluations (columns 14..17).
         let same = eng[14..17] == mine[14..17];

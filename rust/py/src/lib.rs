@@ -407,6 +407,32 @@ fn signals_from(d: &Bound<'_, PyDict>) -> PyResult<core::Signals> {
     })
 }
 
+/// A closed loop's estimator (`robustiol_core::estimate::Estimator`) from the dict the Python
+/// side builds: `q`, `sensor` (a Program: x and the constants → c, ∂c/∂x), `sigma`, `quantum`,
+/// `tau` (q each), `R` (q×q), `Q`, `P0` (n×n), `x0_error`, `process_sigma` (n),
+/// `error_column`, `noise_column` (scenario columns or None), `seed`.
+fn estimator_from(d: &Bound<'_, PyDict>, n: usize) -> PyResult<core::Estimator> {
+    let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+        d.get_item(key)?.ok_or_else(|| invalid_input(format!("estimator: missing {key:?}")))
+    };
+    let q: usize = get("q")?.extract()?;
+    Ok(core::Estimator {
+        q,
+        sensor: (*get("sensor")?.extract::<PyRef<'_, Program>>()?.inner).clone(),
+        sigma: vec1("sigma", &get("sigma")?)?,
+        quantum: vec1("quantum", &get("quantum")?)?,
+        tau: vec1("tau", &get("tau")?)?,
+        r_cov: mat("R", &get("R")?, q, q)?,
+        q_cov: mat("Q", &get("Q")?, n, n)?,
+        p0: mat("P0", &get("P0")?, n, n)?,
+        x0_error: vec1("x0_error", &get("x0_error")?)?,
+        error_column: get("error_column")?.extract()?,
+        noise_column: get("noise_column")?.extract()?,
+        process_sigma: vec1("process_sigma", &get("process_sigma")?)?,
+        seed: get("seed")?.extract()?,
+    })
+}
+
 /// The compiled closed loop of the paper (plant, inner loop eq. 21, outer gain) ready to
 /// simulate and sweep. See `robustiol_core::closed_loop` for the tape layout.
 #[pyclass(module = "robustiol._core", frozen)]
@@ -420,7 +446,7 @@ impl ClosedLoopEngine {
     #[pyo3(signature = (program, *, n, m, p, r, constants, k, z_ref, y_ref, u_ref, ki=None,
                         u_min=None, u_max=None, x_min=None, x_max=None, settle_rel=0.02,
                         settle_abs=None, quadratures=None, kaw=None, sample_time=None, delay=false,
-                        signals=None, discrete_integral=false))]
+                        signals=None, discrete_integral=false, estimator=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         program: PyRef<'_, Program>,
@@ -446,6 +472,7 @@ impl ClosedLoopEngine {
         delay: bool,
         signals: Option<&Bound<'_, PyDict>>,
         discrete_integral: bool,
+        estimator: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let mut spec = core::ClosedLoopSpec::new(n, m, p, vec1("constants", constants)?, r, mat("K", k, m, r)?);
         spec.z_ref = vec1("z_ref", z_ref)?;
@@ -488,6 +515,9 @@ impl ClosedLoopEngine {
         if let Some(d) = signals {
             spec.signals = signals_from(d)?;
         }
+        if let Some(d) = estimator {
+            spec.estimator = Some(estimator_from(d, n)?);
+        }
         let cl = core::ClosedLoop::new((*program.inner).clone(), spec).map_err(CoreError)?;
         Ok(ClosedLoopEngine { inner: Arc::new(cl) })
     }
@@ -507,7 +537,7 @@ impl ClosedLoopEngine {
     /// One trajectory at the times `t_eval`; returns a dict of arrays.
     #[pyo3(signature = (x0, theta, t_eval, *, method="dopri5", rtol=None, atol=None, t0=0.0,
                         t_final=None, first_step=None, dt=None, min_step=0.0,
-                        max_step=f64::INFINITY, max_steps=core::integrate::DEFAULT_MAX_STEPS))]
+                        max_step=f64::INFINITY, max_steps=core::integrate::DEFAULT_MAX_STEPS, sample=0))]
     #[allow(clippy::too_many_arguments)]
     fn simulate<'py>(
         &self,
@@ -525,6 +555,7 @@ impl ClosedLoopEngine {
         min_step: f64,
         max_step: f64,
         max_steps: u64,
+        sample: u64,
     ) -> PyResult<Bound<'py, PyDict>> {
         let x0 = vec1("x0", x0)?;
         let theta = vec1("theta", theta)?;
@@ -535,7 +566,7 @@ impl ClosedLoopEngine {
         let ctl = core::Control::new();
         // Watched like a sweep: a long integration (a stiff model, a large max_steps) still
         // answers Ctrl-C within SIGNAL_POLL.
-        let traj = match watched(py, &ctl, |_| Ok(()), || cl.simulate_with(&x0, &theta, &t_eval, &opts, &ctl)) {
+        let traj = match watched(py, &ctl, |_| Ok(()), || cl.simulate_with(&x0, &theta, &t_eval, &opts, &ctl, sample)) {
             Ok(r) => r.map_err(CoreError)?,
             Err((e, _)) => return Err(e),
         };
@@ -552,6 +583,10 @@ impl ClosedLoopEngine {
         put2("u", traj.u, s.m)?;
         put2("v", traj.v, s.m)?;
         put2("z", traj.z, s.r)?;
+        if s.estimator.is_some() {
+            put2("x_hat", traj.x_hat, s.n)?;
+            d.set_item("P", PyArray1::from_vec(py, traj.p).reshape([tn, s.n, s.n])?)?;
+        }
         d.set_item("t", PyArray1::from_vec(py, traj.t))?;
         d.set_item("status", traj.status.name())?;
         d.set_item("metrics", PyArray1::from_vec(py, traj.metrics))?;
@@ -571,7 +606,7 @@ impl ClosedLoopEngine {
     #[pyo3(signature = (theta, x0, t_final, *, method="dopri5", rtol=None, atol=None, t0=0.0,
                         first_step=None, dt=None, min_step=0.0, max_step=f64::INFINITY,
                         max_steps=core::integrate::DEFAULT_MAX_STEPS, threads=None, control=None,
-                        progress=None))]
+                        progress=None, first_sample=0))]
     #[allow(clippy::too_many_arguments)]
     fn sweep<'py>(
         &self,
@@ -591,6 +626,7 @@ impl ClosedLoopEngine {
         threads: Option<usize>,
         control: Option<PyRef<'py, Control>>,
         progress: Option<Bound<'py, PyAny>>,
+        first_sample: u64,
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
         let s = self.inner.spec();
         let theta = f64_array_nd("theta", theta, 2)?;
@@ -633,7 +669,7 @@ impl ClosedLoopEngine {
             }
             Ok(())
         };
-        let outcome = watched(py, &ctl, tick, || core::sweep(&cl, th, xs, n_samples, &opts, threads, &ctl));
+        let outcome = watched(py, &ctl, tick, || core::sweep_from(&cl, th, xs, n_samples, first_sample, &opts, threads, &ctl));
         let outcome = outcome.map_err(|(e, partial)| (e, partial.and_then(|r| r.ok())));
         let out = match outcome {
             Ok(r) => r.map_err(CoreError)?,
@@ -718,6 +754,24 @@ fn tableau<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
     Ok(d)
 }
 
+/// Standard normal draws of the engine's counter-based noise: entry i is the draw keyed by
+/// (seed, sample[i], step[i], channel[i]) (`robustiol_core::estimate::normal`), the one the
+/// closed loop adds to measurement `channel` (or, for channel q + k, to state k's process noise)
+/// at sampling instant `step` of study sample `sample`.
+#[pyfunction]
+fn noise<'py>(py: Python<'py>, seed: u64, sample: Vec<u64>, step: Vec<u64>, channel: Vec<u64>) -> PyResult<Bound<'py, PyAny>> {
+    if sample.len() != step.len() || sample.len() != channel.len() {
+        return Err(invalid_input(format!(
+            "sample, step and channel must have the same length, got {}, {} and {}",
+            sample.len(),
+            step.len(),
+            channel.len()
+        )));
+    }
+    let out: Vec<f64> = (0..sample.len()).map(|i| core::estimate::normal(seed, sample[i], step[i], channel[i])).collect();
+    Ok(PyArray1::from_vec(py, out).into_any())
+}
+
 /// (name, width) of each metric column group for n states and m outputs.
 #[pyfunction]
 fn metric_columns(n: usize, m: usize) -> Vec<(&'static str, usize)> {
@@ -732,6 +786,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ClosedLoopEngine>()?;
     m.add_function(wrap_pyfunction!(tableau, m)?)?;
     m.add_function(wrap_pyfunction!(metric_columns, m)?)?;
+    m.add_function(wrap_pyfunction!(noise, m)?)?;
     let opcodes = PyDict::new(m.py());
     for op in core::Op::ALL {
         opcodes.set_item(op.name(), op as u8)?;

@@ -32,7 +32,9 @@ pub const META: &str = include_str!("../data/cstr.json");
 /// Integrated states: x (3), ISE (2), IAE (2), effort (1).
 pub const DIM: usize = 8;
 /// Width of a metrics row, the columns of `robustiol_core::metric_columns(3, 2)`.
-pub const WIDTH: usize = 28;
+pub const WIDTH: usize = 34;
+/// The columns before the estimation-error metrics (NaN: this loop has no estimator).
+pub const FULL_STATE_WIDTH: usize = 28;
 
 /// Everything in `cstr.json`, parsed.
 #[derive(Debug, Clone)]
@@ -303,6 +305,13 @@ impl NativeResult {
             self.final_x[0],
             self.final_x[1],
             self.final_x[2],
+            // est_ise (3) and final_est_err (3): no estimator.
+            f64::NAN,
+            f64::NAN,
+            f64::NAN,
+            f64::NAN,
+            f64::NAN,
+            f64::NAN,
         ]
     }
 }
