@@ -39,22 +39,28 @@ def _van_loan(A, Q, Ts):
     return Phi, Phi @ E[:n, n:]
 
 
-@pytest.mark.parametrize("a_true", [1.0, 1.6])
-def test_the_ekf_is_the_discrete_kalman_filter_on_a_linear_plant(oscillator, a_true):
+@pytest.mark.parametrize("a_true, sensor", [(1.0, "plain"), (1.6, "plain"), (1.6, "quantized"), (1.6, "lagged")])
+def test_the_ekf_is_the_discrete_kalman_filter_on_a_linear_plant(oscillator, a_true, sensor):
     """On a linear model the continuous-discrete EKF is the discrete Kalman filter of its exact
-    discretization: Φ = e^{A T_s}, Γ = ∫ e^{A s} ds B, Q_d by Van Loan, the update with the same
-    measurement y_k = x1(t_k) + σ w_k (w_k the engine's noise, `_core.noise`). The estimates and
-    covariances after every update (so the gains) and the final prediction agree to 1e-10, whatever the plant's true a (the filter runs on the
-    nominal model; the plant only supplies the measurements)."""
+    discretization: Φ = e^{A T_s}, Γ = ∫ e^{A s} ds B, Q_d by Van Loan, the update with the
+    same measurement. The plant is written out here too, by matrix exponentials over each
+    sampling interval with the input u_k = K x̂_k + a_o x̂_1,k held: y_k = x1(t_k) + σ w_k (w_k
+    the engine's noise, `_core.noise`), rounded to a step Δ (``quantized``), or of the sensor's
+    lag state ṡ = (x1 − s)/τ, s(0) = x1(0) (``lagged``). The true state, the inputs, the
+    estimates and covariances after every update (so the gains) and the final prediction agree
+    to 1e-10, whatever the plant's true a (the filter runs on the nominal a_o = 1)."""
     M, op, lin = oscillator
     Ts, sigma, seed = 0.1, 0.01, 42
+    quantum = 0.02 if sensor == "quantized" else None
+    tau = 0.3 if sensor == "lagged" else None
     Q = np.array([[1e-3, 2e-4], [2e-4, 5e-3]])
     R = np.array([[sigma**2]])
     P0 = np.diag([0.04, 0.09])
     e0 = np.array([0.2, -0.3])
-    meas = Measurement(M, ["x1"], noise=sigma)
-    cl = ClosedLoop(lin, op, chain_gains(lin.relative_degrees, [-2.0, -3.0]), sample_time=Ts, measurement=meas,
-                    estimator=EKF(Q=Q, R=R, P0=P0), initial_error=e0, noise_seed=seed)
+    meas = Measurement(M, ["x1"], noise=sigma, quantization=quantum, time_constant=tau)
+    Kz = chain_gains(lin.relative_degrees, [-2.0, -3.0])
+    cl = ClosedLoop(lin, op, Kz, sample_time=Ts, measurement=meas, estimator=EKF(Q=Q, R=R, P0=P0),
+                    initial_error=e0, noise_seed=seed)
     steps = 40
     t = np.arange(steps + 1) * Ts
     x0 = np.array([1.0, 0.5])
@@ -65,26 +71,37 @@ def test_the_ekf_is_the_discrete_kalman_filter_on_a_linear_plant(oscillator, a_t
     C = np.array([[1.0, 0.0]])
     Phi, Qd = _van_loan(A, Q, Ts)
     Gam = np.linalg.solve(A, (Phi - np.eye(2))) @ B
+    # The plant with its sensor: [x; s]' = [[A_true, 0], [C/τ, −1/τ]] [x; s] + [B; 0] u.
+    lag = 1.0 / tau if tau else 0.0
+    Ap = np.array([[0.0, 1.0, 0.0], [-a_true, 0.0, 0.0], [lag, 0.0, -lag]])
+    Ep = expm(np.block([[Ap, np.array([[0.0], [1.0], [0.0]])], [np.zeros((1, 4))]]) * Ts)
+    plant = np.array([x0[0], x0[1], x0[0]])
     w = _core.noise(seed, [0] * (steps + 1), list(range(steps + 1)), [0] * (steps + 1))
     xh, P = x0 + e0, P0.copy()
     gains = []
     for k in range(steps + 1):
+        np.testing.assert_allclose(tr.x[k], plant[:2], rtol=0, atol=1e-10, err_msg=f"plant at k = {k}")
         if k == steps:
             # At t_final the prediction (no measurement is taken there).
             np.testing.assert_allclose(tr.x_hat[k], xh, rtol=0, atol=1e-10)
             np.testing.assert_allclose(tr.P[k], P, rtol=0, atol=1e-10 * np.abs(P).max())
             break
-        y = C @ tr.x[k] + sigma * w[k]
+        y = (plant[2] if tau else plant[0]) + sigma * w[k]
+        if quantum:
+            y = quantum * np.round(y / quantum)
         K = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
         gains.append(K[:, 0])
         I_KC = np.eye(2) - K @ C
-        xh = xh + K @ (y - C @ xh)
+        xh = xh + (K * (y - C @ xh)).ravel()
         P = I_KC @ P @ I_KC.T + K @ R @ K.T
         # At an instant the trajectory holds the estimate after that instant's measurement.
         np.testing.assert_allclose(tr.x_hat[k], xh, rtol=0, atol=1e-10, err_msg=f"x̂⁺ at k = {k}")
         np.testing.assert_allclose(tr.P[k], P, rtol=0, atol=1e-10 * np.abs(P).max(), err_msg=f"P⁺ at k = {k}")
-        xh = Phi @ xh + (Gam @ tr.u[k]).ravel()
+        u_k = float((Kz @ xh)[0] + 1.0 * xh[0])  # β_o⁻¹(K z(x̂) − α_o(x̂)), α_o = −a_o x̂_1, β_o = 1
+        assert tr.u[k, 0] == pytest.approx(u_k, abs=1e-12)
+        xh = Phi @ xh + (Gam * u_k).ravel()
         P = Phi @ P @ Phi.T + Qd
+        plant = (Ep @ np.concatenate([plant, [u_k]]))[:3]
     # The filter is doing something: the gains settle (to the stationary Kalman gain).
     assert np.abs(gains[-1] - gains[-2]).max() < 1e-4 * np.abs(gains[-1]).max()
     assert np.abs(gains[0] - gains[-1]).max() > 0.05 * np.abs(gains[-1]).max()

@@ -55,7 +55,8 @@ def test_python_m_robustiol_reproduce(tmp_path):
     assert proc.returncode == 0, proc.stderr
     stages = [ln.split()[1] for ln in proc.stdout.splitlines() if ln.startswith("[")]
     assert stages == ["model", "io_linearize", "steady_state", "characterize", "assumptions", "synthesize",
-                      "verification", "simulations", "certificate", "montecarlo", "plant", "figures", "report"]
+                      "verification", "simulations", "certificate", "montecarlo", "plant", "estimation", "figures",
+                      "report"]
     assert (tmp_path / "report.md").is_file() and json.loads((tmp_path / "results.json").read_text())["figures"] == []
 
 
@@ -291,6 +292,27 @@ def test_the_plant_study(run):
     for x in d.values():
         assert x["feed_step_effect_on_C_A"] > 0.05 and x["feed_step_effect_on_y"] < 1e-2
     assert "as it would run in a plant" in (out / "report.md").read_text(encoding="utf-8")
+
+
+def test_the_study_on_measured_outputs(run):
+    """T and C_B measured with noise, C_A by the EKF: the full-state rows have no estimation
+    columns; with exact sensors the estimate's final error is below its start (0.05) by far and
+    the loop's T offset stays within 0.1 K of the full-state loop's; the noise raises the robust
+    loop's T deviation (its gain feeds the noise into Q) and every loop ran ok."""
+    out, r = run
+    E = r["estimation"]
+    assert E["noise"] == {"C_B": 5e-4, "T": 0.05} and E["initial_error"] == {"C_A": 0.05}
+    for rows in E["designs"].values():
+        assert set(rows) == {"full state", "EKF, exact sensors", "EKF"}
+        assert "rms_est_err_median" not in rows["full state"]
+        for label in ("EKF, exact sensors", "EKF"):
+            assert rows[label]["fraction_ok"] == 1.0
+            assert rows[label]["final_est_err_max"][0] < 0.05 / 20
+            assert 0 < rows[label]["rms_est_err_median"][0] < 0.05
+        assert abs(rows["EKF, exact sensors"]["final_dev_max"][1] - rows["full state"]["final_dev_max"][1]) < 0.1
+    rb = E["designs"]["robust"]
+    assert rb["EKF"]["final_dev_max"][1] > 2 * rb["EKF, exact sensors"]["final_dev_max"][1]
+    assert "on measured outputs" in (out / "report.md").read_text(encoding="utf-8")
 
 
 def test_bad_arguments(capsys):

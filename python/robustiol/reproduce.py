@@ -30,6 +30,7 @@ from .certificate import certify
 from .closed_loop import ClosedLoop
 from .examples import cstr
 from .iolin import io_linearize
+from .measurement import Measurement
 from .errors import InvalidInput
 from .montecarlo import memory_available, montecarlo
 from .operating_point import steady_state
@@ -102,6 +103,12 @@ PLANT_Q_BOUND = 800.0
 #: What a sample must do in the plant study: at t = 25 min within 0.002 kmol/m³ (C_B) and
 #: 0.1 K (T) of the (new) set-points, and settled into those bands.
 PLANT_SPEC = Specification(final_dev=[2e-3, 0.1], settle_abs=[2e-3, 0.1])
+#: Output feedback: the plant measures T (a resistance thermometer, σ = 0.05 K) and C_B (an
+#: analyzer, σ = 5·10⁻⁴ kmol/m³, 0.07 % of C_B,s) every T_s; C_A is estimated by the extended
+#: Kalman filter (its default tuning, robustiol.EKF), starting 0.05 kmol/m³ (18 % of C_A,s) off.
+ESTIMATION_NOISE = {"C_B": 5e-4, "T": 0.05}
+ESTIMATION_INITIAL_ERROR = {"C_A": 0.05}
+ESTIMATION_SAMPLE_TIME = PLANT_SAMPLE_TIME
 
 
 def _jsonable(v: Any) -> Any:
@@ -232,7 +239,7 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
     timings: dict[str, float] = {}
-    stages = 13
+    stages = 14
     state = {"i": 0, "t": time.perf_counter()}
 
     def done(name: str, line: str) -> None:
@@ -507,14 +514,20 @@ def reproduce(
     done("plant", "pass " + ", ".join(f"{k} {v['fraction_passed']:.4f}" for k, v in pl.items())
          + f" (Q ∈ {list(PLANT_Q_LIMITS)} kJ/min, T_s = {PLANT_SAMPLE_TIME:g} min)")
 
-    # ---------------------------------------------------------------- 9. figures
+    # ---------------------------------------------------------------- 9. on measured outputs
+    R_["estimation"] = _estimated(lin, op, samples, seed, threads)
+    es = R_["estimation"]["designs"]
+    done("estimation", "pass " + ", ".join(f"{k} {v['full state']['fraction_passed']:.4f} → {v['EKF']['fraction_passed']:.4f}"
+                                           for k, v in es.items()) + " (full state → EKF on T, C_B)")
+
+    # ---------------------------------------------------------------- 10. figures
     figs: list[str] = []
     if figures:
         figs = _figures(out, op, trajs, studies, t, plant_trajs)
     R_["figures"] = figs
     done("figures", f"{len(figs)} PNG files" if figures else "skipped")
 
-    # ---------------------------------------------------------------- 10. report
+    # ---------------------------------------------------------------- 11. report
     timings["report"] = 0.0
     R_["stage_seconds"] = timings
     R_["total_seconds"] = time.perf_counter() - wall0
@@ -588,6 +601,96 @@ def _in_the_plant(lin: Any, op: Any, plant: Any, samples: int, seed: int, thread
             "feed_step_effect_on_C_A": float(np.max(np.abs(fed.x[:, 0] - calm.x[:, 0]))),
         }
     return out, shown
+
+
+def _estimated(lin: Any, op: Any, samples: int, seed: int, threads: int | None) -> dict[str, Any]:
+    """The conventional and robust designs over the A2 box on measured outputs: T and C_B with
+    noise, C_A estimated by the EKF (ESTIMATION_* constants), beside the same sampled loop on
+    the full, exact state and on exact measurements (what the estimate costs, and what the
+    noise adds); the paper's specification, from Fig. 3's start, 10 min."""
+    M = lin.model
+    n = max(64, samples // 50)
+    loops = {
+        "full state": dict(),
+        "EKF, exact sensors": dict(measurement=Measurement(M, ["C_B", "T"]), initial_error=ESTIMATION_INITIAL_ERROR),
+        "EKF": dict(measurement=Measurement(M, ["C_B", "T"], noise=ESTIMATION_NOISE),
+                    initial_error=ESTIMATION_INITIAL_ERROR),
+    }
+    out: dict[str, Any] = {"samples": n, "noise": ESTIMATION_NOISE, "initial_error": ESTIMATION_INITIAL_ERROR,
+                           "sample_time": ESTIMATION_SAMPLE_TIME, "t_final": T_FINAL, "spec": SPEC.describe(),
+                           "designs": {}}
+    for name, K in (("conventional", cstr.K_CONVENTIONAL), ("robust", cstr.K_ROBUST)):
+        rows: dict[str, Any] = {}
+        for label, kw in loops.items():
+            cl = ClosedLoop(lin, op, K, sample_time=ESTIMATION_SAMPLE_TIME, **kw)
+            t1 = time.perf_counter()
+            res = montecarlo(cl, n, theta="sobol", x0=cstr.X0_FIG3, t_final=T_FINAL, seed=seed, threads=threads, spec=SPEC)
+            ok = res.ok
+            row = {
+                "fraction_passed": res.fraction_passed(),
+                "failed": res.verdict().counts(),
+                "fraction_ok": res.fraction_ok(),
+                "ise_T_median": float(np.median(res.metrics["ise"][ok, 1])) if ok.any() else None,
+                "final_dev_max": np.max(res.metrics["final_dev"][ok], axis=0) if ok.any() else None,
+                "Q_max_median": float(np.median(res.metrics["max_abs_u"][ok, 1])) if ok.any() else None,
+                "seconds": time.perf_counter() - t1,
+            }
+            if "est_ise" in res.metrics and ok.any():
+                rms = np.sqrt(res.metrics["est_ise"][ok] / res.metrics["t_end"][ok, None])
+                row["rms_est_err_median"] = np.median(rms, axis=0)
+                row["final_est_err_max"] = np.max(res.metrics["final_est_err"][ok], axis=0)
+            rows[label] = row
+        out["designs"][name] = rows
+    return out
+
+
+def _estimation_section(E: dict) -> list[str]:
+    L: list[str] = []
+    w = L.append
+    nz = E["noise"]
+    w("## The CSTR on measured outputs\n")
+    w("Every loop above computes z, α_o(x) and β_o(x) from the full, exact state. A plant measures less: here T (σ = "
+      f"{nz['T']:g} K) and C_B (σ = {nz['C_B']:g} kmol/m³, an analyzer) every T_s = {E['sample_time']:g} min, with "
+      "counter-based noise; C_A, the zero dynamics, is not measured. An extended Kalman filter built from the same "
+      "symbolic model at the nominal A2 (continuous-discrete: the model and its covariance integrated between samples, a "
+      "Joseph-form update at each; the default tuning of `robustiol.EKF`) estimates the state, starting "
+      f"{E['initial_error']['C_A']:g} kmol/m³ off in C_A; the controller runs on the estimate and the plant on the true "
+      f"state. {E['samples']} Sobol samples of A2 over the box, from Fig. 3's start, {E['t_final']:g} min; the same "
+      "samples and the same specification as the Monte Carlo section (" + "; ".join(E["spec"]) + "). Estimates from "
+      "simulation.\n")
+    w("| design | loop | fraction passing | median ISE(T) | max \|T − T_s\| at 10 min [K] | max \|C_B − C_B,s\| at "
+      "10 min | median max \\|Q\\| [kJ/min] | median RMS error of Ĉ_A | max final error of Ĉ_A |\n"
+      "|---|---|---|---|---|---|---|---|---|")
+    for name, rows in E["designs"].items():
+        for label, r in rows.items():
+            fd = r["final_dev_max"]
+            rms = r.get("rms_est_err_median")
+            fe = r.get("final_est_err_max")
+            w(f"| {name} | {label} | {r['fraction_passed']:.4f} | "
+              + (f"{r['ise_T_median']:.4g}" if r["ise_T_median"] is not None else "—") + " | "
+              + (f"{fd[1]:.3g} | {fd[0]:.2g}" if fd is not None else "— | —") + " | "
+              + (f"{r['Q_max_median']:.4g}" if r["Q_max_median"] is not None else "—") + " | "
+              + (f"{rms[0]:.2g}" if rms is not None else "—") + " | " + (f"{fe[0]:.2g}" if fe is not None else "—") + " |")
+    w("")
+    r = E["designs"]["robust"]
+    c = E["designs"]["conventional"]
+    ex, nf, fs = "EKF, exact sensors", "EKF", "full state"
+
+    def across(rows: dict, key: str, i: int | None = None, fmt: str = "{:.3g}") -> str:
+        """The value of ``key`` for the three loops of a design, full state → exact → noisy."""
+        vals = [rows[k][key] if i is None else rows[k][key][i] for k in (fs, ex, nf)]
+        return " → ".join(fmt.format(v) for v in vals)
+
+    w(f"Read across the three loops of a design (full state → exact sensors → noisy sensors). The estimate alone costs "
+      f"the transient of its C_A error: median ISE(T) {across(r, 'ise_T_median')} for the robust loop. Away from the "
+      "nominal A2 the filter's model is wrong and Ĉ_A keeps a bias (at most "
+      f"{max(r[ex]['final_est_err_max'][0], c[ex]['final_est_err_max'][0]):.2g} kmol/m³ at 10 min with exact sensors), "
+      "which the inner loop's cancellation of C_A inherits. The noise then enters through the gain: the robust loop's "
+      f"largest T deviation at 10 min goes {across(r, 'final_dev_max', 1)} K and its median peak |Q| "
+      f"{across(r, 'Q_max_median', fmt='{:.4g}')} kJ/min; the conventional loop's T deviation "
+      f"{across(c, 'final_dev_max', 1)} K. Fraction passing the specification: robust "
+      f"{across(r, 'fraction_passed', fmt='{:.4f}')}, conventional {across(c, 'fraction_passed', fmt='{:.4f}')}.\n")
+    return L
 
 
 def _plant_section(P: dict) -> list[str]:
@@ -814,6 +917,11 @@ def _report(R_: dict) -> str:
         pd_ = R_["plant"]["designs"]
         w("| in a plant (Q limited, sampled, heat loss, set-point raise) | — | fraction passing "
           + ", ".join(f"{pd_[k]['fraction_passed']:.4f} ({k})" for k in pd_) + "; estimates |")
+    if "estimation" in R_:
+        ed = R_["estimation"]["designs"]
+        w("| on measured outputs (T, C_B with noise; C_A by an EKF) | — | fraction passing "
+          + ", ".join(f"{ed[k]['full state']['fraction_passed']:.4f} → {ed[k]['EKF']['fraction_passed']:.4f} ({k})"
+                      for k in ed) + " (full state → EKF); estimates |")
     w("")
 
     w("## Model, I/O linearization, operating point\n")
@@ -1009,6 +1117,8 @@ def _report(R_: dict) -> str:
       "of Figs. 2–3 is one of bandwidth.\n")
     if "plant" in R_:
         L.extend(_plant_section(R_["plant"]))
+    if "estimation" in R_:
+        L.extend(_estimation_section(R_["estimation"]))
     if R_["figures"]:
         w("## Figures\n")
         for f in R_["figures"]:
