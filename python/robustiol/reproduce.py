@@ -658,7 +658,7 @@ def _estimation_section(E: dict) -> list[str]:
       f"state. {E['samples']} Sobol samples of A2 over the box, from Fig. 3's start, {E['t_final']:g} min; the same "
       "samples and the same specification as the Monte Carlo section (" + "; ".join(E["spec"]) + "). Estimates from "
       "simulation.\n")
-    w("| design | loop | fraction passing | median ISE(T) | max \|T − T_s\| at 10 min [K] | max \|C_B − C_B,s\| at "
+    w("| design | loop | fraction passing | median ISE(T) | max \\|T − T_s\\| at 10 min [K] | max \\|C_B − C_B,s\\| at "
       "10 min | median max \\|Q\\| [kJ/min] | median RMS error of Ĉ_A | max final error of Ĉ_A |\n"
       "|---|---|---|---|---|---|---|---|---|")
     for name, rows in E["designs"].items():
