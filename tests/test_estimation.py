@@ -267,3 +267,105 @@ def test_noise_level_and_initial_error_are_monte_carlo_dimensions(cstr_loop):
     with pytest.raises(InvalidInput, match="need a loop with an estimator"):
         montecarlo(ClosedLoop(lin, op, cstr.K_ROBUST), 4, theta="sobol", x0=cstr.X0_FIG3, t_final=1.0,
                    metrics=["ise", "est_ise"])
+
+
+@pytest.mark.parametrize("eps", [0.1, 0.05, 0.025])
+def test_the_high_gain_observer_error_scales_as_its_theory_says(oscillator, eps):
+    """The oscillator measured by its output, a constant input disturbance d the observer's
+    model does not know: the error system ė1 = e2 − (2/ε) e1, ė2 = d − e1 − e1/ε² (binomial gains,
+    a = a_o) settles at e1 = d ε²/(1 + ε²), e2 = 2 d ε/(1 + ε²) — O(ε^(r+1−k)) for coordinate k,
+    Khalil §14.5 — in continuous time, and with the output sampled every 10⁻³ (held)."""
+    from robustiol import HighGainObserver
+
+    M, op, lin = oscillator
+    K = chain_gains(lin.relative_degrees, [-2.0, -3.0])
+    d = 0.5
+    want = np.array([d * eps**2, 2 * d * eps]) / (1 + eps**2)
+    for ts in (None, 1e-3):
+        cl = ClosedLoop(lin, op, K, measurement=Measurement(M, ["x1"]), estimator=HighGainObserver(eps=eps),
+                        disturbances={"u": d}, initial_error=[0.1, -0.2], sample_time=ts)
+        tr = cl.simulate([1.0, 0.0], np.linspace(0.0, 20.0, 201), rtol=1e-12, atol=1e-14)
+        assert tr.status == "ok" and tr.P is None
+        e = tr.x[-1] - tr.x_hat[-1]
+        np.testing.assert_allclose(e, want, rtol=1e-6 if ts is None else 1e-3)
+        np.testing.assert_allclose(tr.metrics["final_est_err"], np.abs(e), rtol=1e-12)
+        np.testing.assert_allclose(tr.x_hat[0], [1.1, -0.2], rtol=1e-12)  # ẑ(0) = z(x0 + e0)
+
+
+def test_the_arm_runs_on_its_joint_angles(oscillator):
+    """The two-link arm measures its joint angles only; a high-gain observer (ε = 0.02 s) gives
+    the velocities. From rest with a 0.5 rad/s error in each velocity estimate, at the nominal
+    payload, the loop reaches its set-point like the full-state loop (to 1e-6 rad) and the
+    velocity estimate settles (below 1e-6 rad/s). At the heaviest payload the observer's model
+    is wrong (the holding torque accelerates the lighter model arm) and the error settles where
+    the theory puts it: halving ε halves the velocity error and quarters the angle error (to 6 %:
+    the model error itself moves a little with the estimate)."""
+    from robustiol import HighGainObserver
+    from robustiol.examples import two_link_arm as arm
+
+    M = arm.model()
+    op = M.steady_state(outputs=dict(zip(("q1", "q2"), arm.SET_POINT)), guess=[0.5, 0.5, 0.3, -0.2])
+    lin = M.io_linearize(op)
+    K = chain_gains(lin.relative_degrees, -4.0)
+    meas = Measurement(M, ["q1", "q2"])
+    cl = ClosedLoop(lin, op, K, measurement=meas, estimator=HighGainObserver(eps=0.02),
+                    initial_error={"w1": 0.5, "w2": 0.5})
+    full = ClosedLoop(lin, op, K)
+    x0 = [0.0, 0.0, 0.0, 0.0]
+    t = np.linspace(0.0, 6.0, 61)
+    tr = cl.simulate(x0, t, rtol=1e-10, atol=1e-12)
+    tf = full.simulate(x0, t, rtol=1e-10, atol=1e-12)
+    assert tr.status == tf.status == "ok"
+    np.testing.assert_allclose(tr.x[-1, :2], tf.x[-1, :2], atol=1e-6)
+    assert np.abs(tr.x_hat[-1] - tr.x[-1]).max() < 1e-6
+    heavy = {n: v[2] for n, v in arm.PAYLOAD.items()}
+    errs = []
+    for eps in (0.02, 0.01):
+        he = cl.with_gain(K, estimator=HighGainObserver(eps=eps)).simulate(x0, t, theta=heavy, rtol=1e-10, atol=1e-12)
+        assert he.status == "ok"
+        errs.append(np.abs(he.x_hat[-1] - he.x[-1]))
+    assert errs[0][2:].min() > 0.01  # a real model error, not roundoff
+    np.testing.assert_allclose(errs[0][2:] / errs[1][2:], 2.0, rtol=0.06)
+    np.testing.assert_allclose(errs[0][:2] / errs[1][:2], 4.0, rtol=0.06)
+
+
+def test_high_gain_observer_input_is_checked(oscillator, cstr_loop):
+    from robustiol import HighGainObserver
+
+    M, op, lin = oscillator
+    K = chain_gains(lin.relative_degrees, [-2.0, -3.0])
+    cases = [
+        (dict(measurement=Measurement(M, ["x2"])), "measures the outputs"),
+        (dict(measurement=Measurement(M, ["x1"]), estimator=HighGainObserver(eps=0.0)), "must be > 0"),
+        (dict(measurement=Measurement(M, ["x1"]), estimator=HighGainObserver(gains=[[1.0, -1.0]])), "Hurwitz"),
+        (dict(measurement=Measurement(M, ["x1"]), estimator=HighGainObserver(gains=[[1.0]])), "r_i = \\[2\\]"),
+        (dict(measurement=Measurement(M, ["x1"], noise=0.01)), "noise-free"),
+        (dict(measurement=Measurement(M, ["x1"]), estimator=HighGainObserver(eps="e"), sample_time=0.01),
+         "names no scenario value"),
+    ]
+    for kw, want in cases:
+        with pytest.raises(InvalidInput, match=want):
+            ClosedLoop(lin, op, K, **{"estimator": HighGainObserver(), **kw})
+    Mc, opc, linc = cstr_loop
+    with pytest.raises(InvalidInput, match="needs Σr_i = n"):
+        ClosedLoop(linc, opc, cstr.K_ROBUST, sample_time=0.02, measurement=Measurement(Mc, ["C_B", "T"]),
+                   estimator=HighGainObserver())
+
+
+def test_the_observer_gain_is_a_monte_carlo_dimension(oscillator):
+    """ε as a scenario value: a study over it is bitwise the same on 1 and 2 threads and in
+    shards, and each sample's steady velocity error is 2 d ε/(1 + ε²) for its own ε (sampled
+    output, T_s = 10⁻³)."""
+    from robustiol import HighGainObserver, montecarlo
+
+    M, op, lin = oscillator
+    d = 0.5
+    cl = ClosedLoop(lin, op, chain_gains(lin.relative_degrees, [-2.0, -3.0]), measurement=Measurement(M, ["x1"]),
+                    estimator=HighGainObserver(eps="eps"), scenario={"eps": (0.05, 0.02, 0.1)},
+                    disturbances={"u": d}, sample_time=1e-3)
+    kw = dict(theta="sobol", x0=[1.0, 0.0], t_final=15.0, seed=2, box={"a": (1.0, 1.0), "eps": (0.02, 0.1)})
+    one = montecarlo(cl, 16, threads=1, **kw)
+    assert one.identical(montecarlo(cl, 16, threads=2, shard_size=5, **kw))
+    eps = one.theta[:, 1]
+    assert np.ptp(eps) > 0.05
+    np.testing.assert_allclose(one.metrics["final_est_err"][:, 1], 2 * d * eps / (1 + eps**2), rtol=2e-3)

@@ -13,10 +13,10 @@ steady_state, OperatingPoint
     an operating point from set-points and input values.
 io_linearize, IOLinearization
     the nominal I/O linearization (paper §2: relative degrees, β, α, z, η, zero dynamics).
-Measurement
-EKF
-    what the plant measures (sensors c(x) with noise, quantization, a time constant) and
-    whether the state is observable from it at an operating point.
+Measurement, EKF, HighGainObserver
+    what the plant measures (sensors c(x) with noise, quantization, a time constant), whether
+    the state is observable from it at an operating point, and the estimator the loop then runs
+    on (``ClosedLoop(..., measurement=, estimator=)``).
 perturbations, Perturbations, characterize, CharacterizedModel, UncertainLinearModel
     Lemma 1 (the perturbations Δ a nominal inner loop leaves) and Lemma 2 (their first-order
     part as a polytope A(θ), B(θ), the rest bounded by W_d — a certified bound by default).
@@ -61,7 +61,7 @@ from .parameters import ParameterSpace, Uncertain
 from .model import Model
 from .operating_point import OperatingPoint, steady_state
 from .iolin import IOLinearization, io_linearize
-from .measurement import EKF, Measurement
+from .measurement import EKF, HighGainObserver, Measurement
 from .polytope import UncertainLinearModel
 from .perturbations import Perturbations, perturbations
 from .uncertainty import CharacterizedModel, characterize
@@ -93,6 +93,7 @@ __all__ = [
     "io_linearize",
     "Measurement",
     "EKF",
+    "HighGainObserver",
     "UncertainLinearModel",
     "Perturbations",
     "perturbations",

@@ -18,7 +18,7 @@ from .engine import Simulator, SweepResult, Trajectory
 from . import checks
 from .errors import InvalidInput
 from .iolin import IOLinearization, require_minimum_phase
-from .measurement import EKF, Measurement
+from .measurement import EKF, HighGainObserver, Measurement
 from .operating_point import OperatingPoint
 from .polytope import chain_outputs
 from .signals import CompiledSignals, SignalBuilder, as_signal, scenario_parameters
@@ -146,8 +146,11 @@ class ClosedLoop:
         ``est_ise``, ``final_est_err`` the estimation error. A measurement that does not
         observe the state at ``op`` is refused (PBH test, :meth:`Measurement.require_observable`).
         None (default): full-state feedback, as in the paper.
-    estimator : EKF, optional
-        The filter's tuning (default ``EKF()``: the documented defaults of :meth:`EKF.resolve`).
+    estimator : EKF or HighGainObserver, optional
+        The estimator: an extended Kalman filter (default ``EKF()``, the documented defaults of
+        :meth:`EKF.resolve`), or a high-gain observer on the normal-form coordinates (loops
+        without zero dynamics whose sensors are the outputs; it may run in continuous time on
+        noise-free sensors, without ``sample_time``).
     initial_error : (n,) array_like or mapping state → value, optional
         x̂(0) = x0 + initial_error, in the states' units (default 0).
     process_noise : (n,) array_like or mapping state → σ, optional
@@ -224,8 +227,11 @@ class ClosedLoop:
             raise InvalidInput("estimator=, initial_error= and process_noise= need measurement= (the sensors the "
                                "estimator runs on)")
         sensors = None if measurement is None else measurement.c
-        if compiled is not None and (compiled.q != (0 if sensors is None else measurement.q)):
-            compiled = None  # a tape built for other sensors (or none)
+        observer = "" if measurement is None else ("high_gain" if isinstance(estimator, HighGainObserver) else "ekf")
+        z_inverse = self._z_inverse(lin, measurement) if observer == "high_gain" else None
+        if compiled is not None and (compiled.q != (0 if sensors is None else measurement.q)
+                                     or compiled.observer != observer):
+            compiled = None  # a tape built for other sensors (or none), or another estimator
         self.compiled = compiled if compiled is not None else compile_closed_loop(
             states=list(model.states),
             parameters=list(model.parameters),
@@ -238,8 +244,9 @@ class ClosedLoop:
             z=lin.z_flat,
             plant_copies=plant_copies,
             sensors=sensors,
-            nominal_f=None if sensors is None else model.f_at(None),
-            nominal_g=None if sensors is None else model.g_at(None),
+            nominal_f=None if observer != "ekf" else model.f_at(None),
+            nominal_g=None if observer != "ekf" else model.g_at(None),
+            z_inverse=z_inverse,
         )
         self._args = dict(integral=integral, anti_windup=anti_windup, u_limits=u_limits, x_limits=x_limits,
                           reference=reference, disturbances=disturbances, scenario=scenario,
@@ -264,7 +271,7 @@ class ClosedLoop:
         est = None
         if measurement is not None:
             est = self._estimator(measurement, op, estimator, initial_error, process_noise, noise_seed, noise_scale,
-                                  error_scale, sample_time)
+                                  error_scale, sample_time, lin)
         self.simulator = Simulator(
             self.compiled,
             K,
@@ -337,16 +344,40 @@ class ClosedLoop:
         return b.build(sample_time)
 
     @staticmethod
+    def _z_inverse(lin: IOLinearization, measurement: Measurement) -> list[sp.Expr]:
+        """x = T⁻¹(ẑ) for a high-gain observer: checks its conditions (Σr_i = n, the sensors
+        are the outputs in order) and solves z(x) = ẑ for x (one solution, or refused)."""
+        model = lin.model
+        rd = list(lin.relative_degrees)
+        if sum(rd) != model.n:
+            raise InvalidInput(f"a high-gain observer needs Σr_i = n: relative degrees {tuple(rd)} leave {model.n - sum(rd)} "
+                               f"zero-dynamics state(s) {[str(e) for e in lin.eta] if hasattr(lin, 'eta') else ''} it "
+                               "cannot see; use the EKF (estimator=EKF())")
+        outs = list(model.h)
+        same = len(outs) == measurement.q and all(sp.simplify(sp.sympify(c) - h) == 0 for c, h in zip(measurement.c, outs))
+        if not same:
+            raise InvalidInput(f"a high-gain observer measures the outputs {[str(h) for h in outs]}, in that order; the "
+                               f"sensors are {[str(c) for c in measurement.c]}")
+        hats = [sp.Symbol(f"z{k}__hat") for k in range(model.n)]
+        eqs = [sp.sympify(zk) - hk for zk, hk in zip(lin.z_flat, hats)]
+        sols = sp.solve(eqs, list(model.states), dict=True)
+        if len(sols) != 1 or set(sols[0]) != set(model.states):
+            raise InvalidInput(f"a high-gain observer needs x = T⁻¹(z) in closed form; solving z(x) = ẑ gave "
+                               f"{len(sols)} solution(s) — use the EKF (estimator=EKF())")
+        return [sols[0][x] for x in model.states]
+
+    @staticmethod
     def _estimator(measurement: Measurement, op: OperatingPoint, estimator: Any, initial_error: Any, process_noise: Any,
-                   seed: Any, noise_scale: Any, error_scale: Any, sample_time: Any) -> dict[str, Any]:
+                   seed: Any, noise_scale: Any, error_scale: Any, sample_time: Any, lin: IOLinearization | None = None
+                   ) -> dict[str, Any]:
         """The engine's estimator mapping (see the class docstring)."""
         model = measurement.model
-        if sample_time is None:
-            raise InvalidInput("measurement= needs sample_time=: the estimator measures at the sampling instants")
         if estimator is None:
             estimator = EKF()
-        if not isinstance(estimator, EKF):
-            raise InvalidInput(f"estimator must be a robustiol.EKF, got {type(estimator).__name__}")
+        if not isinstance(estimator, (EKF, HighGainObserver)):
+            raise InvalidInput(f"estimator must be a robustiol.EKF or robustiol.HighGainObserver, got {type(estimator).__name__}")
+        if sample_time is None and not isinstance(estimator, HighGainObserver):
+            raise InvalidInput("measurement= needs sample_time=: the estimator measures at the sampling instants")
         states = [s.name for s in model.states]
 
         def per_state(spec: Any, what: str) -> np.ndarray:
@@ -370,14 +401,23 @@ class ClosedLoop:
         sw = per_state(process_noise, "process_noise")
         if (sw < 0).any():
             raise InvalidInput(f"process_noise must be >= 0, got {sw.tolist()}")
-        Q, R, P0 = estimator.resolve(measurement, op, initial_error=e0, process_noise=sw)
-        return dict(
+        out = dict(
             sigma=measurement.noise_std,
             quantum=np.array([s.quantum or 0.0 for s in measurement.sensors]),
             tau=np.array([s.time_constant or 0.0 for s in measurement.sensors]),
-            R=R, Q=Q, P0=P0, x0_error=e0, process_sigma=sw, seed=seed,
-            noise_scale=noise_scale, error_scale=error_scale,
+            x0_error=e0, process_sigma=sw, seed=seed, noise_scale=noise_scale, error_scale=error_scale,
         )
+        if isinstance(estimator, HighGainObserver):
+            assert lin is not None
+            eps = estimator.eps
+            if not isinstance(eps, str):
+                eps = checks.number(eps, "HighGainObserver eps", positive=True)
+            out["high_gain"] = dict(chains=list(lin.relative_degrees), gains=estimator.chain_gains(lin.relative_degrees),
+                                    eps=eps)
+            return out
+        Q, R, P0 = estimator.resolve(measurement, op, initial_error=e0, process_noise=sw)
+        out.update(R=R, Q=Q, P0=P0)
+        return out
 
     @staticmethod
     def _back_calculation(lin: IOLinearization, x_s: np.ndarray, K: np.ndarray, Ki: np.ndarray, rate: Any) -> np.ndarray:

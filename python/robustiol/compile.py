@@ -496,9 +496,14 @@ class ClosedLoopTape:
         Default values of the constants (overridable per :class:`Simulator`).
     sensor_tape : Tape or None
         With sensors: inputs ``x`` (n) and the constants; outputs ``c(x)`` (q), then
-        ``H = ∂c/∂x`` (q×n row-major) — what the filter's measurement update evaluates.
+        ``H = ∂c/∂x`` (q×n row-major) — what the filter's measurement update evaluates — and,
+        for a high-gain observer, z(x) (n).
     q : int
         Number of sensors (0 for full-state feedback).
+    observer : str
+        "" (full state), "ekf" or "high_gain". For "high_gain" the estimate slots hold ẑ
+        (``z<k>__hat``), α_o, β_o, z are taken at x̂ = T⁻¹(ẑ), and the estimator's outputs are
+        ``c(x)`` (q) then ``x̂`` (n).
     """
 
     tape: Tape
@@ -512,6 +517,7 @@ class ClosedLoopTape:
     constant_values: tuple[float, ...] = field(default=())
     sensor_tape: Tape | None = None
     q: int = 0
+    observer: str = ""
 
 
 #: Suffix of the estimate's slot of each state (:func:`compile_closed_loop`'s ``sensors``).
@@ -533,6 +539,7 @@ def compile_closed_loop(
     sensors: Any = None,
     nominal_f: Any = None,
     nominal_g: Any = None,
+    z_inverse: Any = None,
 ) -> ClosedLoopTape:
     """Compiles the two-loop structure of the paper (eqs. 21, 35) into one tape.
 
@@ -567,6 +574,9 @@ def compile_closed_loop(
     nominal_f, nominal_g : n and n×m expressions
         With ``sensors``: the filter's model f_o(x), g_o(x) at the nominal θ_o (states and
         constants only).
+    z_inverse : n expressions, optional
+        With ``sensors``, instead of ``nominal_f``/``nominal_g``: a high-gain observer on the
+        normal-form coordinates. x = T⁻¹(ẑ) in the Symbols ``z<k>__hat`` (k = 0 … n − 1).
 
     Returns
     -------
@@ -613,38 +623,57 @@ def compile_closed_loop(
     q = 0
     est_exprs: list[Any] = []
     est_names: list[str] = []
+    observer = ""
     if sensors is not None:
         Cx = sp.Matrix(sensors)
         q = Cx.shape[0]
         if Cx.shape[1] != 1 or q == 0:
             raise InvalidInput(f"sensors must be a column of q ≥ 1 expressions, got shape {Cx.shape}")
-        Fo = _as_matrix(nominal_f, n, 1, "nominal_f")
-        Go = _as_matrix(nominal_g, n, m, "nominal_g")
         allowed = set(states) | set(constants)
-        for name, M in (("sensors", Cx), ("nominal_f", Fo), ("nominal_g", Go)):
-            bad = M.free_symbols - allowed
+        bad = Cx.free_symbols - allowed
+        if bad:
+            raise InvalidInput(f"sensors may use the states and constants only, found {sorted(map(str, bad))}")
+        sensor_outputs = list(Cx) + list(Cx.jacobian(states))
+        sensor_names = [f"c[{j}]" for j in range(q)] + [f"H[{j},{k}]" for j in range(q) for k in range(n)]
+        if z_inverse is not None:
+            observer = "high_gain"
+            if r != n:
+                raise InvalidInput(f"a high-gain observer needs Σr_i = n (no zero dynamics), got r = {r}, n = {n}")
+            hats = [sp.Symbol(f"z{k}{HAT_SUFFIX}") for k in range(n)]
+            Xi = _as_matrix(z_inverse, n, 1, "z_inverse")
+            bad = Xi.free_symbols - set(hats) - set(constants)
             if bad:
-                raise InvalidInput(f"{name} may use the states and constants only (the filter runs on the nominal "
-                                   f"model), found {sorted(map(str, bad))}")
-        hats = [sp.Symbol(s.name + HAT_SUFFIX) for s in states]
-        to_hat = dict(zip(states, hats))
-        A, B, Z = A.xreplace(to_hat), B.xreplace(to_hat), Z.xreplace(to_hat)
-        Fh, Gh = Fo.xreplace(to_hat), Go.xreplace(to_hat)
-        dF = Fh.jacobian(hats)
-        dG = sp.Matrix([Gh[i, j] for i in range(n) for j in range(m)]).jacobian(hats)
-        est_exprs = list(Cx) + list(Fh) + list(Gh) + list(dF) + list(dG)
-        est_names = (
-            [f"c[{j}]" for j in range(q)]
-            + [f"f_o[{i}]" for i in range(n)]
-            + [f"g_o[{i},{j}]" for i in range(n) for j in range(m)]
-            + [f"df_o[{i},{k}]" for i in range(n) for k in range(n)]
-            + [f"dg_o[{i},{j},{k}]" for i in range(n) for j in range(m) for k in range(n)]
-        )
-        sensor_tape = compile_tape(
-            list(Cx) + list(Cx.jacobian(states)),
-            states + const_syms,
-            output_names=[f"c[{j}]" for j in range(q)] + [f"H[{j},{k}]" for j in range(q) for k in range(n)],
-        )
+                raise InvalidInput(f"z_inverse may use the z<k>__hat Symbols and constants only, found {sorted(map(str, bad))}")
+            to_hat = dict(zip(states, list(Xi)))
+            sensor_outputs += list(Z)
+            sensor_names += [f"z[{k}]" for k in range(n)]
+            A, B, Z = A.xreplace(to_hat), B.xreplace(to_hat), Z.xreplace(to_hat)
+            est_exprs = list(Cx) + list(Xi)
+            est_names = [f"c[{j}]" for j in range(q)] + [f"x_hat[{i}]" for i in range(n)]
+        else:
+            observer = "ekf"
+            Fo = _as_matrix(nominal_f, n, 1, "nominal_f")
+            Go = _as_matrix(nominal_g, n, m, "nominal_g")
+            for name, M in (("nominal_f", Fo), ("nominal_g", Go)):
+                bad = M.free_symbols - allowed
+                if bad:
+                    raise InvalidInput(f"{name} may use the states and constants only (the filter runs on the nominal "
+                                       f"model), found {sorted(map(str, bad))}")
+            hats = [sp.Symbol(s.name + HAT_SUFFIX) for s in states]
+            to_hat = dict(zip(states, hats))
+            A, B, Z = A.xreplace(to_hat), B.xreplace(to_hat), Z.xreplace(to_hat)
+            Fh, Gh = Fo.xreplace(to_hat), Go.xreplace(to_hat)
+            dF = Fh.jacobian(hats)
+            dG = sp.Matrix([Gh[i, j] for i in range(n) for j in range(m)]).jacobian(hats)
+            est_exprs = list(Cx) + list(Fh) + list(Gh) + list(dF) + list(dG)
+            est_names = (
+                [f"c[{j}]" for j in range(q)]
+                + [f"f_o[{i}]" for i in range(n)]
+                + [f"g_o[{i},{j}]" for i in range(n) for j in range(m)]
+                + [f"df_o[{i},{k}]" for i in range(n) for k in range(n)]
+                + [f"dg_o[{i},{j},{k}]" for i in range(n) for j in range(m) for k in range(n)]
+            )
+        sensor_tape = compile_tape(sensor_outputs, states + const_syms, output_names=sensor_names)
     exprs = list(F) + list(G) + list(H) + list(A) + list(B) + list(Z) + est_exprs
     names = (
         [f"f[{i}]" for i in range(n)]
@@ -674,4 +703,5 @@ def compile_closed_loop(
         constant_values=tuple(values),
         sensor_tape=sensor_tape,
         q=q,
+        observer=observer,
     )

@@ -584,11 +584,16 @@ class Simulator:
         if c.sensor_tape is None:
             raise InvalidInput("estimator= needs a tape compiled with sensors (compile_closed_loop(..., sensors=...)); "
                                "robustiol.ClosedLoop(..., measurement=...) builds one")
-        if self.sample_time is None:
-            raise InvalidInput("an estimator needs a sample_time: the filter measures at the sampling instants")
         if not isinstance(spec, Mapping):
             raise InvalidInput(f"estimator must be a mapping, got {type(spec).__name__}")
-        keys = {"sigma", "quantum", "tau", "R", "Q", "P0", "x0_error", "process_sigma", "seed", "error_scale", "noise_scale"}
+        high_gain = spec.get("high_gain")
+        if (high_gain is not None) != (c.observer == "high_gain"):
+            raise InvalidInput(f"the tape was compiled for the {c.observer or 'full-state'} estimator, but estimator= "
+                               f"{'is' if high_gain is not None else 'is not'} a high-gain observer's")
+        if self.sample_time is None and high_gain is None:
+            raise InvalidInput("an estimator needs a sample_time: the filter measures at the sampling instants")
+        keys = {"sigma", "quantum", "tau", "R", "Q", "P0", "x0_error", "process_sigma", "seed", "error_scale", "noise_scale",
+                "high_gain"}
         unknown = set(spec) - keys
         if unknown:
             raise InvalidInput(f"estimator: unknown keys {sorted(unknown)}; the keys are {sorted(keys)}")
@@ -602,6 +607,9 @@ class Simulator:
                 raise InvalidInput(f"estimator {key} must be >= 0, got {v.tolist()}")
             out[key] = v
         for key, size in (("R", q), ("Q", n), ("P0", n)):
+            if high_gain is not None:
+                out[key] = None
+                continue
             if key not in spec:
                 raise InvalidInput(f"estimator: {key} ({size}×{size}) is required")
             out[key] = _matrix(spec[key], size, size, f"estimator {key}")
@@ -618,6 +626,25 @@ class Simulator:
                 raise InvalidInput(f"estimator {key}={name!r} names no scenario value (they are {scen})")
             else:
                 out[col] = scen.index(name)
+        out["high_gain"] = None
+        if high_gain is not None:
+            if self.sample_time is None and any(np.any(out[k] != 0) for k in ("sigma", "quantum", "process_sigma")):
+                raise InvalidInput("a high-gain observer in a continuous loop (no sample_time) needs noise-free, "
+                                   "unquantized sensors and no process noise: noise is drawn at sampling instants")
+            eps = high_gain["eps"]
+            hg = {"chains": [int(r) for r in high_gain["chains"]], "gains": _vector(high_gain["gains"], n, "observer gains"),
+                  "eps_column": None}
+            if isinstance(eps, str):
+                if eps not in scen:
+                    raise InvalidInput(f"HighGainObserver eps={eps!r} names no scenario value (they are {scen})")
+                hg["eps_column"] = scen.index(eps)
+                low = self.signals.scenario[eps].low  # type: ignore[union-attr]
+                if not low > 0:
+                    raise InvalidInput(f"the observer's ε {eps!r} must be > 0 over its range, its low end is {low}")
+                hg["eps"] = float(self.signals.scenario[eps].nominal)  # type: ignore[union-attr]
+            else:
+                hg["eps"] = checks.number(eps, "HighGainObserver eps", positive=True)
+            out["high_gain"] = hg
         return out
 
     def _build_engine(self, quadratures: Sequence[str]) -> _core.ClosedLoopEngine:

@@ -17,7 +17,8 @@ depend on units. A measurement that leaves a mode unseen is refused by
 
 :class:`EKF` holds the tuning of the continuous-discrete extended Kalman filter that
 :class:`robustiol.ClosedLoop` (``measurement=``, ``estimator=``) compiles into the engine's
-loop, and its documented defaults (:meth:`EKF.resolve`).
+loop, and its documented defaults (:meth:`EKF.resolve`); :class:`HighGainObserver` the
+alternative for loops in normal form without zero dynamics.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from .errors import InvalidInput
 from .model import Model
 from .operating_point import OperatingPoint
 
-__all__ = ["Sensor", "Measurement", "Observability", "OBSERVABILITY_TOL", "EKF"]
+__all__ = ["Sensor", "Measurement", "Observability", "OBSERVABILITY_TOL", "EKF", "HighGainObserver"]
 
 #: Relative tolerance of the PBH rank test: a mode counts as unseen when the smallest singular
 #: value of [A − λI; C] (states scaled by their operating values, a state near zero like a
@@ -356,3 +357,55 @@ class EKF:
             floor = (1e-6 * np.maximum(np.abs(c_s), 1.0)) ** 2
             R = np.diag(np.where(var > 0, var, floor))
         return Q, R, P0
+
+
+@dataclass(frozen=True)
+class HighGainObserver:
+    """A high-gain observer for a loop in normal form (Esfandiari & Khalil 1992; Khalil,
+    *Nonlinear Systems*, 3rd ed., 2002, §14.5).
+
+    It estimates each output chain's coordinates ẑ_i = (ŷ_i, ŷ_i', …, ŷ_i^(r_i−1)) from the
+    measured output y_i:
+
+        dẑ_i,k/dt = ẑ_i,k+1 + (a_i,k/ε^k)(y_i − ẑ_i,1),  k < r_i;
+        dẑ_i,r/dt = α_o(x̂) + β_o(x̂) u + (a_i,r/ε^r)(y_i − ẑ_i,1),
+
+    and the controller runs on x̂ = T⁻¹(ẑ). After a transient of order ε (with a peak of order
+    ε^(1−r) in the higher derivatives, which input limits cut off) the error of coordinate k is
+    O(ε^(r+1−k)) against a bounded model error. It needs Σr_i = n (no zero dynamics: every state
+    is a coordinate of z) and the measured signals to be the model's outputs, in order.
+
+    Attributes
+    ----------
+    eps : float or str
+        The gain parameter ε > 0 (in the model's time unit), or the name of a ``scenario`` value
+        that is each sample's ε (observer tuning as a Monte Carlo dimension).
+    gains : sequence of m sequences, optional
+        a_i,1 … a_i,r_i per chain, with s^r + a_1 s^(r−1) + … + a_r Hurwitz; default the binomial
+        coefficients (every root of the scaled error dynamics at −1/ε).
+    """
+
+    eps: Any = 0.05
+    gains: Any = None
+
+    def chain_gains(self, relative_degrees: Sequence[int]) -> np.ndarray:
+        """The a_i,k of every coordinate of z (length Σr_i), validated (each chain Hurwitz)."""
+        from math import comb
+
+        rd = [int(r) for r in relative_degrees]
+        if self.gains is None:
+            groups = [[float(comb(r, k)) for k in range(1, r + 1)] for r in rd]
+        else:
+            try:
+                groups = [[float(v) for v in np.atleast_1d(g)] for g in self.gains]
+            except (TypeError, ValueError):
+                raise InvalidInput("HighGainObserver gains must be one sequence of r_i numbers per output") from None
+            if [len(g) for g in groups] != rd:
+                raise InvalidInput(f"HighGainObserver gains must have r_i = {rd} entries per output, got "
+                                   f"{[len(g) for g in groups]}")
+        for i, g in enumerate(groups):
+            roots = np.roots([1.0, *g])
+            if not (np.isfinite(g).all() and np.all(roots.real < 0)):
+                raise InvalidInput(f"HighGainObserver gains of output {i + 1}: s^r + a_1 s^(r−1) + … must be Hurwitz, "
+                                   f"its roots are {np.round(roots, 4).tolist()}")
+        return np.concatenate([np.asarray(g) for g in groups])

@@ -84,6 +84,10 @@ def model_fingerprint(sim: Simulator) -> str:
         for key in ("sigma", "quantum", "tau", "R", "Q", "P0", "x0_error", "process_sigma"):
             _hash_array(h, key, est[key])
         h.update(json.dumps([est["seed"], est["error_column"], est["noise_column"]]).encode())
+        hg = est["high_gain"]
+        if hg is not None:
+            _hash_array(h, "observer gains", hg["gains"])
+            h.update(json.dumps(["high_gain", hg["chains"], hg["eps"], hg["eps_column"]]).encode())
     return h.hexdigest()
 
 

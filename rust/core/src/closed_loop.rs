@@ -288,7 +288,7 @@ impl ClosedLoop {
             v: grid(m)?,
             z: grid(r)?,
             x_hat: if self.n_est > 0 { grid(n)? } else { Vec::new() },
-            p: if self.n_est > 0 { grid(n * n)? } else { Vec::new() },
+            p: if self.spec.estimator.as_ref().is_some_and(|e| e.high_gain.is_none()) { grid(n * n)? } else { Vec::new() },
             status: Status::from_u8(status[0]).unwrap_or(Status::Cancelled),
             metrics,
         };
@@ -307,9 +307,8 @@ impl ClosedLoop {
             one.eval(&[t_eval[ti]], &state, &mut dy, &mut fail);
             traj.x[ti * n..(ti + 1) * n].copy_from_slice(&row[..n]);
             traj.xi[ti * self.n_int..(ti + 1) * self.n_int].copy_from_slice(&row[n..n + self.n_int]);
-            if self.n_est > 0 {
+            if self.n_est > 0 && self.spec.estimator.as_ref().is_some_and(|e| e.high_gain.is_none()) {
                 let est = &row[self.off_hat..];
-                traj.x_hat[ti * n..(ti + 1) * n].copy_from_slice(&est[..n]);
                 for i in 0..n {
                     for j in 0..n {
                         traj.p[(ti * n + i) * n + j] = est[n + packed(n, i, j)];
@@ -321,6 +320,9 @@ impl ClosedLoop {
             }
             for j in 0..m {
                 traj.y_ref[ti * m + j] = one.yr[j][0];
+            }
+            for (j, xh) in one.x_hat_out.iter().enumerate() {
+                traj.x_hat[ti * n + j] = xh[0];
             }
             if fail[0].is_some() {
                 continue;
@@ -555,9 +557,17 @@ pub struct ClosedLoopLanes<'a, const L: usize> {
     noise_scale: [f64; L],
     w_proc: Vec<[f64; L]>,
     jac: Vec<[f64; L]>,
+    /// The estimate x̂ of the latest evaluation (the EKF's state, or T⁻¹(ẑ) of a high-gain
+    /// observer), n; a high-gain observer's held measurements (q), β_o(x̂) before the solve
+    /// (m×m) and ε per lane.
+    x_hat_out: Vec<[f64; L]>,
+    y_meas: Vec<[f64; L]>,
+    beta_copy: Vec<[f64; L]>,
+    eps: [f64; L],
 }
 
 impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
+    #[allow(clippy::too_many_arguments)]
     fn new(
         cl: &'a ClosedLoop,
         theta: &'a [f64],
@@ -624,12 +634,16 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             upd: s.estimator.as_ref().map(|e| Update::new(e, n, &s.constants)),
             x_lane: vec![0.0; n],
             lag_lane: vec![0.0; s.estimator.as_ref().map_or(0, |e| e.n_lags())],
-            est_lane: vec![0.0; if s.estimator.is_some() { n + n * (n + 1) / 2 } else { 0 }],
+            est_lane: vec![0.0; s.estimator.as_ref().map_or(0, |e| e.n_filter(n))],
             first_sample,
             sample_id: [0; L],
             noise_scale: [1.0; L],
             w_proc: vec![[0.0; L]; if s.estimator.is_some() { n } else { 0 }],
             jac: vec![[0.0; L]; if s.estimator.is_some() { n * n } else { 0 }],
+            x_hat_out: vec![[0.0; L]; if s.estimator.is_some() { n } else { 0 }],
+            y_meas: vec![[0.0; L]; s.estimator.as_ref().map_or(0, |e| e.q)],
+            beta_copy: vec![[0.0; L]; if s.estimator.as_ref().is_some_and(|e| e.high_gain.is_some()) { m * m } else { 0 }],
+            eps: [1.0; L],
         }
     }
 
@@ -646,7 +660,15 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
         let (est, tail) = rest[cl.off_hat - n..].split_at_mut(self.est_lane.len());
         let lag = &tail[..self.lag_lane.len()];
         let id = self.sample_id[lane];
-        upd.update(e, x, lag, est, id, step, self.noise_scale[lane]);
+        upd.measure(e, x, lag, id, step, self.noise_scale[lane]);
+        if e.high_gain.is_some() {
+            // The high-gain observer holds the measurement until the next instant.
+            for (ym, &v) in self.y_meas.iter_mut().zip(upd.measured()) {
+                ym[lane] = v;
+            }
+        } else {
+            upd.update(e, est, n);
+        }
         if e.process_sigma.iter().any(|&v| v > 0.0) {
             let per = self.period[lane].sqrt();
             for (i, (w, &sd)) in self.w_proc.iter_mut().zip(&e.process_sigma).enumerate() {
@@ -772,13 +794,24 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             self.noise_scale[lane] = e.noise_column.map_or(1.0, |c| row[s.p + c]);
             let err_scale = e.error_column.map_or(1.0, |c| row[s.p + c]);
             let off = self.cl.off_hat;
+            let lag_at = off + self.est_lane.len();
             for i in 0..n {
                 y0[off + i] = x0[i] + err_scale * e.x0_error[i];
-                for j in i..n {
-                    y0[off + n + packed(n, i, j)] = e.p0[i * n + j];
+            }
+            if let Some(hg) = &e.high_gain {
+                // ẑ(t0) = z(x̂(t0)).
+                self.eps[lane] = hg.eps_column.map_or(hg.eps, |c| row[s.p + c]);
+                let xh: Vec<f64> = y0[off..off + n].to_vec();
+                if let Some(upd) = self.upd.as_mut() {
+                    upd.normal_form(e, &xh, &mut y0[off..off + n]);
+                }
+            } else {
+                for i in 0..n {
+                    for j in i..n {
+                        y0[off + n + packed(n, i, j)] = e.p0[i * n + j];
+                    }
                 }
             }
-            let lag_at = off + self.est_lane.len();
             if let Some(upd) = self.upd.as_mut() {
                 upd.initial_lags(e, x0, &mut y0[lag_at..lag_at + self.lag_lane.len()]);
             }
@@ -884,6 +917,9 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             *rj = rhs;
         }
         let mut ok = [true; L];
+        if !self.beta_copy.is_empty() {
+            self.beta_copy.copy_from_slice(beta);
+        }
         solve_lanes(m, beta, &mut self.rhs, &mut self.col, &mut ok);
         // u within its limits, and the integrands Σ_j w(u_j − u_ref,j) of the input integrals.
         let mut input_integrand = [[0.0; L]; metrics::N_INPUT_INTEGRALS];
@@ -935,54 +971,108 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         }
         if let Some(e) = &s.estimator {
             let off = cl.off_hat;
-            let np = n * (n + 1) / 2;
             let (c_x, rest) = est_out.split_at(e.q);
-            let (f_o, rest) = rest.split_at(n);
-            let (g_o, rest) = rest.split_at(n * m);
-            let (f_x, g_x) = rest.split_at(n * n);
             // The plant's process noise, held over the sampling interval.
             for (d, w) in dy[..n].iter_mut().zip(&self.w_proc) {
                 for l in 0..L {
                     d[l] += w[l];
                 }
             }
-            // The filter's prediction: dx̂/dt = f_o(x̂) + g_o(x̂) u with the applied (held) u,
-            // F = ∂f_o/∂x + Σ_j ∂g_o[·,j]/∂x u_j, and dP/dt = F P + P Fᵀ + Q (upper triangle).
-            for i in 0..n {
-                let mut acc = f_o[i];
-                for (gij, uj) in g_o[i * m..(i + 1) * m].iter().zip(&self.u) {
+            let n_filter = e.n_filter(n);
+            if let Some(hg) = &e.high_gain {
+                // x̂ = T⁻¹(ẑ) from the tape; the observer on ẑ, chain by chain.
+                self.x_hat_out.copy_from_slice(&rest[..n]);
+                let mut lag_state = off + n_filter;
+                let mut first = 0;
+                for (i, &ri) in hg.chains.iter().enumerate() {
+                    // The measured output: the held sample, else the sensor (or its lag) itself.
+                    let yi = if s.sampled() {
+                        self.y_meas[i]
+                    } else if e.tau[i] > 0.0 {
+                        let v = y[lag_state];
+                        lag_state += 1;
+                        v
+                    } else {
+                        c_x[i]
+                    };
+                    let mut innov = [0.0; L];
+                    let mut scale = [1.0; L];
                     for l in 0..L {
-                        acc[l] += gij[l] * uj[l];
+                        innov[l] = yi[l] - y[off + first][l];
                     }
-                }
-                dy[off + i] = acc;
-                for k in 0..n {
-                    let mut acc = f_x[i * n + k];
-                    for (j, uj) in self.u.iter().enumerate() {
-                        let d = &g_x[(i * m + j) * n + k];
+                    for k in 0..ri {
                         for l in 0..L {
-                            acc[l] += d[l] * uj[l];
+                            scale[l] /= self.eps[l];
+                        }
+                        let a = hg.gains[first + k];
+                        let mut d = [0.0; L];
+                        if k + 1 < ri {
+                            for l in 0..L {
+                                d[l] = y[off + first + k + 1][l] + a * scale[l] * innov[l];
+                            }
+                        } else {
+                            // φ_o = v + β_o(x̂)(u − û): the chain's r-th derivative under the
+                            // nominal model with the input the plant receives.
+                            for l in 0..L {
+                                d[l] = self.v[i][l] + a * scale[l] * innov[l];
+                            }
+                            for (bj, cj) in self.beta_copy[i * m..(i + 1) * m].iter().zip(&self.cut) {
+                                for l in 0..L {
+                                    if cj[l] != 0.0 {
+                                        d[l] += bj[l] * cj[l];
+                                    }
+                                }
+                            }
+                        }
+                        dy[off + first + k] = d;
+                    }
+                    first += ri;
+                }
+            } else {
+                let np = n * (n + 1) / 2;
+                let (f_o, rest) = rest.split_at(n);
+                let (g_o, rest) = rest.split_at(n * m);
+                let (f_x, g_x) = rest.split_at(n * n);
+                self.x_hat_out.copy_from_slice(&y[off..off + n]);
+                // The filter's prediction: dx̂/dt = f_o(x̂) + g_o(x̂) u with the applied (held)
+                // u, F = ∂f_o/∂x + Σ_j ∂g_o[·,j]/∂x u_j, and dP/dt = F P + P Fᵀ + Q (upper
+                // triangle).
+                for i in 0..n {
+                    let mut acc = f_o[i];
+                    for (gij, uj) in g_o[i * m..(i + 1) * m].iter().zip(&self.u) {
+                        for l in 0..L {
+                            acc[l] += gij[l] * uj[l];
                         }
                     }
-                    self.jac[i * n + k] = acc;
-                }
-            }
-            let pp = &y[off + n..off + n + np];
-            for i in 0..n {
-                for j in i..n {
-                    let mut acc = [e.q_cov[i * n + j]; L];
+                    dy[off + i] = acc;
                     for k in 0..n {
-                        let (pkj, pik) = (&pp[packed(n, k, j)], &pp[packed(n, i, k)]);
-                        let (fik, fjk) = (&self.jac[i * n + k], &self.jac[j * n + k]);
-                        for l in 0..L {
-                            acc[l] += fik[l] * pkj[l] + pik[l] * fjk[l];
+                        let mut acc = f_x[i * n + k];
+                        for (j, uj) in self.u.iter().enumerate() {
+                            let d = &g_x[(i * m + j) * n + k];
+                            for l in 0..L {
+                                acc[l] += d[l] * uj[l];
+                            }
                         }
+                        self.jac[i * n + k] = acc;
                     }
-                    dy[off + n + packed(n, i, j)] = acc;
+                }
+                let pp = &y[off + n..off + n + np];
+                for i in 0..n {
+                    for j in i..n {
+                        let mut acc = [e.q_cov[i * n + j]; L];
+                        for k in 0..n {
+                            let (pkj, pik) = (&pp[packed(n, k, j)], &pp[packed(n, i, k)]);
+                            let (fik, fjk) = (&self.jac[i * n + k], &self.jac[j * n + k]);
+                            for l in 0..L {
+                                acc[l] += fik[l] * pkj[l] + pik[l] * fjk[l];
+                            }
+                        }
+                        dy[off + n + packed(n, i, j)] = acc;
+                    }
                 }
             }
             // The sensors' lags: ds/dt = (c(x) − s)/τ.
-            let mut st = off + n + np;
+            let mut st = off + n_filter;
             for (cj, &tau) in c_x.iter().zip(&e.tau) {
                 if tau > 0.0 {
                     for l in 0..L {
@@ -996,7 +1086,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
                     for c in 0..n {
                         let mut d = [0.0; L];
                         for l in 0..L {
-                            d[l] = y[off + c][l] - y[c][l];
+                            d[l] = self.x_hat_out[c][l] - y[c][l];
                         }
                         dy[i + c] = metrics::weigh(w, &d);
                     }
@@ -1074,8 +1164,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             settle_rel: s.settle_rel,
             settle_abs: &s.settle_abs,
         };
-        let x_hat: &[[f64; L]] = if self.cl.n_est > 0 { &y[self.cl.off_hat..self.cl.off_hat + s.n] } else { &[] };
-        self.tracker.observe(l, t, &self.y_out, &self.u, &y[..s.n], x_hat, &targets);
+        self.tracker.observe(l, t, &self.y_out, &self.u, &y[..s.n], &self.x_hat_out, &targets);
         for i in 0..s.n {
             let x = y[i][l];
             if x < s.x_min[i] || x > s.x_max[i] {

@@ -28,6 +28,20 @@
 //!
 //! The covariance P is carried as integrated states, its upper triangle row by row
 //! ([`packed`]), so it stays symmetric by construction.
+//!
+//! The other estimator is the high-gain observer of a system in normal form with Σr_i = n
+//! ([`HighGain`]; Esfandiari & Khalil, *Int. J. Control* 56, 1992; Khalil, *Nonlinear Systems*,
+//! 3rd ed., 2002, §14.5): it estimates the normal-form coordinates ẑ = (ŷ_i, ŷ_i', …) of each
+//! output chain i from the measured output y_i,
+//!
+//! ```text
+//! dẑ_i,k/dt = ẑ_i,k+1 + (a_i,k / ε^k) (y_i − ẑ_i,1),   k = 1 … r_i − 1,
+//! dẑ_i,r/dt = φ_o,i + (a_i,r / ε^r) (y_i − ẑ_i,1),     φ_o = α_o(x̂) + β_o(x̂) u = v + β_o(x̂)(u − û),
+//! ```
+//!
+//! x̂ = T⁻¹(ẑ) (compiled into the tape), with y_i the held sampled measurement in a sampled loop
+//! and h_i(x) itself in a continuous one. After a transient of order ε the scaled errors
+//! (z_k − ẑ_k)/ε^(r−k) are O(ε): the error of the k-th coordinate is O(ε^(r+1−k)).
 
 use crate::error::{Error, Result};
 use crate::math;
@@ -64,12 +78,40 @@ pub struct Estimator {
     pub process_sigma: Vec<f64>,
     /// Seed of the counter-based noise.
     pub seed: u64,
+    /// The high-gain observer instead of the EKF (`r_cov`, `q_cov`, `p0` are then unused and
+    /// may be empty).
+    pub high_gain: Option<HighGain>,
+}
+
+/// A high-gain observer's settings (see the module documentation).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HighGain {
+    /// The relative degrees r_i of the output chains (Σ r_i = n; chain i's coordinates follow
+    /// those of chain i − 1 in z, and measurement i is output i).
+    pub chains: Vec<usize>,
+    /// a_i,k for every coordinate of z (n): each chain's s^r + a_1 s^(r−1) + … + a_r Hurwitz.
+    pub gains: Vec<f64>,
+    /// ε > 0.
+    pub eps: f64,
+    /// A scenario column holding each sample's ε instead (observer tuning as a Monte Carlo
+    /// dimension).
+    pub eps_column: Option<usize>,
 }
 
 impl Estimator {
-    /// Number of integrated states the estimator adds: x̂ (n), P (n(n+1)/2), the sensor lags.
+    /// Number of integrated states the estimator adds: x̂ (n) and P (n(n+1)/2) for the EKF, ẑ
+    /// (n) for the high-gain observer, then the sensor lags.
     pub fn n_states(&self, n: usize) -> usize {
-        n + n * (n + 1) / 2 + self.n_lags()
+        self.n_filter(n) + self.n_lags()
+    }
+
+    /// Number of the filter's own integrated states (x̂ and P, or ẑ).
+    pub fn n_filter(&self, n: usize) -> usize {
+        if self.high_gain.is_some() {
+            n
+        } else {
+            n + n * (n + 1) / 2
+        }
     }
 
     /// Number of sensors with a time constant (each a lag state).
@@ -77,10 +119,20 @@ impl Estimator {
         self.tau.iter().filter(|&&t| t > 0.0).count()
     }
 
-    /// Number of main-tape outputs the estimator adds after z: c(x) (q), f_o (n), g_o (n·m),
-    /// ∂f_o/∂x (n·n), ∂g_o/∂x (n·m·n, entry ((i·m + j)·n + k) = ∂g_o[i,j]/∂x_k).
+    /// Number of main-tape outputs the estimator adds after z: c(x) (q), then for the EKF
+    /// f_o (n), g_o (n·m), ∂f_o/∂x (n·n), ∂g_o/∂x (n·m·n, entry ((i·m + j)·n + k) =
+    /// ∂g_o[i,j]/∂x_k), for the high-gain observer x̂ = T⁻¹(ẑ) (n).
     pub fn n_outputs(&self, n: usize, m: usize) -> usize {
-        self.q + n + n * m + n * n + n * m * n
+        if self.high_gain.is_some() {
+            self.q + n
+        } else {
+            self.q + n + n * m + n * n + n * m * n
+        }
+    }
+
+    /// Number of sensor-program outputs: c (q), H (q·n), and z(x) (n) for the high-gain observer.
+    pub fn n_sensor_outputs(&self, n: usize) -> usize {
+        self.q + self.q * n + if self.high_gain.is_some() { n } else { 0 }
     }
 
     /// Checks every field for `n` states and `n_const` constants and `n_scenario` scenario
@@ -96,11 +148,12 @@ impl Estimator {
                 self.sensor.n_slots()
             )));
         }
-        if self.sensor.n_outputs() != q + q * n {
+        if self.sensor.n_outputs() != self.n_sensor_outputs(n) {
             return Err(Error::input(format!(
-                "the sensor program has {} outputs but c and ∂c/∂x need q + q·n = {}",
+                "the sensor program has {} outputs but c, ∂c/∂x{} need {}",
                 self.sensor.n_outputs(),
-                q + q * n
+                if self.high_gain.is_some() { " and z" } else { "" },
+                self.n_sensor_outputs(n)
             )));
         }
         for (name, v, want) in [
@@ -125,6 +178,26 @@ impl Estimator {
                     return Err(Error::input(format!("{name} {c} is out of range ({n_scenario} scenario values)")));
                 }
             }
+        }
+        if let Some(hg) = &self.high_gain {
+            if hg.chains.len() != q || hg.chains.iter().sum::<usize>() != n || hg.chains.contains(&0) {
+                return Err(Error::input(format!(
+                    "a high-gain observer needs one chain per measured output with Σ r_i = n = {n}, got {:?} for {q} outputs",
+                    hg.chains
+                )));
+            }
+            if hg.gains.len() != n || hg.gains.iter().any(|g| !(g.is_finite() && *g > 0.0)) {
+                return Err(Error::input(format!("the high-gain observer's gains must be {n} finite numbers > 0")));
+            }
+            if !(hg.eps.is_finite() && hg.eps > 0.0) {
+                return Err(Error::input(format!("the high-gain observer's ε must be finite and > 0, got {}", hg.eps)));
+            }
+            if let Some(c) = hg.eps_column {
+                if c >= n_scenario {
+                    return Err(Error::input(format!("eps_column {c} is out of range ({n_scenario} scenario values)")));
+                }
+            }
+            return Ok(());
         }
         check_covariance("R", &self.r_cov, q, true)?;
         check_covariance("Q", &self.q_cov, n, false)?;
@@ -269,7 +342,7 @@ impl Update {
         }
     }
 
-    /// c(x) into `out` (q) and, if `jac`, H(x) into `self.h`.
+    /// c(x) into `self.meas` (`out_c`) or c into `self.c_hat` and H into `self.h`.
     fn sensors(&mut self, e: &Estimator, x: &[f64], out_c: bool) {
         let n = x.len();
         for (s, &v) in self.ws.slots.iter_mut().zip(x) {
@@ -292,6 +365,16 @@ impl Update {
         }
     }
 
+    /// z(x) (n) of the high-gain observer's sensor program into `out`.
+    pub(crate) fn normal_form(&mut self, e: &Estimator, x: &[f64], out: &mut [f64]) {
+        let n = x.len();
+        self.sensors(e, x, true);
+        let outs = e.sensor.outputs();
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self.ws.regs[outs[e.q + e.q * n + k] as usize][0];
+        }
+    }
+
     /// c(x) at the true state (the sensors' lag states where they have one, `lag`).
     pub(crate) fn initial_lags(&mut self, e: &Estimator, x: &[f64], lag: &mut [f64]) {
         self.sensors(e, x, true);
@@ -304,11 +387,11 @@ impl Update {
         }
     }
 
-    /// The measurement update of one lane at instant `step` of sample `sample`: `x` the true
-    /// state, `lag` the sensors' lag states, `est` = [x̂ (n), P packed] updated in place;
-    /// `scale` multiplies the measurement noise.
-    pub(crate) fn update(&mut self, e: &Estimator, x: &[f64], lag: &[f64], est: &mut [f64], sample: u64, step: u64, scale: f64) {
-        let (n, q) = (x.len(), e.q);
+    /// The measurement of one lane at instant `step` of sample `sample` (`x` the true state,
+    /// `lag` the sensors' lag states, `scale` multiplying the noise): the values the sensors
+    /// report, in [`Self::measured`].
+    pub(crate) fn measure(&mut self, e: &Estimator, x: &[f64], lag: &[f64], sample: u64, step: u64, scale: f64) {
+        let q = e.q;
         self.sensors(e, x, true);
         let mut li = 0;
         for j in 0..q {
@@ -323,6 +406,17 @@ impl Update {
                 self.meas[j] = (self.meas[j] / e.quantum[j]).round() * e.quantum[j];
             }
         }
+    }
+
+    /// The last measurement (q).
+    pub(crate) fn measured(&self) -> &[f64] {
+        &self.meas
+    }
+
+    /// The EKF's measurement update of one lane with the measurement just taken
+    /// ([`Self::measure`]): `est` = [x̂ (n), P packed] updated in place.
+    pub(crate) fn update(&mut self, e: &Estimator, est: &mut [f64], n: usize) {
+        let q = e.q;
         let (xh, pk) = est.split_at_mut(n);
         self.sensors(e, xh, false);
         for i in 0..n {

@@ -164,8 +164,12 @@ impl ClosedLoopSpec {
             )));
         }
         if let Some(e) = &s.estimator {
-            if !s.sampled() {
-                return Err(Error::input("an estimator needs a sampled controller (a sample time): it measures at the sampling instants"));
+            let ideal = e.sigma.iter().chain(&e.quantum).chain(&e.process_sigma).all(|&v| v == 0.0);
+            if !s.sampled() && !(e.high_gain.is_some() && ideal) {
+                return Err(Error::input(
+                    "an estimator needs a sampled controller (a sample time): it measures at the sampling instants \
+                     (only a high-gain observer on noise-free, unquantized sensors runs in continuous time)",
+                ));
             }
             e.validate(s.n, s.constants.len(), s.signals.n_scenario)?;
         }

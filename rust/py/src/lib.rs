@@ -410,26 +410,50 @@ fn signals_from(d: &Bound<'_, PyDict>) -> PyResult<core::Signals> {
 /// A closed loop's estimator (`robustiol_core::estimate::Estimator`) from the dict the Python
 /// side builds: `q`, `sensor` (a Program: x and the constants → c, ∂c/∂x), `sigma`, `quantum`,
 /// `tau` (q each), `R` (q×q), `Q`, `P0` (n×n), `x0_error`, `process_sigma` (n),
-/// `error_column`, `noise_column` (scenario columns or None), `seed`.
+/// `error_column`, `noise_column` (scenario columns or None), `seed`, and `high_gain` (None, or
+/// a dict of `chains`, `gains`, `eps`, `eps_column`: then `R`, `Q`, `P0` may be None).
 fn estimator_from(d: &Bound<'_, PyDict>, n: usize) -> PyResult<core::Estimator> {
     let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
         d.get_item(key)?.ok_or_else(|| invalid_input(format!("estimator: missing {key:?}")))
     };
     let q: usize = get("q")?.extract()?;
+    let high_gain = match d.get_item("high_gain")? {
+        Some(h) if !h.is_none() => {
+            let h = h.cast::<PyDict>()?;
+            let hget = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+                h.get_item(key)?.ok_or_else(|| invalid_input(format!("estimator high_gain: missing {key:?}")))
+            };
+            Some(core::estimate::HighGain {
+                chains: hget("chains")?.extract()?,
+                gains: vec1("high-gain gains", &hget("gains")?)?,
+                eps: hget("eps")?.extract()?,
+                eps_column: hget("eps_column")?.extract()?,
+            })
+        }
+        _ => None,
+    };
+    let cov = |key: &str, k: usize| -> PyResult<Vec<f64>> {
+        match d.get_item(key)? {
+            Some(o) if !o.is_none() => mat(key, &o, k, k),
+            _ if high_gain.is_some() => Ok(Vec::new()),
+            _ => Err(invalid_input(format!("estimator: missing {key:?}"))),
+        }
+    };
     Ok(core::Estimator {
         q,
         sensor: (*get("sensor")?.extract::<PyRef<'_, Program>>()?.inner).clone(),
         sigma: vec1("sigma", &get("sigma")?)?,
         quantum: vec1("quantum", &get("quantum")?)?,
         tau: vec1("tau", &get("tau")?)?,
-        r_cov: mat("R", &get("R")?, q, q)?,
-        q_cov: mat("Q", &get("Q")?, n, n)?,
-        p0: mat("P0", &get("P0")?, n, n)?,
+        r_cov: cov("R", q)?,
+        q_cov: cov("Q", n)?,
+        p0: cov("P0", n)?,
         x0_error: vec1("x0_error", &get("x0_error")?)?,
         error_column: get("error_column")?.extract()?,
         noise_column: get("noise_column")?.extract()?,
         process_sigma: vec1("process_sigma", &get("process_sigma")?)?,
         seed: get("seed")?.extract()?,
+        high_gain,
     })
 }
 
@@ -585,7 +609,9 @@ impl ClosedLoopEngine {
         put2("z", traj.z, s.r)?;
         if s.estimator.is_some() {
             put2("x_hat", traj.x_hat, s.n)?;
-            d.set_item("P", PyArray1::from_vec(py, traj.p).reshape([tn, s.n, s.n])?)?;
+            if !traj.p.is_empty() {
+                d.set_item("P", PyArray1::from_vec(py, traj.p).reshape([tn, s.n, s.n])?)?;
+            }
         }
         d.set_item("t", PyArray1::from_vec(py, traj.t))?;
         d.set_item("status", traj.status.name())?;
