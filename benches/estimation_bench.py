@@ -20,28 +20,13 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
 from robustiol import ClosedLoop, Measurement
 from robustiol.examples import cstr
 
-
-def timed(loops: dict, a2: np.ndarray, rounds: int = 5) -> dict:
-    """{name: (seconds, result)}: the fastest of ``rounds`` one-thread sweeps of each loop, the
-    loops interleaved round by round, after a warm-up."""
-    best = {k: (float("inf"), None) for k in loops}
-    for cl in loops.values():
-        cl.sweep(a2[:200], cstr.X0_FIG3, 10.0, threads=1)
-    for _ in range(rounds):
-        for k, cl in loops.items():
-            t0 = time.perf_counter()
-            res = cl.sweep(a2, cstr.X0_FIG3, 10.0, threads=1)
-            dt = time.perf_counter() - t0
-            if dt < best[k][0]:
-                best[k] = (dt, res)
-    return best
+from _timing import fastest
 
 
 def main() -> None:
@@ -64,7 +49,7 @@ def main() -> None:
                 "EKF, noisy sensors": ClosedLoop(lin, op, K, sample_time=ts, measurement=noisy,
                                                  initial_error={"C_A": 0.05}),
             }
-            runs = timed(loops, a2)
+            runs = fastest(loops, a2, cstr.X0_FIG3, 10.0)
             base = runs["full state"][0]
             for loop, (best, res) in runs.items():
                 print(f"{name:<18} {ts:5g} {loop:<24} {best / args.n * 1e6:8.1f} {best / base:6.2f} "

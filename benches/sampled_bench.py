@@ -20,7 +20,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import sympy as sp
@@ -29,22 +28,7 @@ from robustiol import ClosedLoop
 from robustiol.examples import cstr
 from robustiol.signals import expression, ramp, step
 
-
-def timed(loops: dict, a2: np.ndarray, rounds: int = 5) -> dict:
-    """{name: (seconds, result)}: the fastest of ``rounds`` one-thread sweeps of each loop, the
-    loops interleaved round by round (so a slow spell of the shared machine hits all of them),
-    after a warm-up."""
-    best = {k: (float("inf"), None) for k in loops}
-    for cl in loops.values():
-        cl.sweep(a2[:200], cstr.X0_FIG3, 10.0, threads=1)
-    for _ in range(rounds):
-        for k, cl in loops.items():
-            t0 = time.perf_counter()
-            res = cl.sweep(a2, cstr.X0_FIG3, 10.0, threads=1)
-            dt = time.perf_counter() - t0
-            if dt < best[k][0]:
-                best[k] = (dt, res)
-    return best
+from _timing import fastest
 
 
 def main() -> None:
@@ -59,7 +43,7 @@ def main() -> None:
     rows = []
     for name, K, ts_list in (("robust (69)", cstr.K_ROBUST, (None, 0.5, 0.05, 0.02)),
                              ("conventional (68)", cstr.K_CONVENTIONAL, (None, 0.5, 0.2, 0.05))):
-        runs = timed({ts: ClosedLoop(lin, op, K, sample_time=ts) for ts in ts_list}, a2)
+        runs = fastest({ts: ClosedLoop(lin, op, K, sample_time=ts) for ts in ts_list}, a2, cstr.X0_FIG3, 10.0)
         base = runs[None][0]
         for ts in ts_list:
             best, res = runs[ts]
@@ -79,7 +63,7 @@ def main() -> None:
         "feed, heat steps; A2 drift": {"disturbances": {"CA0": step(2.0, 0.1), "Q": step(5.0, -60.0), "A2": ramp(0.0, 1e5)}},
     }
     rows2, base2 = [], None
-    runs = timed({name: ClosedLoop(lin, op, cstr.K_ROBUST, **kw) for name, kw in loops.items()}, a2)
+    runs = fastest({name: ClosedLoop(lin, op, cstr.K_ROBUST, **kw) for name, kw in loops.items()}, a2, cstr.X0_FIG3, 10.0)
     for name in loops:
         best, res = runs[name]
         nfev = float(np.mean(res.metrics["nfev"]))

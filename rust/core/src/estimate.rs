@@ -304,6 +304,28 @@ pub fn normal(seed: u64, sample: u64, step: u64, channel: u64) -> f64 {
     }
 }
 
+/// `out` (rows × cols, row-major) = init(i, j) + Σ_k a(i, k)·b(k, j), accumulated in k order;
+/// `dims` = (rows, cols, inner). The closures index the operands (so transposes are free).
+#[inline(always)]
+fn product(
+    out: &mut [f64],
+    dims: (usize, usize, usize),
+    init: impl Fn(usize, usize) -> f64,
+    a: impl Fn(usize, usize) -> f64,
+    b: impl Fn(usize, usize) -> f64,
+) {
+    let (rows, cols, inner) = dims;
+    for i in 0..rows {
+        for j in 0..cols {
+            let mut acc = init(i, j);
+            for k in 0..inner {
+                acc += a(i, k) * b(k, j);
+            }
+            out[i * cols + j] = acc;
+        }
+    }
+}
+
 /// The scratch of the measurement update of one lane (no allocation per update).
 #[derive(Debug, Clone)]
 pub(crate) struct Update {
@@ -425,24 +447,10 @@ impl Update {
             }
         }
         // P Hᵀ (n×q) and S = H P Hᵀ + R (q×q).
-        for i in 0..n {
-            for j in 0..q {
-                let mut acc = 0.0;
-                for k in 0..n {
-                    acc += self.p[i * n + k] * self.h[j * n + k];
-                }
-                self.pht[i * q + j] = acc;
-            }
-        }
-        for i in 0..q {
-            for j in 0..q {
-                let mut acc = e.r_cov[i * q + j];
-                for k in 0..n {
-                    acc += self.h[i * n + k] * self.pht[k * q + j];
-                }
-                self.s[i * q + j] = acc;
-            }
-        }
+        let (p, h) = (&self.p, &self.h);
+        product(&mut self.pht, (n, q, n), |_, _| 0.0, |i, k| p[i * n + k], |k, j| h[j * n + k]);
+        let pht = &self.pht;
+        product(&mut self.s, (q, q, n), |i, j| e.r_cov[i * q + j], |i, k| h[i * n + k], |k, j| pht[k * q + j]);
         // K = P Hᵀ S⁻¹: S = L Lᵀ (Cholesky), then each row of K solves L Lᵀ kᵀ = (P Hᵀ)ᵀ.
         if !cholesky(&mut self.s, q) {
             // S = H P Hᵀ + R with R positive definite is positive definite unless P has lost
@@ -477,24 +485,10 @@ impl Update {
             xh[i] += acc;
         }
         // Joseph form: A = I − K H, P ← A P Aᵀ + K R Kᵀ (only the upper triangle is kept).
-        for i in 0..n {
-            for j in 0..n {
-                let mut acc = if i == j { 1.0 } else { 0.0 };
-                for k in 0..q {
-                    acc -= self.k[i * q + k] * self.h[k * n + j];
-                }
-                self.a[i * n + j] = acc;
-            }
-        }
-        for i in 0..n {
-            for j in 0..n {
-                let mut acc = 0.0;
-                for k in 0..n {
-                    acc += self.a[i * n + k] * self.p[k * n + j];
-                }
-                self.t[i * n + j] = acc;
-            }
-        }
+        let (kg, h, p) = (&self.k, &self.h, &self.p);
+        product(&mut self.a, (n, n, q), |i, j| if i == j { 1.0 } else { 0.0 }, |i, k| -kg[i * q + k], |k, j| h[k * n + j]);
+        let a = &self.a;
+        product(&mut self.t, (n, n, n), |_, _| 0.0, |i, k| a[i * n + k], |k, j| p[k * n + j]);
         for i in 0..n {
             for j in i..n {
                 let mut acc = 0.0;
