@@ -369,3 +369,33 @@ def test_the_observer_gain_is_a_monte_carlo_dimension(oscillator):
     eps = one.theta[:, 1]
     assert np.ptp(eps) > 0.05
     np.testing.assert_allclose(one.metrics["final_est_err"][:, 1], 2 * d * eps / (1 + eps**2), rtol=2e-3)
+
+
+def test_the_filters_jacobians_are_the_tapes_derivatives(cstr_loop):
+    """The EKF's F blocks (∂f_o/∂x, ∂g_o/∂x, differentiated by sympy and compiled into the loop's
+    tape) equal the forward-mode derivatives of the same tape's f_o, g_o outputs (the engine's
+    automatic differentiation) at random states, to 1e-12 relative; the sensor tape's H is ∂c/∂x
+    likewise; f_o is the plant's f at the nominal A2 bit for bit."""
+    M, op, lin = cstr_loop
+    cl = ClosedLoop(lin, op, cstr.K_ROBUST, sample_time=0.02, measurement=Measurement(M, ["C_B", "T"]))
+    c = cl.compiled
+    n, m, p, r, q = c.n, c.m, c.p, c.r, c.q
+    off = n + n * m + m + m + m * m + r
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        x = op.x * rng.uniform(0.9, 1.1, size=n)
+        xh = op.x * rng.uniform(0.9, 1.1, size=n)
+        slots = np.concatenate([x, [cl.parameters.nominal[0]], c.constant_values, xh])
+        hats = [f"{s}__hat" for s in c.states]
+        vals, jac = c.tape.jacobian(slots, hats)
+        f_o = slice(off + q, off + q + n)
+        g_o = slice(off + q + n, off + q + n + n * m)
+        dF = vals[off + q + n + n * m: off + q + n + n * m + n * n].reshape(n, n)
+        dG = vals[off + q + n + n * m + n * n: off + q + n + n * m + n * n + n * m * n].reshape(n * m, n)
+        np.testing.assert_allclose(dF, jac[f_o], rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(dG, jac[g_o], rtol=1e-12, atol=1e-300)
+        # f_o(x̂) is the plant's f at the nominal parameters, evaluated at x̂.
+        plant_at_xh = c.tape.evaluate(np.concatenate([xh, [cl.parameters.nominal[0]], c.constant_values, xh]))
+        np.testing.assert_array_equal(vals[f_o], plant_at_xh[:n])
+        sv, sj = c.sensor_tape.jacobian(np.concatenate([x, c.constant_values]), list(c.states))
+        np.testing.assert_array_equal(sv[q:].reshape(q, n), sj[:q])

@@ -270,8 +270,8 @@ class ClosedLoop:
         self.K_aw = K_aw
         est = None
         if measurement is not None:
-            est = self._estimator(measurement, op, estimator, initial_error, process_noise, noise_seed, noise_scale,
-                                  error_scale, sample_time, lin)
+            est = self._estimator(lin, measurement, op, estimator, initial_error, process_noise, noise_seed, noise_scale,
+                                  error_scale, sample_time)
         self.simulator = Simulator(
             self.compiled,
             K,
@@ -350,9 +350,8 @@ class ClosedLoop:
         model = lin.model
         rd = list(lin.relative_degrees)
         if sum(rd) != model.n:
-            raise InvalidInput(f"a high-gain observer needs Σr_i = n: relative degrees {tuple(rd)} leave {model.n - sum(rd)} "
-                               f"zero-dynamics state(s) {[str(e) for e in lin.eta] if hasattr(lin, 'eta') else ''} it "
-                               "cannot see; use the EKF (estimator=EKF())")
+            raise InvalidInput(f"a high-gain observer needs Σr_i = n: relative degrees {tuple(rd)} leave the zero "
+                               f"dynamics {[str(e) for e in lin.eta]} unseen by it; use the EKF (estimator=EKF())")
         outs = list(model.h)
         same = len(outs) == measurement.q and all(sp.simplify(sp.sympify(c) - h) == 0 for c, h in zip(measurement.c, outs))
         if not same:
@@ -367,9 +366,8 @@ class ClosedLoop:
         return [sols[0][x] for x in model.states]
 
     @staticmethod
-    def _estimator(measurement: Measurement, op: OperatingPoint, estimator: Any, initial_error: Any, process_noise: Any,
-                   seed: Any, noise_scale: Any, error_scale: Any, sample_time: Any, lin: IOLinearization | None = None
-                   ) -> dict[str, Any]:
+    def _estimator(lin: IOLinearization, measurement: Measurement, op: OperatingPoint, estimator: Any, initial_error: Any,
+                   process_noise: Any, seed: Any, noise_scale: Any, error_scale: Any, sample_time: Any) -> dict[str, Any]:
         """The engine's estimator mapping (see the class docstring)."""
         model = measurement.model
         if estimator is None:
@@ -408,7 +406,6 @@ class ClosedLoop:
             x0_error=e0, process_sigma=sw, seed=seed, noise_scale=noise_scale, error_scale=error_scale,
         )
         if isinstance(estimator, HighGainObserver):
-            assert lin is not None
             eps = estimator.eps
             if not isinstance(eps, str):
                 eps = checks.number(eps, "HighGainObserver eps", positive=True)

@@ -463,7 +463,11 @@ class Simulator:
         process-noise intensity and initial covariance; ``x0_error`` (n,) — x̂(0) = x0 +
         x0_error; ``process_sigma`` (n,) — the plant's process noise, σ per √time (0: none);
         ``seed`` (int ≥ 0) — of the counter-based noise; ``error_scale``, ``noise_scale`` —
-        names of scenario values that scale x0_error and the plant's noise per sample (or None).
+        names of scenario values that scale x0_error and the plant's noise per sample (or None);
+        ``high_gain`` — instead of the EKF, a high-gain observer on the normal-form coordinates
+        (a tape compiled with ``z_inverse``; R, Q, P0 then unused): a mapping of ``chains`` (the
+        r_i), ``gains`` (Σr_i,) and ``eps`` (a number, or a scenario value's name). Without a
+        ``sample_time`` only a high-gain observer on noise-free sensors runs (continuously).
 
     Attributes
     ----------

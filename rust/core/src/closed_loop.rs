@@ -58,10 +58,13 @@ pub struct ClosedLoop {
     slots: Vec<(usize, f64, f64)>,
     /// Per channel: its entry in `slots` (0 for channels that move no slot).
     chan_slot: Vec<usize>,
-    /// With an estimator: the first integrated state of x̂ (then P packed, then the sensor
-    /// lags), and the number of those states (0 without).
+    /// With an estimator: the first integrated state of x̂ (then P packed, or ẑ, then the
+    /// sensor lags), the number of those states (0 without), of the filter's own (x̂ and P, or
+    /// ẑ) and of the lags.
     off_hat: usize,
     n_est: usize,
+    n_filter: usize,
+    n_lags: usize,
 }
 
 impl ClosedLoop {
@@ -74,6 +77,8 @@ impl ClosedLoop {
         let n_int = if s.ki.is_some() { s.m } else { 0 };
         let n_est = s.estimator.as_ref().map_or(0, |e| e.n_states(s.n));
         let off_hat = s.n + n_int;
+        let n_filter = s.estimator.as_ref().map_or(0, |e| e.n_filter(s.n));
+        let n_lags = s.estimator.as_ref().map_or(0, |e| e.n_lags());
         let layout = Layout::new(s.n, s.m, s.n + n_int + n_est, s.quadratures, s.estimator.is_some());
         let mut slots: Vec<(usize, f64, f64)> = Vec::new();
         for ch in &s.signals.channels {
@@ -126,6 +131,8 @@ impl ClosedLoop {
             chan_slot,
             off_hat,
             n_est,
+            n_filter,
+            n_lags,
         })
     }
 
@@ -545,13 +552,11 @@ pub struct ClosedLoopLanes<'a, const L: usize> {
     u_plant: Vec<[f64; L]>,
     /// One lane's y_ref(t), for the tracker.
     yr_lane: Vec<f64>,
-    /// With an estimator: the measurement update's scratch, one lane's x, sensor lags and
-    /// [x̂, P] copied out of the state, each lane's study-wide sample index (the noise key)
-    /// and noise scale, the plant's held process noise (n), and F = ∂(f_o + g_o u)/∂x (n×n).
+    /// With an estimator: the measurement update's scratch, one lane's column of the state
+    /// (copied out at an instant), each lane's study-wide sample index (the noise key) and
+    /// noise scale, the plant's held process noise (n), and F = ∂(f_o + g_o u)/∂x (n×n).
     upd: Option<Update>,
-    x_lane: Vec<f64>,
-    lag_lane: Vec<f64>,
-    est_lane: Vec<f64>,
+    column: Vec<f64>,
     first_sample: u64,
     sample_id: [u64; L],
     noise_scale: [f64; L],
@@ -632,9 +637,7 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             u_plant: vec![[0.0; L]; m],
             yr_lane: s.y_ref.clone(),
             upd: s.estimator.as_ref().map(|e| Update::new(e, n, &s.constants)),
-            x_lane: vec![0.0; n],
-            lag_lane: vec![0.0; s.estimator.as_ref().map_or(0, |e| e.n_lags())],
-            est_lane: vec![0.0; s.estimator.as_ref().map_or(0, |e| e.n_filter(n))],
+            column: Vec::with_capacity(cl.off_hat + cl.n_est),
             first_sample,
             sample_id: [0; L],
             noise_scale: [1.0; L],
@@ -657,8 +660,8 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
         };
         let n = cl.spec.n;
         let (x, rest) = y.split_at_mut(n);
-        let (est, tail) = rest[cl.off_hat - n..].split_at_mut(self.est_lane.len());
-        let lag = &tail[..self.lag_lane.len()];
+        let (est, tail) = rest[cl.off_hat - n..].split_at_mut(cl.n_filter);
+        let lag = &tail[..cl.n_lags];
         let id = self.sample_id[lane];
         upd.measure(e, x, lag, id, step, self.noise_scale[lane]);
         if e.high_gain.is_some() {
@@ -794,16 +797,17 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             self.noise_scale[lane] = e.noise_column.map_or(1.0, |c| row[s.p + c]);
             let err_scale = e.error_column.map_or(1.0, |c| row[s.p + c]);
             let off = self.cl.off_hat;
-            let lag_at = off + self.est_lane.len();
+            let lag_at = off + self.cl.n_filter;
             for i in 0..n {
                 y0[off + i] = x0[i] + err_scale * e.x0_error[i];
             }
             if let Some(hg) = &e.high_gain {
                 // ẑ(t0) = z(x̂(t0)).
                 self.eps[lane] = hg.eps_column.map_or(hg.eps, |c| row[s.p + c]);
-                let xh: Vec<f64> = y0[off..off + n].to_vec();
+                self.column.clear();
+                self.column.extend_from_slice(&y0[off..off + n]);
                 if let Some(upd) = self.upd.as_mut() {
-                    upd.normal_form(e, &xh, &mut y0[off..off + n]);
+                    upd.normal_form(e, &self.column, &mut y0[off..off + n]);
                 }
             } else {
                 for i in 0..n {
@@ -813,7 +817,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
                 }
             }
             if let Some(upd) = self.upd.as_mut() {
-                upd.initial_lags(e, x0, &mut y0[lag_at..lag_at + self.lag_lane.len()]);
+                upd.initial_lags(e, x0, &mut y0[lag_at..lag_at + self.cl.n_lags]);
             }
             self.measure(lane, 0, y0);
         }
@@ -839,15 +843,15 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             if s.estimator.is_some() {
                 // The filter's measurement update, on this lane's column of the state.
                 let (n, off) = (s.n, self.cl.off_hat);
-                let len = off + self.est_lane.len() + self.lag_lane.len();
-                let mut col = std::mem::take(&mut self.x_lane);
+                let len = off + self.cl.n_est;
+                let mut col = std::mem::take(&mut self.column);
                 col.clear();
                 col.extend(y[..len].iter().map(|v| v[lane]));
                 self.measure(lane, self.k_sample[lane], &mut col);
                 for (dst, &v) in y[n..len].iter_mut().zip(&col[n..]) {
                     dst[lane] = v;
                 }
-                self.x_lane = col;
+                self.column = col;
             }
         }
         let breaks = &self.cl.spec.signals.breaks;
