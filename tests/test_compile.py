@@ -312,9 +312,18 @@ def _chain(depth: int, scaled: bool) -> sp.Expr:
     return acc
 
 
+def _contractive_points() -> np.ndarray:
+    """Points with |y| < 1, where acc ← y·sin(acc) + c contracts: a 1-ulp difference between
+    the engine's sin and numpy's (libm's) stays an ulp-sized difference over 60 levels instead
+    of growing like |y|⁶⁰ (with the default y ∈ [3, 5] the iteration is chaotic)."""
+    pts = _points()
+    pts[:, 1] = pts[:, 1] / 6.0
+    return pts
+
+
 def test_long_chain_uses_three_registers():
     # acc ← y·sin(acc) + z: only acc, y and z are ever live, whatever the depth.
-    tape = _check([_chain(60, scaled=False)])
+    tape = _check([_chain(60, scaled=False)], pts=_contractive_points())
     assert tape.n_instructions > 180
     assert tape.n_registers == 3, tape
 
@@ -322,7 +331,7 @@ def test_long_chain_uses_three_registers():
 def test_long_chain_register_allocation_is_optimal():
     # acc ← y·sin(acc) + k·z: sympy orders k·z first, so one such value per level is pending
     # while the deeper operand is emitted; linear scan then needs exactly that many registers.
-    tape = _check([_chain(60, scaled=True)])
+    tape = _check([_chain(60, scaled=True)], pts=_contractive_points())
     assert tape.n_registers == _max_live(tape)
     assert tape.n_registers < tape.n_instructions, tape
 

@@ -97,8 +97,8 @@ impl Program {
                     Op::Sqrt => (0.5 / v, 0.0),
                     Op::Exp => (v, 0.0),
                     Op::Log => (1.0 / va, 0.0),
-                    Op::Sin => (va.cos(), 0.0),
-                    Op::Cos => (-va.sin(), 0.0),
+                    Op::Sin => (math::cos(va), 0.0),
+                    Op::Cos => (-math::sin(va), 0.0),
                     Op::Tan => (1.0 + v * v, 0.0),
                     Op::Tanh => (1.0 - v * v, 0.0),
                     Op::Abs => (

@@ -23,7 +23,9 @@
 //!   handled separately). **Assumption**: libm's results are within 1 ulp of the exact value
 //!   (2 ulp for `tanh`; glibc documents ≤ 1–2 ulp for these on x86-64), and the engine's
 //!   `math::exp`/`math::ln` within 2 ulp of libm (tested on 10⁶ points in `tests/math.rs`;
-//!   at the endpoints both are computed and the farther one is taken). A value at an interior
+//!   at the endpoints both are computed and the farther one is taken), its `math::sin`/
+//!   `math::cos` (what the tape evaluates) within 1 ulp of libm (same tests: an interior value
+//!   is then within 1 + 1 + 1 ulp of the endpoint's libm value). A value at an interior
 //!   point can therefore be up to 4 ulp beyond the endpoint's libm value, so every
 //!   endpoint value v is widened by [`ELEM_REL`]·|v| + [`ELEM_ABS`] (4¼ ulp relative to the
 //!   bottom of v's binade, plus 8 subnormal units for underflow), then clipped to the

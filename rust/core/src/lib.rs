@@ -12,8 +12,8 @@
 //!   interpreter's, Jacobians by the chain rule);
 //! * [`kernel`] — a program specialized for the integrator: invariant work hoisted to a
 //!   prelude, registers by liveness, bitwise the same outputs;
-//! * [`math`] — branch-free `exp`, `ln`, `powi` that vectorize over lanes (within 2 ulp of
-//!   libm);
+//! * [`math`] — branch-free `exp`, `ln`, `powi`, `sin`, `cos` that vectorize over lanes (within
+//!   2 ulp of libm);
 //! * [`simd`] — which instruction set the hot loop runs on (AVX2 or portable, bitwise equal);
 //! * [`linalg`] — the batched m×m solve of the inner loop u = β_o(x)⁻¹(v − α_o(x)) (paper
 //!   eq. 21);

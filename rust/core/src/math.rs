@@ -7,6 +7,11 @@
 //! overflow to +inf, gradual underflow to 0, NaN propagated. [`ln`] is built the same way
 //! (the step-size controller takes err^(−1/(q+1)) as exp(−ln(err)/(q+1)) on all lanes at
 //! once), and [`powi`] is binary powering with the same multiplications on every lane.
+//! [`sin`] and [`cos`] (robot and pendulum models are built from them) reduce the argument by
+//! Cody–Waite's three-part π/2 with the middle rounding recovered by TwoSum and evaluate Taylor
+//! polynomials on |r| ≤ π/4, selecting the quadrant without branches: within 1 ulp of libm on
+//! 10⁶ points; beyond |x| = [`TRIG_LIMIT`] they return libm's value. `tan`, `tanh` and `powf`
+//! still call libm.
 
 /// log2(e).
 const LOG2_E: f64 = std::f64::consts::LOG2_E;
@@ -148,5 +153,128 @@ pub fn ln(x: f64) -> f64 {
         f64::NAN
     } else {
         y
+    }
+}
+
+/// π/2 = PIO2_1 + PIO2_2 + PIO2_3 (to 10⁻³⁷): the first two parts have 33 significant bits, so
+/// k·PIO2_1 and k·PIO2_2 are exact for |k| < 2²⁰ (Cody & Waite 1980's reduction).
+const PIO2_1: f64 = 1.570_796_326_734_125_6;
+const PIO2_2: f64 = 6.077_100_506_303_966e-11;
+const PIO2_3: f64 = 2.022_266_248_795_950_6e-21;
+
+/// |x| up to which [`sin`] and [`cos`] reduce the argument themselves (k < 2¹⁹
+/// quarter turns); beyond it, and for non-finite x, they return libm's value (whose reduction
+/// handles any magnitude). The lane evaluator applies the same rule per lane.
+pub const TRIG_LIMIT: f64 = 8.0e5;
+
+/// x = k·π/2 + r with |r| ≲ π/4 (for |x| ≤ [`TRIG_LIMIT`]): r to within about an ulp of its
+/// own (x − k·PIO2_1 is exact, the next subtraction's rounding error is recovered by TwoSum),
+/// and k mod 4.
+#[inline(always)]
+fn reduce_quarter_turns(x: f64) -> (f64, i64) {
+    let kd = x * std::f64::consts::FRAC_2_PI + ROUND_SHIFT;
+    let k = (kd.to_bits() as i64).wrapping_sub(ROUND_SHIFT.to_bits() as i64);
+    let kf = kd - ROUND_SHIFT;
+    let t = x - kf * PIO2_1;
+    let w = kf * PIO2_2;
+    // TwoSum: s + err = t − w exactly.
+    let s = t - w;
+    let bb = s - t;
+    let err = (t - (s - bb)) + (-w - bb);
+    (s + (err - kf * PIO2_3), k & 3)
+}
+
+/// Taylor coefficients (−1)^i/(2i+1)! of sin, i = 1 … 8 (to r¹⁷; the remainder on |r| ≤ π/4
+/// is below 10⁻¹⁹ relative).
+const SIN_C: [f64; 8] = [
+    -1.0 / 6.0,
+    1.0 / 120.0,
+    -1.0 / 5_040.0,
+    1.0 / 362_880.0,
+    -1.0 / 39_916_800.0,
+    1.0 / 6_227_020_800.0,
+    -1.0 / 1_307_674_368_000.0,
+    1.0 / 355_687_428_096_000.0,
+];
+/// Taylor coefficients (−1)^i/(2i)! of cos, i = 2 … 9 (to r¹⁸).
+const COS_C: [f64; 8] = [
+    1.0 / 24.0,
+    -1.0 / 720.0,
+    1.0 / 40_320.0,
+    -1.0 / 3_628_800.0,
+    1.0 / 479_001_600.0,
+    -1.0 / 87_178_291_200.0,
+    1.0 / 20_922_789_888_000.0,
+    -1.0 / 6_402_373_705_728_000.0,
+];
+
+/// Horner's scheme for Σ c_i z^i.
+#[inline(always)]
+fn horner(c: &[f64; 8], z: f64) -> f64 {
+    let mut p = c[7];
+    for &ci in c[..7].iter().rev() {
+        p = p * z + ci;
+    }
+    p
+}
+
+/// (sin r, cos r) on |r| ≲ π/4: sin r = r + r·z·P(z) and cos r = 1 − z/2 + z²·Q(z), z = r²,
+/// the rounding of 1 − z/2 recovered exactly (1 − w is exact for w ∈ [½, 1]).
+#[inline(always)]
+fn sincos_kernel(r: f64) -> (f64, f64) {
+    let z = r * r;
+    let s = r + (r * z) * horner(&SIN_C, z);
+    let hz = 0.5 * z;
+    let w = 1.0 - hz;
+    let c = w + (((1.0 - w) - hz) + (z * z) * horner(&COS_C, z));
+    (s, c)
+}
+
+/// sin x for |x| ≤ [`TRIG_LIMIT`], branch-free (selects only), so a loop over lanes
+/// vectorizes; within 1 ulp of libm on 10⁶ points (`tests/math.rs`). Use [`sin`] for any x.
+#[inline(always)]
+pub fn sin_reduced(x: f64) -> f64 {
+    let (r, q) = reduce_quarter_turns(x);
+    let (s, c) = sincos_kernel(r);
+    let v = if q & 1 == 0 { s } else { c };
+    let v = if q & 2 == 0 { v } else { -v };
+    // sin(±0) = ±0 (the reduction's TwoSum turns −0 into +0).
+    if x == 0.0 {
+        x
+    } else {
+        v
+    }
+}
+
+/// cos x for |x| ≤ [`TRIG_LIMIT`], like [`sin_reduced`] a quarter turn on.
+#[inline(always)]
+pub fn cos_reduced(x: f64) -> f64 {
+    let (r, q) = reduce_quarter_turns(x);
+    let (s, c) = sincos_kernel(r);
+    let v = if q & 1 == 0 { c } else { s };
+    if (q + 1) & 2 == 0 {
+        v
+    } else {
+        -v
+    }
+}
+
+/// sin x for every x: [`sin_reduced`], libm's beyond [`TRIG_LIMIT`] and for non-finite x.
+#[inline(always)]
+pub fn sin(x: f64) -> f64 {
+    if x.abs() <= TRIG_LIMIT {
+        sin_reduced(x)
+    } else {
+        x.sin()
+    }
+}
+
+/// cos x for every x (see [`sin`]).
+#[inline(always)]
+pub fn cos(x: f64) -> f64 {
+    if x.abs() <= TRIG_LIMIT {
+        cos_reduced(x)
+    } else {
+        x.cos()
     }
 }

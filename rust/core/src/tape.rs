@@ -533,13 +533,27 @@ pub(crate) fn apply<const L: usize>(op: Op, a: &[f64; L], b: &[f64; L], imm: u32
         Op::Sqrt => map1(a, f64::sqrt),
         Op::Exp => map1(a, math::exp),
         Op::Log => map1(a, math::ln),
-        Op::Sin => map1(a, f64::sin),
-        Op::Cos => map1(a, f64::cos),
+        Op::Sin => trig(a, math::sin_reduced, f64::sin),
+        Op::Cos => trig(a, math::cos_reduced, f64::cos),
         Op::Tan => map1(a, f64::tan),
         Op::Tanh => map1(a, f64::tanh),
         Op::Abs => map1(a, f64::abs),
         Op::Const | Op::Load => [0.0; L],
     }
+}
+
+/// A trigonometric function on every lane: the engine's own (vectorized) where
+/// |x| ≤ [`math::TRIG_LIMIT`], libm's on the rare lanes beyond — per element exactly
+/// [`math::sin`] (or cos).
+#[inline(always)]
+fn trig<const L: usize>(a: &[f64; L], reduced: impl Fn(f64) -> f64, libm: impl Fn(f64) -> f64) -> [f64; L] {
+    let mut out = map1(a, reduced);
+    for l in 0..L {
+        if !(a[l].abs() <= math::TRIG_LIMIT) {
+            out[l] = libm(a[l]);
+        }
+    }
+    out
 }
 
 #[inline(always)]

@@ -489,3 +489,75 @@ fn ln_special_values() {
     assert!(ulps_signed(math::ln(f64::from_bits(1)), f64::from_bits(1).ln()) <= 1);
     assert!(ulps_signed(math::ln(f64::MAX), f64::MAX.ln()) <= 1);
 }
+
+/// Distance in representable doubles between two finite doubles of any sign (the number of
+/// doubles between them; across 0 the two signs' counts add up).
+fn ulps_across_zero(a: f64, b: f64) -> u64 {
+    fn key(x: f64) -> i64 {
+        let b = x.to_bits() as i64;
+        if b < 0 {
+            i64::MIN - b
+        } else {
+            b
+        }
+    }
+    key(a).abs_diff(key(b))
+}
+
+/// The largest distance in ulps between `ours` and libm's `theirs` over `xs`, with its x.
+fn worst(xs: impl Iterator<Item = f64>, ours: fn(f64) -> f64, theirs: fn(f64) -> f64) -> (u64, f64, usize) {
+    let (mut d_max, mut at, mut n) = (0u64, 0.0f64, 0usize);
+    for x in xs {
+        let (a, b) = (ours(x), theirs(x));
+        n += 1;
+        assert_eq!(a.is_nan(), b.is_nan(), "NaN at x = {x:e}: {a} vs {b}");
+        if a.is_nan() {
+            continue;
+        }
+        let d = ulps_across_zero(a, b);
+        if d > d_max {
+            d_max = d;
+            at = x;
+        }
+    }
+    (d_max, at, n)
+}
+
+/// sin and cos against libm on 10⁶ points each: uniform over a few turns, over ±10⁵ (the
+/// reduction's hard part: r = x − k·π/2 near a multiple), and near 0 (powers of two and their
+/// neighbours). The bound the README states: within 1 ulp of libm; at and beyond
+/// `math::TRIG_LIMIT`, and for non-finite x, libm's own value.
+#[test]
+fn sin_and_cos_against_libm() {
+    let mut rng = Rng(0x5EED_0F_7A1C);
+    let mut turns: Vec<f64> = (0..600_000).map(|_| rng.uniform(-20.0, 20.0)).collect();
+    turns.extend((0..350_000).map(|_| rng.uniform(-1e5, 1e5)));
+    let mut x = 1.0f64;
+    while x > 1e-300 {
+        for v in [x, next_up(x), next_down(x), 3.0 * x, -x, -0.7 * x] {
+            turns.push(v);
+        }
+        x *= 0.5;
+    }
+    while turns.len() < 1_000_000 {
+        turns.push(rng.uniform(-std::f64::consts::PI, std::f64::consts::PI));
+    }
+    let cases: [(&str, fn(f64) -> f64, fn(f64) -> f64, u64); 2] = [("sin", math::sin, f64::sin, 1), ("cos", math::cos, f64::cos, 1)];
+    for (name, ours, theirs, bound) in cases {
+        let (d, at, n) = worst(turns.iter().copied(), ours, theirs);
+        println!("{name}: {n} points, max {d} ulp from libm (at x = {at:e})");
+        assert!(d <= bound, "{name}: {d} ulp at x = {at:e}: {} vs libm {}", ours(at), theirs(at));
+    }
+    // Special values: signed zeros kept, NaN and ±inf as libm, the limit and beyond by libm.
+    for v in [0.0, -0.0] {
+        assert_eq!(math::sin(v).to_bits(), v.to_bits());
+        assert_eq!(math::cos(v), 1.0);
+    }
+    for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        assert!(math::sin(v).is_nan() && math::cos(v).is_nan());
+    }
+    for v in [math::TRIG_LIMIT * 1.5, 1e10, -3e300] {
+        assert_eq!(math::sin(v).to_bits(), v.sin().to_bits());
+        assert_eq!(math::cos(v).to_bits(), v.cos().to_bits());
+    }
+}
