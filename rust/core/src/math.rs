@@ -9,7 +9,7 @@
 //! once), and [`powi`] is binary powering with the same multiplications on every lane.
 //! [`sin`] and [`cos`] (robot and pendulum models are built from them) reduce the argument by
 //! Cody–Waite's three-part π/2 with the middle rounding recovered by TwoSum and evaluate Taylor
-//! polynomials on |r| ≤ π/4, selecting the quadrant without branches: within 1 ulp of libm on
+//! polynomials on |r| ≤ π/4 (Estrin's scheme), selecting the quadrant without branches: within 1 ulp of libm on
 //! 10⁶ points; beyond |x| = [`TRIG_LIMIT`] they return libm's value. `tan`, `tanh` and `powf`
 //! still call libm.
 
@@ -169,11 +169,10 @@ pub const TRIG_LIMIT: f64 = 8.0e5;
 
 /// x = k·π/2 + r with |r| ≲ π/4 (for |x| ≤ [`TRIG_LIMIT`]): r to within about an ulp of its
 /// own (x − k·PIO2_1 is exact, the next subtraction's rounding error is recovered by TwoSum),
-/// and k mod 4.
+/// and the bits of k + 1.5·2⁵² (whose lowest two are k mod 4: the shift's are zero).
 #[inline(always)]
-fn reduce_quarter_turns(x: f64) -> (f64, i64) {
+fn reduce_quarter_turns(x: f64) -> (f64, u64) {
     let kd = x * std::f64::consts::FRAC_2_PI + ROUND_SHIFT;
-    let k = (kd.to_bits() as i64).wrapping_sub(ROUND_SHIFT.to_bits() as i64);
     let kf = kd - ROUND_SHIFT;
     let t = x - kf * PIO2_1;
     let w = kf * PIO2_2;
@@ -181,7 +180,20 @@ fn reduce_quarter_turns(x: f64) -> (f64, i64) {
     let s = t - w;
     let bb = s - t;
     let err = (t - (s - bb)) + (-w - bb);
-    (s + (err - kf * PIO2_3), k & 3)
+    (s + (err - kf * PIO2_3), kd.to_bits())
+}
+
+/// sin x (quarter = 0) or cos x (quarter = 1) from the reduction: the kernel value of the
+/// right parity, its sign flipped in the lower half-turns. Integer masks only (AND, shift,
+/// XOR, negate), so it vectorizes even without 64-bit compares (SSE2).
+#[inline(always)]
+fn sincos_select(x: f64, quarter: u64) -> f64 {
+    let (r, kbits) = reduce_quarter_turns(x);
+    let (s, c) = sincos_kernel(r);
+    let q = kbits.wrapping_add(quarter);
+    let odd = (q & 1).wrapping_neg(); // all ones in odd quadrants
+    let v = (c.to_bits() & odd) | (s.to_bits() & !odd);
+    f64::from_bits(v ^ ((q & 2) << 62))
 }
 
 /// Taylor coefficients (−1)^i/(2i+1)! of sin, i = 1 … 8 (to r¹⁷; the remainder on |r| ≤ π/4
@@ -208,14 +220,16 @@ const COS_C: [f64; 8] = [
     -1.0 / 6_402_373_705_728_000.0,
 ];
 
-/// Horner's scheme for Σ c_i z^i.
+/// Σ c_i z^i by Estrin's scheme (a dependency chain of depth 3 instead of Horner's 7, so the
+/// lanes' multiplies overlap; the terms are scaled by z ≤ 0.62 against the kernel's leading
+/// ones, so their rounding stays far below the result's ulp).
 #[inline(always)]
-fn horner(c: &[f64; 8], z: f64) -> f64 {
-    let mut p = c[7];
-    for &ci in c[..7].iter().rev() {
-        p = p * z + ci;
-    }
-    p
+fn estrin(c: &[f64; 8], z: f64) -> f64 {
+    let z2 = z * z;
+    let z4 = z2 * z2;
+    let a = (c[0] + c[1] * z) + z2 * (c[2] + c[3] * z);
+    let b = (c[4] + c[5] * z) + z2 * (c[6] + c[7] * z);
+    a + z4 * b
 }
 
 /// (sin r, cos r) on |r| ≲ π/4: sin r = r + r·z·P(z) and cos r = 1 − z/2 + z²·Q(z), z = r²,
@@ -223,10 +237,10 @@ fn horner(c: &[f64; 8], z: f64) -> f64 {
 #[inline(always)]
 fn sincos_kernel(r: f64) -> (f64, f64) {
     let z = r * r;
-    let s = r + (r * z) * horner(&SIN_C, z);
+    let s = r + (r * z) * estrin(&SIN_C, z);
     let hz = 0.5 * z;
     let w = 1.0 - hz;
-    let c = w + (((1.0 - w) - hz) + (z * z) * horner(&COS_C, z));
+    let c = w + (((1.0 - w) - hz) + (z * z) * estrin(&COS_C, z));
     (s, c)
 }
 
@@ -234,10 +248,7 @@ fn sincos_kernel(r: f64) -> (f64, f64) {
 /// vectorizes; within 1 ulp of libm on 10⁶ points (`tests/math.rs`). Use [`sin`] for any x.
 #[inline(always)]
 pub fn sin_reduced(x: f64) -> f64 {
-    let (r, q) = reduce_quarter_turns(x);
-    let (s, c) = sincos_kernel(r);
-    let v = if q & 1 == 0 { s } else { c };
-    let v = if q & 2 == 0 { v } else { -v };
+    let v = sincos_select(x, 0);
     // sin(±0) = ±0 (the reduction's TwoSum turns −0 into +0).
     if x == 0.0 {
         x
@@ -249,14 +260,7 @@ pub fn sin_reduced(x: f64) -> f64 {
 /// cos x for |x| ≤ [`TRIG_LIMIT`], like [`sin_reduced`] a quarter turn on.
 #[inline(always)]
 pub fn cos_reduced(x: f64) -> f64 {
-    let (r, q) = reduce_quarter_turns(x);
-    let (s, c) = sincos_kernel(r);
-    let v = if q & 1 == 0 { c } else { s };
-    if (q + 1) & 2 == 0 {
-        v
-    } else {
-        -v
-    }
+    sincos_select(x, 1)
 }
 
 /// sin x for every x: [`sin_reduced`], libm's beyond [`TRIG_LIMIT`] and for non-finite x.
