@@ -218,7 +218,7 @@ def test_bad_estimation_input_is_refused(oscillator, cstr_loop):
         (dict(sample_time=0.1, measurement=meas, initial_error={"x3": 1.0}), "none of the states"),
         (dict(sample_time=0.1, measurement=meas, initial_error=[np.nan, 0.0]), "finite numbers"),
         (dict(sample_time=0.1, measurement=meas, process_noise=[-1.0, 0.0]), "process_noise must be >= 0"),
-        (dict(sample_time=0.1, measurement=meas, noise_seed=-1), "seed must be an integer"),
+        (dict(sample_time=0.1, measurement=meas, noise_seed=-1), "seed must be a non-negative integer"),
         (dict(sample_time=0.1, measurement=meas, noise_scale="level"), "names no scenario value"),
         (dict(sample_time=0.1, measurement=Measurement(cstr_loop[0], ["T"])), "another model"),
     ]
@@ -226,9 +226,9 @@ def test_bad_estimation_input_is_refused(oscillator, cstr_loop):
         with pytest.raises(InvalidInput, match=want):
             ClosedLoop(lin, op, K, **kw)
     cl = ClosedLoop(lin, op, K, sample_time=0.1, measurement=meas)
-    with pytest.raises(InvalidInput, match="sample must be an integer"):
+    with pytest.raises(InvalidInput, match="sample must be a non-negative integer"):
         cl.simulate([1.0, 0.0], [0.0, 1.0], sample=-2)
-    with pytest.raises(InvalidInput, match="first_sample must be an integer"):
+    with pytest.raises(InvalidInput, match="first_sample must be a non-negative integer"):
         cl.sweep(np.ones((2, 1)), [1.0, 0.0], 1.0, first_sample=1.5)
 
 

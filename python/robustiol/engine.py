@@ -79,6 +79,8 @@ STATE_METRICS: frozenset[str] = frozenset(row[0] for row in METRIC_TABLE if row[
 #: The integration methods (name, adaptive, order, error order, reference) of the engine.
 METHODS: tuple[tuple[str, bool, int, int, str], ...] = tuple(tuple(row) for row in _core.METHODS)  # type: ignore[misc]
 _DEFAULTS = dict(_core.SOLVER_DEFAULTS)
+#: The largest noise seed and study sample index (the engine keys its noise by u64s).
+U64_MAX = 2**64 - 1
 
 
 @dataclass(frozen=True)
@@ -617,10 +619,7 @@ class Simulator:
             if key not in spec:
                 raise InvalidInput(f"estimator: {key} ({size}×{size}) is required")
             out[key] = _matrix(spec[key], size, size, f"estimator {key}")
-        seed = spec.get("seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**64:
-            raise InvalidInput(f"estimator seed must be an integer in [0, 2**64), got {seed!r}")
-        out["seed"] = int(seed)
+        out["seed"] = checks.integer(spec.get("seed", 0), "estimator seed", minimum=0, maximum=U64_MAX)
         scen = list(self.signals.scenario) if self.signals is not None else []
         for key, col in (("error_scale", "error_column"), ("noise_scale", "noise_column")):
             name = spec.get(key)
@@ -783,7 +782,7 @@ class Simulator:
         tv = _times(t)
         th = self.parameters.vector(theta)
         self._check_box(th[None, :], allow_outside_box)
-        out = self._engine.simulate(x0v, th, tv, t0=0.0, sample=_sample_index(sample, "sample"), **opts.engine_kwargs())
+        out = self._engine.simulate(x0v, th, tv, t0=0.0, sample=checks.integer(sample, "sample", minimum=0, maximum=U64_MAX), **opts.engine_kwargs())
         return Trajectory(
             t=tv,
             x=out["x"],
@@ -875,7 +874,7 @@ class Simulator:
                 threads=nthreads,
                 control=control,
                 progress=progress,
-                first_sample=_sample_index(first_sample, "first_sample"),
+                first_sample=checks.integer(first_sample, "first_sample", minimum=0, maximum=U64_MAX),
                 **opts.engine_kwargs(),
             )
         except Interrupted as exc:
@@ -919,13 +918,6 @@ class Simulator:
         th = threading.Thread(target=run, daemon=True)
         th.start()
         return th, box, control
-
-
-def _sample_index(v: Any, name: str) -> int:
-    """A study's sample index: an integer in [0, 2**64)."""
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= int(v) < 2**64:
-        raise InvalidInput(f"{name} must be an integer >= 0, got {v!r}")
-    return int(v)
 
 
 def _with_scenario(space: ParameterSpace, signals: CompiledSignals) -> ParameterSpace:
