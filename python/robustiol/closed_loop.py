@@ -406,11 +406,9 @@ class ClosedLoop:
             x0_error=e0, process_sigma=sw, seed=seed, noise_scale=noise_scale, error_scale=error_scale,
         )
         if isinstance(estimator, HighGainObserver):
-            eps = estimator.eps
-            if not isinstance(eps, str):
-                eps = checks.number(eps, "HighGainObserver eps", positive=True)
+            # ε (a number or a scenario value's name) is validated by the Simulator.
             out["high_gain"] = dict(chains=list(lin.relative_degrees), gains=estimator.chain_gains(lin.relative_degrees),
-                                    eps=eps)
+                                    eps=estimator.eps)
             return out
         Q, R, P0 = estimator.resolve(measurement, op, initial_error=e0, process_noise=sw)
         out.update(R=R, Q=Q, P0=P0)
