@@ -43,6 +43,7 @@ __all__ = [
     "METRIC_TABLE",
     "STATE_METRICS",
     "ESTIMATION_METRICS",
+    "CODEGEN",
     "METHODS",
     "STATUS_DESCRIPTIONS",
     "CANCELLED",
@@ -72,6 +73,9 @@ QUADRATURES: tuple[str, ...] = tuple(row[0] for row in METRIC_TABLE if row[2] ==
 #: and left out of studies, without one).
 ESTIMATION_METRICS: frozenset[str] = frozenset({"est_ise", "final_est_err"})
 assert ESTIMATION_METRICS <= set(METRICS), "the engine's table names the estimation metrics"
+#: What can evaluate the tape in sweeps (``Simulator(codegen=...)``): machine code or the
+#: interpreter, bitwise the same results.
+CODEGEN: tuple[str, ...] = ("native", "interpreter")
 #: Metrics with one value per trajectory (the others have one per output, input or state).
 SCALAR_METRICS: frozenset[str] = frozenset(row[0] for row in METRIC_TABLE if row[1] == "one")
 #: Metrics with one value per state (the others per output or input, or one).
@@ -470,6 +474,12 @@ class Simulator:
         (a tape compiled with ``z_inverse``; R, Q, P0 then unused): a mapping of ``chains`` (the
         r_i), ``gains`` (Σr_i,) and ``eps`` (a number, or a scenario value's name). Without a
         ``sample_time`` only a high-gain observer on noise-free sensors runs (continuously).
+    codegen : {"native", "interpreter"}, optional
+        What evaluates the compiled tape in sweeps and studies: machine code generated when the
+        simulator is built (``"native"``, the default unless the environment sets
+        ``ROBUSTIOL_CODEGEN=interpreter``) or the engine's interpreter. Both give bitwise the same
+        results; where machine code cannot be generated the interpreter runs (see
+        :attr:`codegen`). Single trajectories (:meth:`simulate`) are always interpreted.
 
     Attributes
     ----------
@@ -508,14 +518,17 @@ class Simulator:
         signals: CompiledSignals | None = None,
         discrete_integral: bool = False,
         estimator: Mapping[str, Any] | None = None,
+        codegen: str | None = None,
     ):
         c = compiled
+        if codegen is not None and codegen not in CODEGEN:
+            raise InvalidInput(f"codegen must be one of {list(CODEGEN)} (or None: the default), got {codegen!r}")
         self.arguments: dict[str, Any] = dict(
             K=K, z_ref=z_ref, y_ref=y_ref, u_ref=u_ref, theta_nominal=theta_nominal, parameters=parameters, Ki=Ki,
             u_min=u_min, u_max=u_max, x_min=x_min, x_max=x_max, settle_rel=settle_rel,
             settle_abs=settle_abs, constants=dict(constants or {}), quadratures=tuple(quadratures),
             K_aw=K_aw, sample_time=sample_time, delay=delay, signals=signals, discrete_integral=discrete_integral,
-            estimator=None if estimator is None else dict(estimator),
+            estimator=None if estimator is None else dict(estimator), codegen=codegen,
         )
         if signals is not None and not isinstance(signals, CompiledSignals):
             raise InvalidInput(f"signals must be robustiol.signals.CompiledSignals, got {type(signals).__name__}")
@@ -673,6 +686,7 @@ class Simulator:
             discrete_integral=self.discrete_integral,
             signals=None if self.signals is None else self.signals.engine_dict(),
             estimator=self.estimator,
+            codegen=self.arguments.get("codegen"),
             **self._limits,
         )
 
@@ -717,6 +731,13 @@ class Simulator:
     def engine(self) -> _core.ClosedLoopEngine:
         """The engine object (for advanced use)."""
         return self._engine
+
+    @property
+    def codegen(self) -> str:
+        """What runs the tape in sweeps: ``"native"`` (machine code) or ``"interpreter"``
+        (asked for, or where machine code could not be generated: then
+        ``engine.codegen_error`` says why)."""
+        return self._engine.codegen
 
     @property
     def metric_widths(self) -> dict[str, int]:

@@ -21,13 +21,15 @@ use std::time::{Duration, Instant};
 
 use criterion::{BenchmarkId, Criterion, SamplingMode, Throughput};
 use native::{a2_samples, Fixture, Native, SEED, WIDTH};
-use robustiol_core::{sweep, ClosedLoop, Control, SolveOptions, Status};
+use robustiol_core::{sweep, ClosedLoop, Codegen, Control, SolveOptions, Status};
 
 const N_TRAJ: usize = 512;
 const N_SWEEP: usize = 4096;
 
 struct Case {
+    /// The engine with its kernels as machine code (the default) and interpreted.
     cl: ClosedLoop,
+    interp: ClosedLoop,
     native: Native,
     opts: SolveOptions,
     x0: [f64; 3],
@@ -38,7 +40,8 @@ impl Case {
     fn new() -> Case {
         let fx = Fixture::load();
         Case {
-            cl: fx.closed_loop(),
+            cl: fx.closed_loop_with(Codegen::Native),
+            interp: fx.closed_loop_with(Codegen::Interpreter),
             native: fx.native(),
             opts: fx.options(),
             x0: [fx.x0[0], fx.x0[1], fx.x0[2]],
@@ -48,6 +51,10 @@ impl Case {
 
     fn engine(&self, n: usize, threads: usize) -> robustiol_core::SweepOutput {
         sweep(&self.cl, &self.a2[..n], &self.x0, n, &self.opts, Some(threads), &Control::new()).expect("sweep")
+    }
+
+    fn interpreted(&self, n: usize) -> robustiol_core::SweepOutput {
+        sweep(&self.interp, &self.a2[..n], &self.x0, n, &self.opts, Some(1), &Control::new()).expect("sweep")
     }
 
     fn native(&self, n: usize, metrics: &mut [f64], status: &mut [u8]) {
@@ -63,10 +70,11 @@ impl Case {
         assert_eq!(bad, 0, "engine: {bad} of {N_SWEEP} samples did not end ok");
         let one = self.engine(N_TRAJ, 1);
         assert_eq!(one.status[..], out.status[..N_TRAJ]);
-        assert!(
-            one.metrics.iter().zip(&out.metrics).all(|(a, b)| a.to_bits() == b.to_bits()),
-            "engine: 1 and 2 threads give different results"
-        );
+        let same_bits = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()));
+        assert!(same_bits(&one.metrics, &out.metrics), "engine: 1 and 2 threads give different results");
+        assert_eq!(self.cl.codegen().0, "native", "machine code unavailable: {:?}", self.cl.codegen().1);
+        let interp = self.interpreted(N_TRAJ);
+        assert!(same_bits(&interp.metrics, &one.metrics), "engine: machine code and interpreter differ");
         let mut m = vec![0.0; N_SWEEP * WIDTH];
         let mut st = vec![0u8; N_SWEEP];
         self.native(N_SWEEP, &mut m, &mut st);
@@ -88,6 +96,7 @@ fn per_trajectory(c: &mut Criterion, case: &Case) {
         .measurement_time(Duration::from_secs(3))
         .throughput(Throughput::Elements(N_TRAJ as u64));
     g.bench_function("engine_1thread", |b| b.iter(|| black_box(case.engine(N_TRAJ, 1))));
+    g.bench_function("engine_interpreted_1thread", |b| b.iter(|| black_box(case.interpreted(N_TRAJ))));
     let mut m = vec![0.0; N_TRAJ * WIDTH];
     let mut st = vec![0u8; N_TRAJ];
     g.bench_function("native", |b| {
@@ -134,10 +143,13 @@ fn summary(case: &Case, (mean_steps, same): (f64, usize)) {
     const ROUNDS: usize = 15;
     let mut m = vec![0.0; N_TRAJ * WIDTH];
     let mut st = vec![0u8; N_TRAJ];
-    let (mut eng, mut nat) = (Vec::new(), Vec::new());
+    let (mut eng, mut nat, mut int) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..ROUNDS {
         eng.push(secs(|| {
             black_box(case.engine(N_TRAJ, 1));
+        }) / N_TRAJ as f64);
+        int.push(secs(|| {
+            black_box(case.interpreted(N_TRAJ));
         }) / N_TRAJ as f64);
         nat.push(secs(|| {
             case.native(N_TRAJ, &mut m, &mut st);
@@ -153,7 +165,7 @@ fn summary(case: &Case, (mean_steps, same): (f64, usize)) {
             black_box(case.engine(N_SWEEP, 2));
         }));
     }
-    let ((e, e_min), (n, n_min)) = (med_min(eng), med_min(nat));
+    let ((e, e_min), (n, n_min), (i, i_min)) = (med_min(eng), med_min(nat), med_min(int));
     let ((t1, t1_min), (t2, t2_min)) = (med_min(t1), med_min(t2));
     println!();
     println!(
@@ -169,6 +181,14 @@ fn summary(case: &Case, (mean_steps, same): (f64, usize)) {
         n_min * 1e6,
         e / n,
         e_min / n_min
+    );
+    println!(
+        "kernels as machine code against the interpreter (same sweep, bitwise the same results): \
+         interpreted {:.2} | {:.2} µs, machine code / interpreted = {:.3} | {:.3}",
+        i * 1e6,
+        i_min * 1e6,
+        e / i,
+        e_min / i_min
     );
     println!(
         "sweep N = {N_SWEEP} (median | min of 5 interleaved runs): 1 thread {:.0} | {:.0} traj/s, \

@@ -33,6 +33,7 @@ use crate::kernel::{Kernel, KernelLanes};
 use crate::linalg::solve_lanes;
 use crate::metrics::{self, Layout, Targets, Tracker};
 use crate::signal::Target;
+use crate::codegen::Codegen;
 use crate::spec::{check_finite, ClosedLoopSpec};
 use crate::status::Status;
 use crate::tape::Program;
@@ -65,6 +66,9 @@ pub struct ClosedLoop {
     n_est: usize,
     n_filter: usize,
     n_lags: usize,
+    /// Why the kernels are interpreted although machine code was asked for (None: they run
+    /// as asked).
+    codegen_error: Option<String>,
 }
 
 impl ClosedLoop {
@@ -103,7 +107,7 @@ impl ClosedLoop {
         let varying: Vec<bool> = (0..program.n_slots())
             .map(|i| i < s.n || i >= hat || slots.iter().any(|e| s.n + e.0 == i))
             .collect();
-        let kernel = Kernel::new(&program, &varying)?;
+        let mut kernel = Kernel::new(&program, &varying)?;
         let out_reg = kernel.outputs().to_vec();
         let chan_slot = s
             .signals
@@ -114,10 +118,20 @@ impl ClosedLoop {
                 _ => 0,
             })
             .collect();
-        let sig_kernel = match &s.signals.program {
+        let mut sig_kernel = match &s.signals.program {
             Some(prog) => Some(Kernel::new(prog, &[true])?),
             None => None,
         };
+        // Machine code for both kernels, or (on any failure) the interpreter for both.
+        let mut codegen_error = None;
+        if s.codegen == Codegen::Native {
+            let compiled = kernel.compile_native().and_then(|_| sig_kernel.as_mut().map_or(Ok(()), |k| k.compile_native()));
+            if let Err(e) = compiled {
+                kernel = kernel.interpreted();
+                sig_kernel = sig_kernel.map(|k| k.interpreted());
+                codegen_error = Some(e);
+            }
+        }
         Ok(ClosedLoop {
             program,
             kernel,
@@ -133,11 +147,21 @@ impl ClosedLoop {
             n_est,
             n_filter,
             n_lags,
+            codegen_error,
         })
     }
 
     pub fn spec(&self) -> &ClosedLoopSpec {
         &self.spec
+    }
+    /// The evaluator the sweeps run the kernels on: `"native"` (machine code) or
+    /// `"interpreter"`, with the reason where machine code was asked for but could not be
+    /// generated. (Single-trajectory `simulate` always interprets: one lane.)
+    pub fn codegen(&self) -> (&'static str, Option<&str>) {
+        match (self.kernel.is_native(), &self.codegen_error) {
+            (true, _) => ("native", None),
+            (false, e) => ("interpreter", e.as_deref()),
+        }
     }
     pub fn program(&self) -> &Program {
         &self.program

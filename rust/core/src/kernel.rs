@@ -14,15 +14,20 @@
 //! Every kernel computes bitwise the same outputs as [`Program::eval`] (the same operations
 //! on the same operands in the same order; property-tested in `tests/tape_fuzz.rs`).
 
+use std::sync::Arc;
+
+use crate::codegen::{self, Native};
 use crate::error::{Error, Result};
 use crate::tape::{apply, Arity, Op, Program};
 
+/// A kernel instruction: `regs[dst] = op(regs[a], regs[b])`; `b` is the exponent of `PowI`
+/// (and unused by other unary ops).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct KInstr {
-    op: Op,
-    dst: u32,
-    a: u32,
-    b: u32,
+pub(crate) struct KInstr {
+    pub(crate) op: Op,
+    pub(crate) dst: u32,
+    pub(crate) a: u32,
+    pub(crate) b: u32,
 }
 
 /// A program rewritten into prelude and body over one register file (see module docs).
@@ -35,6 +40,8 @@ pub struct Kernel {
     prelude: Vec<KInstr>,
     body: Vec<KInstr>,
     outputs: Vec<usize>,
+    /// Machine code for prelude and body on [`codegen::LANES`] lanes, once compiled.
+    native: Option<Arc<Native>>,
 }
 
 /// The register file of a [`Kernel`] over `L` lanes. Registers `0..n_slots` are the input
@@ -286,6 +293,7 @@ impl Kernel {
             prelude,
             body,
             outputs,
+            native: None,
         };
         k.check()?;
         Ok(k)
@@ -313,16 +321,60 @@ impl Kernel {
         KernelLanes { regs }
     }
 
+    /// Compiles prelude and body to machine code (see [`crate::codegen`]); afterwards both
+    /// run it whenever they are called on [`codegen::LANES`] lanes, with bitwise the
+    /// interpreter's results. On error (the reason is returned) the kernel keeps interpreting.
+    pub fn compile_native(&mut self) -> std::result::Result<(), String> {
+        let native = codegen::compile(self.n_regs, &self.prelude, &self.body, &self.outputs)?;
+        self.native = Some(Arc::new(native));
+        Ok(())
+    }
+
+    /// Whether prelude and body run as machine code on [`codegen::LANES`] lanes.
+    pub fn is_native(&self) -> bool {
+        self.native.is_some()
+    }
+
+    /// The same kernel without its machine code (always interpreted).
+    pub fn interpreted(&self) -> Kernel {
+        Kernel { native: None, ..self.clone() }
+    }
+
     /// Recomputes the invariant values; call after changing any non-varying slot.
     #[inline(always)]
     pub fn run_prelude<const L: usize>(&self, ws: &mut KernelLanes<L>) {
+        if let Some(regs) = self.native_regs(ws) {
+            // SAFETY: `native_regs` gave a register file of at least n_regs registers of
+            // `codegen::LANES` lanes, the shape the code was compiled for.
+            unsafe { self.native.as_ref().map(|n| n.prelude(regs)) };
+            return;
+        }
         exec(&self.prelude, &mut ws.regs, self.n_regs);
     }
 
     /// Evaluates the body: outputs are then at `ws.regs[self.outputs()[i]]`.
     #[inline(always)]
     pub fn run_body<const L: usize>(&self, ws: &mut KernelLanes<L>) {
+        if let Some(regs) = self.native_regs(ws) {
+            // SAFETY: as in `run_prelude`.
+            unsafe { self.native.as_ref().map(|n| n.body(regs)) };
+            return;
+        }
         exec(&self.body, &mut ws.regs, self.n_regs);
+    }
+
+    /// With machine code and `L` = [`codegen::LANES`]: the register file, grown to n_regs,
+    /// viewed at the compiled lane count.
+    #[inline(always)]
+    fn native_regs<'w, const L: usize>(&self, ws: &'w mut KernelLanes<L>) -> Option<&'w mut [[f64; codegen::LANES]]> {
+        if L != codegen::LANES || self.native.is_none() {
+            return None;
+        }
+        if ws.regs.len() < self.n_regs {
+            ws.regs.resize(self.n_regs, [0.0; L]);
+        }
+        // SAFETY: L == codegen::LANES, so [f64; L] and [f64; LANES] are the same type.
+        Some(unsafe { std::slice::from_raw_parts_mut(ws.regs.as_mut_ptr() as *mut [f64; codegen::LANES], ws.regs.len()) })
     }
 
     /// Register index of each output.

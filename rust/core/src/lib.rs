@@ -12,6 +12,8 @@
 //!   interpreter's, Jacobians by the chain rule);
 //! * [`kernel`] — a program specialized for the integrator: invariant work hoisted to a
 //!   prelude, registers by liveness, bitwise the same outputs;
+//! * [`codegen`] — a kernel's prelude and body compiled to SIMD machine code by Cranelift,
+//!   bitwise the interpreter's results (the interpreter stays the reference and fallback);
 //! * [`math`] — branch-free `exp`, `ln`, `powi`, `sin`, `cos` that vectorize over lanes (within
 //!   2 ulp of libm);
 //! * [`simd`] — which instruction set the hot loop runs on (AVX2 or portable, bitwise equal);
@@ -40,6 +42,7 @@
 
 pub mod bound;
 pub mod closed_loop;
+pub mod codegen;
 pub mod control;
 pub mod error;
 pub mod estimate;
@@ -60,6 +63,7 @@ pub mod tape;
 
 pub use bound::{maximize, MaximizeOptions, Maximum, Objective};
 pub use closed_loop::{ClosedLoop, Trajectory};
+pub use codegen::Codegen;
 pub use control::Control;
 pub use error::{try_filled, Error, ProgramError, Result};
 pub use estimate::Estimator;

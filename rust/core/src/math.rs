@@ -14,20 +14,20 @@
 //! still call libm.
 
 /// log2(e).
-const LOG2_E: f64 = std::f64::consts::LOG2_E;
+pub(crate) const LOG2_E: f64 = std::f64::consts::LOG2_E;
 /// ln 2 split in a high part with trailing zero bits (so k·LN2_HI is exact for |k| < 2^11)
 /// and the remainder (Cody & Waite 1980).
-const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-01;
-const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+pub(crate) const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-01;
+pub(crate) const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
 /// 1.5 · 2^52: adding it rounds a double of magnitude < 2^51 to an integer in the low mantissa bits.
-const ROUND_SHIFT: f64 = 6_755_399_441_055_744.0;
+pub(crate) const ROUND_SHIFT: f64 = 6_755_399_441_055_744.0;
 /// Above this, exp overflows; below `UNDERFLOW`, it is 0 even as a subnormal.
-const OVERFLOW: f64 = 709.782_712_893_383_973_096;
-const UNDERFLOW: f64 = -745.133_219_101_941_108_420;
+pub(crate) const OVERFLOW: f64 = 709.782_712_893_383_973_096;
+pub(crate) const UNDERFLOW: f64 = -745.133_219_101_941_108_420;
 
 /// Taylor coefficients 1/k! for k = 2..=13 of exp(r) on |r| ≤ ln2/2; the truncation error is
 /// below 5e-18, far under half an ulp.
-const INV_FACT: [f64; 12] = [
+pub(crate) const INV_FACT: [f64; 12] = [
     1.0 / 2.0,
     1.0 / 6.0,
     1.0 / 24.0,
@@ -117,9 +117,9 @@ pub fn powi(x: f64, n: i32) -> f64 {
 }
 
 /// sqrt(2), the upper end of the reduced mantissa range of [`ln`].
-const SQRT_2: f64 = std::f64::consts::SQRT_2;
+pub(crate) const SQRT_2: f64 = std::f64::consts::SQRT_2;
 /// 2^54, to lift subnormal arguments of [`ln`] into the normal range.
-const TWO_54: f64 = 18_014_398_509_481_984.0;
+pub(crate) const TWO_54: f64 = 18_014_398_509_481_984.0;
 
 /// ln x, branch-free like [`exp`]: x = 2^k·m with m ∈ [√2/2, √2), s = (m − 1)/(m + 1),
 /// ln m = 2 atanh s = 2s(1 + s²/3 + s⁴/5 + …) (|s| ≤ 0.1716, terms to s²²); the result is
@@ -158,9 +158,9 @@ pub fn ln(x: f64) -> f64 {
 
 /// π/2 = PIO2_1 + PIO2_2 + PIO2_3 (to 10⁻³⁷): the first two parts have 33 significant bits, so
 /// k·PIO2_1 and k·PIO2_2 are exact for |k| < 2²⁰ (Cody & Waite 1980's reduction).
-const PIO2_1: f64 = 1.570_796_326_734_125_6;
-const PIO2_2: f64 = 6.077_100_506_303_966e-11;
-const PIO2_3: f64 = 2.022_266_248_795_950_6e-21;
+pub(crate) const PIO2_1: f64 = 1.570_796_326_734_125_6;
+pub(crate) const PIO2_2: f64 = 6.077_100_506_303_966e-11;
+pub(crate) const PIO2_3: f64 = 2.022_266_248_795_950_6e-21;
 
 /// |x| up to which [`sin`] and [`cos`] reduce the argument themselves (k < 2¹⁹
 /// quarter turns); beyond it, and for non-finite x, they return libm's value (whose reduction
@@ -198,7 +198,7 @@ fn sincos_select(x: f64, quarter: u64) -> f64 {
 
 /// Taylor coefficients (−1)^i/(2i+1)! of sin, i = 1 … 8 (to r¹⁷; the remainder on |r| ≤ π/4
 /// is below 10⁻¹⁹ relative).
-const SIN_C: [f64; 8] = [
+pub(crate) const SIN_C: [f64; 8] = [
     -1.0 / 6.0,
     1.0 / 120.0,
     -1.0 / 5_040.0,
@@ -209,7 +209,7 @@ const SIN_C: [f64; 8] = [
     1.0 / 355_687_428_096_000.0,
 ];
 /// Taylor coefficients (−1)^i/(2i)! of cos, i = 2 … 9 (to r¹⁸).
-const COS_C: [f64; 8] = [
+pub(crate) const COS_C: [f64; 8] = [
     1.0 / 24.0,
     -1.0 / 720.0,
     1.0 / 40_320.0,

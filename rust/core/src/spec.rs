@@ -8,6 +8,7 @@
 //! [`crate::ClosedLoop::new`] builds anything; the right-hand side itself lives in
 //! `closed_loop.rs`.
 
+use crate::codegen::Codegen;
 use crate::error::{Error, Result};
 use crate::estimate::Estimator;
 use crate::metrics::Quadratures;
@@ -73,6 +74,10 @@ pub struct ClosedLoopSpec {
     /// The tape then reads x̂ (n slots after the constants), evaluates α_o, β_o and z at x̂,
     /// and has the estimator's outputs after z ([`Estimator::n_outputs`]). `None`: full state.
     pub estimator: Option<Estimator>,
+    /// Which evaluator runs the kernels: machine code ([`Codegen::Native`], the default
+    /// unless `ROBUSTIOL_CODEGEN=interpreter`) or the interpreter. Results are bitwise the
+    /// same; where code cannot be generated the loop interprets ([`crate::ClosedLoop::codegen`]).
+    pub codegen: Codegen,
 }
 
 impl ClosedLoopSpec {
@@ -103,6 +108,7 @@ impl ClosedLoopSpec {
             quadratures: Quadratures::default(),
             signals: Signals::default(),
             estimator: None,
+            codegen: Codegen::from_env(),
         }
     }
 

@@ -156,3 +156,34 @@ fn samples_are_reproducible_prefixes() {
     let mean = b.iter().sum::<f64>() / b.len() as f64;
     assert!((mean - 0.5 * (r.0 + r.1)).abs() < 0.1 * (r.1 - r.0), "mean {mean}");
 }
+
+#[test]
+fn machine_code_and_interpreter_give_bitwise_the_same_sweep() {
+    // The engine's two evaluators of the same kernels (`codegen.rs` and the interpreter), on
+    // 1 and 2 threads and across the portable/AVX2 builds of the loop around them.
+    use robustiol_core::Codegen;
+    let fx = Fixture::load();
+    let native = fx.closed_loop_with(Codegen::Native);
+    let interp = fx.closed_loop_with(Codegen::Interpreter);
+    #[cfg(target_arch = "x86_64")]
+    assert_eq!(native.codegen(), ("native", None), "machine code is available on x86-64");
+    assert_eq!(interp.codegen(), ("interpreter", None));
+    let n = 200;
+    let a2 = a2_samples(n, fx.a2_range, SEED + 7);
+    let x0 = [fx.x0[0], fx.x0[1], fx.x0[2]];
+    let opts = fx.options();
+    let run = |cl: &robustiol_core::ClosedLoop, threads| sweep(cl, &a2, &x0, n, &opts, Some(threads), &Control::new()).unwrap();
+    let want = run(&interp, 1);
+    assert!(want.status.iter().all(|&s| s == Status::Ok as u8));
+    for (cl, threads) in [(&native, 1), (&native, 2), (&interp, 2)] {
+        let got = run(cl, threads);
+        assert_eq!(got.status, want.status);
+        for (i, (a, b)) in got.metrics.iter().zip(&want.metrics).enumerate() {
+            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{:?} {threads} threads, entry {i}: {a:e} vs {b:e}", cl.codegen());
+        }
+    }
+    robustiol_core::simd::force(Some(robustiol_core::simd::Level::Portable));
+    let portable = run(&native, 1);
+    robustiol_core::simd::force(None);
+    assert!(portable.metrics.iter().zip(&want.metrics).all(|(a, b)| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())));
+}

@@ -554,6 +554,46 @@ proptest! {
     }
 
     #[test]
+    fn native_kernels_compute_the_interpreters_outputs_bitwise(p in valid_program(), mask in any::<u64>(), seed in any::<u64>()) {
+        // Machine code (codegen.rs) against the interpreter on the same kernel, 8 lanes:
+        // prelude and body, then the body again after the varying slots change.
+        let varying: Vec<bool> = (0..p.n_slots()).map(|s| mask >> (s % 64) & 1 == 1).collect();
+        let interp = Kernel::new(&p, &varying).unwrap();
+        let mut native = interp.clone();
+        native.compile_native().map_err(|e| TestCaseError::fail(format!("codegen: {e}")))?;
+        prop_assert!(native.is_native() && !interp.is_native());
+        let mut rng = Rng::new(seed);
+        let (mut wi, mut wn) = (interp.lanes::<8>(), native.lanes::<8>());
+        let mut inputs = random_inputs::<8>(&p, &mut rng);
+        for round in 0..2 {
+            for (l, row) in inputs.iter().enumerate() {
+                for (s, &v) in row.iter().enumerate() {
+                    wi.regs[s][l] = v;
+                    wn.regs[s][l] = v;
+                }
+            }
+            if round == 0 {
+                interp.run_prelude(&mut wi);
+                native.run_prelude(&mut wn);
+            }
+            interp.run_body(&mut wi);
+            native.run_body(&mut wn);
+            for &reg in interp.outputs() {
+                for l in 0..8 {
+                    prop_assert!(same(wi.regs[reg][l], wn.regs[reg][l]), "register {} lane {}: {:e} vs {:e}\n{:?}", reg, l, wi.regs[reg][l], wn.regs[reg][l], p);
+                }
+            }
+            for row in inputs.iter_mut() {
+                for (s, v) in row.iter_mut().enumerate() {
+                    if varying[s] {
+                        *v = rng.finite();
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn every_strict_prefix_of_a_valid_program_is_rejected(p in valid_program()) {
         let bytes = p.to_bytes();
         for n in 0..bytes.len() {

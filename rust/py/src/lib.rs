@@ -470,7 +470,7 @@ impl ClosedLoopEngine {
     #[pyo3(signature = (program, *, n, m, p, r, constants, k, z_ref, y_ref, u_ref, ki=None,
                         u_min=None, u_max=None, x_min=None, x_max=None, settle_rel=0.02,
                         settle_abs=None, quadratures=None, kaw=None, sample_time=None, delay=false,
-                        signals=None, discrete_integral=false, estimator=None))]
+                        signals=None, discrete_integral=false, estimator=None, codegen=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         program: PyRef<'_, Program>,
@@ -497,6 +497,7 @@ impl ClosedLoopEngine {
         signals: Option<&Bound<'_, PyDict>>,
         discrete_integral: bool,
         estimator: Option<&Bound<'_, PyDict>>,
+        codegen: Option<&str>,
     ) -> PyResult<Self> {
         let mut spec = core::ClosedLoopSpec::new(n, m, p, vec1("constants", constants)?, r, mat("K", k, m, r)?);
         spec.z_ref = vec1("z_ref", z_ref)?;
@@ -542,6 +543,11 @@ impl ClosedLoopEngine {
         if let Some(d) = estimator {
             spec.estimator = Some(estimator_from(d, n)?);
         }
+        if let Some(name) = codegen {
+            spec.codegen = core::Codegen::parse(name).ok_or_else(|| {
+                pyo3::exceptions::PyValueError::new_err(format!("codegen must be 'native' or 'interpreter', got {name:?}"))
+            })?;
+        }
         let cl = core::ClosedLoop::new((*program.inner).clone(), spec).map_err(CoreError)?;
         Ok(ClosedLoopEngine { inner: Arc::new(cl) })
     }
@@ -550,6 +556,18 @@ impl ClosedLoopEngine {
     #[getter]
     fn dim(&self) -> usize {
         self.inner.dim()
+    }
+
+    /// What runs the kernels in sweeps: "native" (machine code) or "interpreter".
+    #[getter]
+    fn codegen(&self) -> &'static str {
+        self.inner.codegen().0
+    }
+
+    /// Why the kernels are interpreted although machine code was asked for (None otherwise).
+    #[getter]
+    fn codegen_error(&self) -> Option<String> {
+        self.inner.codegen().1.map(str::to_owned)
     }
 
     /// (name, width) of each metric column group, in order.

@@ -21,7 +21,7 @@
 #![allow(dead_code)]
 
 use robustiol_core::tableau::DOPRI5;
-use robustiol_core::{ClosedLoop, ClosedLoopSpec, Program, SolveOptions, Status};
+use robustiol_core::{ClosedLoop, ClosedLoopSpec, Codegen, Program, SolveOptions, Status};
 use serde_json::Value;
 
 /// The compiled CSTR closed loop (plant + controller in one tape).
@@ -110,11 +110,17 @@ impl Fixture {
 
     /// The engine's closed loop: the tape plus the spec from the JSON.
     pub fn closed_loop(&self) -> ClosedLoop {
+        self.closed_loop_with(Codegen::Native)
+    }
+
+    /// The same closed loop with its kernels run by `codegen`.
+    pub fn closed_loop_with(&self, codegen: Codegen) -> ClosedLoop {
         let program = Program::from_bytes(TAPE).expect("cstr.tape loads");
         let mut spec = ClosedLoopSpec::new(self.n, self.m, self.p, self.constants.clone(), self.r, self.k.clone());
         spec.z_ref = self.z_ref.clone();
         spec.y_ref = self.y_ref.clone();
         spec.u_ref = self.u_ref.clone();
+        spec.codegen = codegen;
         ClosedLoop::new(program, spec).expect("cstr closed loop is valid")
     }
 
