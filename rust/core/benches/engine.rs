@@ -5,10 +5,15 @@
 //!   (RHS coded by hand, the same Dormand–Prince 5(4) and step control, rtol 1e-6, atol 1e-9).
 //!   `tests/native_baseline.rs` checks that the two take the same steps and agree to roundoff
 //!   (or, on the rare sample where roundoff changes the step sequence, to the tolerance).
+//!   Beside them `engine_interpreted_1thread` (the kernels interpreted instead of compiled to
+//!   machine code, bitwise the same results) and `lane_native`, the limit reference: the loop
+//!   by hand over the engine's 8 lanes with its vectorized exp (`native/lanes.rs`), checked
+//!   here to take the scalar loop's steps on ≥ 99 % of the samples.
 //! * `sweep_threads` — engine sweep of N = 4096 samples on 1 and 2 threads.
 //!
 //! After criterion, a short interleaved timing of the same workloads prints µs per trajectory,
-//! the ratio engine / native and the 2-thread speed-up (skipped with `--test`/`--list`).
+//! the ratios engine / native, engine / lane-native and machine code / interpreter, and the
+//! 2-thread speed-up (skipped with `--test`/`--list`).
 //!
 //! ```text
 //! cargo bench -p robustiol-core --bench engine
@@ -61,10 +66,15 @@ impl Case {
         self.native.run(&self.a2[..n], &self.x0, &mut metrics[..n * WIDTH], &mut status[..n]);
     }
 
+    /// The limit reference: the same loop by hand over the engine's lanes (`native/lanes.rs`).
+    fn lane_native(&self, n: usize, metrics: &mut [f64], status: &mut [u8]) {
+        self.native.run_lanes(&self.a2[..n], &self.x0, &mut metrics[..n * WIDTH], &mut status[..n]);
+    }
+
     /// Every sample ends ok in both implementations. Returns the mean accepted steps per
     /// trajectory and how many samples took exactly the same steps, rejections and
     /// evaluations in both (see `tests/native_baseline.rs` for why a few do not).
-    fn sanity_check(&self) -> (f64, usize) {
+    fn sanity_check(&self) -> (f64, usize, usize) {
         let out = self.engine(N_SWEEP, 2);
         let bad = out.status.iter().filter(|&&s| s != Status::Ok as u8).count();
         assert_eq!(bad, 0, "engine: {bad} of {N_SWEEP} samples did not end ok");
@@ -79,13 +89,21 @@ impl Case {
         let mut st = vec![0u8; N_SWEEP];
         self.native(N_SWEEP, &mut m, &mut st);
         assert!(st.iter().all(|&s| s == Status::Ok as u8), "native: a sample did not end ok");
-        let (mut steps, mut same) = (0.0, 0);
+        let mut lm = vec![0.0; N_SWEEP * WIDTH];
+        let mut lst = vec![0u8; N_SWEEP];
+        self.lane_native(N_SWEEP, &mut lm, &mut lst);
+        assert!(lst.iter().all(|&s| s == Status::Ok as u8), "lane-native: a sample did not end ok");
+        let (mut steps, mut same, mut same_lanes) = (0.0, 0, 0);
         for i in 0..N_SWEEP {
-            let (e, n) = (&out.metrics[i * WIDTH..(i + 1) * WIDTH], &m[i * WIDTH..(i + 1) * WIDTH]);
-            same += usize::from(e[14..17] == n[14..17]);
-            steps += e[14];
+            let row = |v: &[f64]| v[i * WIDTH + 14..i * WIDTH + 17].to_vec();
+            same += usize::from(row(&out.metrics) == row(&m));
+            same_lanes += usize::from(row(&lm) == row(&m));
+            steps += out.metrics[i * WIDTH + 14];
         }
-        (steps / N_SWEEP as f64, same)
+        // The limit reference does the scalar loop's work: the same steps, rejections and
+        // evaluations on (nearly) every sample (its exp differs from libm's by an ulp or two).
+        assert!(same_lanes * 100 >= N_SWEEP * 99, "lane-native took the scalar loop's steps on only {same_lanes}/{N_SWEEP}");
+        (steps / N_SWEEP as f64, same, same_lanes)
     }
 }
 
@@ -102,6 +120,12 @@ fn per_trajectory(c: &mut Criterion, case: &Case) {
     g.bench_function("native", |b| {
         b.iter(|| {
             case.native(N_TRAJ, &mut m, &mut st);
+            black_box((&m, &st));
+        })
+    });
+    g.bench_function("lane_native", |b| {
+        b.iter(|| {
+            case.lane_native(N_TRAJ, &mut m, &mut st);
             black_box((&m, &st));
         })
     });
@@ -139,12 +163,16 @@ fn med_min(mut v: Vec<f64>) -> (f64, f64) {
 /// Interleaved timing of the same workloads (A, B, A, B, …, so that a change in machine load
 /// hits both), for the summary lines. Reports the median and, as the least disturbed run on a
 /// shared machine, the minimum.
-fn summary(case: &Case, (mean_steps, same): (f64, usize)) {
+fn summary(case: &Case, (mean_steps, same, same_lanes): (f64, usize, usize)) {
     const ROUNDS: usize = 15;
     let mut m = vec![0.0; N_TRAJ * WIDTH];
     let mut st = vec![0u8; N_TRAJ];
-    let (mut eng, mut nat, mut int) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut eng, mut nat, mut int, mut lan) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..ROUNDS {
+        lan.push(secs(|| {
+            case.lane_native(N_TRAJ, &mut m, &mut st);
+            black_box((&m, &st));
+        }) / N_TRAJ as f64);
         eng.push(secs(|| {
             black_box(case.engine(N_TRAJ, 1));
         }) / N_TRAJ as f64);
@@ -165,12 +193,13 @@ fn summary(case: &Case, (mean_steps, same): (f64, usize)) {
             black_box(case.engine(N_SWEEP, 2));
         }));
     }
-    let ((e, e_min), (n, n_min), (i, i_min)) = (med_min(eng), med_min(nat), med_min(int));
+    let ((e, e_min), (n, n_min), (i, i_min), (l, l_min)) = (med_min(eng), med_min(nat), med_min(int), med_min(lan));
     let ((t1, t1_min), (t2, t2_min)) = (med_min(t1), med_min(t2));
     println!();
     println!(
         "== CSTR closed loop, dopri5 rtol 1e-6 atol 1e-9, t in [0, 10]: {mean_steps:.1} accepted steps per \
-         trajectory on average; engine and native took identical steps/rejected/nfev on {same}/{N_SWEEP} samples"
+         trajectory on average; engine and native took identical steps/rejected/nfev on {same}/{N_SWEEP} samples, \
+         lane-native and native on {same_lanes}/{N_SWEEP}"
     );
     println!(
         "per trajectory, 1 thread, N = {N_TRAJ} (median | min of {ROUNDS} interleaved runs): \
@@ -181,6 +210,16 @@ fn summary(case: &Case, (mean_steps, same): (f64, usize)) {
         n_min * 1e6,
         e / n,
         e_min / n_min
+    );
+    println!(
+        "limit reference (the loop by hand over 8 lanes): lane-native {:.2} | {:.2} µs, \
+         engine/lane-native = {:.3} | {:.3}, lane-native/native = {:.3} | {:.3}",
+        l * 1e6,
+        l_min * 1e6,
+        e / l,
+        e_min / l_min,
+        l / n,
+        l_min / n_min
     );
     println!(
         "kernels as machine code against the interpreter (same sweep, bitwise the same results): \

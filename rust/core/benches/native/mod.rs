@@ -7,6 +7,7 @@
 //! * [`Native`] — the same closed loop written by hand in plain scalar Rust: the right-hand
 //!   side coded directly (libm `f64::exp`, a 2×2 Cramer solve), its own Dormand–Prince 5(4)
 //!   loop with the engine's step control. No tape, no lanes.
+//! * [`lanes`] — the limit reference: the same loop by hand over the engine's 8 lanes.
 //!
 //! The closed loop (paper eqs. 21, 35, 62–68): plant ẋ = f(x, A₂) + g(x) u, inner loop
 //! u = β_o(x)⁻¹ (v − α_o(x)) at the nominal A₂, outer loop v = K (z − z_ref) with z = y = (C_B, T).
@@ -19,6 +20,8 @@
 //! never below 10 ulp of t, last step clamped to t_final.
 
 #![allow(dead_code)]
+
+pub mod lanes;
 
 use robustiol_core::tableau::DOPRI5;
 use robustiol_core::{ClosedLoop, ClosedLoopSpec, Codegen, Program, SolveOptions, Status};
