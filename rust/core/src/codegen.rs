@@ -30,6 +30,8 @@
 //! the interpreter; a target Cranelift cannot generate code for, or a failure inside the code
 //! generator (caught, never a panic across the boundary), falls back to it, and
 //! [`ClosedLoop::codegen`](crate::ClosedLoop::codegen) says which path a loop runs on.
+//! `ROBUSTIOL_CODEGEN_DUMP=1` prints the generated machine code to stderr (for work on this
+//! module).
 
 use std::sync::OnceLock;
 
@@ -347,7 +349,7 @@ impl Emit<'_> {
             Op::Sub => self.b.ins().fsub(x, two(y)?),
             Op::Mul => self.b.ins().fmul(x, two(y)?),
             Op::Div => self.b.ins().fdiv(x, two(y)?),
-            Op::Pow => self.per_lane2(libm_pow, x, two(y)?),
+            Op::Pow => self.libm2(libm_pow, x, two(y)?),
             Op::PowI => self.powi(x, imm as i32),
             Op::Neg => self.b.ins().fneg(x),
             Op::Sqrt => self.b.ins().sqrt(x),
@@ -356,8 +358,8 @@ impl Emit<'_> {
             Op::Log => self.ln(x),
             Op::Sin => self.trig(x, 0, libm_sin),
             Op::Cos => self.trig(x, 1, libm_cos),
-            Op::Tan => self.per_lane(libm_tan, x),
-            Op::Tanh => self.per_lane(libm_tanh, x),
+            Op::Tan => self.libm1(libm_tan, x),
+            Op::Tanh => self.libm1(libm_tanh, x),
             Op::Const | Op::Load => return Err(format!("a kernel has no {} instructions", op.name())),
         })
     }
@@ -422,29 +424,24 @@ impl Emit<'_> {
         self.float(e)
     }
 
-    /// `f` of every lane through a call (the interpreter's scalar libm path).
-    fn per_lane(&mut self, f: extern "C" fn(f64) -> f64, x: Value) -> Value {
-        let callee = self.b.ins().iconst(self.ptr, f as usize as i64);
+    /// `f` of every lane through a call (the interpreter's scalar libm path): `f` is the
+    /// address of an `extern "C"` function of `args.len()` doubles with signature `sig`.
+    fn per_lane(&mut self, f: usize, sig: SigRef, args: &[Value]) -> Value {
+        let callee = self.b.ins().iconst(self.ptr, f as i64);
         let mut out = self.c(0.0);
         for l in 0..2u8 {
-            let xl = self.b.ins().extractlane(x, l);
-            let call = self.b.ins().call_indirect(self.unary, callee, &[xl]);
+            let lane: Vec<Value> = args.iter().map(|&a| self.b.ins().extractlane(a, l)).collect();
+            let call = self.b.ins().call_indirect(sig, callee, &lane);
             let r = self.b.inst_results(call)[0];
             out = self.b.ins().insertlane(out, r, l);
         }
         out
     }
-    fn per_lane2(&mut self, f: extern "C" fn(f64, f64) -> f64, x: Value, y: Value) -> Value {
-        let callee = self.b.ins().iconst(self.ptr, f as usize as i64);
-        let mut out = self.c(0.0);
-        for l in 0..2u8 {
-            let xl = self.b.ins().extractlane(x, l);
-            let yl = self.b.ins().extractlane(y, l);
-            let call = self.b.ins().call_indirect(self.binary, callee, &[xl, yl]);
-            let r = self.b.inst_results(call)[0];
-            out = self.b.ins().insertlane(out, r, l);
-        }
-        out
+    fn libm1(&mut self, f: extern "C" fn(f64) -> f64, x: Value) -> Value {
+        self.per_lane(f as usize, self.unary, &[x])
+    }
+    fn libm2(&mut self, f: extern "C" fn(f64, f64) -> f64, x: Value, y: Value) -> Value {
+        self.per_lane(f as usize, self.binary, &[x, y])
     }
 
     // --- math.rs, operation for operation ------------------------------------------------
@@ -694,7 +691,7 @@ impl Emit<'_> {
         self.b.set_cold_block(slow);
         self.b.ins().brif(any, slow, &[], join, &[fast.into()]);
         self.b.switch_to_block(slow);
-        let lib = self.per_lane(libm, x);
+        let lib = self.libm1(libm, x);
         let bf = self.float(beyond);
         let mixed = self.select(bf, lib, fast);
         self.b.ins().jump(join, &[mixed.into()]);
