@@ -169,15 +169,10 @@ fn isa() -> Result<OwnedTargetIsa, String> {
 
 /// Compiles a kernel's prelude and body (see the module documentation). An error (never a
 /// panic) says why code could not be generated; the caller then keeps the interpreter.
+/// Every register index must be below `n_regs` (the kernel proved it: `Kernel::check`).
 pub(crate) fn compile(n_regs: usize, prelude: &[KInstr], body: &[KInstr], outputs: &[usize]) -> Result<Native, String> {
     if n_regs.checked_mul(LANES * 8).is_none_or(|b| b > i32::MAX as usize) {
         return Err(format!("{n_regs} registers do not fit the code generator's offsets"));
-    }
-    let bad = |i: &KInstr| {
-        i.dst as usize >= n_regs || i.a as usize >= n_regs || (i.op.arity() == crate::tape::Arity::Binary && i.b as usize >= n_regs)
-    };
-    if prelude.iter().chain(body).any(bad) || outputs.iter().any(|&o| o >= n_regs) {
-        return Err("internal error: kernel register out of range".into());
     }
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compile_inner(n_regs, prelude, body, outputs))) {
         Ok(r) => r,

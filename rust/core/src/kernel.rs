@@ -343,38 +343,39 @@ impl Kernel {
     /// Recomputes the invariant values; call after changing any non-varying slot.
     #[inline(always)]
     pub fn run_prelude<const L: usize>(&self, ws: &mut KernelLanes<L>) {
-        if let Some(regs) = self.native_regs(ws) {
-            // SAFETY: `native_regs` gave a register file of at least n_regs registers of
-            // `codegen::LANES` lanes, the shape the code was compiled for.
-            unsafe { self.native.as_ref().map(|n| n.prelude(regs)) };
-            return;
+        if !self.run_native(ws, Native::prelude) {
+            exec(&self.prelude, &mut ws.regs, self.n_regs);
         }
-        exec(&self.prelude, &mut ws.regs, self.n_regs);
     }
 
     /// Evaluates the body: outputs are then at `ws.regs[self.outputs()[i]]`.
     #[inline(always)]
     pub fn run_body<const L: usize>(&self, ws: &mut KernelLanes<L>) {
-        if let Some(regs) = self.native_regs(ws) {
-            // SAFETY: as in `run_prelude`.
-            unsafe { self.native.as_ref().map(|n| n.body(regs)) };
-            return;
+        if !self.run_native(ws, Native::body) {
+            exec(&self.body, &mut ws.regs, self.n_regs);
         }
-        exec(&self.body, &mut ws.regs, self.n_regs);
     }
 
-    /// With machine code and `L` = [`codegen::LANES`]: the register file, grown to n_regs,
-    /// viewed at the compiled lane count.
+    /// Runs `code` (the compiled prelude or body) on `ws` when there is machine code and `L`
+    /// is [`codegen::LANES`]; false (nothing done) otherwise.
     #[inline(always)]
-    fn native_regs<'w, const L: usize>(&self, ws: &'w mut KernelLanes<L>) -> Option<&'w mut [[f64; codegen::LANES]]> {
-        if L != codegen::LANES || self.native.is_none() {
-            return None;
+    fn run_native<const L: usize>(&self, ws: &mut KernelLanes<L>, code: unsafe fn(&Native, &mut [[f64; codegen::LANES]])) -> bool {
+        let Some(native) = self.native.as_deref() else {
+            return false;
+        };
+        if L != codegen::LANES {
+            return false;
         }
         if ws.regs.len() < self.n_regs {
             ws.regs.resize(self.n_regs, [0.0; L]);
         }
-        // SAFETY: L == codegen::LANES, so [f64; L] and [f64; LANES] are the same type.
-        Some(unsafe { std::slice::from_raw_parts_mut(ws.regs.as_mut_ptr() as *mut [f64; codegen::LANES], ws.regs.len()) })
+        // SAFETY: L == codegen::LANES, so [f64; L] and [f64; LANES] are the same type; the
+        // register file has at least the n_regs registers the code was compiled for.
+        unsafe {
+            let regs = std::slice::from_raw_parts_mut(ws.regs.as_mut_ptr() as *mut [f64; codegen::LANES], ws.regs.len());
+            code(native, regs);
+        }
+        true
     }
 
     /// Register index of each output.
