@@ -571,11 +571,11 @@ impl Emit<'_> {
             p = self.add(t, c);
             d -= 2.0;
         }
+        // 2s·(p z) + 2s: math.rs writes 2s twice, the same rounded product.
         let two_s = self.mul(two, s);
         let pz = self.mul(p, z);
         let t = self.mul(two_s, pz);
-        let two_s2 = self.mul(two, s);
-        let lnm = self.add(t, two_s2);
+        let lnm = self.add(t, two_s);
         let hi_c = self.c(math::LN2_HI);
         let lo_c = self.c(math::LN2_LO);
         let a = self.mul(k, hi_c);
