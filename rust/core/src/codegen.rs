@@ -17,8 +17,10 @@
 //! the same order: `+ − × ÷ √` are single correctly rounded instructions (no fused multiply-add
 //! is ever emitted), and `exp`, `ln`, `powi`, `sin` and `cos` are emitted operation for
 //! operation from [`crate::math`] (the same constants, the same Estrin trees, the same selects
-//! and integer masks). `tan`, `tanh`, `powf`, and `sin`/`cos` on lanes beyond
-//! [`math::TRIG_LIMIT`], call the same libm functions the interpreter calls, lane by lane. So
+//! and integer masks). `tan`, `tanh` and `powf` call the engine's own [`math::tan`],
+//! [`math::tanh`] and [`math::pow`] lane by lane (rustc never contracts to FMA, so a scalar
+//! call gives bit for bit what the interpreter's vectorized loop gives), and `sin`/`cos` on
+//! lanes beyond [`math::TRIG_LIMIT`] call the same libm functions the interpreter calls. So
 //! the compiled kernel's outputs are bit for bit the interpreter's (up to the payload of a NaN,
 //! which Rust leaves unspecified too), which `tests/codegen.rs` checks on random programs and
 //! the sweep tests check on whole studies: the determinism promises (threads, shards, lanes,
@@ -36,7 +38,9 @@
 use std::sync::OnceLock;
 
 use cranelift_codegen::ir::condcodes::{FloatCC, IntCC};
-use cranelift_codegen::ir::{types, AbiParam, Block, Endianness, InstBuilder, MemFlagsData, SigRef, Signature, Value};
+use cranelift_codegen::ir::{
+    types, AbiParam, Block, Endianness, InstBuilder, MemFlagsData, SigRef, Signature, Value,
+};
 use cranelift_codegen::isa::OwnedTargetIsa;
 use cranelift_codegen::settings::{self, Configurable};
 use cranelift_frontend::{FunctionBuilder, FunctionBuilderContext};
@@ -156,13 +160,26 @@ fn isa() -> Result<OwnedTargetIsa, String> {
     static ISA: OnceLock<Result<OwnedTargetIsa, String>> = OnceLock::new();
     ISA.get_or_init(|| {
         let mut flags = settings::builder();
-        let set = |f: &mut settings::Builder, k: &str, v: &str| f.set(k, v).map_err(|e| format!("{k}={v}: {e}"));
+        let set = |f: &mut settings::Builder, k: &str, v: &str| {
+            f.set(k, v).map_err(|e| format!("{k}={v}: {e}"))
+        };
         set(&mut flags, "opt_level", "speed")?;
         set(&mut flags, "is_pic", "false")?;
         set(&mut flags, "use_colocated_libcalls", "false")?;
-        set(&mut flags, "enable_verifier", if cfg!(debug_assertions) { "true" } else { "false" })?;
-        let builder = cranelift_native::builder().map_err(|e| format!("no code generator for this machine: {e}"))?;
-        builder.finish(settings::Flags::new(flags)).map_err(|e| format!("code generator setup: {e}"))
+        set(
+            &mut flags,
+            "enable_verifier",
+            if cfg!(debug_assertions) {
+                "true"
+            } else {
+                "false"
+            },
+        )?;
+        let builder = cranelift_native::builder()
+            .map_err(|e| format!("no code generator for this machine: {e}"))?;
+        builder
+            .finish(settings::Flags::new(flags))
+            .map_err(|e| format!("code generator setup: {e}"))
     })
     .clone()
 }
@@ -170,23 +187,64 @@ fn isa() -> Result<OwnedTargetIsa, String> {
 /// Compiles a kernel's prelude and body (see the module documentation). An error (never a
 /// panic) says why code could not be generated; the caller then keeps the interpreter.
 /// Every register index must be below `n_regs` (the kernel proved it: `Kernel::check`).
-pub(crate) fn compile(n_regs: usize, prelude: &[KInstr], body: &[KInstr], outputs: &[usize]) -> Result<Native, String> {
-    if n_regs.checked_mul(LANES * 8).is_none_or(|b| b > i32::MAX as usize) {
-        return Err(format!("{n_regs} registers do not fit the code generator's offsets"));
+pub(crate) fn compile(
+    n_regs: usize,
+    prelude: &[KInstr],
+    body: &[KInstr],
+    outputs: &[usize],
+) -> Result<Native, String> {
+    if n_regs
+        .checked_mul(LANES * 8)
+        .is_none_or(|b| b > i32::MAX as usize)
+    {
+        return Err(format!(
+            "{n_regs} registers do not fit the code generator's offsets"
+        ));
     }
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compile_inner(n_regs, prelude, body, outputs))) {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        compile_inner(n_regs, prelude, body, outputs)
+    })) {
         Ok(r) => r,
         Err(_) => Err("the code generator failed (internal error)".into()),
     }
 }
 
-fn compile_inner(n_regs: usize, prelude: &[KInstr], body: &[KInstr], outputs: &[usize]) -> Result<Native, String> {
+fn compile_inner(
+    n_regs: usize,
+    prelude: &[KInstr],
+    body: &[KInstr],
+    outputs: &[usize],
+) -> Result<Native, String> {
     let isa = isa()?;
     let mut module = JITModule::new(JITBuilder::with_isa(isa, default_libcall_names()));
     let mut fctx = FunctionBuilderContext::new();
-    let p = define(&mut module, &mut fctx, "prelude", n_regs, prelude, Stores::Written);
-    let b = p.and_then(|p| Ok((p, define(&mut module, &mut fctx, "body", n_regs, body, Stores::Only(outputs))?)));
-    let (p, b) = match b.and_then(|ids| module.finalize_definitions().map(|_| ids).map_err(|e| e.to_string())) {
+    let p = define(
+        &mut module,
+        &mut fctx,
+        "prelude",
+        n_regs,
+        prelude,
+        Stores::Written,
+    );
+    let b = p.and_then(|p| {
+        Ok((
+            p,
+            define(
+                &mut module,
+                &mut fctx,
+                "body",
+                n_regs,
+                body,
+                Stores::Only(outputs),
+            )?,
+        ))
+    });
+    let (p, b) = match b.and_then(|ids| {
+        module
+            .finalize_definitions()
+            .map(|_| ids)
+            .map_err(|e| e.to_string())
+    }) {
         Ok(ids) => ids,
         Err(e) => {
             // SAFETY: no pointer into the module has been handed out.
@@ -202,7 +260,11 @@ fn compile_inner(n_regs: usize, prelude: &[KInstr], body: &[KInstr], outputs: &[
             std::mem::transmute::<*const u8, Entry>(module.get_finalized_function(b)),
         )
     };
-    Ok(Native { module: Some(module), prelude, body })
+    Ok(Native {
+        module: Some(module),
+        prelude,
+        body,
+    })
 }
 
 fn define(
@@ -217,7 +279,9 @@ fn define(
     let cc = module.isa().default_call_conv();
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
-    let id = module.declare_function(name, Linkage::Local, &sig).map_err(|e| e.to_string())?;
+    let id = module
+        .declare_function(name, Linkage::Local, &sig)
+        .map_err(|e| e.to_string())?;
     let mut ctx = module.make_context();
     ctx.func.signature = sig;
     {
@@ -230,14 +294,21 @@ fn define(
         let unary = b.import_signature(unary);
         let binary = b.import_signature(binary);
         let frontend = module.target_config();
-        let mut em = Emit { b, unary, binary, ptr };
+        let mut em = Emit {
+            b,
+            unary,
+            binary,
+            ptr,
+        };
         em.function(n_regs, code, &stores)?;
         em.b.seal_all_blocks();
         em.b.finalize(frontend);
     }
     let dump = std::env::var_os("ROBUSTIOL_CODEGEN_DUMP").is_some();
     ctx.set_disasm(dump);
-    module.define_function(id, &mut ctx).map_err(|e| format!("{name}: {e:?}"))?;
+    module
+        .define_function(id, &mut ctx)
+        .map_err(|e| format!("{name}: {e:?}"))?;
     if dump {
         if let Some(cc) = ctx.compiled_code() {
             eprintln!("{}", cc.vcode.as_deref().unwrap_or(""));
@@ -247,21 +318,25 @@ fn define(
     Ok(id)
 }
 
-/// The libm functions the interpreter calls, with the C ABI the generated code calls them by.
+/// The libm functions the interpreter calls beyond [`math::TRIG_LIMIT`], with the C ABI the
+/// generated code calls them by.
 extern "C" fn libm_sin(x: f64) -> f64 {
     x.sin()
 }
 extern "C" fn libm_cos(x: f64) -> f64 {
     x.cos()
 }
-extern "C" fn libm_tan(x: f64) -> f64 {
-    x.tan()
+/// The engine's `tan`, `tanh` and `pow` ([`crate::math`]), called lane by lane: compiled by
+/// rustc without contraction, a scalar call computes bit for bit what the interpreter's
+/// vectorized loop over the same function computes.
+extern "C" fn engine_tan(x: f64) -> f64 {
+    math::tan(x)
 }
-extern "C" fn libm_tanh(x: f64) -> f64 {
-    x.tanh()
+extern "C" fn engine_tanh(x: f64) -> f64 {
+    math::tanh(x)
 }
-extern "C" fn libm_pow(x: f64, y: f64) -> f64 {
-    x.powf(y)
+extern "C" fn engine_pow(x: f64, y: f64) -> f64 {
+    math::pow(x, y)
 }
 
 struct Emit<'a> {
@@ -301,7 +376,11 @@ impl Emit<'_> {
                 v
             };
             let a = read(self, ins.a as usize);
-            let y = if binary { Some(read(self, ins.b as usize)) } else { None };
+            let y = if binary {
+                Some(read(self, ins.b as usize))
+            } else {
+                None
+            };
             let mut out = a;
             for k in 0..VECS {
                 out[k] = self.op(ins.op, a[k], y.map(|y| y[k]), ins.b)?;
@@ -328,7 +407,10 @@ impl Emit<'_> {
             }
         }
         let next = self.b.ins().iadd_imm_s(off, (VECS * 16) as i64);
-        let more = self.b.ins().icmp_imm_u(IntCC::UnsignedLessThan, next, (LANES * 8) as i64);
+        let more = self
+            .b
+            .ins()
+            .icmp_imm_u(IntCC::UnsignedLessThan, next, (LANES * 8) as i64);
         let exit = self.b.create_block();
         self.b.ins().brif(more, head, &[next.into()], exit, &[]);
         self.b.switch_to_block(exit);
@@ -338,13 +420,14 @@ impl Emit<'_> {
 
     /// One tape operation on one vector (see [`crate::tape::apply`]).
     fn op(&mut self, op: Op, x: Value, y: Option<Value>, imm: u32) -> Result<Value, String> {
-        let two = |y: Option<Value>| y.ok_or_else(|| format!("{} without a second operand", op.name()));
+        let two =
+            |y: Option<Value>| y.ok_or_else(|| format!("{} without a second operand", op.name()));
         Ok(match op {
             Op::Add => self.b.ins().fadd(x, two(y)?),
             Op::Sub => self.b.ins().fsub(x, two(y)?),
             Op::Mul => self.b.ins().fmul(x, two(y)?),
             Op::Div => self.b.ins().fdiv(x, two(y)?),
-            Op::Pow => self.libm2(libm_pow, x, two(y)?),
+            Op::Pow => self.call2(engine_pow, x, two(y)?),
             Op::PowI => self.powi(x, imm as i32),
             Op::Neg => self.b.ins().fneg(x),
             Op::Sqrt => self.b.ins().sqrt(x),
@@ -353,9 +436,11 @@ impl Emit<'_> {
             Op::Log => self.ln(x),
             Op::Sin => self.trig(x, 0, libm_sin),
             Op::Cos => self.trig(x, 1, libm_cos),
-            Op::Tan => self.libm1(libm_tan, x),
-            Op::Tanh => self.libm1(libm_tanh, x),
-            Op::Const | Op::Load => return Err(format!("a kernel has no {} instructions", op.name())),
+            Op::Tan => self.call1(engine_tan, x),
+            Op::Tanh => self.call1(engine_tanh, x),
+            Op::Const | Op::Load => {
+                return Err(format!("a kernel has no {} instructions", op.name()))
+            }
         })
     }
 
@@ -386,10 +471,18 @@ impl Emit<'_> {
     }
     /// The bits of a double vector as integers, and back.
     fn bits(&mut self, v: Value) -> Value {
-        self.b.ins().bitcast(I, MemFlagsData::new().with_endianness(Endianness::Little), v)
+        self.b.ins().bitcast(
+            I,
+            MemFlagsData::new().with_endianness(Endianness::Little),
+            v,
+        )
     }
     fn float(&mut self, v: Value) -> Value {
-        self.b.ins().bitcast(F, MemFlagsData::new().with_endianness(Endianness::Little), v)
+        self.b.ins().bitcast(
+            F,
+            MemFlagsData::new().with_endianness(Endianness::Little),
+            v,
+        )
     }
     /// All-ones lanes where `x cc y` (an integer mask), as doubles for `select`.
     fn mask(&mut self, cc: FloatCC, x: Value, y: Value) -> Value {
@@ -419,23 +512,26 @@ impl Emit<'_> {
         self.float(e)
     }
 
-    /// `f` of every lane through a call (the interpreter's scalar libm path): `f` is the
+    /// `f` of every lane through a call (a scalar Rust or libm function): `f` is the
     /// address of an `extern "C"` function of `args.len()` doubles with signature `sig`.
     fn per_lane(&mut self, f: usize, sig: SigRef, args: &[Value]) -> Value {
         let callee = self.b.ins().iconst(self.ptr, f as i64);
         let mut out = self.c(0.0);
         for l in 0..2u8 {
-            let lane: Vec<Value> = args.iter().map(|&a| self.b.ins().extractlane(a, l)).collect();
+            let lane: Vec<Value> = args
+                .iter()
+                .map(|&a| self.b.ins().extractlane(a, l))
+                .collect();
             let call = self.b.ins().call_indirect(sig, callee, &lane);
             let r = self.b.inst_results(call)[0];
             out = self.b.ins().insertlane(out, r, l);
         }
         out
     }
-    fn libm1(&mut self, f: extern "C" fn(f64) -> f64, x: Value) -> Value {
+    fn call1(&mut self, f: extern "C" fn(f64) -> f64, x: Value) -> Value {
         self.per_lane(f as usize, self.unary, &[x])
     }
-    fn libm2(&mut self, f: extern "C" fn(f64, f64) -> f64, x: Value, y: Value) -> Value {
+    fn call2(&mut self, f: extern "C" fn(f64, f64) -> f64, x: Value, y: Value) -> Value {
         self.per_lane(f as usize, self.binary, &[x, y])
     }
 
@@ -488,7 +584,9 @@ impl Emit<'_> {
         let r2 = self.mul(r, r);
         let r4 = self.mul(r2, r2);
         let r8 = self.mul(r4, r4);
-        let q: Vec<Value> = (0..6).map(|i| self.lin(c[2 * i], c[2 * i + 1], r)).collect();
+        let q: Vec<Value> = (0..6)
+            .map(|i| self.lin(c[2 * i], c[2 * i + 1], r))
+            .collect();
         let s: Vec<Value> = (0..3)
             .map(|i| {
                 let t = self.mul(q[2 * i + 1], r2);
@@ -686,7 +784,7 @@ impl Emit<'_> {
         self.b.set_cold_block(slow);
         self.b.ins().brif(any, slow, &[], join, &[fast.into()]);
         self.b.switch_to_block(slow);
-        let lib = self.libm1(libm, x);
+        let lib = self.call1(libm, x);
         let bf = self.float(beyond);
         let mixed = self.select(bf, lib, fast);
         self.b.ins().jump(join, &[mixed.into()]);

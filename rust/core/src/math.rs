@@ -10,8 +10,13 @@
 //! [`sin`] and [`cos`] (robot and pendulum models are built from them) reduce the argument by
 //! Cody–Waite's three-part π/2 with the middle rounding recovered by TwoSum and evaluate Taylor
 //! polynomials on |r| ≤ π/4 (Estrin's scheme), selecting the quadrant without branches: within 1 ulp of libm on
-//! 10⁶ points; beyond |x| = [`TRIG_LIMIT`] they return libm's value. `tan`, `tanh` and `powf`
-//! still call libm.
+//! 10⁶ points; beyond |x| = [`TRIG_LIMIT`] they return libm's value. [`tan`] shares their
+//! reduction and kernels in double-double (within 2 ulp of libm, 1 measured), [`tanh`] is
+//! e/(e + 2) with e = e^{2|x|} − 1 from [`exp`]'s kernel in double-double (within 2 ulp), and
+//! [`pow`] is e^{y·ln x} with ln x in double-double (about 2⁻⁶⁶ relative) and y·ln x by
+//! Dekker's product (within 2 ulp, 1 measured), libm's value outside its ordinary domain (x ≤ 0,
+//! infinities, NaN, results near overflow or subnormal). The bounds are enforced on 10⁶ points
+//! each in `tests/math.rs`.
 
 /// log2(e).
 pub(crate) const LOG2_E: f64 = std::f64::consts::LOG2_E;
@@ -48,20 +53,22 @@ fn pow2i(k: i64) -> f64 {
     f64::from_bits((k.wrapping_add(1023) as u64) << 52)
 }
 
-/// e^x, branch-free (see the module documentation).
+/// x = k·ln 2 + r for |x| < 2¹⁰ (k by the shift trick, no float→int rounding instruction
+/// needed): (k, k as a double, r) with |r| ≤ ln2/2 + ε, r = (x − k·LN2_HI) − k·LN2_LO (the
+/// first product is exact).
 #[inline(always)]
-pub fn exp(x: f64) -> f64 {
-    // Clamp so that every intermediate stays finite; the true result is patched in below.
-    let xc = x.clamp(UNDERFLOW - 1.0, OVERFLOW + 1.0);
-    // k = round(x / ln 2) with the shift trick (no float→int rounding instruction needed).
-    let kd = xc * LOG2_E + ROUND_SHIFT;
+fn reduce_ln2(x: f64) -> (i64, f64, f64) {
+    let kd = x * LOG2_E + ROUND_SHIFT;
     let k = (kd.to_bits() as i64).wrapping_sub(ROUND_SHIFT.to_bits() as i64);
     let kf = kd - ROUND_SHIFT;
-    // r = x − k ln 2 in two steps, |r| ≤ 0.3466.
-    let r = (xc - kf * LN2_HI) - kf * LN2_LO;
-    // e^r = 1 + r + r²·P(r), P(r) = Σ_{i<12} r^i/(i+2)!, by Estrin's scheme: a dependency
-    // chain of depth 4 instead of Horner's 12, so the lanes' multiplies overlap. P is scaled
-    // by r² ≤ 0.12 against 1, so its own rounding stays far below the result's ulp.
+    (k, kf, (x - kf * LN2_HI) - kf * LN2_LO)
+}
+
+/// e^r − 1 − r = r²·P(r) on |r| ≲ 0.35, P(r) = Σ_{i<12} r^i/(i+2)!, by Estrin's scheme: a
+/// dependency chain of depth 4 instead of Horner's 12, so the lanes' multiplies overlap. P is
+/// scaled by r² ≤ 0.12 against r, so its own rounding stays far below the ulp of e^r − 1.
+#[inline(always)]
+fn expm1_tail(r: f64) -> f64 {
     let c = &INV_FACT;
     let r2 = r * r;
     let r4 = r2 * r2;
@@ -76,14 +83,28 @@ pub fn exp(x: f64) -> f64 {
     let s1 = q2 + q3 * r2;
     let s2 = q4 + q5 * r2;
     let p = (s0 + s1 * r4) + s2 * r8;
-    let er = 1.0 + (r + r2 * p);
-    // Scale by 2^k in two halves so that results near overflow and in the subnormal range
-    // are formed without an intermediate overflow (only the last multiplication rounds).
-    // k1 ≈ k/2 by the same shift trick (SSE2 has no 64-bit arithmetic shift to vectorize
-    // `k >> 1`); any split with both halves in range is exact.
+    r2 * p
+}
+
+/// e^r·2^k for e^r = `er` ∈ [0.7, 1.42] and k ∈ [−1076, 1025], scaled in two halves so that
+/// results near overflow and in the subnormal range are formed without an intermediate
+/// overflow (only the last multiplication rounds). k1 ≈ k/2 by the same shift trick (SSE2 has
+/// no 64-bit arithmetic shift to vectorize `k >> 1`); any split with both halves in range is
+/// exact.
+#[inline(always)]
+fn scale_pow2(er: f64, k: i64, kf: f64) -> f64 {
     let k1d = kf * 0.5 + ROUND_SHIFT;
     let k1 = (k1d.to_bits() as i64).wrapping_sub(ROUND_SHIFT.to_bits() as i64);
-    let y = er * pow2i(k1) * pow2i(k.wrapping_sub(k1));
+    er * pow2i(k1) * pow2i(k.wrapping_sub(k1))
+}
+
+/// e^x, branch-free (see the module documentation).
+#[inline(always)]
+pub fn exp(x: f64) -> f64 {
+    // Clamp so that every intermediate stays finite; the true result is patched in below.
+    let xc = x.clamp(UNDERFLOW - 1.0, OVERFLOW + 1.0);
+    let (k, kf, r) = reduce_ln2(xc);
+    let y = scale_pow2(1.0 + (r + expm1_tail(r)), k, kf);
     let y = if x > OVERFLOW { f64::INFINITY } else { y };
     let y = if x < UNDERFLOW { 0.0 } else { y };
     if x.is_nan() {
@@ -121,12 +142,9 @@ pub(crate) const SQRT_2: f64 = std::f64::consts::SQRT_2;
 /// 2^54, to lift subnormal arguments of [`ln`] into the normal range.
 pub(crate) const TWO_54: f64 = 18_014_398_509_481_984.0;
 
-/// ln x, branch-free like [`exp`]: x = 2^k·m with m ∈ [√2/2, √2), s = (m − 1)/(m + 1),
-/// ln m = 2 atanh s = 2s(1 + s²/3 + s⁴/5 + …) (|s| ≤ 0.1716, terms to s²²); the result is
-/// k·ln2_hi + (k·ln2_lo + ln m). Within 2 ulp of libm; ln 0 = −inf, ln x<0 = NaN,
-/// ln inf = inf, subnormals handled.
+/// x = 2^k·m with m ∈ [√2/2, √2) for finite x > 0 (subnormals lifted by 2⁵⁴ first): (k, m).
 #[inline(always)]
-pub fn ln(x: f64) -> f64 {
+fn ln_split(x: f64) -> (f64, f64) {
     let sub = x < f64::MIN_POSITIVE;
     let xs = if sub { x * TWO_54 } else { x };
     let bits = xs.to_bits();
@@ -134,7 +152,16 @@ pub fn ln(x: f64) -> f64 {
     let mant = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
     let big = mant > SQRT_2;
     let m = if big { mant * 0.5 } else { mant };
-    let k = (e + big as i64) as f64;
+    ((e + big as i64) as f64, m)
+}
+
+/// ln x, branch-free like [`exp`]: x = 2^k·m with m ∈ [√2/2, √2), s = (m − 1)/(m + 1),
+/// ln m = 2 atanh s = 2s(1 + s²/3 + s⁴/5 + …) (|s| ≤ 0.1716, terms to s²²); the result is
+/// k·ln2_hi + (k·ln2_lo + ln m). Within 2 ulp of libm; ln 0 = −inf, ln x<0 = NaN,
+/// ln inf = inf, subnormals handled.
+#[inline(always)]
+pub fn ln(x: f64) -> f64 {
+    let (k, m) = ln_split(x);
     let f = m - 1.0;
     let s = f / (2.0 + f);
     let z = s * s;
@@ -172,6 +199,14 @@ pub const TRIG_LIMIT: f64 = 8.0e5;
 /// and the bits of k + 1.5·2⁵² (whose lowest two are k mod 4: the shift's are zero).
 #[inline(always)]
 fn reduce_quarter_turns(x: f64) -> (f64, u64) {
+    let (s, c, kbits) = reduce_quarter_turns_parts(x);
+    (s + c, kbits)
+}
+
+/// [`reduce_quarter_turns`] before its last addition: r = s + c with |c| ≪ |s| (the TwoSum
+/// head and its correction), and the bits of k + 1.5·2⁵².
+#[inline(always)]
+fn reduce_quarter_turns_parts(x: f64) -> (f64, f64, u64) {
     let kd = x * std::f64::consts::FRAC_2_PI + ROUND_SHIFT;
     let kf = kd - ROUND_SHIFT;
     let t = x - kf * PIO2_1;
@@ -180,7 +215,7 @@ fn reduce_quarter_turns(x: f64) -> (f64, u64) {
     let s = t - w;
     let bb = s - t;
     let err = (t - (s - bb)) + (-w - bb);
-    (s + (err - kf * PIO2_3), kd.to_bits())
+    (s, err - kf * PIO2_3, kd.to_bits())
 }
 
 /// sin x (quarter = 0) or cos x (quarter = 1) from the reduction: the kernel value of the
@@ -280,5 +315,234 @@ pub fn cos(x: f64) -> f64 {
         cos_reduced(x)
     } else {
         x.cos()
+    }
+}
+
+/// tan x for |x| ≤ [`TRIG_LIMIT`], branch-free: the reduction of [`sin_reduced`] kept as a
+/// double-double r = rh + rl, sin r and cos r as double-doubles from the same Taylor kernels
+/// (the heads' roundings recovered by TwoSum, rl entering to first order), then sin r / cos r
+/// in even quadrants and −cos r / sin r in odd ones: one division of double-doubles, its
+/// operands selected by integer masks, its remainder recovered by Dekker's product. Within
+/// 2 ulp of libm on 10⁶ points (`tests/math.rs`). Use [`tan`] for any x.
+#[inline(always)]
+pub fn tan_reduced(x: f64) -> f64 {
+    let (r0, r1, kbits) = reduce_quarter_turns_parts(x);
+    let (rh, rl) = fast_two_sum(r0, r1);
+    let (zh, zl) = two_prod(rh, rh);
+    let zl = zl + 2.0 * rh * rl;
+    let z = zh + zl;
+    // sin r = r + r·z·P(z).
+    let (sh, sl) = fast_two_sum(rh, (rh * z) * estrin(&SIN_C, z));
+    let sl = sl + rl;
+    // cos r = 1 − z/2 + z²·Q(z) with z/2 = zh/2 + zl/2 (zh/2 exact).
+    let hz = 0.5 * zh;
+    let w = 1.0 - hz;
+    let (ch, cl) = fast_two_sum(
+        w,
+        (((1.0 - w) - hz) - 0.5 * zl) + (z * z) * estrin(&COS_C, z),
+    );
+    let cl = cl - rl * sh;
+    let odd = (kbits & 1).wrapping_neg();
+    let pick = |a: f64, b: f64| f64::from_bits((a.to_bits() & odd) | (b.to_bits() & !odd));
+    let (nh, nl) = (pick(-ch, sh), pick(-cl, sl));
+    let (dh, dl) = (pick(sh, ch), pick(sl, cl));
+    let q = nh / dh;
+    let (p, pe) = two_prod(q, dh);
+    let v = q + ((((nh - p) - pe) + nl) - q * dl) / dh;
+    // tan(±0) = ±0.
+    if x == 0.0 {
+        x
+    } else {
+        v
+    }
+}
+
+/// tan x for every x: [`tan_reduced`], libm's beyond [`TRIG_LIMIT`] and for non-finite x.
+#[inline(always)]
+pub fn tan(x: f64) -> f64 {
+    if x.abs() <= TRIG_LIMIT {
+        tan_reduced(x)
+    } else {
+        x.tan()
+    }
+}
+
+/// The sign bit of a double.
+const SIGN: u64 = 1 << 63;
+
+/// Beyond this |x|, tanh x rounds to ±1 (1 − tanh 22 ≈ 1.6·10⁻¹⁹ < 2⁻⁵³).
+pub(crate) const TANH_SATURATION: f64 = 22.0;
+
+/// tanh x = sign(x)·e/(e + 2) with e = e^{2|x|} − 1, branch-free for every x. e comes from
+/// [`exp`]'s reduction and polynomial without the cancellation of e^{2|x|} − 1: with
+/// 2|x| = k·ln 2 + r, e = 2^k·(e^r − 1) + (2^k − 1), where e^r − 1 is the polynomial itself and
+/// 2^k − 1 is exact (k ≤ 53 once |x| ≤ 18; beyond, its rounding is below 2⁻⁵³ relative). r,
+/// e^r − 1, e, e + 2 and the quotient are carried as double-doubles (TwoSum, Dekker's product),
+/// so only the polynomial's own rounding and the last addition remain. |x| is clamped at
+/// [`TANH_SATURATION`], where the quotient rounds to 1. Signed zeros kept, NaN propagated;
+/// within 2 ulp of libm on 10⁶ points (`tests/math.rs`).
+#[inline(always)]
+pub fn tanh(x: f64) -> f64 {
+    let a = x.abs();
+    // (A comparison, not `min`, so that NaN stays NaN.)
+    let a = if a > TANH_SATURATION {
+        TANH_SATURATION
+    } else {
+        a
+    };
+    let u = 2.0 * a;
+    let kd = u * LOG2_E + ROUND_SHIFT;
+    let k = (kd.to_bits() as i64).wrapping_sub(ROUND_SHIFT.to_bits() as i64);
+    let kf = kd - ROUND_SHIFT;
+    // r = (u − k·LN2_HI) − k·LN2_LO = rh + rl (the first difference is exact).
+    let (rh, rl) = two_sum(u - kf * LN2_HI, -(kf * LN2_LO));
+    // e^r − 1 = rh + rh²·P(rh) + rl·e^rh (to first order in rl).
+    let (qh, ql) = fast_two_sum(rh, expm1_tail(rh));
+    let ql = ql + rl * (1.0 + rh);
+    let p = pow2i(k);
+    let (eh, el) = two_sum(p * qh, p - 1.0);
+    let el = el + p * ql;
+    let (dh, dl) = two_sum(eh, 2.0);
+    let dl = dl + el;
+    let t = eh / dh;
+    let (pp, pe) = two_prod(t, dh);
+    let t = t + ((((eh - pp) - pe) + el) - t * dl) / dh;
+    let t = f64::from_bits(t.to_bits() | (x.to_bits() & SIGN));
+    if x.is_nan() {
+        x
+    } else {
+        t
+    }
+}
+
+// --- double-double arithmetic (Dekker 1971), without fused multiply-add ----------------------
+
+/// 2²⁷ + 1: Veltkamp's splitting constant for doubles.
+const SPLIT: f64 = 134_217_729.0;
+
+/// a = hi + lo with hi holding the upper 26 bits (|a| < 2⁹⁹⁶).
+#[inline(always)]
+fn split(a: f64) -> (f64, f64) {
+    let c = SPLIT * a;
+    let hi = c - (c - a);
+    (hi, a - hi)
+}
+
+/// a·b = p + e exactly (barring underflow), by Dekker's product.
+#[inline(always)]
+fn two_prod(a: f64, b: f64) -> (f64, f64) {
+    let p = a * b;
+    let (ah, al) = split(a);
+    let (bh, bl) = split(b);
+    (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
+}
+
+/// a + b = s + e exactly, for |a| ≥ |b| (or a = 0).
+#[inline(always)]
+fn fast_two_sum(a: f64, b: f64) -> (f64, f64) {
+    let s = a + b;
+    (s, b - (s - a))
+}
+
+/// a + b = s + e exactly, for any a, b (Knuth's TwoSum).
+#[inline(always)]
+fn two_sum(a: f64, b: f64) -> (f64, f64) {
+    let s = a + b;
+    let bb = s - a;
+    (s, (a - (s - bb)) + (b - bb))
+}
+
+/// 2/3 as a double-double.
+const TWO_THIRDS: (f64, f64) = (0.666_666_666_666_666_6, 3.700_743_415_417_188e-17);
+
+/// Coefficients 2/(2i + 5), i = 0 … 11, of ln m = 2s + (2/3)s³ + s⁵·Σ c_i s^{2i} (to s²⁷: the
+/// first omitted term is below 10⁻²³ of ln m for |s| ≤ 0.1716).
+const LN_TAIL: [f64; 12] = [
+    2.0 / 5.0,
+    2.0 / 7.0,
+    2.0 / 9.0,
+    2.0 / 11.0,
+    2.0 / 13.0,
+    2.0 / 15.0,
+    2.0 / 17.0,
+    2.0 / 19.0,
+    2.0 / 21.0,
+    2.0 / 23.0,
+    2.0 / 25.0,
+    2.0 / 27.0,
+];
+
+/// ln x as a double-double hi + lo for finite x > 0, to about 2⁻⁶³ relative: x = 2^k·m as in
+/// [`ln`], s = (m − 1)/(m + 1) as a double-double (the quotient's remainder recovered by
+/// Dekker's product), ln m = 2s + (2/3)s³ in double-double plus s⁵·P(s²) in double (at most
+/// 1.8·10⁻⁴ of ln m, so its own rounding stays near 2⁻⁶³ of the total), and k·ln 2 with the
+/// exact k·LN2_HI.
+#[inline(always)]
+fn ln_dd(x: f64) -> (f64, f64) {
+    let (k, m) = ln_split(x);
+    let f = m - 1.0;
+    let (dh, dl) = fast_two_sum(2.0, f);
+    let sh = f / dh;
+    let (p, pe) = two_prod(sh, dh);
+    // f − p is exact (Sterbenz: p is within an ulp of f).
+    let sl = (((f - p) - pe) - sh * dl) / dh;
+    let (q, qe) = two_prod(sh, sh);
+    let qe = qe + 2.0 * sh * sl;
+    let (t, te) = two_prod(q, sh);
+    let te = te + (q * sl + qe * sh);
+    let (u, ue) = two_prod(TWO_THIRDS.0, t);
+    let ue = ue + (TWO_THIRDS.0 * te + TWO_THIRDS.1 * t);
+    let mut poly = LN_TAIL[11];
+    for &c in LN_TAIL[..11].iter().rev() {
+        poly = poly * q + c;
+    }
+    let rest = (t * q) * poly;
+    let (h, e) = fast_two_sum(2.0 * sh, u);
+    let lo = e + ((2.0 * sl + ue) + rest);
+    let (h2, e2) = two_sum(k * LN2_HI, h);
+    fast_two_sum(h2, e2 + (lo + k * LN2_LO))
+}
+
+/// Beyond this |y·ln x|, [`pow`] leaves the value to libm (its result would be near overflow
+/// or subnormal).
+pub(crate) const POW_EXPONENT_LIMIT: f64 = 708.0;
+/// Beyond this |y|, [`pow`] leaves the value to libm (Dekker's split needs |y| well below 2⁹⁹⁶).
+pub(crate) const POW_Y_LIMIT: f64 = 1_152_921_504_606_846_976.0; // 2⁶⁰
+
+/// x^y = e^{y·ln x} on its ordinary domain, branch-free, NaN elsewhere (where [`pow`] takes
+/// libm's value): x > 0 finite, |y| < 2⁶⁰ and |y·ln x| ≤ 708 (a normal result). ln x comes as a
+/// double-double ([`ln_dd`]); w = y·ln x = wh + wl by Dekker's product; e^w is [`exp`]'s
+/// reduction of wh with wl added to the reduced argument, so the error of a large exponent
+/// (|w| up to 708, i.e. 2⁹·ulp(w) of absolute error if w were rounded once) does not reach
+/// the result. Within 2 ulp of libm on 10⁶ points (`tests/math.rs`).
+#[inline(always)]
+pub fn pow_ordinary(x: f64, y: f64) -> f64 {
+    let xs = if x > 0.0 && x < f64::INFINITY { x } else { 1.0 };
+    let ys = if y.abs() < POW_Y_LIMIT { y } else { 0.0 };
+    let (lh, ll) = ln_dd(xs);
+    let (wh, we) = two_prod(ys, lh);
+    let wl = we + ys * ll;
+    let inside = wh.abs() <= POW_EXPONENT_LIMIT;
+    let whc = if inside { wh } else { 0.0 };
+    let (k, kf, r) = reduce_ln2(whc);
+    let r = r + wl;
+    let v = scale_pow2(1.0 + (r + expm1_tail(r)), k, kf);
+    let ordinary = inside && x > 0.0 && x < f64::INFINITY && y.abs() < POW_Y_LIMIT;
+    if ordinary {
+        v
+    } else {
+        f64::NAN
+    }
+}
+
+/// x^y for every x, y: [`pow_ordinary`] on its domain, libm's `pow` elsewhere (negative or
+/// zero x, infinities, NaN, results near overflow or subnormal).
+#[inline(always)]
+pub fn pow(x: f64, y: f64) -> f64 {
+    let v = pow_ordinary(x, y);
+    if v.is_nan() {
+        x.powf(y)
+    } else {
+        v
     }
 }

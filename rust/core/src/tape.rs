@@ -450,7 +450,9 @@ impl Program {
                 match ins.op.arity() {
                     Arity::Constant => [*self.consts.get_unchecked(a); L],
                     Arity::Slot => *slots.get_unchecked(a),
-                    Arity::Unary | Arity::IntPower => apply(ins.op, regs.get_unchecked(a), &[0.0; L], ins.b),
+                    Arity::Unary | Arity::IntPower => {
+                        apply(ins.op, regs.get_unchecked(a), &[0.0; L], ins.b)
+                    }
                     Arity::Binary => apply(ins.op, regs.get_unchecked(a), regs.get_unchecked(b), 0),
                 }
             };
@@ -461,7 +463,12 @@ impl Program {
 
     /// Evaluates the program at `n_points` points: `inputs` is n_points × n_slots row-major,
     /// `out` n_points × n_outputs. Points go through the lane evaluator 8 at a time.
-    pub fn eval_batch(&self, inputs: &[f64], n_points: usize, out: &mut [f64]) -> crate::Result<()> {
+    pub fn eval_batch(
+        &self,
+        inputs: &[f64],
+        n_points: usize,
+        out: &mut [f64],
+    ) -> crate::Result<()> {
         const L: usize = 8;
         let (ns, no) = (self.n_slots(), self.n_outputs());
         if inputs.len() != n_points * ns || out.len() != n_points * no {
@@ -524,7 +531,17 @@ pub(crate) fn apply<const L: usize>(op: Op, a: &[f64; L], b: &[f64; L], imm: u32
         Op::Sub => map2(a, b, |x, y| x - y),
         Op::Mul => map2(a, b, |x, y| x * y),
         Op::Div => map2(a, b, |x, y| x / y),
-        Op::Pow => map2(a, b, f64::powf),
+        Op::Pow => {
+            // The engine's own on its ordinary domain, libm's on the rare lanes outside (where
+            // `pow_ordinary` says NaN): per element exactly `math::pow`.
+            let mut out = map2(a, b, math::pow_ordinary);
+            for l in 0..L {
+                if out[l].is_nan() {
+                    out[l] = a[l].powf(b[l]);
+                }
+            }
+            out
+        }
         Op::PowI => {
             let n = imm as i32;
             map1(a, |x| math::powi(x, n))
@@ -535,8 +552,8 @@ pub(crate) fn apply<const L: usize>(op: Op, a: &[f64; L], b: &[f64; L], imm: u32
         Op::Log => map1(a, math::ln),
         Op::Sin => trig(a, math::sin_reduced, f64::sin),
         Op::Cos => trig(a, math::cos_reduced, f64::cos),
-        Op::Tan => map1(a, f64::tan),
-        Op::Tanh => map1(a, f64::tanh),
+        Op::Tan => trig(a, math::tan_reduced, f64::tan),
+        Op::Tanh => map1(a, math::tanh),
         Op::Abs => map1(a, f64::abs),
         Op::Const | Op::Load => [0.0; L],
     }
@@ -544,9 +561,13 @@ pub(crate) fn apply<const L: usize>(op: Op, a: &[f64; L], b: &[f64; L], imm: u32
 
 /// A trigonometric function on every lane: the engine's own (vectorized) where
 /// |x| ≤ [`math::TRIG_LIMIT`], libm's on the rare lanes beyond — per element exactly
-/// [`math::sin`] (or cos).
+/// [`math::sin`] (or cos, tan).
 #[inline(always)]
-fn trig<const L: usize>(a: &[f64; L], reduced: impl Fn(f64) -> f64, libm: impl Fn(f64) -> f64) -> [f64; L] {
+fn trig<const L: usize>(
+    a: &[f64; L],
+    reduced: impl Fn(f64) -> f64,
+    libm: impl Fn(f64) -> f64,
+) -> [f64; L] {
     let mut out = map1(a, reduced);
     for l in 0..L {
         if !(a[l].abs() <= math::TRIG_LIMIT) {
@@ -654,7 +675,13 @@ mod tests {
             Err(ProgramError::TooLarge { .. }) | Err(ProgramError::DstOutOfRange { .. })
         ));
         assert!(matches!(
-            Program::new(1, 2, vec![], vec![load, Instr::new(Op::Exp, 1, 5, 0)], vec![1]),
+            Program::new(
+                1,
+                2,
+                vec![],
+                vec![load, Instr::new(Op::Exp, 1, 5, 0)],
+                vec![1]
+            ),
             Err(ProgramError::RegOutOfRange { .. })
         ));
         assert!(matches!(
@@ -670,7 +697,13 @@ mod tests {
             Err(ProgramError::UnusedOperand { .. })
         ));
         assert!(matches!(
-            Program::new(0, 1, vec![f64::NAN], vec![Instr::new(Op::Const, 0, 0, 0)], vec![0]),
+            Program::new(
+                0,
+                1,
+                vec![f64::NAN],
+                vec![Instr::new(Op::Const, 0, 0, 0)],
+                vec![0]
+            ),
             Err(ProgramError::NonFiniteConstant { .. })
         ));
     }
@@ -678,16 +711,25 @@ mod tests {
     #[test]
     fn rejects_bad_headers() {
         let b = sample().to_bytes();
-        assert!(matches!(Program::from_bytes(&b[..10]), Err(ProgramError::TooShort { .. })));
+        assert!(matches!(
+            Program::from_bytes(&b[..10]),
+            Err(ProgramError::TooShort { .. })
+        ));
         let mut bad = b.clone();
         bad[0] = b'X';
         assert_eq!(Program::from_bytes(&bad), Err(ProgramError::BadMagic));
         let mut bad = b.clone();
         bad[4] = 9;
-        assert!(matches!(Program::from_bytes(&bad), Err(ProgramError::Version(9, 1))));
+        assert!(matches!(
+            Program::from_bytes(&bad),
+            Err(ProgramError::Version(9, 1))
+        ));
         let mut bad = b.clone();
         bad.push(0);
-        assert!(matches!(Program::from_bytes(&bad), Err(ProgramError::Length { .. })));
+        assert!(matches!(
+            Program::from_bytes(&bad),
+            Err(ProgramError::Length { .. })
+        ));
         let mut bad = b.clone();
         bad[HEADER_BYTES + 8] = 200; // first opcode
         assert!(matches!(
@@ -696,6 +738,9 @@ mod tests {
         ));
         let mut bad = b;
         bad[HEADER_BYTES + 8 + 1] = 1; // padding of the first instruction
-        assert_eq!(Program::from_bytes(&bad), Err(ProgramError::Padding { at: 0 }));
+        assert_eq!(
+            Program::from_bytes(&bad),
+            Err(ProgramError::Padding { at: 0 })
+        );
     }
 }

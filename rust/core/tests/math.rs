@@ -236,8 +236,16 @@ fn exp_special_values() {
     assert_eq!(math::exp(-1e6).to_bits(), 0.0f64.to_bits());
     assert_eq!(math::exp(f64::MIN).to_bits(), 0.0f64.to_bits());
     let e = std::f64::consts::E;
-    assert!(ulps_apart(math::exp(1.0), e) <= 1, "exp(1) = {:e}", math::exp(1.0));
-    assert!(ulps_apart(math::exp(-1.0), 1.0 / e) <= 1, "exp(-1) = {:e}", math::exp(-1.0));
+    assert!(
+        ulps_apart(math::exp(1.0), e) <= 1,
+        "exp(1) = {:e}",
+        math::exp(1.0)
+    );
+    assert!(
+        ulps_apart(math::exp(-1.0), 1.0 / e) <= 1,
+        "exp(-1) = {:e}",
+        math::exp(-1.0)
+    );
     // Exact powers of two at multiples of ln 2 in double precision would need exact ln2, but
     // e^(ln 2) must round to within an ulp of 2.
     assert!(ulps_apart(math::exp(std::f64::consts::LN_2), 2.0) <= 1);
@@ -307,8 +315,22 @@ fn powi_bound(n: i32) -> f64 {
 #[test]
 fn powi_matches_reference_within_the_binary_powering_bound() {
     let mut bases = vec![
-        0.1, 0.3, 1.1, 1.0 / 3.0, 2.0 / 3.0, 0.999_999_9, 1.000_000_1, std::f64::consts::PI,
-        std::f64::consts::E, 7.123_456_789, 13.7, 55.5, 1e-3, 123.456, 1e5 + 0.1, 0.017,
+        0.1,
+        0.3,
+        1.1,
+        1.0 / 3.0,
+        2.0 / 3.0,
+        0.999_999_9,
+        1.000_000_1,
+        std::f64::consts::PI,
+        std::f64::consts::E,
+        7.123_456_789,
+        13.7,
+        55.5,
+        1e-3,
+        123.456,
+        1e5 + 0.1,
+        0.017,
     ];
     let mut rng = Rng(2024);
     for _ in 0..2000 {
@@ -348,7 +370,10 @@ fn powi_matches_reference_within_the_binary_powering_bound() {
                     rep *= x;
                 }
                 let d = err_ulps(got, Dd(rep, 0.0)).max(0.0);
-                assert!(d <= 2.0 * powi_bound(n) + 1.0, "powi({x}, {n}) = {got:e} vs x·…·x = {rep:e}");
+                assert!(
+                    d <= 2.0 * powi_bound(n) + 1.0,
+                    "powi({x}, {n}) = {got:e} vs x·…·x = {rep:e}"
+                );
             } else {
                 let mut r = 1.0;
                 for _ in 0..-n {
@@ -414,7 +439,10 @@ fn powi_special_values() {
     assert_eq!(math::powi(-0.0, 2).to_bits(), 0.0f64.to_bits());
     assert_eq!(math::powi(f64::INFINITY, -2).to_bits(), 0.0f64.to_bits());
     assert_eq!(math::powi(f64::NEG_INFINITY, 3), f64::NEG_INFINITY);
-    assert_eq!(math::powi(f64::NEG_INFINITY, -3).to_bits(), (-0.0f64).to_bits());
+    assert_eq!(
+        math::powi(f64::NEG_INFINITY, -3).to_bits(),
+        (-0.0f64).to_bits()
+    );
     assert_eq!(math::powi(1e200, 2), f64::INFINITY);
     assert_eq!(math::powi(-1.0, i32::MAX), -1.0);
     assert_eq!(math::powi(-1.0, i32::MIN), 1.0);
@@ -470,7 +498,12 @@ fn ln_within_two_ulp_over_the_whole_range() {
     let (d2, at2) = worst_ln(boundary);
     println!("ln near 1: max {d1} ulp (at {at1:e}); near √2·2^k: max {d2} ulp (at {at2:e})");
     assert!(d1 <= 2 && d2 <= 2);
-    for x in [1.0 + f64::EPSILON, 1.0 - f64::EPSILON / 2.0, next_up(1.0), next_down(1.0)] {
+    for x in [
+        1.0 + f64::EPSILON,
+        1.0 - f64::EPSILON / 2.0,
+        next_up(1.0),
+        next_down(1.0),
+    ] {
         assert!(ulps_signed(math::ln(x), x.ln()) <= 1, "{x:e}");
     }
 }
@@ -505,7 +538,11 @@ fn ulps_across_zero(a: f64, b: f64) -> u64 {
 }
 
 /// The largest distance in ulps between `ours` and libm's `theirs` over `xs`, with its x.
-fn worst(xs: impl Iterator<Item = f64>, ours: fn(f64) -> f64, theirs: fn(f64) -> f64) -> (u64, f64, usize) {
+fn worst(
+    xs: impl Iterator<Item = f64>,
+    ours: fn(f64) -> f64,
+    theirs: fn(f64) -> f64,
+) -> (u64, f64, usize) {
     let (mut d_max, mut at, mut n) = (0u64, 0.0f64, 0usize);
     for x in xs {
         let (a, b) = (ours(x), theirs(x));
@@ -542,11 +579,19 @@ fn sin_and_cos_against_libm() {
     while turns.len() < 1_000_000 {
         turns.push(rng.uniform(-std::f64::consts::PI, std::f64::consts::PI));
     }
-    let cases: [(&str, fn(f64) -> f64, fn(f64) -> f64, u64); 2] = [("sin", math::sin, f64::sin, 1), ("cos", math::cos, f64::cos, 1)];
+    let cases: [(&str, fn(f64) -> f64, fn(f64) -> f64, u64); 2] = [
+        ("sin", math::sin, f64::sin, 1),
+        ("cos", math::cos, f64::cos, 1),
+    ];
     for (name, ours, theirs, bound) in cases {
         let (d, at, n) = worst(turns.iter().copied(), ours, theirs);
         println!("{name}: {n} points, max {d} ulp from libm (at x = {at:e})");
-        assert!(d <= bound, "{name}: {d} ulp at x = {at:e}: {} vs libm {}", ours(at), theirs(at));
+        assert!(
+            d <= bound,
+            "{name}: {d} ulp at x = {at:e}: {} vs libm {}",
+            ours(at),
+            theirs(at)
+        );
     }
     // Special values: signed zeros kept, NaN and ±inf as libm, the limit and beyond by libm.
     for v in [0.0, -0.0] {
@@ -559,5 +604,207 @@ fn sin_and_cos_against_libm() {
     for v in [math::TRIG_LIMIT * 1.5, 1e10, -3e300] {
         assert_eq!(math::sin(v).to_bits(), v.sin().to_bits());
         assert_eq!(math::cos(v).to_bits(), v.cos().to_bits());
+    }
+}
+
+/// tan against libm on 10⁶ points: a few turns, ±10⁵, near every pole and zero of the first
+/// hundred half-turns (where one of sin r, cos r is tiny), and near 0. The bound the README
+/// states: within 2 ulp of libm; beyond `math::TRIG_LIMIT`, and for non-finite x, libm's value.
+#[test]
+fn tan_against_libm() {
+    let mut rng = Rng(0x7A4_0F_5EED);
+    let mut xs: Vec<f64> = (0..400_000).map(|_| rng.uniform(-20.0, 20.0)).collect();
+    xs.extend((0..250_000).map(|_| rng.uniform(-1e5, 1e5)));
+    for k in -100..=100 {
+        let c = k as f64 * std::f64::consts::FRAC_PI_2;
+        let (mut lo, mut hi) = (c, c);
+        for _ in 0..400 {
+            lo = next_down(lo);
+            hi = next_up(hi);
+            xs.push(lo);
+            xs.push(hi);
+        }
+        for _ in 0..400 {
+            xs.push(c + rng.uniform(-1e-6, 1e-6));
+        }
+    }
+    let mut x = 1.0f64;
+    while x > 1e-300 {
+        for v in [x, next_up(x), -x, 0.7 * x] {
+            xs.push(v);
+        }
+        x *= 0.5;
+    }
+    while xs.len() < 1_000_000 {
+        xs.push(rng.uniform(-std::f64::consts::PI, std::f64::consts::PI));
+    }
+    let (d, at, n) = worst(xs.iter().copied(), math::tan, f64::tan);
+    println!("tan: {n} points, max {d} ulp from libm (at x = {at:e})");
+    assert!(
+        d <= 2,
+        "tan: {d} ulp at x = {at:e}: {} vs libm {}",
+        math::tan(at),
+        at.tan()
+    );
+    for v in [0.0, -0.0] {
+        assert_eq!(math::tan(v).to_bits(), v.to_bits());
+    }
+    for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        assert!(math::tan(v).is_nan());
+    }
+    for v in [math::TRIG_LIMIT * 1.5, 1e10, -3e300] {
+        assert_eq!(math::tan(v).to_bits(), v.tan().to_bits());
+    }
+}
+
+/// tanh against libm on 10⁶ points: uniform over ±25 (through the saturation at ±22), over
+/// ±1 (where e^{2|x|} − 1 is small), near the first few multiples of ln2/2 (where the
+/// reduction changes k), and near 0 (powers of two). The bound the README states: within 2 ulp
+/// of libm.
+#[test]
+fn tanh_against_libm() {
+    let mut rng = Rng(0x7A_4B_5EED);
+    let mut xs: Vec<f64> = (0..400_000).map(|_| rng.uniform(-25.0, 25.0)).collect();
+    xs.extend((0..300_000).map(|_| rng.uniform(-1.0, 1.0)));
+    for k in 1..100 {
+        let c = k as f64 * std::f64::consts::LN_2 / 4.0;
+        for _ in 0..1000 {
+            let v = c + rng.uniform(-1e-9, 1e-9);
+            xs.push(v);
+            xs.push(-v);
+        }
+    }
+    let mut x = 1.0f64;
+    while x > 1e-300 {
+        for v in [x, next_up(x), next_down(x), -x, 0.7 * x, -1.3 * x] {
+            xs.push(v);
+        }
+        x *= 0.5;
+    }
+    while xs.len() < 1_000_000 {
+        xs.push(rng.uniform(-4.0, 4.0));
+    }
+    let (d, at, n) = worst(xs.iter().copied(), math::tanh, f64::tanh);
+    println!("tanh: {n} points, max {d} ulp from libm (at x = {at:e})");
+    assert!(
+        d <= 2,
+        "tanh: {d} ulp at x = {at:e}: {} vs libm {}",
+        math::tanh(at),
+        at.tanh()
+    );
+    for v in [
+        0.0,
+        -0.0,
+        f64::from_bits(1),
+        -f64::from_bits(1),
+        f64::MIN_POSITIVE,
+    ] {
+        assert_eq!(math::tanh(v).to_bits(), v.to_bits(), "tanh({v:e})");
+    }
+    for (v, t) in [
+        (f64::INFINITY, 1.0),
+        (f64::NEG_INFINITY, -1.0),
+        (1e300, 1.0),
+        (-22.0, -1.0),
+        (30.0, 1.0),
+    ] {
+        assert_eq!(math::tanh(v), t, "tanh({v:e})");
+    }
+    assert!(math::tanh(f64::NAN).is_nan());
+}
+
+/// pow against libm on 10⁶ points: x log-uniform over the whole positive range with y drawn so
+/// that |y ln x| is up to the domain limit (the hard case for the accuracy of ln x), x near 1
+/// with large y, small integer and half-integer y, and the boundary of the ordinary domain.
+/// The bound the README states: within 2 ulp of libm on the ordinary domain (x > 0 finite,
+/// |y| < 2⁶⁰, |y ln x| ≤ 708), libm's own value everywhere else.
+#[test]
+fn pow_against_libm() {
+    let mut rng = Rng(0x90_3F_5EED);
+    let mut pts: Vec<(f64, f64)> = Vec::with_capacity(1_000_000);
+    for _ in 0..400_000 {
+        let x = 2f64.powf(rng.uniform(-1074.0, 1024.0));
+        let w = rng.uniform(-708.0, 708.0);
+        pts.push((x, w / x.ln()));
+    }
+    for _ in 0..200_000 {
+        let x = 1.0 + rng.uniform(-1e-3, 1e-3);
+        pts.push((x, rng.uniform(-7e5, 7e5)));
+    }
+    for _ in 0..200_000 {
+        let x = rng.uniform(0.0, 10.0);
+        let y = (rng.below(41) as f64 - 20.0) * 0.5;
+        pts.push((x, y));
+    }
+    for _ in 0..100_000 {
+        let x = 2f64.powf(rng.uniform(-20.0, 20.0));
+        pts.push((x, rng.uniform(-30.0, 30.0)));
+    }
+    while pts.len() < 1_000_000 {
+        // Around the domain's edge: |y ln x| near 708 on either side.
+        let x = rng.uniform(1.5, 1e3);
+        let w = 708.0 * (1.0 + rng.uniform(-1e-6, 1e-6));
+        let w = if rng.below(2) == 0 { w } else { -w };
+        pts.push((x, w / x.ln()));
+    }
+    let (mut d_max, mut at, mut libm_used) = (0u64, (0.0, 0.0), 0usize);
+    for &(x, y) in &pts {
+        let (a, b) = (math::pow(x, y), x.powf(y));
+        if math::pow_ordinary(x, y).is_nan() {
+            libm_used += 1;
+            assert_eq!(
+                a.to_bits(),
+                b.to_bits(),
+                "pow({x:e}, {y:e}) outside the domain is libm's"
+            );
+            continue;
+        }
+        let d = ulps_apart(a, b);
+        if d > d_max {
+            d_max = d;
+            at = (x, y);
+        }
+    }
+    println!(
+        "pow: {} points ({libm_used} outside the ordinary domain), max {d_max} ulp from libm (at {at:?})",
+        pts.len()
+    );
+    assert!(
+        libm_used > 10_000 && libm_used < 120_000,
+        "the edge cases reach both sides: {libm_used}"
+    );
+    assert!(
+        d_max <= 2,
+        "pow{at:?}: {d_max} ulp: {} vs libm {}",
+        math::pow(at.0, at.1),
+        at.0.powf(at.1)
+    );
+    // Exact cases and libm's special values.
+    for (x, y, want) in [
+        (2.0, 10.0, 1024.0),
+        (4.0, 0.5, 2.0),
+        (1.0, 1e300, 1.0),
+        (0.25, -1.5, 8.0),
+    ] {
+        assert_eq!(math::pow(x, y), want, "pow({x}, {y})");
+    }
+    for (x, y) in [
+        (0.0, 2.0),
+        (-0.0, 3.0),
+        (-2.0, 3.0),
+        (-2.0, 0.5),
+        (f64::INFINITY, -1.0),
+        (f64::NAN, 0.0),
+        (1.0, f64::NAN),
+        (2.0, f64::INFINITY),
+        (0.5, f64::NEG_INFINITY),
+        (10.0, 400.0),
+        (10.0, -400.0),
+    ] {
+        let (a, b) = (math::pow(x, y), x.powf(y));
+        assert!(
+            a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+            "pow({x}, {y}): {a} vs {b}"
+        );
     }
 }
