@@ -68,15 +68,6 @@ def numba_sweep():  # type: ignore[no-untyped-def]
     """A numba-compiled Dormand–Prince loop with the RHS coded by hand (the numba row of docs/benchmarks.md)."""
     import numba
 
-    from robustiol import _core
-
-    tab = _core.tableau("dopri5")
-    A = np.zeros((7, 7))
-    for i, row in enumerate(tab["a"]):
-        A[i, : len(row)] = row
-    B = np.array(tab["b"] + [0.0])
-    Cc = np.array(tab["c"] + [1.0])
-    E = np.array(tab["e"])
     consts = np.array([C[k] for k in ("A1", "E1", "A3", "E3", "E2", "R", "rho", "Cp", "V", "T0", "CA0", "dH1", "dH2", "dH3", "heat_sign")])
     kk = K.copy()
     yref = SS.y.copy()
@@ -84,7 +75,8 @@ def numba_sweep():  # type: ignore[no-untyped-def]
     a2n = cstr.A2_NOMINAL
 
     @numba.njit(cache=False, fastmath=False)
-    def rhs(y, a2, out):  # type: ignore[no-untyped-def]
+    def rhs(y, p, out):  # type: ignore[no-untyped-def]
+        a2 = p[0]
         A1, E1, A3, E3, E2, R, rho, Cp, V, T0, CA0, dH1, dH2, dH3, hs = consts
         CA, CB, T = y[0], y[1], y[2]
         rcp = rho * Cp
@@ -108,23 +100,44 @@ def numba_sweep():  # type: ignore[no-untyped-def]
         out[3] = e1 * e1
         out[4] = e2_ * e2_
 
+    return numba_dopri(rhs, x0, 2, T_FINAL)
+
+
+def numba_dopri(rhs, x0: np.ndarray, n_quad: int, t_final: float):  # type: ignore[no-untyped-def]
+    """``solve(params) -> (quadratures (n, n_quad), nfev (n,))``: Dormand–Prince 5(4) at RTOL/ATOL
+    with Hairer's starting step and the engine's step control, compiled by numba around
+    ``rhs(y, p, out)`` (an ``@njit`` function of the state with its ``n_quad`` quadratures
+    appended and one sample's parameters ``p``), from ``x0`` over [0, ``t_final``]."""
+    import numba
+
+    from robustiol import _core
+
+    tab = _core.tableau("dopri5")
+    A = np.zeros((7, 7))
+    for i, row in enumerate(tab["a"]):
+        A[i, : len(row)] = row
+    B = np.array(tab["b"] + [0.0])
+    E = np.array(tab["e"])
+    nx = len(x0)
+    T_FINAL = t_final
+
     @numba.njit(cache=False)
-    def solve(a2s):  # type: ignore[no-untyped-def]
-        n = a2s.size
-        res = np.empty((n, 2))
+    def solve(params):  # type: ignore[no-untyped-def]
+        n = params.shape[0]
+        res = np.empty((n, n_quad))
         nf = np.empty(n)
-        dim = 5
+        dim = nx + n_quad
         Kst = np.empty((7, dim))
         y = np.empty(dim)
         yn = np.empty(dim)
         ys = np.empty(dim)
         f1 = np.empty(dim)
         for s in range(n):
-            a2 = a2s[s]
-            y[:3] = x0
-            y[3:] = 0.0
+            p = params[s]
+            y[:nx] = x0
+            y[nx:] = 0.0
             t = 0.0
-            rhs(y, a2, Kst[0])
+            rhs(y, p, Kst[0])
             nfev = 1
             # Hairer's starting step.
             d0 = 0.0
@@ -137,7 +150,7 @@ def numba_sweep():  # type: ignore[no-untyped-def]
             h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
             for i in range(dim):
                 ys[i] = y[i] + h0 * Kst[0, i]
-            rhs(ys, a2, f1)
+            rhs(ys, p, f1)
             nfev += 1
             d2 = 0.0
             for i in range(dim):
@@ -162,13 +175,13 @@ def numba_sweep():  # type: ignore[no-untyped-def]
                             acc += A[st, j] * Kst[j, i]
                         ys[i] = y[i] + h * acc
                     if st < 6:
-                        rhs(ys, a2, Kst[st])
+                        rhs(ys, p, Kst[st])
                 for i in range(dim):
                     acc = 0.0
                     for j in range(6):
                         acc += B[j] * Kst[j, i]
                     yn[i] = y[i] + h * acc
-                rhs(yn, a2, Kst[6])
+                rhs(yn, p, Kst[6])
                 nfev += 6
                 err = 0.0
                 for i in range(dim):
@@ -190,7 +203,7 @@ def numba_sweep():  # type: ignore[no-untyped-def]
                 else:
                     h *= max(0.2, 0.9 * err**-0.2)
                     rejected_last = True
-            res[s] = y[3:]
+            res[s] = y[nx:]
             nf[s] = nfev
         return res, nf
 
@@ -235,9 +248,9 @@ def main() -> None:
     except ImportError:
         print("numba not installed: skipping its row (pip install '.[bench]')")
     else:
-        solve(a2[:8])  # compile
+        solve(a2[:8].reshape(-1, 1))  # compile
         t0 = time.perf_counter()
-        ise_nb, nf_nb = solve(a2)
+        ise_nb, nf_nb = solve(a2.reshape(-1, 1))
         t_nb = time.perf_counter() - t0
         err = np.max(np.abs(ise_nb - res.metrics["ise"]) / (ATOL + RTOL * np.abs(ise_nb)))
         print(f"ISE: robustiol vs numba, max difference {err:.2g} tolerance units over {args.samples} samples")

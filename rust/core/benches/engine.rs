@@ -55,48 +55,20 @@ impl Case {
     }
 
     fn engine(&self, n: usize, threads: usize) -> robustiol_core::SweepOutput {
-        sweep(
-            &self.cl,
-            &self.a2[..n],
-            &self.x0,
-            n,
-            &self.opts,
-            Some(threads),
-            &Control::new(),
-        )
-        .expect("sweep")
+        sweep(&self.cl, &self.a2[..n], &self.x0, n, &self.opts, Some(threads), &Control::new()).expect("sweep")
     }
 
     fn interpreted(&self, n: usize) -> robustiol_core::SweepOutput {
-        sweep(
-            &self.interp,
-            &self.a2[..n],
-            &self.x0,
-            n,
-            &self.opts,
-            Some(1),
-            &Control::new(),
-        )
-        .expect("sweep")
+        sweep(&self.interp, &self.a2[..n], &self.x0, n, &self.opts, Some(1), &Control::new()).expect("sweep")
     }
 
     fn native(&self, n: usize, metrics: &mut [f64], status: &mut [u8]) {
-        self.native.run(
-            &self.a2[..n],
-            &self.x0,
-            &mut metrics[..n * WIDTH],
-            &mut status[..n],
-        );
+        self.native.run(&self.a2[..n], &self.x0, &mut metrics[..n * WIDTH], &mut status[..n]);
     }
 
     /// The limit reference: the same loop by hand over the engine's lanes (`native/lanes.rs`).
     fn lane_native(&self, n: usize, metrics: &mut [f64], status: &mut [u8]) {
-        self.native.run_lanes(
-            &self.a2[..n],
-            &self.x0,
-            &mut metrics[..n * WIDTH],
-            &mut status[..n],
-        );
+        self.native.run_lanes(&self.a2[..n], &self.x0, &mut metrics[..n * WIDTH], &mut status[..n]);
     }
 
     /// Every sample ends ok in both implementations. Returns the mean accepted steps per
@@ -104,48 +76,23 @@ impl Case {
     /// evaluations in both (see `tests/native_baseline.rs` for why a few do not).
     fn sanity_check(&self) -> (f64, usize, usize) {
         let out = self.engine(N_SWEEP, 2);
-        let bad = out
-            .status
-            .iter()
-            .filter(|&&s| s != Status::Ok as u8)
-            .count();
+        let bad = out.status.iter().filter(|&&s| s != Status::Ok as u8).count();
         assert_eq!(bad, 0, "engine: {bad} of {N_SWEEP} samples did not end ok");
         let one = self.engine(N_TRAJ, 1);
         assert_eq!(one.status[..], out.status[..N_TRAJ]);
-        let same_bits = |a: &[f64], b: &[f64]| {
-            a.iter()
-                .zip(b)
-                .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
-        };
-        assert!(
-            same_bits(&one.metrics, &out.metrics),
-            "engine: 1 and 2 threads give different results"
-        );
-        assert_eq!(
-            self.cl.codegen().0,
-            "native",
-            "machine code unavailable: {:?}",
-            self.cl.codegen().1
-        );
+        let same_bits = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()));
+        assert!(same_bits(&one.metrics, &out.metrics), "engine: 1 and 2 threads give different results");
+        assert_eq!(self.cl.codegen().0, "native", "machine code unavailable: {:?}", self.cl.codegen().1);
         let interp = self.interpreted(N_TRAJ);
-        assert!(
-            same_bits(&interp.metrics, &one.metrics),
-            "engine: machine code and interpreter differ"
-        );
+        assert!(same_bits(&interp.metrics, &one.metrics), "engine: machine code and interpreter differ");
         let mut m = vec![0.0; N_SWEEP * WIDTH];
         let mut st = vec![0u8; N_SWEEP];
         self.native(N_SWEEP, &mut m, &mut st);
-        assert!(
-            st.iter().all(|&s| s == Status::Ok as u8),
-            "native: a sample did not end ok"
-        );
+        assert!(st.iter().all(|&s| s == Status::Ok as u8), "native: a sample did not end ok");
         let mut lm = vec![0.0; N_SWEEP * WIDTH];
         let mut lst = vec![0u8; N_SWEEP];
         self.lane_native(N_SWEEP, &mut lm, &mut lst);
-        assert!(
-            lst.iter().all(|&s| s == Status::Ok as u8),
-            "lane-native: a sample did not end ok"
-        );
+        assert!(lst.iter().all(|&s| s == Status::Ok as u8), "lane-native: a sample did not end ok");
         let (mut steps, mut same, mut same_lanes) = (0.0, 0, 0);
         for i in 0..N_SWEEP {
             let row = |v: &[f64]| v[i * WIDTH + 14..i * WIDTH + 17].to_vec();
@@ -155,10 +102,7 @@ impl Case {
         }
         // The limit reference does the scalar loop's work: the same steps, rejections and
         // evaluations on (nearly) every sample (its exp differs from libm's by an ulp or two).
-        assert!(
-            same_lanes * 100 >= N_SWEEP * 99,
-            "lane-native took the scalar loop's steps on only {same_lanes}/{N_SWEEP}"
-        );
+        assert!(same_lanes * 100 >= N_SWEEP * 99, "lane-native took the scalar loop's steps on only {same_lanes}/{N_SWEEP}");
         (steps / N_SWEEP as f64, same, same_lanes)
     }
 }
@@ -169,12 +113,8 @@ fn per_trajectory(c: &mut Criterion, case: &Case) {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(3))
         .throughput(Throughput::Elements(N_TRAJ as u64));
-    g.bench_function("engine_1thread", |b| {
-        b.iter(|| black_box(case.engine(N_TRAJ, 1)))
-    });
-    g.bench_function("engine_interpreted_1thread", |b| {
-        b.iter(|| black_box(case.interpreted(N_TRAJ)))
-    });
+    g.bench_function("engine_1thread", |b| b.iter(|| black_box(case.engine(N_TRAJ, 1))));
+    g.bench_function("engine_interpreted_1thread", |b| b.iter(|| black_box(case.interpreted(N_TRAJ))));
     let mut m = vec![0.0; N_TRAJ * WIDTH];
     let mut st = vec![0u8; N_TRAJ];
     g.bench_function("native", |b| {
@@ -229,28 +169,20 @@ fn summary(case: &Case, (mean_steps, same, same_lanes): (f64, usize, usize)) {
     let mut st = vec![0u8; N_TRAJ];
     let (mut eng, mut nat, mut int, mut lan) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..ROUNDS {
-        lan.push(
-            secs(|| {
-                case.lane_native(N_TRAJ, &mut m, &mut st);
-                black_box((&m, &st));
-            }) / N_TRAJ as f64,
-        );
-        eng.push(
-            secs(|| {
-                black_box(case.engine(N_TRAJ, 1));
-            }) / N_TRAJ as f64,
-        );
-        int.push(
-            secs(|| {
-                black_box(case.interpreted(N_TRAJ));
-            }) / N_TRAJ as f64,
-        );
-        nat.push(
-            secs(|| {
-                case.native(N_TRAJ, &mut m, &mut st);
-                black_box((&m, &st));
-            }) / N_TRAJ as f64,
-        );
+        lan.push(secs(|| {
+            case.lane_native(N_TRAJ, &mut m, &mut st);
+            black_box((&m, &st));
+        }) / N_TRAJ as f64);
+        eng.push(secs(|| {
+            black_box(case.engine(N_TRAJ, 1));
+        }) / N_TRAJ as f64);
+        int.push(secs(|| {
+            black_box(case.interpreted(N_TRAJ));
+        }) / N_TRAJ as f64);
+        nat.push(secs(|| {
+            case.native(N_TRAJ, &mut m, &mut st);
+            black_box((&m, &st));
+        }) / N_TRAJ as f64);
     }
     let (mut t1, mut t2) = (Vec::new(), Vec::new());
     for _ in 0..5 {
@@ -261,8 +193,7 @@ fn summary(case: &Case, (mean_steps, same, same_lanes): (f64, usize, usize)) {
             black_box(case.engine(N_SWEEP, 2));
         }));
     }
-    let ((e, e_min), (n, n_min), (i, i_min), (l, l_min)) =
-        (med_min(eng), med_min(nat), med_min(int), med_min(lan));
+    let ((e, e_min), (n, n_min), (i, i_min), (l, l_min)) = (med_min(eng), med_min(nat), med_min(int), med_min(lan));
     let ((t1, t1_min), (t2, t2_min)) = (med_min(t1), med_min(t2));
     println!();
     println!(

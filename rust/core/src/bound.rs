@@ -144,9 +144,7 @@ impl PartialOrd for Node {
 impl Ord for Node {
     /// The largest upper bound first; among equal ones the older box.
     fn cmp(&self, other: &Self) -> Ordering {
-        self.ub
-            .total_cmp(&other.ub)
-            .then_with(|| other.seq.cmp(&self.seq))
+        self.ub.total_cmp(&other.ub).then_with(|| other.seq.cmp(&self.seq))
     }
 }
 
@@ -201,11 +199,7 @@ impl Search<'_> {
                     if x.lo == x.hi {
                         continue;
                     }
-                    let (glo, ghi) = if s > 0.0 {
-                        (g.lo, g.hi)
-                    } else {
-                        (-g.hi, -g.lo)
-                    };
+                    let (glo, ghi) = if s > 0.0 { (g.lo, g.hi) } else { (-g.hi, -g.lo) };
                     if glo >= 0.0 {
                         *x = Interval::point(x.hi);
                         narrowed = true;
@@ -333,13 +327,7 @@ fn tolerance(lower: f64, rel_tol: f64, abs_tol: f64) -> f64 {
 /// `output` or a gradient entry out of range; a varying slot without a gradient entry when a
 /// gradient is given; a slot named twice in the gradient; tolerances negative or NaN;
 /// `max_boxes` zero.
-pub fn maximize(
-    prog: &Program,
-    output: usize,
-    lo: &[f64],
-    hi: &[f64],
-    opts: &MaximizeOptions,
-) -> Result<Maximum> {
+pub fn maximize(prog: &Program, output: usize, lo: &[f64], hi: &[f64], opts: &MaximizeOptions) -> Result<Maximum> {
     let ns = prog.n_slots();
     if lo.len() != ns || hi.len() != ns {
         return Err(Error::input(format!(
@@ -356,10 +344,7 @@ pub fn maximize(
             )));
         }
         if lo[s] > hi[s] {
-            return Err(Error::input(format!(
-                "slot {s}: lo = {} > hi = {}",
-                lo[s], hi[s]
-            )));
+            return Err(Error::input(format!("slot {s}: lo = {} > hi = {}", lo[s], hi[s])));
         }
     }
     let no = prog.n_outputs();
@@ -417,10 +402,7 @@ pub fn maximize(
     let nv = vars.len();
     let mut search = Search {
         output,
-        root_width: vars
-            .iter()
-            .map(|&s| Interval::new(lo[s], hi[s]).width())
-            .collect(),
+        root_width: vars.iter().map(|&s| Interval::new(lo[s], hi[s]).width()).collect(),
         grad,
         full: (0..ns).map(|s| Interval::new(lo[s], hi[s])).collect(),
         box_ev: IntervalEvaluator::for_outputs(prog, &wanted)?,
@@ -441,11 +423,7 @@ pub fn maximize(
     let mut settled = f64::NEG_INFINITY;
     let mut open_undefined = 0usize;
     let mut settled_undefined = false;
-    let root: Vec<Interval> = search
-        .vars
-        .iter()
-        .map(|&s| Interval::new(lo[s], hi[s]))
-        .collect();
+    let root: Vec<Interval> = search.vars.iter().map(|&s| Interval::new(lo[s], hi[s])).collect();
     if nv <= MAX_CORNER_SLOTS {
         search.try_corners(&root, opts.objective.signs());
     }

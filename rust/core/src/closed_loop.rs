@@ -25,7 +25,6 @@
 //! integrals only when selected ([`crate::Quadratures`]; their order is that of
 //! [`crate::metrics::METRICS`]).
 
-use crate::codegen::Codegen;
 use crate::control::Control;
 use crate::error::{size_mul, try_filled, Error, Result};
 use crate::estimate::{self, packed, Update};
@@ -34,6 +33,7 @@ use crate::kernel::{Kernel, KernelLanes};
 use crate::linalg::solve_lanes;
 use crate::metrics::{self, Layout, Targets, Tracker};
 use crate::signal::Target;
+use crate::codegen::Codegen;
 use crate::spec::{check_finite, ClosedLoopSpec};
 use crate::status::Status;
 use crate::tape::Program;
@@ -83,13 +83,7 @@ impl ClosedLoop {
         let off_hat = s.n + n_int;
         let n_filter = s.estimator.as_ref().map_or(0, |e| e.n_filter(s.n));
         let n_lags = s.estimator.as_ref().map_or(0, |e| e.n_lags());
-        let layout = Layout::new(
-            s.n,
-            s.m,
-            s.n + n_int + n_est,
-            s.quadratures,
-            s.estimator.is_some(),
-        );
+        let layout = Layout::new(s.n, s.m, s.n + n_int + n_est, s.quadratures, s.estimator.is_some());
         let mut slots: Vec<(usize, f64, f64)> = Vec::new();
         for ch in &s.signals.channels {
             if let Target::Slot(k) = ch.target {
@@ -131,9 +125,7 @@ impl ClosedLoop {
         // Machine code for both kernels, or (on any failure) the interpreter for both.
         let mut codegen_error = None;
         if s.codegen == Codegen::Native {
-            let compiled = kernel
-                .compile_native()
-                .and_then(|_| sig_kernel.as_mut().map_or(Ok(()), |k| k.compile_native()));
+            let compiled = kernel.compile_native().and_then(|_| sig_kernel.as_mut().map_or(Ok(()), |k| k.compile_native()));
             if let Err(e) = compiled {
                 kernel = kernel.interpreted();
                 sig_kernel = sig_kernel.map(|k| k.interpreted());
@@ -201,9 +193,7 @@ impl ClosedLoop {
             1 => vec![tol[0]; n],
             len if len == n => tol.to_vec(),
             len => {
-                return Err(Error::input(format!(
-                    "{name} must have 1 or {n} entries, got {len}"
-                )))
+                return Err(Error::input(format!("{name} must have 1 or {n} entries, got {len}")))
             }
         };
         let small = base.iter().copied().fold(f64::INFINITY, f64::min);
@@ -237,12 +227,7 @@ impl ClosedLoop {
         }
         if let Some(c) = self.spec.signals.sample_time_column {
             let col = self.spec.p + c;
-            if let Some((i, ts)) = theta
-                .chunks_exact(p)
-                .map(|row| row[col])
-                .enumerate()
-                .find(|(_, ts)| !(ts.is_finite() && *ts > 0.0))
-            {
+            if let Some((i, ts)) = theta.chunks_exact(p).map(|row| row[col]).enumerate().find(|(_, ts)| !(ts.is_finite() && *ts > 0.0)) {
                 return Err(Error::input(format!(
                     "sample {i}: the sample time T_s (theta column {col}) must be finite and > 0, got {ts}"
                 )));
@@ -262,13 +247,7 @@ impl ClosedLoop {
 
     /// Simulates one trajectory and reports it at the times `t_eval` (sorted, within
     /// [opts.t0, opts.t_final]).
-    pub fn simulate(
-        &self,
-        x0: &[f64],
-        theta: &[f64],
-        t_eval: &[f64],
-        opts: &SolveOptions,
-    ) -> Result<Trajectory> {
+    pub fn simulate(&self, x0: &[f64], theta: &[f64], t_eval: &[f64], opts: &SolveOptions) -> Result<Trajectory> {
         self.simulate_with(x0, theta, t_eval, opts, &Control::new(), 0)
     }
 
@@ -276,15 +255,7 @@ impl ClosedLoop {
     /// step (the trajectory's status is then `Cancelled`). `sample` is the trajectory's index
     /// in a study, the key of its noise ([`crate::estimate::normal`]): with it, sample i of a
     /// sweep is reproduced exactly.
-    pub fn simulate_with(
-        &self,
-        x0: &[f64],
-        theta: &[f64],
-        t_eval: &[f64],
-        opts: &SolveOptions,
-        ctl: &Control,
-        sample: u64,
-    ) -> Result<Trajectory> {
+    pub fn simulate_with(&self, x0: &[f64], theta: &[f64], t_eval: &[f64], opts: &SolveOptions, ctl: &Control, sample: u64) -> Result<Trajectory> {
         let first_sample = sample;
         if t_eval.is_empty() {
             return Err(Error::input("t_eval must hold at least one time"));
@@ -311,37 +282,18 @@ impl ClosedLoop {
         let mut metrics = vec![f64::NAN; self.width()];
         let mut status = [Status::Cancelled as u8];
         let tn = t_eval.len();
-        let grid = |cols: usize| {
-            try_filled(
-                "a trajectory on t_eval",
-                size_mul("a trajectory on t_eval", tn, cols)?,
-                f64::NAN,
-            )
-        };
+        let grid = |cols: usize| try_filled("a trajectory on t_eval", size_mul("a trajectory on t_eval", tn, cols)?, f64::NAN);
         let sampled = self.spec.sampled();
         let mut rec = Recorder {
             t_eval: t_eval.to_vec(),
             next: 0,
             states: grid(dim)?,
-            held: if sampled {
-                grid(2 * self.spec.m)?
-            } else {
-                Vec::new()
-            },
+            held: if sampled { grid(2 * self.spec.m)? } else { Vec::new() },
             t_final: opts.t_final,
         };
         let mut dummy_m = vec![0.0; self.width()];
         let mut dummy_s = [0u8];
-        let mut one = ClosedLoopLanes::<1>::new(
-            self,
-            theta,
-            x0,
-            &mut dummy_m,
-            &mut dummy_s,
-            0,
-            opts.t0,
-            first_sample,
-        );
+        let mut one = ClosedLoopLanes::<1>::new(self, theta, x0, &mut dummy_m, &mut dummy_s, 0, opts.t0, first_sample);
         let mut y0 = vec![0.0; dim];
         one.load(0, 0, &mut y0);
         // Times at t0 are the initial state itself (with an estimator, after the measurement
@@ -351,16 +303,7 @@ impl ClosedLoop {
             rec.next += 1;
         }
         {
-            let mut lanes = ClosedLoopLanes::<1>::new(
-                self,
-                theta,
-                x0,
-                &mut metrics,
-                &mut status,
-                0,
-                opts.t0,
-                first_sample,
-            );
+            let mut lanes = ClosedLoopLanes::<1>::new(self, theta, x0, &mut metrics, &mut status, 0, opts.t0, first_sample);
             lanes.recorder = Some(&mut rec);
             run_lanes(&mut lanes, 0..1, &opts, ctl);
         }
@@ -376,16 +319,7 @@ impl ClosedLoop {
             v: grid(m)?,
             z: grid(r)?,
             x_hat: if self.n_est > 0 { grid(n)? } else { Vec::new() },
-            p: if self
-                .spec
-                .estimator
-                .as_ref()
-                .is_some_and(|e| e.high_gain.is_none())
-            {
-                grid(n * n)?
-            } else {
-                Vec::new()
-            },
+            p: if self.spec.estimator.as_ref().is_some_and(|e| e.high_gain.is_none()) { grid(n * n)? } else { Vec::new() },
             status: Status::from_u8(status[0]).unwrap_or(Status::Cancelled),
             metrics,
         };
@@ -403,15 +337,8 @@ impl ClosedLoop {
             let mut fail = [None];
             one.eval(&[t_eval[ti]], &state, &mut dy, &mut fail);
             traj.x[ti * n..(ti + 1) * n].copy_from_slice(&row[..n]);
-            traj.xi[ti * self.n_int..(ti + 1) * self.n_int]
-                .copy_from_slice(&row[n..n + self.n_int]);
-            if self.n_est > 0
-                && self
-                    .spec
-                    .estimator
-                    .as_ref()
-                    .is_some_and(|e| e.high_gain.is_none())
-            {
+            traj.xi[ti * self.n_int..(ti + 1) * self.n_int].copy_from_slice(&row[n..n + self.n_int]);
+            if self.n_est > 0 && self.spec.estimator.as_ref().is_some_and(|e| e.high_gain.is_none()) {
                 let est = &row[self.off_hat..];
                 for i in 0..n {
                     for j in 0..n {
@@ -464,9 +391,7 @@ impl ClosedLoop {
         #[cfg(target_arch = "x86_64")]
         if crate::simd::level() == crate::simd::Level::Avx2 {
             // SAFETY: the CPU supports AVX2 (checked at run time by `simd::level`).
-            unsafe {
-                self.run_range_avx2::<L>(theta, x0, range, opts, metrics, status, ctl, first_sample)
-            };
+            unsafe { self.run_range_avx2::<L>(theta, x0, range, opts, metrics, status, ctl, first_sample) };
             return;
         }
         self.run_range_impl::<L>(theta, x0, range, opts, metrics, status, ctl, first_sample);
@@ -505,27 +430,12 @@ impl ClosedLoop {
         first_sample: u64,
     ) {
         let base = range.start;
-        let mut lanes = ClosedLoopLanes::<L>::new(
-            self,
-            theta,
-            x0,
-            metrics,
-            status,
-            base,
-            opts.t0,
-            first_sample,
-        );
+        let mut lanes = ClosedLoopLanes::<L>::new(self, theta, x0, metrics, status, base, opts.t0, first_sample);
         run_lanes(&mut lanes, range, opts, ctl);
     }
 
     /// Checks the arguments of a sweep of `n_samples` samples and returns prepared options.
-    pub fn prepare_sweep(
-        &self,
-        theta: &[f64],
-        x0: &[f64],
-        n_samples: usize,
-        opts: &SolveOptions,
-    ) -> Result<SolveOptions> {
+    pub fn prepare_sweep(&self, theta: &[f64], x0: &[f64], n_samples: usize, opts: &SolveOptions) -> Result<SolveOptions> {
         self.check_samples(theta, x0, n_samples)?;
         self.prepare_options(opts)
     }
@@ -590,11 +500,7 @@ impl<const L: usize> Hold<L> {
             for j in 0..m {
                 for (q, val) in [u[j][l], cut[j][l], v[j][l]].into_iter().enumerate() {
                     let i = q * m + j;
-                    self.held[i][l] = if delay && self.has_prev[l] {
-                        self.prev[i][l]
-                    } else {
-                        val
-                    };
+                    self.held[i][l] = if delay && self.has_prev[l] { self.prev[i][l] } else { val };
                     self.prev[i][l] = val;
                 }
             }
@@ -754,10 +660,7 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             du: vec![[0.0; L]; m],
             u_plant: vec![[0.0; L]; m],
             yr_lane: s.y_ref.clone(),
-            upd: s
-                .estimator
-                .as_ref()
-                .map(|e| Update::new(e, n, &s.constants)),
+            upd: s.estimator.as_ref().map(|e| Update::new(e, n, &s.constants)),
             column: Vec::with_capacity(cl.off_hat + cl.n_est),
             first_sample,
             sample_id: [0; L],
@@ -766,14 +669,7 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             jac: vec![[0.0; L]; if s.estimator.is_some() { n * n } else { 0 }],
             x_hat_out: vec![[0.0; L]; if s.estimator.is_some() { n } else { 0 }],
             y_meas: vec![[0.0; L]; s.estimator.as_ref().map_or(0, |e| e.q)],
-            beta_copy: vec![
-                [0.0; L];
-                if s.estimator.as_ref().is_some_and(|e| e.high_gain.is_some()) {
-                    m * m
-                } else {
-                    0
-                }
-            ],
+            beta_copy: vec![[0.0; L]; if s.estimator.as_ref().is_some_and(|e| e.high_gain.is_some()) { m * m } else { 0 }],
             eps: [1.0; L],
         }
     }
@@ -804,8 +700,7 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
             let per = self.period[lane].sqrt();
             for (i, (w, &sd)) in self.w_proc.iter_mut().zip(&e.process_sigma).enumerate() {
                 w[lane] = if sd > 0.0 {
-                    self.noise_scale[lane] * sd / per
-                        * estimate::normal(e.seed, id, step, (e.q + i) as u64)
+                    self.noise_scale[lane] * sd / per * estimate::normal(e.seed, id, step, (e.q + i) as u64)
                 } else {
                     0.0
                 };
@@ -848,10 +743,7 @@ impl<'a, const L: usize> ClosedLoopLanes<'a, L> {
         for (yr, &v) in self.yr.iter_mut().zip(&s.y_ref) {
             *yr = [v; L];
         }
-        self.ff
-            .iter_mut()
-            .chain(self.du.iter_mut())
-            .for_each(|v| *v = [0.0; L]);
+        self.ff.iter_mut().chain(self.du.iter_mut()).for_each(|v| *v = [0.0; L]);
         self.slot_val.copy_from_slice(&self.slot_base);
         for (ch, &slot) in sig.channels.iter().zip(&cl.chan_slot) {
             let mut val = self.w[ch.signal];
@@ -908,11 +800,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             v[lane] = row[s.p + c];
         }
         for (&(k, _, _), b) in self.cl.slots.iter().zip(self.slot_base.iter_mut()) {
-            b[lane] = if k < s.p {
-                row[k]
-            } else {
-                s.constants[k - s.p]
-            };
+            b[lane] = if k < s.p { row[k] } else { s.constants[k - s.p] };
         }
         self.dirty = true;
         self.tracker.reset(lane);
@@ -961,14 +849,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
 
     fn next_event(&self, lane: usize) -> f64 {
         let instant = self.t0 + (self.k_sample[lane] + 1) as f64 * self.period[lane];
-        let brk = self
-            .cl
-            .spec
-            .signals
-            .breaks
-            .get(self.next_break[lane])
-            .copied()
-            .unwrap_or(f64::INFINITY);
+        let brk = self.cl.spec.signals.breaks.get(self.next_break[lane]).copied().unwrap_or(f64::INFINITY);
         instant.min(brk)
     }
 
@@ -1004,13 +885,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
     }
 
     #[inline(always)]
-    fn eval(
-        &mut self,
-        t: &[f64; L],
-        y: &[[f64; L]],
-        dy: &mut [[f64; L]],
-        fail: &mut [Option<Status>; L],
-    ) {
+    fn eval(&mut self, t: &[f64; L], y: &[[f64; L]], dy: &mut [[f64; L]], fail: &mut [Option<Status>; L]) {
         let cl = self.cl;
         let s = &cl.spec;
         let (n, m, r) = (s.n, s.m, s.r);
@@ -1043,13 +918,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
         // v = K (z − z_ref) + K_i ξ, and the right-hand side v − α_o of eq. (21).
         // (Accumulating in locals, stored once, lets the compiler keep them in registers:
         // after inlining it cannot prove that `dy` and the fields of `self` do not alias.)
-        for (j, ((vj, rj), aj)) in self
-            .v
-            .iter_mut()
-            .zip(self.rhs.iter_mut())
-            .zip(alpha.iter())
-            .enumerate()
-        {
+        for (j, ((vj, rj), aj)) in self.v.iter_mut().zip(self.rhs.iter_mut()).zip(alpha.iter()).enumerate() {
             let mut acc = [0.0; L];
             for ((zq, zr), &kq) in z.iter().zip(&self.zr).zip(&s.k[j * r..(j + 1) * r]) {
                 for l in 0..L {
@@ -1096,8 +965,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             *uj = u;
         }
         if s.sampled() {
-            self.zoh
-                .apply(&mut self.u, &mut self.cut, &mut self.v, s.delay);
+            self.zoh.apply(&mut self.u, &mut self.cut, &mut self.v, s.delay);
         }
         // The plant's input: u, plus the input disturbances d(t) (not held: they act on the
         // plant, not in the controller).
@@ -1176,8 +1044,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
                             for l in 0..L {
                                 d[l] = self.v[i][l] + a * scale[l] * innov[l];
                             }
-                            for (bj, cj) in self.beta_copy[i * m..(i + 1) * m].iter().zip(&self.cut)
-                            {
+                            for (bj, cj) in self.beta_copy[i * m..(i + 1) * m].iter().zip(&self.cut) {
                                 for l in 0..L {
                                     if cj[l] != 0.0 {
                                         d[l] += bj[l] * cj[l];
@@ -1255,12 +1122,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             }
         }
         // Integral states and the integrands of the carried metric integrals.
-        for (j, ((hj, yr), yo)) in h
-            .iter()
-            .zip(&self.yr)
-            .zip(self.y_out.iter_mut())
-            .enumerate()
-        {
+        for (j, ((hj, yr), yo)) in h.iter().zip(&self.yr).zip(self.y_out.iter_mut()).enumerate() {
             *yo = *hj;
             let mut e = [0.0; L];
             for l in 0..L {
@@ -1309,15 +1171,9 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
                 // solve overwrote its copies, but β_o is still in the kernel's registers and
                 // v − α_o is non-finite exactly when v or α_o is.
                 let beta_regs = &cl.out_reg[n + n * m + 2 * m..n + n * m + 2 * m + m * m];
-                let finite_in = beta_regs
-                    .iter()
-                    .all(|&reg| self.ws.regs[reg][l].is_finite())
+                let finite_in = beta_regs.iter().all(|&reg| self.ws.regs[reg][l].is_finite())
                     && self.v.iter().chain(alpha.iter()).all(|b| b[l].is_finite());
-                fail[l] = Some(if finite_in {
-                    Status::SingularBeta
-                } else {
-                    Status::Diverged
-                });
+                fail[l] = Some(if finite_in { Status::SingularBeta } else { Status::Diverged });
                 for d in dy.iter_mut() {
                     d[l] = 0.0;
                 }
@@ -1336,15 +1192,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             settle_rel: s.settle_rel,
             settle_abs: &s.settle_abs,
         };
-        self.tracker.observe(
-            l,
-            t,
-            &self.y_out,
-            &self.u,
-            &y[..s.n],
-            &self.x_hat_out,
-            &targets,
-        );
+        self.tracker.observe(l, t, &self.y_out, &self.u, &y[..s.n], &self.x_hat_out, &targets);
         for i in 0..s.n {
             let x = y[i][l];
             if x < s.x_min[i] || x > s.x_max[i] {
@@ -1357,22 +1205,14 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
     fn finish(&mut self, l: usize, sample: usize, o: &Outcome, y: &[[f64; L]]) {
         let w = self.cl.width();
         let i = sample - self.base;
-        self.tracker.write_row(
-            &self.cl.layout,
-            l,
-            o,
-            y,
-            &mut self.metrics[i * w..(i + 1) * w],
-        );
+        self.tracker.write_row(&self.cl.layout, l, o, y, &mut self.metrics[i * w..(i + 1) * w]);
         self.status[i] = o.status as u8;
     }
 
     fn skip(&mut self, sample: usize) {
         let w = self.cl.width();
         let i = sample - self.base;
-        self.metrics[i * w..(i + 1) * w]
-            .iter_mut()
-            .for_each(|v| *v = f64::NAN);
+        self.metrics[i * w..(i + 1) * w].iter_mut().for_each(|v| *v = f64::NAN);
         self.status[i] = Status::Cancelled as u8;
     }
 
@@ -1384,13 +1224,7 @@ impl<const L: usize> LaneProblem<L> for ClosedLoopLanes<'_, L> {
             let sampled = !rec.held.is_empty();
             // A sampled loop's input jumps at the step's end (a sampling instant): an output
             // time there takes the next step's held input, unless it is t_final.
-            let within = |t: f64| {
-                if sampled && t_end < rec.t_final {
-                    t < t_end
-                } else {
-                    t <= t_end
-                }
-            };
+            let within = |t: f64| if sampled && t_end < rec.t_final { t < t_end } else { t <= t_end };
             while rec.next < rec.t_eval.len() && within(rec.t_eval[rec.next]) {
                 let i = rec.next;
                 step.interpolate(rec.t_eval[i], &mut rec.states[i * dim..(i + 1) * dim]);

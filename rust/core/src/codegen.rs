@@ -17,10 +17,11 @@
 //! the same order: `+ − × ÷ √` are single correctly rounded instructions (no fused multiply-add
 //! is ever emitted), and `exp`, `ln`, `powi`, `sin` and `cos` are emitted operation for
 //! operation from [`crate::math`] (the same constants, the same Estrin trees, the same selects
-//! and integer masks). `tan`, `tanh` and `powf` call the engine's own [`math::tan`],
-//! [`math::tanh`] and [`math::pow`] lane by lane (rustc never contracts to FMA, so a scalar
-//! call gives bit for bit what the interpreter's vectorized loop gives), and `sin`/`cos` on
-//! lanes beyond [`math::TRIG_LIMIT`] call the same libm functions the interpreter calls. So
+//! and integer masks). `tan`, `tanh` and `powf` call the lane-array forms of the engine's own
+//! [`math::tan`], [`math::tanh`] and [`math::pow`] that the interpreter applies, once per loop
+//! iteration on its four lanes (compiled by rustc, which never contracts to FMA, for the same
+//! instruction set the sweep runs on), and `sin`/`cos` on lanes beyond [`math::TRIG_LIMIT`]
+//! call the same libm functions the interpreter calls. So
 //! the compiled kernel's outputs are bit for bit the interpreter's (up to the payload of a NaN,
 //! which Rust leaves unspecified too), which `tests/codegen.rs` checks on random programs and
 //! the sweep tests check on whole studies: the determinism promises (threads, shards, lanes,
@@ -39,7 +40,8 @@ use std::sync::OnceLock;
 
 use cranelift_codegen::ir::condcodes::{FloatCC, IntCC};
 use cranelift_codegen::ir::{
-    types, AbiParam, Block, Endianness, InstBuilder, MemFlagsData, SigRef, Signature, Value,
+    types, AbiParam, Block, Endianness, InstBuilder, MemFlagsData, SigRef, Signature, StackSlot, StackSlotData, StackSlotKind,
+    Value,
 };
 use cranelift_codegen::isa::OwnedTargetIsa;
 use cranelift_codegen::settings::{self, Configurable};
@@ -160,26 +162,13 @@ fn isa() -> Result<OwnedTargetIsa, String> {
     static ISA: OnceLock<Result<OwnedTargetIsa, String>> = OnceLock::new();
     ISA.get_or_init(|| {
         let mut flags = settings::builder();
-        let set = |f: &mut settings::Builder, k: &str, v: &str| {
-            f.set(k, v).map_err(|e| format!("{k}={v}: {e}"))
-        };
+        let set = |f: &mut settings::Builder, k: &str, v: &str| f.set(k, v).map_err(|e| format!("{k}={v}: {e}"));
         set(&mut flags, "opt_level", "speed")?;
         set(&mut flags, "is_pic", "false")?;
         set(&mut flags, "use_colocated_libcalls", "false")?;
-        set(
-            &mut flags,
-            "enable_verifier",
-            if cfg!(debug_assertions) {
-                "true"
-            } else {
-                "false"
-            },
-        )?;
-        let builder = cranelift_native::builder()
-            .map_err(|e| format!("no code generator for this machine: {e}"))?;
-        builder
-            .finish(settings::Flags::new(flags))
-            .map_err(|e| format!("code generator setup: {e}"))
+        set(&mut flags, "enable_verifier", if cfg!(debug_assertions) { "true" } else { "false" })?;
+        let builder = cranelift_native::builder().map_err(|e| format!("no code generator for this machine: {e}"))?;
+        builder.finish(settings::Flags::new(flags)).map_err(|e| format!("code generator setup: {e}"))
     })
     .clone()
 }
@@ -187,64 +176,23 @@ fn isa() -> Result<OwnedTargetIsa, String> {
 /// Compiles a kernel's prelude and body (see the module documentation). An error (never a
 /// panic) says why code could not be generated; the caller then keeps the interpreter.
 /// Every register index must be below `n_regs` (the kernel proved it: `Kernel::check`).
-pub(crate) fn compile(
-    n_regs: usize,
-    prelude: &[KInstr],
-    body: &[KInstr],
-    outputs: &[usize],
-) -> Result<Native, String> {
-    if n_regs
-        .checked_mul(LANES * 8)
-        .is_none_or(|b| b > i32::MAX as usize)
-    {
-        return Err(format!(
-            "{n_regs} registers do not fit the code generator's offsets"
-        ));
+pub(crate) fn compile(n_regs: usize, prelude: &[KInstr], body: &[KInstr], outputs: &[usize]) -> Result<Native, String> {
+    if n_regs.checked_mul(LANES * 8).is_none_or(|b| b > i32::MAX as usize) {
+        return Err(format!("{n_regs} registers do not fit the code generator's offsets"));
     }
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        compile_inner(n_regs, prelude, body, outputs)
-    })) {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compile_inner(n_regs, prelude, body, outputs))) {
         Ok(r) => r,
         Err(_) => Err("the code generator failed (internal error)".into()),
     }
 }
 
-fn compile_inner(
-    n_regs: usize,
-    prelude: &[KInstr],
-    body: &[KInstr],
-    outputs: &[usize],
-) -> Result<Native, String> {
+fn compile_inner(n_regs: usize, prelude: &[KInstr], body: &[KInstr], outputs: &[usize]) -> Result<Native, String> {
     let isa = isa()?;
     let mut module = JITModule::new(JITBuilder::with_isa(isa, default_libcall_names()));
     let mut fctx = FunctionBuilderContext::new();
-    let p = define(
-        &mut module,
-        &mut fctx,
-        "prelude",
-        n_regs,
-        prelude,
-        Stores::Written,
-    );
-    let b = p.and_then(|p| {
-        Ok((
-            p,
-            define(
-                &mut module,
-                &mut fctx,
-                "body",
-                n_regs,
-                body,
-                Stores::Only(outputs),
-            )?,
-        ))
-    });
-    let (p, b) = match b.and_then(|ids| {
-        module
-            .finalize_definitions()
-            .map(|_| ids)
-            .map_err(|e| e.to_string())
-    }) {
+    let p = define(&mut module, &mut fctx, "prelude", n_regs, prelude, Stores::Written);
+    let b = p.and_then(|p| Ok((p, define(&mut module, &mut fctx, "body", n_regs, body, Stores::Only(outputs))?)));
+    let (p, b) = match b.and_then(|ids| module.finalize_definitions().map(|_| ids).map_err(|e| e.to_string())) {
         Ok(ids) => ids,
         Err(e) => {
             // SAFETY: no pointer into the module has been handed out.
@@ -260,11 +208,7 @@ fn compile_inner(
             std::mem::transmute::<*const u8, Entry>(module.get_finalized_function(b)),
         )
     };
-    Ok(Native {
-        module: Some(module),
-        prelude,
-        body,
-    })
+    Ok(Native { module: Some(module), prelude, body })
 }
 
 fn define(
@@ -279,9 +223,7 @@ fn define(
     let cc = module.isa().default_call_conv();
     let mut sig = module.make_signature();
     sig.params.push(AbiParam::new(ptr));
-    let id = module
-        .declare_function(name, Linkage::Local, &sig)
-        .map_err(|e| e.to_string())?;
+    let id = module.declare_function(name, Linkage::Local, &sig).map_err(|e| e.to_string())?;
     let mut ctx = module.make_context();
     ctx.func.signature = sig;
     {
@@ -289,26 +231,20 @@ fn define(
         let mut unary = Signature::new(cc);
         unary.params.push(AbiParam::new(types::F64));
         unary.returns.push(AbiParam::new(types::F64));
-        let mut binary = unary.clone();
-        binary.params.push(AbiParam::new(types::F64));
         let unary = b.import_signature(unary);
-        let binary = b.import_signature(binary);
+        let mut group = Signature::new(cc);
+        group.params.extend([AbiParam::new(ptr); 3]);
+        let group = b.import_signature(group);
+        let scratch = b.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, (3 * GROUP * 8) as u32, 4));
         let frontend = module.target_config();
-        let mut em = Emit {
-            b,
-            unary,
-            binary,
-            ptr,
-        };
+        let mut em = Emit { b, unary, group, scratch, ptr };
         em.function(n_regs, code, &stores)?;
         em.b.seal_all_blocks();
         em.b.finalize(frontend);
     }
     let dump = std::env::var_os("ROBUSTIOL_CODEGEN_DUMP").is_some();
     ctx.set_disasm(dump);
-    module
-        .define_function(id, &mut ctx)
-        .map_err(|e| format!("{name}: {e:?}"))?;
+    module.define_function(id, &mut ctx).map_err(|e| format!("{name}: {e:?}"))?;
     if dump {
         if let Some(cc) = ctx.compiled_code() {
             eprintln!("{}", cc.vcode.as_deref().unwrap_or(""));
@@ -326,23 +262,59 @@ extern "C" fn libm_sin(x: f64) -> f64 {
 extern "C" fn libm_cos(x: f64) -> f64 {
     x.cos()
 }
-/// The engine's `tan`, `tanh` and `pow` ([`crate::math`]), called lane by lane: compiled by
-/// rustc without contraction, a scalar call computes bit for bit what the interpreter's
-/// vectorized loop over the same function computes.
-extern "C" fn engine_tan(x: f64) -> f64 {
-    math::tan(x)
+/// Lanes per lane-group call: the [`VECS`] vectors of one loop iteration.
+const GROUP: usize = VECS * 2;
+
+/// The engine's `tan`, `tanh` and `pow` on one lane group, `extern "C" fn(x, y, out)` over
+/// [`GROUP`] doubles each (`y` unused by the unary ones): the lane-array forms of
+/// [`crate::math`] the interpreter applies, compiled by rustc (vectorized, and never contracted
+/// to FMA, so their results are bit for bit the interpreter's), for the portable baseline and,
+/// as the sweep's second copy, for AVX2. Too long to emit operation for operation, they are
+/// called instead: one call per loop iteration.
+macro_rules! group_fns {
+    ($($name:ident, $avx2:ident: |$x:ident, $y:ident| $e:expr;)*) => {$(
+        /// # Safety
+        /// `x`, `y` and `out` point to [`GROUP`] doubles each.
+        unsafe extern "C" fn $name(x: *const f64, y: *const f64, out: *mut f64) {
+            let ($x, $y) = (&*(x as *const [f64; GROUP]), &*(y as *const [f64; GROUP]));
+            *(out as *mut [f64; GROUP]) = $e;
+        }
+        /// # Safety
+        /// As the portable one, and the CPU must support AVX2 (elsewhere the portable build).
+        #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
+        unsafe extern "C" fn $avx2(x: *const f64, y: *const f64, out: *mut f64) {
+            let ($x, $y) = (&*(x as *const [f64; GROUP]), &*(y as *const [f64; GROUP]));
+            *(out as *mut [f64; GROUP]) = $e;
+        }
+    )*};
 }
-extern "C" fn engine_tanh(x: f64) -> f64 {
-    math::tanh(x)
+group_fns! {
+    group_tan, group_tan_avx2: |x, _y| math::tan_lanes(x);
+    group_tanh, group_tanh_avx2: |x, _y| math::tanh_lanes(x);
+    group_pow, group_pow_avx2: |x, y| math::pow_lanes(x, y);
 }
-extern "C" fn engine_pow(x: f64, y: f64) -> f64 {
-    math::pow(x, y)
+
+type GroupFn = unsafe extern "C" fn(*const f64, *const f64, *mut f64);
+
+/// The lane-group function of an opcode for the instruction set the sweep runs on, if it has one.
+fn group_fn(op: Op) -> Option<GroupFn> {
+    let avx2 = crate::simd::level() == crate::simd::Level::Avx2;
+    let pick = |portable: GroupFn, fast: GroupFn| if avx2 { fast } else { portable };
+    Some(match op {
+        Op::Tan => pick(group_tan, group_tan_avx2),
+        Op::Tanh => pick(group_tanh, group_tanh_avx2),
+        Op::Pow => pick(group_pow, group_pow_avx2),
+        _ => return None,
+    })
 }
 
 struct Emit<'a> {
     b: FunctionBuilder<'a>,
     unary: SigRef,
-    binary: SigRef,
+    /// `fn(x, y, out)` over [`GROUP`] lanes (the lane-group functions).
+    group: SigRef,
+    /// x, y and out of a lane-group call, [`GROUP`] doubles each.
+    scratch: StackSlot,
     ptr: types::Type,
 }
 
@@ -376,14 +348,14 @@ impl Emit<'_> {
                 v
             };
             let a = read(self, ins.a as usize);
-            let y = if binary {
-                Some(read(self, ins.b as usize))
-            } else {
-                None
-            };
+            let y = if binary { Some(read(self, ins.b as usize)) } else { None };
             let mut out = a;
-            for k in 0..VECS {
-                out[k] = self.op(ins.op, a[k], y.map(|y| y[k]), ins.b)?;
+            if let Some(f) = group_fn(ins.op) {
+                out = self.group_call(f, &a, y.as_ref());
+            } else {
+                for k in 0..VECS {
+                    out[k] = self.op(ins.op, a[k], y.map(|y| y[k]), ins.b)?;
+                }
             }
             let d = ins.dst as usize;
             if !written.contains(&d) {
@@ -407,10 +379,7 @@ impl Emit<'_> {
             }
         }
         let next = self.b.ins().iadd_imm_s(off, (VECS * 16) as i64);
-        let more = self
-            .b
-            .ins()
-            .icmp_imm_u(IntCC::UnsignedLessThan, next, (LANES * 8) as i64);
+        let more = self.b.ins().icmp_imm_u(IntCC::UnsignedLessThan, next, (LANES * 8) as i64);
         let exit = self.b.create_block();
         self.b.ins().brif(more, head, &[next.into()], exit, &[]);
         self.b.switch_to_block(exit);
@@ -420,14 +389,13 @@ impl Emit<'_> {
 
     /// One tape operation on one vector (see [`crate::tape::apply`]).
     fn op(&mut self, op: Op, x: Value, y: Option<Value>, imm: u32) -> Result<Value, String> {
-        let two =
-            |y: Option<Value>| y.ok_or_else(|| format!("{} without a second operand", op.name()));
+        let two = |y: Option<Value>| y.ok_or_else(|| format!("{} without a second operand", op.name()));
         Ok(match op {
             Op::Add => self.b.ins().fadd(x, two(y)?),
             Op::Sub => self.b.ins().fsub(x, two(y)?),
             Op::Mul => self.b.ins().fmul(x, two(y)?),
             Op::Div => self.b.ins().fdiv(x, two(y)?),
-            Op::Pow => self.call2(engine_pow, x, two(y)?),
+            Op::Pow | Op::Tan | Op::Tanh => return Err(format!("{} is a lane-group call", op.name())),
             Op::PowI => self.powi(x, imm as i32),
             Op::Neg => self.b.ins().fneg(x),
             Op::Sqrt => self.b.ins().sqrt(x),
@@ -436,11 +404,7 @@ impl Emit<'_> {
             Op::Log => self.ln(x),
             Op::Sin => self.trig(x, 0, libm_sin),
             Op::Cos => self.trig(x, 1, libm_cos),
-            Op::Tan => self.call1(engine_tan, x),
-            Op::Tanh => self.call1(engine_tanh, x),
-            Op::Const | Op::Load => {
-                return Err(format!("a kernel has no {} instructions", op.name()))
-            }
+            Op::Const | Op::Load => return Err(format!("a kernel has no {} instructions", op.name())),
         })
     }
 
@@ -471,18 +435,10 @@ impl Emit<'_> {
     }
     /// The bits of a double vector as integers, and back.
     fn bits(&mut self, v: Value) -> Value {
-        self.b.ins().bitcast(
-            I,
-            MemFlagsData::new().with_endianness(Endianness::Little),
-            v,
-        )
+        self.b.ins().bitcast(I, MemFlagsData::new().with_endianness(Endianness::Little), v)
     }
     fn float(&mut self, v: Value) -> Value {
-        self.b.ins().bitcast(
-            F,
-            MemFlagsData::new().with_endianness(Endianness::Little),
-            v,
-        )
+        self.b.ins().bitcast(F, MemFlagsData::new().with_endianness(Endianness::Little), v)
     }
     /// All-ones lanes where `x cc y` (an integer mask), as doubles for `select`.
     fn mask(&mut self, cc: FloatCC, x: Value, y: Value) -> Value {
@@ -518,10 +474,7 @@ impl Emit<'_> {
         let callee = self.b.ins().iconst(self.ptr, f as i64);
         let mut out = self.c(0.0);
         for l in 0..2u8 {
-            let lane: Vec<Value> = args
-                .iter()
-                .map(|&a| self.b.ins().extractlane(a, l))
-                .collect();
+            let lane: Vec<Value> = args.iter().map(|&a| self.b.ins().extractlane(a, l)).collect();
             let call = self.b.ins().call_indirect(sig, callee, &lane);
             let r = self.b.inst_results(call)[0];
             out = self.b.ins().insertlane(out, r, l);
@@ -531,8 +484,24 @@ impl Emit<'_> {
     fn call1(&mut self, f: extern "C" fn(f64) -> f64, x: Value) -> Value {
         self.per_lane(f as usize, self.unary, &[x])
     }
-    fn call2(&mut self, f: extern "C" fn(f64, f64) -> f64, x: Value, y: Value) -> Value {
-        self.per_lane(f as usize, self.binary, &[x, y])
+
+    /// `f` on the iteration's [`GROUP`] lanes: x (and y) stored to the scratch slot, one call,
+    /// the result loaded back.
+    fn group_call(&mut self, f: GroupFn, x: &[Value; VECS], y: Option<&[Value; VECS]>) -> [Value; VECS] {
+        let (slot, off_y, off_out) = (self.scratch, (GROUP * 8) as i32, (2 * GROUP * 8) as i32);
+        for k in 0..VECS {
+            self.b.ins().stack_store(self.ptr, x[k], slot, (k * 16) as i32);
+            if let Some(y) = y {
+                self.b.ins().stack_store(self.ptr, y[k], slot, off_y + (k * 16) as i32);
+            }
+        }
+        let px = self.b.ins().stack_addr(self.ptr, slot, 0);
+        let py = self.b.ins().stack_addr(self.ptr, slot, off_y);
+        let po = self.b.ins().stack_addr(self.ptr, slot, off_out);
+        let callee = self.b.ins().iconst(self.ptr, f as usize as i64);
+        self.b.ins().call_indirect(self.group, callee, &[px, py, po]);
+        let ptr = self.ptr;
+        std::array::from_fn(|k| self.b.ins().stack_load(ptr, F, slot, off_out + (k * 16) as i32))
     }
 
     // --- math.rs, operation for operation ------------------------------------------------
@@ -584,9 +553,7 @@ impl Emit<'_> {
         let r2 = self.mul(r, r);
         let r4 = self.mul(r2, r2);
         let r8 = self.mul(r4, r4);
-        let q: Vec<Value> = (0..6)
-            .map(|i| self.lin(c[2 * i], c[2 * i + 1], r))
-            .collect();
+        let q: Vec<Value> = (0..6).map(|i| self.lin(c[2 * i], c[2 * i + 1], r)).collect();
         let s: Vec<Value> = (0..3)
             .map(|i| {
                 let t = self.mul(q[2 * i + 1], r2);

@@ -22,11 +22,7 @@ pub enum ProgramError {
     #[error("program length {got} bytes does not match the {need} bytes its header announces")]
     Length { got: usize, need: usize },
     #[error("{what} = {value} exceeds the limit {limit}")]
-    TooLarge {
-        what: &'static str,
-        value: u64,
-        limit: u64,
-    },
+    TooLarge { what: &'static str, value: u64, limit: u64 },
     #[error("constant #{index} is not finite ({value})")]
     NonFiniteConstant { index: usize, value: f64 },
     #[error("instruction #{at}: unknown opcode {op}")]
@@ -42,11 +38,7 @@ pub enum ProgramError {
     #[error("instruction #{at}: slot {slot} out of range (n_slots = {n_slots})")]
     SlotOutOfRange { at: usize, slot: u32, n_slots: u32 },
     #[error("instruction #{at}: constant {index} out of range (n_consts = {n_consts})")]
-    ConstOutOfRange {
-        at: usize,
-        index: u32,
-        n_consts: u32,
-    },
+    ConstOutOfRange { at: usize, index: u32, n_consts: u32 },
     #[error("instruction #{at}: unused operand field must be zero, found {value}")]
     UnusedOperand { at: usize, value: u32 },
     #[error("output #{index}: register {reg} out of range (n_regs = {n_regs})")]
@@ -88,16 +80,12 @@ pub type Result<T> = std::result::Result<T, Error>;
 pub fn try_filled<T: Clone>(what: &'static str, len: usize, value: T) -> Result<Vec<T>> {
     let bytes = (len as u128) * (std::mem::size_of::<T>() as u128);
     let mut v = Vec::new();
-    v.try_reserve_exact(len)
-        .map_err(|_| Error::OutOfMemory { what, bytes })?;
+    v.try_reserve_exact(len).map_err(|_| Error::OutOfMemory { what, bytes })?;
     v.resize(len, value);
     Ok(v)
 }
 
 /// `a · b` for buffer sizes, or [`Error::OutOfMemory`] when it overflows `usize`.
 pub fn size_mul(what: &'static str, a: usize, b: usize) -> Result<usize> {
-    a.checked_mul(b).ok_or(Error::OutOfMemory {
-        what,
-        bytes: (a as u128) * (b as u128),
-    })
+    a.checked_mul(b).ok_or(Error::OutOfMemory { what, bytes: (a as u128) * (b as u128) })
 }

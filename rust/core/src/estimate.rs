@@ -152,11 +152,7 @@ impl Estimator {
             return Err(Error::input(format!(
                 "the sensor program has {} outputs but c, ∂c/∂x{} need {}",
                 self.sensor.n_outputs(),
-                if self.high_gain.is_some() {
-                    " and z"
-                } else {
-                    ""
-                },
+                if self.high_gain.is_some() { " and z" } else { "" },
                 self.n_sensor_outputs(n)
             )));
         }
@@ -167,64 +163,38 @@ impl Estimator {
             ("process_sigma", &self.process_sigma, n),
         ] {
             if v.len() != want {
-                return Err(Error::input(format!(
-                    "{name} must have {want} entries, got {}",
-                    v.len()
-                )));
+                return Err(Error::input(format!("{name} must have {want} entries, got {}", v.len())));
             }
-            if let Some((i, x)) = v
-                .iter()
-                .enumerate()
-                .find(|(_, x)| !(x.is_finite() && **x >= 0.0))
-            {
-                return Err(Error::input(format!(
-                    "{name}[{i}] must be finite and >= 0, got {x}"
-                )));
+            if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !(x.is_finite() && **x >= 0.0)) {
+                return Err(Error::input(format!("{name}[{i}] must be finite and >= 0, got {x}")));
             }
         }
         if self.x0_error.len() != n || self.x0_error.iter().any(|v| !v.is_finite()) {
-            return Err(Error::input(format!(
-                "the initial estimation error must be {n} finite numbers"
-            )));
+            return Err(Error::input(format!("the initial estimation error must be {n} finite numbers")));
         }
-        for (name, c) in [
-            ("error_column", self.error_column),
-            ("noise_column", self.noise_column),
-        ] {
+        for (name, c) in [("error_column", self.error_column), ("noise_column", self.noise_column)] {
             if let Some(c) = c {
                 if c >= n_scenario {
-                    return Err(Error::input(format!(
-                        "{name} {c} is out of range ({n_scenario} scenario values)"
-                    )));
+                    return Err(Error::input(format!("{name} {c} is out of range ({n_scenario} scenario values)")));
                 }
             }
         }
         if let Some(hg) = &self.high_gain {
-            if hg.chains.len() != q
-                || hg.chains.iter().sum::<usize>() != n
-                || hg.chains.contains(&0)
-            {
+            if hg.chains.len() != q || hg.chains.iter().sum::<usize>() != n || hg.chains.contains(&0) {
                 return Err(Error::input(format!(
                     "a high-gain observer needs one chain per measured output with Σ r_i = n = {n}, got {:?} for {q} outputs",
                     hg.chains
                 )));
             }
             if hg.gains.len() != n || hg.gains.iter().any(|g| !(g.is_finite() && *g > 0.0)) {
-                return Err(Error::input(format!(
-                    "the high-gain observer's gains must be {n} finite numbers > 0"
-                )));
+                return Err(Error::input(format!("the high-gain observer's gains must be {n} finite numbers > 0")));
             }
             if !(hg.eps.is_finite() && hg.eps > 0.0) {
-                return Err(Error::input(format!(
-                    "the high-gain observer's ε must be finite and > 0, got {}",
-                    hg.eps
-                )));
+                return Err(Error::input(format!("the high-gain observer's ε must be finite and > 0, got {}", hg.eps)));
             }
             if let Some(c) = hg.eps_column {
                 if c >= n_scenario {
-                    return Err(Error::input(format!(
-                        "eps_column {c} is out of range ({n_scenario} scenario values)"
-                    )));
+                    return Err(Error::input(format!("eps_column {c} is out of range ({n_scenario} scenario values)")));
                 }
             }
             return Ok(());
@@ -240,17 +210,13 @@ impl Estimator {
 /// (else semidefinite: its Cholesky factorization of a + ε·diag may not fail).
 fn check_covariance(name: &str, a: &[f64], k: usize, definite: bool) -> Result<()> {
     if a.len() != k * k || a.iter().any(|v| !v.is_finite()) {
-        return Err(Error::input(format!(
-            "{name} must be {k}×{k} finite numbers"
-        )));
+        return Err(Error::input(format!("{name} must be {k}×{k} finite numbers")));
     }
     for i in 0..k {
         for j in 0..i {
             let (x, y) = (a[i * k + j], a[j * k + i]);
             if (x - y).abs() > 1e-12 * (x.abs() + y.abs()) {
-                return Err(Error::input(format!(
-                    "{name} must be symmetric: [{i},{j}] = {x} but [{j},{i}] = {y}"
-                )));
+                return Err(Error::input(format!("{name} must be symmetric: [{i},{j}] = {x} but [{j},{i}] = {y}")));
             }
         }
     }
@@ -262,11 +228,7 @@ fn check_covariance(name: &str, a: &[f64], k: usize, definite: bool) -> Result<(
         }
     }
     if !cholesky(&mut b, k) {
-        let what = if definite {
-            "positive definite"
-        } else {
-            "positive semidefinite"
-        };
+        let what = if definite { "positive definite" } else { "positive semidefinite" };
         return Err(Error::input(format!("{name} must be {what}")));
     }
     Ok(())
@@ -450,15 +412,7 @@ impl Update {
     /// The measurement of one lane at instant `step` of sample `sample` (`x` the true state,
     /// `lag` the sensors' lag states, `scale` multiplying the noise): the values the sensors
     /// report, in [`Self::measured`].
-    pub(crate) fn measure(
-        &mut self,
-        e: &Estimator,
-        x: &[f64],
-        lag: &[f64],
-        sample: u64,
-        step: u64,
-        scale: f64,
-    ) {
+    pub(crate) fn measure(&mut self, e: &Estimator, x: &[f64], lag: &[f64], sample: u64, step: u64, scale: f64) {
         let q = e.q;
         self.sensors(e, x, true);
         let mut li = 0;
@@ -494,21 +448,9 @@ impl Update {
         }
         // P Hᵀ (n×q) and S = H P Hᵀ + R (q×q).
         let (p, h) = (&self.p, &self.h);
-        product(
-            &mut self.pht,
-            (n, q, n),
-            |_, _| 0.0,
-            |i, k| p[i * n + k],
-            |k, j| h[j * n + k],
-        );
+        product(&mut self.pht, (n, q, n), |_, _| 0.0, |i, k| p[i * n + k], |k, j| h[j * n + k]);
         let pht = &self.pht;
-        product(
-            &mut self.s,
-            (q, q, n),
-            |i, j| e.r_cov[i * q + j],
-            |i, k| h[i * n + k],
-            |k, j| pht[k * q + j],
-        );
+        product(&mut self.s, (q, q, n), |i, j| e.r_cov[i * q + j], |i, k| h[i * n + k], |k, j| pht[k * q + j]);
         // K = P Hᵀ S⁻¹: S = L Lᵀ (Cholesky), then each row of K solves L Lᵀ kᵀ = (P Hᵀ)ᵀ.
         if !cholesky(&mut self.s, q) {
             // S = H P Hᵀ + R with R positive definite is positive definite unless P has lost
@@ -544,21 +486,9 @@ impl Update {
         }
         // Joseph form: A = I − K H, P ← A P Aᵀ + K R Kᵀ (only the upper triangle is kept).
         let (kg, h, p) = (&self.k, &self.h, &self.p);
-        product(
-            &mut self.a,
-            (n, n, q),
-            |i, j| if i == j { 1.0 } else { 0.0 },
-            |i, k| -kg[i * q + k],
-            |k, j| h[k * n + j],
-        );
+        product(&mut self.a, (n, n, q), |i, j| if i == j { 1.0 } else { 0.0 }, |i, k| -kg[i * q + k], |k, j| h[k * n + j]);
         let a = &self.a;
-        product(
-            &mut self.t,
-            (n, n, n),
-            |_, _| 0.0,
-            |i, k| a[i * n + k],
-            |k, j| p[k * n + j],
-        );
+        product(&mut self.t, (n, n, n), |_, _| 0.0, |i, k| a[i * n + k], |k, j| p[k * n + j]);
         for i in 0..n {
             for j in i..n {
                 let mut acc = 0.0;
@@ -602,12 +532,7 @@ mod tests {
     fn the_noise_is_a_function_of_its_key() {
         let a = normal(7, 3, 11, 1);
         assert_eq!(a.to_bits(), normal(7, 3, 11, 1).to_bits());
-        for other in [
-            normal(8, 3, 11, 1),
-            normal(7, 4, 11, 1),
-            normal(7, 3, 12, 1),
-            normal(7, 3, 11, 2),
-        ] {
+        for other in [normal(8, 3, 11, 1), normal(7, 4, 11, 1), normal(7, 3, 12, 1), normal(7, 3, 11, 2)] {
             assert_ne!(a, other);
         }
         // Moments of 2·10⁵ draws: mean 0 ± 4.5σ/√N, variance 1 ± 4.5·√2/√N, kurtosis 3 ± 0.1.

@@ -45,8 +45,7 @@ impl Program {
             .checked_mul(no)
             .and_then(|v| v.checked_mul(k))
             .ok_or_else(|| crate::Error::input("the Jacobian's size overflows".to_string()))?;
-        if inputs.len() != n_points * ns || values.len() != n_points * no || jac.len() != expect_jac
-        {
+        if inputs.len() != n_points * ns || values.len() != n_points * no || jac.len() != expect_jac {
             return Err(crate::Error::input(format!(
                 "inputs must be {n_points} × {ns}, values {n_points} × {no} and jac {n_points} × {no} × {k}, \
                  got {}, {} and {} entries",
@@ -139,8 +138,7 @@ impl Program {
             for (i, &r) in self.outputs().iter().enumerate() {
                 let r = r as usize;
                 values[p * no + i] = val[r];
-                jac[(p * no + i) * k..(p * no + i + 1) * k]
-                    .copy_from_slice(&der[r * k..(r + 1) * k]);
+                jac[(p * no + i) * k..(p * no + i + 1) * k].copy_from_slice(&der[r * k..(r + 1) * k]);
             }
         }
         Ok(())
@@ -200,8 +198,7 @@ mod tests {
         let pts = [[0.7, 1.3], [1.9, 0.4], [0.2, 2.5]];
         let inputs: Vec<f64> = pts.iter().flatten().copied().collect();
         let (mut vals, mut jac) = (vec![0.0; 12], vec![0.0; 24]);
-        p.jacobian_batch(&inputs, 3, &[0, 1], &mut vals, &mut jac)
-            .unwrap();
+        p.jacobian_batch(&inputs, 3, &[0, 1], &mut vals, &mut jac).unwrap();
         let mut plain = vec![0.0; 12];
         p.eval_batch(&inputs, 3, &mut plain).unwrap();
         for (a, b) in vals.iter().zip(&plain) {
@@ -212,11 +209,7 @@ mod tests {
             for o in 0..4 {
                 for j in 0..2 {
                     let got = jac[(i * 4 + o) * 2 + j];
-                    assert!(
-                        (got - d[o][j]).abs() <= 1e-14 * d[o][j].abs().max(1.0),
-                        "{i} {o} {j}: {got} vs {}",
-                        d[o][j]
-                    );
+                    assert!((got - d[o][j]).abs() <= 1e-14 * d[o][j].abs().max(1.0), "{i} {o} {j}: {got} vs {}", d[o][j]);
                 }
             }
         }
@@ -240,15 +233,11 @@ mod tests {
         )
         .unwrap();
         let (mut v, mut j) = (vec![0.0; 1], vec![0.0; 1]);
-        p.jacobian_batch(&[0.0, 3.0], 1, &[0], &mut v, &mut j)
-            .unwrap();
+        p.jacobian_batch(&[0.0, 3.0], 1, &[0], &mut v, &mut j).unwrap();
         assert_eq!((v[0], j[0]), (0.0, 0.0));
-        p.jacobian_batch(&[0.5, 3.0], 1, &[1], &mut v, &mut j)
-            .unwrap();
+        p.jacobian_batch(&[0.5, 3.0], 1, &[1], &mut v, &mut j).unwrap();
         assert_eq!(j[0], 0.25);
-        assert!(p
-            .jacobian_batch(&[0.5, 3.0], 1, &[2], &mut v, &mut j)
-            .is_err());
+        assert!(p.jacobian_batch(&[0.5, 3.0], 1, &[2], &mut v, &mut j).is_err());
         assert!(p.jacobian_batch(&[0.5], 1, &[0], &mut v, &mut j).is_err());
     }
 }

@@ -119,9 +119,7 @@ impl SolveOptions {
         finite("t_final", self.t_final)?;
         if let Some(ts) = self.sample_period {
             if !(ts.is_finite() && ts > 0.0) {
-                return Err(Error::input(format!(
-                    "the sample period must be finite and > 0, got {ts}"
-                )));
+                return Err(Error::input(format!("the sample period must be finite and > 0, got {ts}")));
             }
         }
         if self.t_final <= self.t0 {
@@ -138,16 +136,12 @@ impl SolveOptions {
                 )));
             }
             if let Some(v) = tol.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
-                return Err(Error::input(format!(
-                    "{name} must be finite and > 0, got {v}"
-                )));
+                return Err(Error::input(format!("{name} must be finite and > 0, got {v}")));
             }
         }
         if let Some(h) = self.first_step {
             if !(h.is_finite() && h > 0.0) {
-                return Err(Error::input(format!(
-                    "first_step must be finite and > 0, got {h}"
-                )));
+                return Err(Error::input(format!("first_step must be finite and > 0, got {h}")));
             }
         }
         if !self.tableau.adaptive() {
@@ -171,19 +165,13 @@ impl SolveOptions {
             )));
         }
         if !(self.max_step > 0.0) {
-            return Err(Error::input(format!(
-                "max_step must be > 0, got {}",
-                self.max_step
-            )));
+            return Err(Error::input(format!("max_step must be > 0, got {}", self.max_step)));
         }
         if self.max_steps == 0 {
             return Err(Error::input("max_steps must be at least 1"));
         }
         if let Err(why) = self.tableau.check() {
-            return Err(Error::input(format!(
-                "tableau {} is malformed: {why}",
-                self.tableau.name
-            )));
+            return Err(Error::input(format!("tableau {} is malformed: {why}", self.tableau.name)));
         }
         Ok(())
     }
@@ -456,13 +444,7 @@ impl<'o, const L: usize> Runner<'o, L> {
         }
     }
 
-    fn finish<P: LaneProblem<L>>(
-        &mut self,
-        problem: &mut P,
-        ctl: &Control,
-        l: usize,
-        status: Status,
-    ) {
+    fn finish<P: LaneProblem<L>>(&mut self, problem: &mut P, ctl: &Control, l: usize, status: Status) {
         let ln = self.lanes[l];
         let outcome = Outcome {
             status,
@@ -590,11 +572,7 @@ impl<'o, const L: usize> Runner<'o, L> {
             }
             let d0 = self.scaled_norm(&self.y, l);
             d1[l] = self.scaled_norm(&self.dy, l);
-            let guess = if d0 < 1e-5 || d1[l] < 1e-5 {
-                1e-6
-            } else {
-                0.01 * d0 / d1[l]
-            };
+            let guess = if d0 < 1e-5 || d1[l] < 1e-5 { 1e-6 } else { 0.01 * d0 / d1[l] };
             h0[l] = guess.min(opts.t_final - self.lanes[l].t);
         }
         for i in 0..self.dim {
@@ -668,18 +646,10 @@ impl<'o, const L: usize> Runner<'o, L> {
         let mut stage_fail = [None; L];
         for st in 1..=s {
             // Stage `st` (st == s: the new point, weights b).
-            let (coef, c): (&[f64], f64) = if st < s {
-                (tab.a[st], tab.c[st])
-            } else {
-                (tab.b, 1.0)
-            };
+            let (coef, c): (&[f64], f64) = if st < s { (tab.a[st], tab.c[st]) } else { (tab.b, 1.0) };
             let target = if st < s { &mut self.ys } else { &mut self.ynew };
             // target = y + h Σ_j coef_j k_j (zipped: no bounds checks; the sum in j order).
-            for ((t, ki), yi) in target
-                .iter_mut()
-                .zip(self.k.chunks_exact(evals))
-                .zip(&self.y)
-            {
+            for ((t, ki), yi) in target.iter_mut().zip(self.k.chunks_exact(evals)).zip(&self.y) {
                 let mut acc = [0.0; L];
                 for (kij, &aj) in ki.iter().zip(coef) {
                     if aj != 0.0 {
@@ -720,13 +690,7 @@ impl<'o, const L: usize> Runner<'o, L> {
             return err;
         }
         let opts = self.opts;
-        for (i, ((ki, yi), yn)) in self
-            .k
-            .chunks_exact(self.evals)
-            .zip(&self.y)
-            .zip(&self.ynew)
-            .enumerate()
-        {
+        for (i, ((ki, yi), yn)) in self.k.chunks_exact(self.evals).zip(&self.y).zip(&self.ynew).enumerate() {
             let mut e = [0.0; L];
             for (kij, &ej) in ki.iter().zip(self.tab.e) {
                 if ej != 0.0 {
@@ -807,14 +771,7 @@ impl<'o, const L: usize> Runner<'o, L> {
     /// reached or the step would fall below the floor; `cause` is a failure that, rather than
     /// the error estimate, made the step fail.
     #[inline(always)]
-    fn reject<P: LaneProblem<L>>(
-        &mut self,
-        problem: &mut P,
-        ctl: &Control,
-        l: usize,
-        fac: f64,
-        cause: Option<Status>,
-    ) {
+    fn reject<P: LaneProblem<L>>(&mut self, problem: &mut P, ctl: &Control, l: usize, fac: f64, cause: Option<Status>) {
         let opts = self.opts;
         let h = self.h[l];
         let ln = &mut self.lanes[l];
@@ -835,14 +792,7 @@ impl<'o, const L: usize> Runner<'o, L> {
     /// next step `factor` times this one; ends the trajectory there when it diverged, the
     /// problem's observation says so, it reached t_final or the step limit.
     #[inline(always)]
-    fn accept<P: LaneProblem<L>>(
-        &mut self,
-        problem: &mut P,
-        ctl: &Control,
-        l: usize,
-        factor: f64,
-        last: bool,
-    ) {
+    fn accept<P: LaneProblem<L>>(&mut self, problem: &mut P, ctl: &Control, l: usize, factor: f64, last: bool) {
         let opts = self.opts;
         let (t, h, evals) = (self.lanes[l].t, self.h[l], self.evals);
         problem.accepted(&StepView {
@@ -854,12 +804,7 @@ impl<'o, const L: usize> Runner<'o, L> {
             k: &self.k,
         });
         // y ← y_new and, first same as last, k_0 ← k_S.
-        for ((yi, yn), ki) in self
-            .y
-            .iter_mut()
-            .zip(&self.ynew)
-            .zip(self.k.chunks_exact_mut(evals))
-        {
+        for ((yi, yn), ki) in self.y.iter_mut().zip(&self.ynew).zip(self.k.chunks_exact_mut(evals)) {
             yi[l] = yn[l];
             if let [k0, .., ks] = ki {
                 k0[l] = ks[l];
@@ -881,11 +826,7 @@ impl<'o, const L: usize> Runner<'o, L> {
         if self.adaptive {
             // A step shortened to a sampling instant says little about the next one: its
             // growth is capped at the size planned before the shortening.
-            ln.h = if at_sample {
-                (h * factor).min(self.planned[l])
-            } else {
-                h * factor
-            };
+            ln.h = if at_sample { (h * factor).min(self.planned[l]) } else { h * factor };
         }
         let t_new = ln.t;
         let limit_hit = ln.attempts >= opts.max_steps;
@@ -982,13 +923,7 @@ mod tests {
             self.lam[lane] = self.lambda[sample];
             y0[0] = 1.0;
         }
-        fn eval(
-            &mut self,
-            _t: &[f64; 4],
-            y: &[[f64; 4]],
-            dy: &mut [[f64; 4]],
-            _f: &mut [Option<Status>; 4],
-        ) {
+        fn eval(&mut self, _t: &[f64; 4], y: &[[f64; 4]], dy: &mut [[f64; 4]], _f: &mut [Option<Status>; 4]) {
             for l in 0..4 {
                 dy[0][l] = self.lam[l] * y[0][l];
             }
@@ -1006,30 +941,10 @@ mod tests {
     fn lanes_do_not_influence_each_other() {
         let lambda: Vec<f64> = (0..11).map(|i| -0.3 * i as f64 - 0.1).collect();
         let opts = SolveOptions::dopri5(0.0, 2.0, 1e-8, 1e-10);
-        let mut all = Decay {
-            lambda: lambda.clone(),
-            lam: [0.0; 4],
-            out: vec![
-                (
-                    0.0,
-                    Outcome {
-                        status: Status::Cancelled,
-                        t_end: 0.0,
-                        steps: 0,
-                        rejected: 0,
-                        nfev: 0
-                    }
-                );
-                11
-            ],
-        };
+        let mut all = Decay { lambda: lambda.clone(), lam: [0.0; 4], out: vec![(0.0, Outcome { status: Status::Cancelled, t_end: 0.0, steps: 0, rejected: 0, nfev: 0 }); 11] };
         run_lanes(&mut all, 0..11, &opts, &Control::new());
         for i in 0..11 {
-            let mut one = Decay {
-                lambda: lambda.clone(),
-                lam: [0.0; 4],
-                out: all.out.clone(),
-            };
+            let mut one = Decay { lambda: lambda.clone(), lam: [0.0; 4], out: all.out.clone() };
             run_lanes(&mut one, i..i + 1, &opts, &Control::new());
             assert_eq!(one.out[i].0.to_bits(), all.out[i].0.to_bits());
             assert_eq!(one.out[i].1, all.out[i].1);
@@ -1058,13 +973,7 @@ mod tests {
             self.samples[lane] = 0;
             y0[0] = 2.0;
         }
-        fn eval(
-            &mut self,
-            _t: &[f64; 4],
-            y: &[[f64; 4]],
-            dy: &mut [[f64; 4]],
-            _f: &mut [Option<Status>; 4],
-        ) {
+        fn eval(&mut self, _t: &[f64; 4], y: &[[f64; 4]], dy: &mut [[f64; 4]], _f: &mut [Option<Status>; 4]) {
             for l in 0..4 {
                 if self.pending[l] {
                     self.held[l] = -self.lane_c[l] * y[0][l];
@@ -1091,34 +1000,11 @@ mod tests {
         let c: Vec<f64> = (0..6).map(|i| 0.5 + 0.25 * i as f64).collect();
         let ts = 0.1;
         for opts in [
-            SolveOptions {
-                sample_period: Some(ts),
-                ..SolveOptions::dopri5(0.0, 2.05, 1e-8, 1e-10)
-            },
-            SolveOptions {
-                sample_period: Some(ts),
-                ..SolveOptions::rk4(0.0, 2.05, 0.03)
-            },
+            SolveOptions { sample_period: Some(ts), ..SolveOptions::dopri5(0.0, 2.05, 1e-8, 1e-10) },
+            SolveOptions { sample_period: Some(ts), ..SolveOptions::rk4(0.0, 2.05, 0.03) },
         ] {
-            let none = (
-                0.0,
-                0,
-                Outcome {
-                    status: Status::Cancelled,
-                    t_end: 0.0,
-                    steps: 0,
-                    rejected: 0,
-                    nfev: 0,
-                },
-            );
-            let mut p = Held {
-                c: c.clone(),
-                lane_c: [0.0; 4],
-                held: [0.0; 4],
-                pending: [false; 4],
-                samples: [0; 4],
-                out: vec![none; 6],
-            };
+            let none = (0.0, 0, Outcome { status: Status::Cancelled, t_end: 0.0, steps: 0, rejected: 0, nfev: 0 });
+            let mut p = Held { c: c.clone(), lane_c: [0.0; 4], held: [0.0; 4], pending: [false; 4], samples: [0; 4], out: vec![none; 6] };
             run_lanes(&mut p, 0..6, &opts, &Control::new());
             for (i, &ci) in c.iter().enumerate() {
                 let (y, n_samples, o) = p.out[i];
@@ -1127,17 +1013,11 @@ mod tests {
                 assert_eq!(n_samples, 21);
                 let y20 = 2.0 * (1.0 - ci * ts).powi(20);
                 let want = y20 * (1.0 - ci * 0.05);
-                assert!(
-                    (y - want).abs() <= 1e-12 * want.abs().max(1.0),
-                    "{i}: {y} vs {want}"
-                );
+                assert!((y - want).abs() <= 1e-12 * want.abs().max(1.0), "{i}: {y} vs {want}");
                 assert!((o.t_end - 2.05).abs() < 1e-15);
             }
         }
-        let bad = SolveOptions {
-            sample_period: Some(0.0),
-            ..SolveOptions::dopri5(0.0, 1.0, 1e-8, 1e-10)
-        };
+        let bad = SolveOptions { sample_period: Some(0.0), ..SolveOptions::dopri5(0.0, 1.0, 1e-8, 1e-10) };
         assert!(bad.validate(1).is_err());
     }
 
@@ -1157,20 +1037,10 @@ mod tests {
             self.seen[lane].clear();
             y0[0] = 0.0;
         }
-        fn eval(
-            &mut self,
-            t: &[f64; 2],
-            _y: &[[f64; 2]],
-            dy: &mut [[f64; 2]],
-            _f: &mut [Option<Status>; 2],
-        ) {
+        fn eval(&mut self, t: &[f64; 2], _y: &[[f64; 2]], dy: &mut [[f64; 2]], _f: &mut [Option<Status>; 2]) {
             for l in 0..2 {
                 // Announced: the jump is taken once the event is (its left limit before).
-                let after = if self.announce {
-                    !self.seen[l].is_empty()
-                } else {
-                    t[l] >= self.t_jump
-                };
+                let after = if self.announce { !self.seen[l].is_empty() } else { t[l] >= self.t_jump };
                 dy[0][l] = if after { 1.0 } else { 0.0 };
             }
         }
@@ -1199,28 +1069,16 @@ mod tests {
         // Dormand–Prince integrates the two constant pieces exactly; unannounced, the error
         // control has to find the jump, with rejected steps and an error near the tolerance.
         let opts = SolveOptions::dopri5(0.0, 2.5, 1e-6, 1e-9);
-        let mut p = Jump {
-            t_jump: 1.0,
-            announce: true,
-            seen: [Vec::new(), Vec::new()],
-            out: vec![(0.0, 0); 3],
-        };
+        let mut p = Jump { t_jump: 1.0, announce: true, seen: [Vec::new(), Vec::new()], out: vec![(0.0, 0); 3] };
         run_lanes(&mut p, 0..3, &opts, &Control::new());
         for &(y, _) in &p.out {
             assert!((y - 1.5).abs() <= 4.0 * f64::EPSILON, "{y}");
         }
         assert_eq!(p.seen[0], vec![1.0]);
-        let mut q = Jump {
-            announce: false,
-            ..p
-        };
+        let mut q = Jump { announce: false, ..p };
         q.out = vec![(0.0, 0); 3];
         run_lanes(&mut q, 0..3, &opts, &Control::new());
         assert!(q.seen[0].is_empty());
-        assert!(
-            q.out.iter().all(|&(y, _)| (y - 1.5).abs() > 1e-12),
-            "{:?}",
-            q.out
-        );
+        assert!(q.out.iter().all(|&(y, _)| (y - 1.5).abs() > 1e-12), "{:?}", q.out);
     }
 }

@@ -98,9 +98,7 @@ impl Interval {
     /// `[lo, hi]` if it is a valid interval: no NaN, `lo ≤ hi`, `lo < +∞`, `hi > −∞`.
     pub fn checked(lo: f64, hi: f64) -> Result<Interval> {
         if lo.is_nan() || hi.is_nan() {
-            return Err(Error::input(format!(
-                "interval [{lo}, {hi}] has a NaN endpoint"
-            )));
+            return Err(Error::input(format!("interval [{lo}, {hi}] has a NaN endpoint")));
         }
         if lo > hi {
             return Err(Error::input(format!("interval [{lo}, {hi}] has lo > hi")));
@@ -300,11 +298,7 @@ fn widen_up(v: f64, rel: f64, abs: f64) -> f64 {
 #[inline(always)]
 fn fix(lo: f64, hi: f64) -> Interval {
     let lo = if lo == f64::INFINITY { f64::MAX } else { lo };
-    let hi = if hi == f64::NEG_INFINITY {
-        -f64::MAX
-    } else {
-        hi
-    };
+    let hi = if hi == f64::NEG_INFINITY { -f64::MAX } else { hi };
     debug_assert!(lo <= hi, "[{lo}, {hi}]");
     // Defensive: never hand out a reversed interval (only possible if an assumption on libm
     // failed); the hull is the conservative answer.
@@ -342,10 +336,7 @@ pub fn sub(a: Interval, b: Interval) -> Interval {
 /// Negation, exact.
 #[inline]
 pub fn neg(a: Interval) -> Interval {
-    Interval {
-        lo: -a.hi,
-        hi: -a.lo,
-    }
+    Interval { lo: -a.hi, hi: -a.lo }
 }
 
 /// Lower bound of a·b with 0·(±∞) = 0 (an endpoint ±∞ stands for unbounded reals, and 0
@@ -503,10 +494,7 @@ pub fn ln(x: Interval) -> Option<Interval> {
 pub fn tanh(x: Interval) -> Interval {
     let lo = x.lo.tanh().min(math::tanh(x.lo));
     let hi = x.hi.tanh().max(math::tanh(x.hi));
-    fix(
-        widen_dn(lo, TANH_REL, ELEM_ABS).max(-1.0),
-        widen_up(hi, TANH_REL, ELEM_ABS).min(1.0),
-    )
+    fix(widen_dn(lo, TANH_REL, ELEM_ABS).max(-1.0), widen_up(hi, TANH_REL, ELEM_ABS).min(1.0))
 }
 
 /// The integers k with kπ/2 possibly in `x` (x finite, not degenerate), as a range of f64
@@ -673,11 +661,7 @@ pub fn powi(x: Interval, n: i32) -> Option<Interval> {
     } else {
         dn(1.0 / q.hi).max(0.0)
     };
-    let hi = if q.lo <= 0.0 {
-        f64::INFINITY
-    } else {
-        up(1.0 / q.lo)
-    };
+    let hi = if q.lo <= 0.0 { f64::INFINITY } else { up(1.0 / q.lo) };
     let r = fix(lo, hi);
     Some(if x.hi < 0.0 && n % 2 != 0 { neg(r) } else { r })
 }
@@ -689,12 +673,7 @@ pub fn pow(x: Interval, y: Interval) -> Option<Interval> {
     if !(x.lo > 0.0 || (x.lo == 0.0 && y.lo > 0.0)) {
         return None;
     }
-    let c = [
-        x.lo.powf(y.lo),
-        x.lo.powf(y.hi),
-        x.hi.powf(y.lo),
-        x.hi.powf(y.hi),
-    ];
+    let c = [x.lo.powf(y.lo), x.lo.powf(y.hi), x.hi.powf(y.lo), x.hi.powf(y.hi)];
     if c.iter().any(|v| v.is_nan()) {
         return None;
     }
@@ -897,12 +876,7 @@ impl Program {
 
     /// Like [`Program::eval_interval`], with `undefined[i]` telling whether output `i` is
     /// possibly undefined.
-    pub fn eval_interval_flags(
-        &self,
-        inputs: &[Interval],
-        out: &mut [Interval],
-        undefined: &mut [bool],
-    ) -> Result<()> {
+    pub fn eval_interval_flags(&self, inputs: &[Interval], out: &mut [Interval], undefined: &mut [bool]) -> Result<()> {
         if out.len() != self.n_outputs() || undefined.len() != self.n_outputs() {
             return Err(Error::input(format!(
                 "program gives {} outputs, got room for {} intervals and {} flags",
@@ -928,24 +902,15 @@ mod tests {
 
     #[test]
     fn half_pi_enclosure_brackets_the_double() {
-        assert_eq!(
-            1.570_796_326_794_896_4f64,
-            std::f64::consts::FRAC_PI_2.next_down()
-        );
-        assert_eq!(
-            1.570_796_326_794_896_8f64,
-            std::f64::consts::FRAC_PI_2.next_up()
-        );
+        assert_eq!(1.570_796_326_794_896_4f64, std::f64::consts::FRAC_PI_2.next_down());
+        assert_eq!(1.570_796_326_794_896_8f64, std::f64::consts::FRAC_PI_2.next_up());
         assert_eq!(TINY, f64::from_bits(1));
         assert_eq!(TWO_52, 2f64.powi(52));
     }
 
     #[test]
     fn widening_handles_infinities_and_zero() {
-        assert_eq!(
-            elem_dn(f64::INFINITY),
-            widen_dn(f64::MAX, ELEM_REL, ELEM_ABS)
-        );
+        assert_eq!(elem_dn(f64::INFINITY), widen_dn(f64::MAX, ELEM_REL, ELEM_ABS));
         assert!(elem_dn(f64::INFINITY) < f64::MAX);
         assert_eq!(elem_up(f64::INFINITY), f64::INFINITY);
         assert_eq!(elem_dn(f64::NEG_INFINITY), f64::NEG_INFINITY);

@@ -108,13 +108,7 @@ fn fold_negations(tmps: &mut Vec<Tmp>, out_vals: &mut [Val], varying: &[bool]) {
             continue;
         };
         let x = if target == 0 { a } else { b };
-        tmps.push(Tmp {
-            op: Op::Neg,
-            a: x,
-            b: x,
-            imm: 0,
-            invariant: true,
-        });
+        tmps.push(Tmp { op: Op::Neg, a: x, b: x, imm: 0, invariant: true });
         let w = Val::Tmp(tmps.len() - 1);
         if target == 0 {
             tmps[u].a = w;
@@ -178,11 +172,7 @@ impl Kernel {
             };
             reg_val[ins.dst as usize] = v;
         }
-        let mut out_vals: Vec<Val> = program
-            .outputs()
-            .iter()
-            .map(|&r| reg_val[r as usize])
-            .collect();
+        let mut out_vals: Vec<Val> = program.outputs().iter().map(|&r| reg_val[r as usize]).collect();
         fold_negations(&mut tmps, &mut out_vals, varying);
         // 2. Which temporaries are needed: everything reachable from the outputs. (A worklist,
         // not one backward sweep: the negations `fold_negations` appends at the end are read
@@ -237,9 +227,7 @@ impl Kernel {
             }
         }
         // Body temporaries: reuse a register after the last read of its value.
-        let body_ids: Vec<usize> = (0..tmps.len())
-            .filter(|&t| needed[t] && !tmps[t].invariant)
-            .collect();
+        let body_ids: Vec<usize> = (0..tmps.len()).filter(|&t| needed[t] && !tmps[t].invariant).collect();
         // last_use[t] = position of the last body instruction reading t (usize::MAX: an output).
         let mut last_use = vec![0usize; tmps.len()];
         let mut def_pos = vec![0usize; tmps.len()];
@@ -274,11 +262,7 @@ impl Kernel {
         for (pos, &t) in body_ids.iter().enumerate() {
             let tmp = &tmps[t];
             let a = reg_of(tmp.a, &tmp_reg);
-            let b = if tmp.op.arity() == Arity::Binary {
-                reg_of(tmp.b, &tmp_reg)
-            } else {
-                tmp.imm
-            };
+            let b = if tmp.op.arity() == Arity::Binary { reg_of(tmp.b, &tmp_reg) } else { tmp.imm };
             for &d in &dying[pos] {
                 free.push(tmp_reg[d]);
             }
@@ -290,35 +274,18 @@ impl Kernel {
                 }
             };
             tmp_reg[t] = dst;
-            body.push(KInstr {
-                op: tmp.op,
-                dst,
-                a,
-                b,
-            });
+            body.push(KInstr { op: tmp.op, dst, a, b });
         }
         let prelude = (0..tmps.len())
             .filter(|&t| needed[t] && tmps[t].invariant)
             .map(|t| {
                 let tmp = &tmps[t];
                 let a = reg_of(tmp.a, &tmp_reg);
-                let b = if tmp.op.arity() == Arity::Binary {
-                    reg_of(tmp.b, &tmp_reg)
-                } else {
-                    tmp.imm
-                };
-                KInstr {
-                    op: tmp.op,
-                    dst: tmp_reg[t],
-                    a,
-                    b,
-                }
+                let b = if tmp.op.arity() == Arity::Binary { reg_of(tmp.b, &tmp_reg) } else { tmp.imm };
+                KInstr { op: tmp.op, dst: tmp_reg[t], a, b }
             })
             .collect();
-        let outputs = out_vals
-            .iter()
-            .map(|&v| reg_of(v, &tmp_reg) as usize)
-            .collect();
+        let outputs = out_vals.iter().map(|&v| reg_of(v, &tmp_reg) as usize).collect();
         let k = Kernel {
             n_slots,
             n_regs: next as usize,
@@ -335,8 +302,7 @@ impl Kernel {
     /// Proves the index invariants that `exec` relies on.
     fn check(&self) -> Result<()> {
         let n = self.n_regs as u32;
-        let bad =
-            |i: &KInstr| i.dst >= n || i.a >= n || (i.op.arity() == Arity::Binary && i.b >= n);
+        let bad = |i: &KInstr| i.dst >= n || i.a >= n || (i.op.arity() == Arity::Binary && i.b >= n);
         if self.prelude.iter().chain(&self.body).any(bad)
             || self.outputs.iter().any(|&o| o >= self.n_regs)
             || self.consts.iter().any(|&(r, _)| r >= n)
@@ -371,10 +337,7 @@ impl Kernel {
 
     /// The same kernel without its machine code (always interpreted).
     pub fn interpreted(&self) -> Kernel {
-        Kernel {
-            native: None,
-            ..self.clone()
-        }
+        Kernel { native: None, ..self.clone() }
     }
 
     /// Recomputes the invariant values; call after changing any non-varying slot.
@@ -396,11 +359,7 @@ impl Kernel {
     /// Runs `code` (the compiled prelude or body) on `ws` when there is machine code and `L`
     /// is [`codegen::LANES`]; false (nothing done) otherwise.
     #[inline(always)]
-    fn run_native<const L: usize>(
-        &self,
-        ws: &mut KernelLanes<L>,
-        code: unsafe fn(&Native, &mut [[f64; codegen::LANES]]),
-    ) -> bool {
+    fn run_native<const L: usize>(&self, ws: &mut KernelLanes<L>, code: unsafe fn(&Native, &mut [[f64; codegen::LANES]])) -> bool {
         let Some(native) = self.native.as_deref() else {
             return false;
         };
@@ -413,10 +372,7 @@ impl Kernel {
         // SAFETY: L == codegen::LANES, so [f64; L] and [f64; LANES] are the same type; the
         // register file has at least the n_regs registers the code was compiled for.
         unsafe {
-            let regs = std::slice::from_raw_parts_mut(
-                ws.regs.as_mut_ptr() as *mut [f64; codegen::LANES],
-                ws.regs.len(),
-            );
+            let regs = std::slice::from_raw_parts_mut(ws.regs.as_mut_ptr() as *mut [f64; codegen::LANES], ws.regs.len());
             code(native, regs);
         }
         true
@@ -524,8 +480,7 @@ mod tests {
         k.run_body(&mut ws);
         for l in 0..2 {
             let mut out = [0.0; 3];
-            p.eval_point(&[ws.regs[0][l], ws.regs[1][l]], &mut out)
-                .unwrap();
+            p.eval_point(&[ws.regs[0][l], ws.regs[1][l]], &mut out).unwrap();
             for (i, &o) in k.outputs().iter().enumerate() {
                 assert_eq!(ws.regs[o][l].to_bits(), out[i].to_bits());
             }

@@ -26,10 +26,7 @@ pub fn solve_lanes<const L: usize>(
     col: &mut [[f64; L]],
     ok: &mut [bool; L],
 ) {
-    assert!(
-        a.len() >= m * m && b.len() >= m && col.len() >= 2 * m,
-        "solve_lanes: scratch too small"
-    );
+    assert!(a.len() >= m * m && b.len() >= m && col.len() >= 2 * m, "solve_lanes: scratch too small");
     // Fixed sizes where they pay: with m known at compile time the loops unroll and the
     // bounds checks go away. Larger systems take the same code with m at run time.
     match m {
@@ -162,7 +159,7 @@ fn solve_core<const L: usize>(
         for l in 0..L {
             let p = a[k * m + k][l].abs();
             small[l] = if p > small[l] { small[l] } else { p }; // NaN pivots stick
-                                                                // Keep 1/pivot: one division per pivot, multiplications after.
+            // Keep 1/pivot: one division per pivot, multiplications after.
             col[m + k][l] = 1.0 / a[k * m + k][l];
         }
         for i in k + 1..m {
@@ -229,12 +226,7 @@ mod tests {
             let reference = am.lu().solve(&rhs).unwrap();
             for i in 0..m {
                 let scale = 1.0 + xs[l][i].abs();
-                assert!(
-                    (b[i][l] - xs[l][i]).abs() < 1e-10 * scale,
-                    "lane {l}: {} vs {}",
-                    b[i][l],
-                    xs[l][i]
-                );
+                assert!((b[i][l] - xs[l][i]).abs() < 1e-10 * scale, "lane {l}: {} vs {}", b[i][l], xs[l][i]);
                 assert!((b[i][l] - reference[i]).abs() < 1e-10 * scale);
             }
         }
@@ -261,27 +253,13 @@ mod tests {
         // The CSTR's β_o at its steady state, and a permutation that needs pivoting.
         let cstr = vec![-0.6992, 0.0, -0.02005, 1.0 / 42.0];
         let perm = vec![0.0, 1.0, 2.0, 0.0];
-        check(
-            2,
-            &[cstr.clone(), perm.clone(), cstr, perm],
-            &[
-                vec![0.1, 331.0],
-                vec![1.0, 2.0],
-                vec![-3.0, 1e4],
-                vec![0.0, 0.5],
-            ],
-        );
+        check(2, &[cstr.clone(), perm.clone(), cstr, perm], &[vec![0.1, 331.0], vec![1.0, 2.0], vec![-3.0, 1e4], vec![0.0, 0.5]]);
     }
 
     #[test]
     fn flags_only_the_singular_lanes() {
         // Lanes: singular (rank 1), zero row, NaN, regular.
-        let mats = [
-            [1.0, 2.0, 2.0, 4.0],
-            [0.0, 0.0, 1.0, 1.0],
-            [f64::NAN, 0.0, 1.0, 1.0],
-            [2.0, 1.0, 1.0, 3.0],
-        ];
+        let mats = [[1.0, 2.0, 2.0, 4.0], [0.0, 0.0, 1.0, 1.0], [f64::NAN, 0.0, 1.0, 1.0], [2.0, 1.0, 1.0, 3.0]];
         let mut a = vec![[0.0; 4]; 4];
         for l in 0..4 {
             for k in 0..4 {
@@ -302,9 +280,7 @@ mod tests {
         // powers of ten (other units for outputs and inputs): the verdict must not change.
         for m in [2usize, 3] {
             for (eps, want) in [(1e-3, true), (1e-14, false)] {
-                let mut base: Vec<f64> = (0..m * m)
-                    .map(|k| if k % (m + 1) == 0 { 1.0 } else { 0.3 })
-                    .collect();
+                let mut base: Vec<f64> = (0..m * m).map(|k| if k % (m + 1) == 0 { 1.0 } else { 0.3 }).collect();
                 // Make the last row (almost) a copy of the first.
                 for j in 0..m {
                     base[(m - 1) * m + j] = base[j] * (1.0 + if j == 0 { eps } else { 0.0 });

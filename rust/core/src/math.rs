@@ -546,3 +546,93 @@ pub fn pow(x: f64, y: f64) -> f64 {
         v
     }
 }
+
+// --- lane arrays -----------------------------------------------------------------------------
+//
+// The forms the interpreter applies to a register of `L` lanes. Each calls its function
+// directly inside the loop over lanes: passed as a function item through a closure parameter,
+// a function as large as `pow_ordinary` or `tan_reduced` is called once per lane instead of
+// inlined (measured: `benches/math.rs`), and the loop is not vectorized.
+
+/// `f` on every lane of `x`, the call inlined into the loop.
+macro_rules! lanes {
+    ($(#[$m:meta])* $name:ident = $f:path) => {
+        $(#[$m])*
+        #[inline(always)]
+        pub fn $name<const L: usize>(x: &[f64; L]) -> [f64; L] {
+            let mut out = [0.0; L];
+            for l in 0..L {
+                out[l] = $f(x[l]);
+            }
+            out
+        }
+    };
+    ($(#[$m:meta])* $name:ident = $f:path, beyond TRIG_LIMIT $libm:path) => {
+        $(#[$m])*
+        #[inline(always)]
+        pub fn $name<const L: usize>(x: &[f64; L]) -> [f64; L] {
+            let mut out = [0.0; L];
+            for l in 0..L {
+                out[l] = $f(x[l]);
+            }
+            for l in 0..L {
+                if !(x[l].abs() <= TRIG_LIMIT) {
+                    out[l] = $libm(x[l]);
+                }
+            }
+            out
+        }
+    };
+}
+
+lanes!(
+    /// [`exp`] on every lane.
+    exp_lanes = exp
+);
+lanes!(
+    /// [`ln`] on every lane.
+    ln_lanes = ln
+);
+lanes!(
+    /// [`tanh`] on every lane.
+    tanh_lanes = tanh
+);
+lanes!(
+    /// [`sin`] on every lane: [`sin_reduced`] vectorized, libm's on the rare lanes beyond
+    /// [`TRIG_LIMIT`].
+    sin_lanes = sin_reduced, beyond TRIG_LIMIT f64::sin
+);
+lanes!(
+    /// [`cos`] on every lane (see [`sin_lanes`]).
+    cos_lanes = cos_reduced, beyond TRIG_LIMIT f64::cos
+);
+lanes!(
+    /// [`tan`] on every lane (see [`sin_lanes`]).
+    tan_lanes = tan_reduced, beyond TRIG_LIMIT f64::tan
+);
+
+/// [`powi`] on every lane.
+#[inline(always)]
+pub fn powi_lanes<const L: usize>(x: &[f64; L], n: i32) -> [f64; L] {
+    let mut out = [0.0; L];
+    for l in 0..L {
+        out[l] = powi(x[l], n);
+    }
+    out
+}
+
+/// [`pow`] on every lane: [`pow_ordinary`] vectorized, libm's on the rare lanes outside its
+/// domain (where it says NaN).
+#[inline(always)]
+pub fn pow_lanes<const L: usize>(x: &[f64; L], y: &[f64; L]) -> [f64; L] {
+    let mut out = [0.0; L];
+    for l in 0..L {
+        out[l] = pow_ordinary(x[l], y[l]);
+    }
+    for l in 0..L {
+        if out[l].is_nan() {
+            out[l] = x[l].powf(y[l]);
+        }
+    }
+    out
+}

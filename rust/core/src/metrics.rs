@@ -152,13 +152,9 @@ impl Update {
     /// What the columns of a running metric with this rule are indexed by.
     pub const fn columns(self) -> Columns {
         match self {
-            Update::MaxAbsError | Update::LastAbsError | Update::Settling | Update::Overshoot => {
-                Columns::Output
-            }
+            Update::MaxAbsError | Update::LastAbsError | Update::Settling | Update::Overshoot => Columns::Output,
             Update::MaxAbsInput => Columns::Input,
-            Update::MinState | Update::MaxState | Update::LastState | Update::LastEstimateError => {
-                Columns::State
-            }
+            Update::MinState | Update::MaxState | Update::LastState | Update::LastEstimateError => Columns::State,
         }
     }
 }
@@ -407,10 +403,7 @@ pub(crate) const ESTIMATE_INTEGRALS: [(Weight, usize); 1] = {
         }
         k += 1;
     }
-    assert!(
-        i == 1,
-        "ESTIMATE_INTEGRALS lists every estimation-error integral"
-    );
+    assert!(i == 1, "ESTIMATE_INTEGRALS lists every estimation-error integral");
     out
 };
 
@@ -466,8 +459,7 @@ impl Quadratures {
             match index_of(name) {
                 Some(k) if METRICS[k].is_integral() => q.mask |= 1 << k,
                 _ => {
-                    let choices: Vec<String> =
-                        Quadratures::names().map(|n| format!("{n:?}")).collect();
+                    let choices: Vec<String> = Quadratures::names().map(|n| format!("{n:?}")).collect();
                     return Err(Error::input(format!(
                         "unknown quadrature {name:?}; choose from {}",
                         choices.join(", ")
@@ -490,10 +482,7 @@ impl Quadratures {
 
     /// The names of the carried integrals, in table order.
     pub fn selected(self) -> Vec<&'static str> {
-        (0..METRICS.len())
-            .filter(|&k| self.carries(k))
-            .map(|k| METRICS[k].name)
-            .collect()
+        (0..METRICS.len()).filter(|&k| self.carries(k)).map(|k| METRICS[k].name).collect()
     }
 }
 
@@ -637,36 +626,18 @@ impl<const L: usize> Tracker<L> {
     /// estimates `x_hat` (empty without an estimator).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub fn observe(
-        &mut self,
-        lane: usize,
-        t: f64,
-        y: &[[f64; L]],
-        u: &[[f64; L]],
-        x: &[[f64; L]],
-        x_hat: &[[f64; L]],
-        tg: &Targets<'_>,
-    ) {
+    pub fn observe(&mut self, lane: usize, t: f64, y: &[[f64; L]], u: &[[f64; L]], x: &[[f64; L]], x_hat: &[[f64; L]], tg: &Targets<'_>) {
         let l = lane;
         let first = self.first[l];
         self.first[l] = false;
-        for (j, (((acc, band), dir), (yj, uj))) in self
-            .acc
-            .iter_mut()
-            .zip(&mut self.band)
-            .zip(&mut self.dir)
-            .zip(y.iter().zip(u))
-            .enumerate()
+        for (j, (((acc, band), dir), (yj, uj))) in
+            self.acc.iter_mut().zip(&mut self.band).zip(&mut self.dir).zip(y.iter().zip(u)).enumerate()
         {
             let es = yj[l] - tg.y_ref[j];
             let e = es.abs();
             let ua = uj[l].abs();
             if first {
-                let abs = if tg.settle_abs.len() == 1 {
-                    tg.settle_abs[0]
-                } else {
-                    tg.settle_abs[j]
-                };
+                let abs = if tg.settle_abs.len() == 1 { tg.settle_abs[0] } else { tg.settle_abs[j] };
                 band[l] = (tg.settle_rel * e).max(abs);
                 dir[l] = if es > 0.0 {
                     1.0
@@ -698,10 +669,7 @@ impl<const L: usize> Tracker<L> {
                         let past = (-dir[l] * es).max(0.0);
                         *a = if first { past } else { a.max(past) };
                     }
-                    Update::MinState
-                    | Update::MaxState
-                    | Update::LastState
-                    | Update::LastEstimateError => {}
+                    Update::MinState | Update::MaxState | Update::LastState | Update::LastEstimateError => {}
                 }
             }
         }
@@ -726,36 +694,22 @@ impl<const L: usize> Tracker<L> {
 
     /// Writes the metrics row of the trajectory that ended on `lane` with outcome `o` and last
     /// accepted state `y`.
-    pub fn write_row(
-        &self,
-        layout: &Layout,
-        lane: usize,
-        o: &Outcome,
-        y: &[[f64; L]],
-        row: &mut [f64],
-    ) {
+    pub fn write_row(&self, layout: &Layout, lane: usize, o: &Outcome, y: &[[f64; L]], row: &mut [f64]) {
         let (mut r, mut rs) = (0, 0);
         for (k, d) in METRICS.iter().enumerate() {
             let c = layout.col[k];
             let cols = &mut row[c..c + d.width(layout.n, layout.m)];
             match d.kind {
                 Kind::Integral(_) => match layout.state[k] {
-                    Some(i) => cols
-                        .iter_mut()
-                        .zip(&y[i..])
-                        .for_each(|(v, yi)| *v = yi[lane]),
+                    Some(i) => cols.iter_mut().zip(&y[i..]).for_each(|(v, yi)| *v = yi[lane]),
                     None => cols.iter_mut().for_each(|v| *v = f64::NAN),
                 },
                 Kind::Running(u) if matches!(u.columns(), Columns::State) => {
-                    cols.iter_mut()
-                        .zip(&self.state_acc)
-                        .for_each(|(v, acc)| *v = acc[rs][lane]);
+                    cols.iter_mut().zip(&self.state_acc).for_each(|(v, acc)| *v = acc[rs][lane]);
                     rs += 1;
                 }
                 Kind::Running(_) => {
-                    cols.iter_mut()
-                        .zip(&self.acc)
-                        .for_each(|(v, acc)| *v = acc[r][lane]);
+                    cols.iter_mut().zip(&self.acc).for_each(|(v, acc)| *v = acc[r][lane]);
                     r += 1;
                 }
                 Kind::Outcome(f) => {
@@ -807,19 +761,10 @@ mod tests {
 
     #[test]
     fn quadratures_by_name() {
-        assert_eq!(
-            Quadratures::names().collect::<Vec<_>>(),
-            ["ise", "iae", "effort", "est_ise"]
-        );
+        assert_eq!(Quadratures::names().collect::<Vec<_>>(), ["ise", "iae", "effort", "est_ise"]);
         assert_eq!(Quadratures::default(), Quadratures::ALL);
-        assert_eq!(
-            Quadratures::from_names(&["effort", "ise", "iae", "est_ise"]).unwrap(),
-            Quadratures::ALL
-        );
-        assert_eq!(
-            Quadratures::from_names::<&str>(&[]).unwrap(),
-            Quadratures::NONE
-        );
+        assert_eq!(Quadratures::from_names(&["effort", "ise", "iae", "est_ise"]).unwrap(), Quadratures::ALL);
+        assert_eq!(Quadratures::from_names::<&str>(&[]).unwrap(), Quadratures::NONE);
         let q = Quadratures::from_names(&["iae", "iae"]).unwrap();
         assert_eq!(q.selected(), ["iae"]);
         assert!(q.contains("iae") && !q.contains("ise") && !q.contains("nope"));
@@ -838,34 +783,18 @@ mod tests {
         // [x (3), ξ (2)] then ISE (2), IAE (2), effort (1).
         let all = Layout::new(3, 2, 5, Quadratures::ALL, false);
         assert_eq!((all.dim(), all.width()), (10, 17 + 2 + 9 + 6));
-        assert_eq!(
-            all.state(15),
-            None,
-            "no estimator, no estimation-error states"
-        );
+        assert_eq!(all.state(15), None, "no estimator, no estimation-error states");
         let est = Layout::new(3, 2, 14, Quadratures::ALL, true);
         assert_eq!((est.dim(), est.state(15)), (14 + 5 + 3, Some(19)));
         assert_eq!(ESTIMATE_INTEGRALS, [(Weight::Square, 15)]);
-        assert_eq!(
-            (all.state(0), all.state(1), all.state(2)),
-            (Some(5), Some(7), Some(9))
-        );
+        assert_eq!((all.state(0), all.state(1), all.state(2)), (Some(5), Some(7), Some(9)));
         assert_eq!(ERROR_INTEGRALS, [(Weight::Square, 0), (Weight::Abs, 1)]);
         assert_eq!(INPUT_INTEGRALS, [(Weight::Square, 2)]);
         assert_eq!(RUNNING.map(|r| r.1), [3, 4, 5, 6, 11]);
         assert_eq!(STATE_RUNNING.map(|r| r.1), [12, 13, 14, 16]);
-        let some = Layout::new(
-            1,
-            2,
-            3,
-            Quadratures::from_names(&["effort", "iae"]).unwrap(),
-            false,
-        );
+        let some = Layout::new(1, 2, 3, Quadratures::from_names(&["effort", "iae"]).unwrap(), false);
         assert_eq!((some.dim(), some.width()), (6, 17 + 2 + 3 + 2));
-        assert_eq!(
-            (some.state(0), some.state(1), some.state(2)),
-            (None, Some(3), Some(5))
-        );
+        assert_eq!((some.state(0), some.state(1), some.state(2)), (None, Some(3), Some(5)));
         let none = Layout::new(3, 3, 3, Quadratures::NONE, true);
         assert_eq!((none.dim(), none.width()), (3, 7 * 3 + 5 + 3 * 3 + 2 * 3));
         assert!((0..METRICS.len()).all(|k| none.state(k).is_none()));

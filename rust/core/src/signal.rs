@@ -40,9 +40,7 @@ impl Pieces {
     fn validate(&self, i: usize) -> Result<()> {
         let name = format!("signal {i}");
         if self.starts.is_empty() {
-            return Err(Error::input(format!(
-                "{name}: a piecewise polynomial needs at least one segment"
-            )));
+            return Err(Error::input(format!("{name}: a piecewise polynomial needs at least one segment")));
         }
         check_finite(&format!("{name} starts"), &self.starts)?;
         if let Some(k) = self.starts.windows(2).position(|w| w[1] <= w[0]) {
@@ -75,10 +73,7 @@ impl Pieces {
     /// is not yet taken (the left limit), which is what a step ending at a break evaluates.
     #[inline]
     pub fn value_before(&self, t: f64, limit: f64) -> f64 {
-        let k = self
-            .starts
-            .partition_point(|&s| s <= t && s < limit)
-            .saturating_sub(1);
+        let k = self.starts.partition_point(|&s| s <= t && s < limit).saturating_sub(1);
         let d = self.degree;
         let c = &self.coeffs[k * (d + 1)..(k + 1) * (d + 1)];
         let tau = t - self.starts[k];
@@ -221,11 +216,7 @@ mod tests {
     #[test]
     fn pieces_evaluate_by_segment() {
         // 1 before t = 2 (and extrapolated before 0), then 3 + 0.5 (t − 2)² from t = 2.
-        let p = Pieces {
-            starts: vec![0.0, 2.0],
-            degree: 2,
-            coeffs: vec![1.0, 0.0, 0.0, 3.0, 0.0, 0.5],
-        };
+        let p = Pieces { starts: vec![0.0, 2.0], degree: 2, coeffs: vec![1.0, 0.0, 0.0, 3.0, 0.0, 0.5] };
         p.validate(0).unwrap();
         assert_eq!(p.value(-1.0), 1.0);
         assert_eq!(p.value(1.999), 1.0);
@@ -234,77 +225,24 @@ mod tests {
         // A step ending at the break sees the left limit there.
         assert_eq!(p.value_before(2.0, 2.0), 1.0);
         assert_eq!(p.value_before(2.0, 3.0), 3.0);
-        let bad = Pieces {
-            starts: vec![0.0, 0.0],
-            degree: 0,
-            coeffs: vec![1.0, 2.0],
-        };
+        let bad = Pieces { starts: vec![0.0, 0.0], degree: 0, coeffs: vec![1.0, 2.0] };
         assert!(bad.validate(0).is_err());
-        let short = Pieces {
-            starts: vec![0.0],
-            degree: 1,
-            coeffs: vec![1.0],
-        };
+        let short = Pieces { starts: vec![0.0], degree: 1, coeffs: vec![1.0] };
         assert!(short.validate(0).is_err());
     }
 
     #[test]
     fn channels_are_checked_against_the_loop() {
-        let one = Pieces {
-            starts: vec![0.0],
-            degree: 0,
-            coeffs: vec![1.0],
-        };
-        let ch = |target, signal, scale| Channel {
-            target,
-            signal,
-            scale,
-            lo: f64::NEG_INFINITY,
-            hi: f64::INFINITY,
-        };
-        let good = Signals {
-            pieces: vec![one],
-            channels: vec![ch(Target::Input(0), 0, Some(0))],
-            n_scenario: 1,
-            ..Signals::default()
-        };
+        let one = Pieces { starts: vec![0.0], degree: 0, coeffs: vec![1.0] };
+        let ch = |target, signal, scale| Channel { target, signal, scale, lo: f64::NEG_INFINITY, hi: f64::INFINITY };
+        let good = Signals { pieces: vec![one], channels: vec![ch(Target::Input(0), 0, Some(0))], n_scenario: 1, ..Signals::default() };
         good.validate(1, 2, 1, 0).unwrap();
         for (s, want) in [
-            (
-                Signals {
-                    channels: vec![ch(Target::Input(1), 0, None)],
-                    ..good.clone()
-                },
-                "input index 1",
-            ),
-            (
-                Signals {
-                    channels: vec![ch(Target::ZRef(0), 1, None)],
-                    ..good.clone()
-                },
-                "signal 1 does not exist",
-            ),
-            (
-                Signals {
-                    channels: vec![ch(Target::Slot(0), 0, Some(1))],
-                    ..good.clone()
-                },
-                "scenario column 1",
-            ),
-            (
-                Signals {
-                    breaks: vec![1.0, 1.0],
-                    ..good.clone()
-                },
-                "breaks must increase",
-            ),
-            (
-                Signals {
-                    sample_time_column: Some(2),
-                    ..good.clone()
-                },
-                "sample-time column 2",
-            ),
+            (Signals { channels: vec![ch(Target::Input(1), 0, None)], ..good.clone() }, "input index 1"),
+            (Signals { channels: vec![ch(Target::ZRef(0), 1, None)], ..good.clone() }, "signal 1 does not exist"),
+            (Signals { channels: vec![ch(Target::Slot(0), 0, Some(1))], ..good.clone() }, "scenario column 1"),
+            (Signals { breaks: vec![1.0, 1.0], ..good.clone() }, "breaks must increase"),
+            (Signals { sample_time_column: Some(2), ..good.clone() }, "sample-time column 2"),
         ] {
             match s.validate(1, 2, 1, 0) {
                 Err(Error::Input(msg)) => assert!(msg.contains(want), "{msg:?} lacks {want:?}"),

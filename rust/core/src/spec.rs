@@ -115,12 +115,7 @@ impl ClosedLoopSpec {
     /// Number of tape outputs the layout needs: f (n), g (n×m), h (m), α_o (m), β_o (m×m),
     /// z (r), then the estimator's (see [`Estimator::n_outputs`]).
     pub fn n_outputs(&self) -> usize {
-        self.z_offset()
-            + self.r
-            + self
-                .estimator
-                .as_ref()
-                .map_or(0, |e| e.n_outputs(self.n, self.m))
+        self.z_offset() + self.r + self.estimator.as_ref().map_or(0, |e| e.n_outputs(self.n, self.m))
     }
 
     /// Number of tape slots: x (n), θ (p), the constants, and x̂ (n) with an estimator.
@@ -171,20 +166,11 @@ impl ClosedLoopSpec {
             return Err(Error::input(format!(
                 "the program has {} outputs but f, g, h, alpha, beta, z{} need {outs}",
                 program.n_outputs(),
-                if s.estimator.is_some() {
-                    " and the estimator's"
-                } else {
-                    ""
-                },
+                if s.estimator.is_some() { " and the estimator's" } else { "" },
             )));
         }
         if let Some(e) = &s.estimator {
-            let ideal = e
-                .sigma
-                .iter()
-                .chain(&e.quantum)
-                .chain(&e.process_sigma)
-                .all(|&v| v == 0.0);
+            let ideal = e.sigma.iter().chain(&e.quantum).chain(&e.process_sigma).all(|&v| v == 0.0);
             if !s.sampled() && !(e.high_gain.is_some() && ideal) {
                 return Err(Error::input(
                     "an estimator needs a sampled controller (a sample time): it measures at the sampling instants \
@@ -204,14 +190,10 @@ impl ClosedLoopSpec {
         }
         if let Some(ts) = s.sample_time {
             if !(ts.is_finite() && ts > 0.0) {
-                return Err(Error::input(format!(
-                    "the sample time T_s must be finite and > 0, got {ts}"
-                )));
+                return Err(Error::input(format!("the sample time T_s must be finite and > 0, got {ts}")));
             }
         } else if s.delay && s.signals.sample_time_column.is_none() {
-            return Err(Error::input(
-                "a computation delay needs a sample time".to_string(),
-            ));
+            return Err(Error::input("a computation delay needs a sample time".to_string()));
         }
         s.signals.validate(s.m, s.r, s.p, s.constants.len())?;
         if s.discrete_integral && !(s.sampled() && s.ki.is_some()) {
@@ -221,7 +203,10 @@ impl ClosedLoopSpec {
             check_len("Ki", ki, s.m * s.m)?;
             check_finite("Ki", ki)?;
         }
-        for (name, v, want) in [("y_ref", &s.y_ref, s.m), ("u_ref", &s.u_ref, s.m)] {
+        for (name, v, want) in [
+            ("y_ref", &s.y_ref, s.m),
+            ("u_ref", &s.u_ref, s.m),
+        ] {
             check_len(name, v, want)?;
             check_finite(name, v)?;
         }
@@ -236,23 +221,16 @@ impl ClosedLoopSpec {
         }
         for (i, (lo, hi)) in s.u_min.iter().zip(&s.u_max).enumerate() {
             if lo > hi {
-                return Err(Error::input(format!(
-                    "u_min[{i}] = {lo} > u_max[{i}] = {hi}"
-                )));
+                return Err(Error::input(format!("u_min[{i}] = {lo} > u_max[{i}] = {hi}")));
             }
         }
         for (i, (lo, hi)) in s.x_min.iter().zip(&s.x_max).enumerate() {
             if lo >= hi {
-                return Err(Error::input(format!(
-                    "x_min[{i}] = {lo} must be < x_max[{i}] = {hi}"
-                )));
+                return Err(Error::input(format!("x_min[{i}] = {lo} must be < x_max[{i}] = {hi}")));
             }
         }
         if !(s.settle_rel.is_finite() && s.settle_rel >= 0.0) {
-            return Err(Error::input(format!(
-                "settle_rel must be finite and >= 0, got {}",
-                s.settle_rel
-            )));
+            return Err(Error::input(format!("settle_rel must be finite and >= 0, got {}", s.settle_rel)));
         }
         if s.settle_abs.len() != 1 && s.settle_abs.len() != s.m {
             return Err(Error::input(format!(
@@ -271,10 +249,7 @@ impl ClosedLoopSpec {
 /// `v` has `want` entries.
 fn check_len(name: &str, v: &[f64], want: usize) -> Result<()> {
     if v.len() != want {
-        return Err(Error::input(format!(
-            "{name} must have {want} entries, got {}",
-            v.len()
-        )));
+        return Err(Error::input(format!("{name} must have {want} entries, got {}", v.len())));
     }
     Ok(())
 }
@@ -302,14 +277,7 @@ mod tests {
 
     /// A program with `slots` slots and `outputs` outputs (all slot 0): only its shape matters.
     fn program(slots: u32, outputs: usize) -> Program {
-        Program::new(
-            slots,
-            1,
-            vec![],
-            vec![Instr::new(Op::Load, 0, 0, 0)],
-            vec![0; outputs],
-        )
-        .unwrap()
+        Program::new(slots, 1, vec![], vec![Instr::new(Op::Load, 0, 0, 0)], vec![0; outputs]).unwrap()
     }
 
     #[test]
@@ -322,104 +290,23 @@ mod tests {
         assert_eq!(good.z_offset(), 5);
         good.validate(&prog).unwrap();
         let cases: Vec<(ClosedLoopSpec, &Program, &str)> = vec![
-            (
-                ClosedLoopSpec {
-                    m: 0,
-                    ..good.clone()
-                },
-                &prog,
-                "m ≥ 1 inputs",
-            ),
+            (ClosedLoopSpec { m: 0, ..good.clone() }, &prog, "m ≥ 1 inputs"),
             (good.clone(), &two_slots, "reads 2 slots"),
             (good.clone(), &seven_outputs, "has 7 outputs"),
-            (
-                ClosedLoopSpec {
-                    k: vec![1.0, 2.0],
-                    ..good.clone()
-                },
-                &prog,
-                "K must have 1 entries, got 2",
-            ),
-            (
-                ClosedLoopSpec {
-                    k: vec![f64::NAN],
-                    ..good.clone()
-                },
-                &prog,
-                "K[0] is not finite",
-            ),
-            (
-                ClosedLoopSpec {
-                    ki: Some(vec![]),
-                    ..good.clone()
-                },
-                &prog,
-                "Ki must have 1 entries",
-            ),
-            (
-                ClosedLoopSpec {
-                    y_ref: vec![f64::INFINITY],
-                    ..good.clone()
-                },
-                &prog,
-                "y_ref[0] is not finite",
-            ),
-            (
-                ClosedLoopSpec {
-                    u_min: vec![f64::NAN],
-                    ..good.clone()
-                },
-                &prog,
-                "u_min[0] is NaN",
-            ),
-            (
-                ClosedLoopSpec {
-                    u_min: vec![1.0],
-                    u_max: vec![0.0],
-                    ..good.clone()
-                },
-                &prog,
-                "u_min[0] = 1 > u_max[0] = 0",
-            ),
-            (
-                ClosedLoopSpec {
-                    x_min: vec![1.0],
-                    x_max: vec![1.0],
-                    ..good.clone()
-                },
-                &prog,
-                "x_min[0] = 1 must be < x_max[0] = 1",
-            ),
-            (
-                ClosedLoopSpec {
-                    settle_rel: -0.1,
-                    ..good.clone()
-                },
-                &prog,
-                "settle_rel must be finite and >= 0",
-            ),
-            (
-                ClosedLoopSpec {
-                    settle_abs: vec![0.0; 2],
-                    ..good.clone()
-                },
-                &prog,
-                "settle_abs must have 1 or 1 entries",
-            ),
-            (
-                ClosedLoopSpec {
-                    settle_abs: vec![-1.0],
-                    ..good.clone()
-                },
-                &prog,
-                "settle_abs must be finite and >= 0",
-            ),
+            (ClosedLoopSpec { k: vec![1.0, 2.0], ..good.clone() }, &prog, "K must have 1 entries, got 2"),
+            (ClosedLoopSpec { k: vec![f64::NAN], ..good.clone() }, &prog, "K[0] is not finite"),
+            (ClosedLoopSpec { ki: Some(vec![]), ..good.clone() }, &prog, "Ki must have 1 entries"),
+            (ClosedLoopSpec { y_ref: vec![f64::INFINITY], ..good.clone() }, &prog, "y_ref[0] is not finite"),
+            (ClosedLoopSpec { u_min: vec![f64::NAN], ..good.clone() }, &prog, "u_min[0] is NaN"),
+            (ClosedLoopSpec { u_min: vec![1.0], u_max: vec![0.0], ..good.clone() }, &prog, "u_min[0] = 1 > u_max[0] = 0"),
+            (ClosedLoopSpec { x_min: vec![1.0], x_max: vec![1.0], ..good.clone() }, &prog, "x_min[0] = 1 must be < x_max[0] = 1"),
+            (ClosedLoopSpec { settle_rel: -0.1, ..good.clone() }, &prog, "settle_rel must be finite and >= 0"),
+            (ClosedLoopSpec { settle_abs: vec![0.0; 2], ..good.clone() }, &prog, "settle_abs must have 1 or 1 entries"),
+            (ClosedLoopSpec { settle_abs: vec![-1.0], ..good.clone() }, &prog, "settle_abs must be finite and >= 0"),
         ];
         for (spec, prog, want) in cases {
             match spec.validate(prog) {
-                Err(Error::Input(msg)) => {
-                    assert!(msg.contains(want), "{msg:?} does not contain {want:?}")
-                }
+                Err(Error::Input(msg)) => assert!(msg.contains(want), "{msg:?} does not contain {want:?}"),
                 other => panic!("{want}: {other:?}"),
             }
         }

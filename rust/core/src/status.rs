@@ -54,19 +54,11 @@ impl Status {
     pub fn description(self) -> &'static str {
         match self {
             Status::Ok => "reached the final time",
-            Status::Diverged => {
-                "a state, an input or a state derivative became non-finite (a blow-up)"
-            }
-            Status::StepUnderflow => {
-                "the step size fell below the minimum step (min_step, or 10 ulp of t)"
-            }
+            Status::Diverged => "a state, an input or a state derivative became non-finite (a blow-up)",
+            Status::StepUnderflow => "the step size fell below the minimum step (min_step, or 10 ulp of t)",
             Status::StepLimit => "more attempted steps (accepted + rejected) than max_steps",
-            Status::SingularBeta => {
-                "the nominal characteristic matrix β_o(x) was singular (paper eq. 21)"
-            }
-            Status::Cancelled => {
-                "the run was cancelled before this trajectory finished (or started)"
-            }
+            Status::SingularBeta => "the nominal characteristic matrix β_o(x) was singular (paper eq. 21)",
+            Status::Cancelled => "the run was cancelled before this trajectory finished (or started)",
             Status::LeftBox => "a state left the state box [x_min, x_max] of the closed loop",
         }
     }
@@ -87,10 +79,7 @@ mod tests {
             assert_eq!(*s as usize, i);
             assert_eq!(Status::from_u8(i as u8), Some(*s));
             assert!(!s.description().is_empty());
-            assert_eq!(
-                Status::ALL.iter().filter(|o| o.name() == s.name()).count(),
-                1
-            );
+            assert_eq!(Status::ALL.iter().filter(|o| o.name() == s.name()).count(), 1);
         }
         assert_eq!(Status::from_u8(Status::ALL.len() as u8), None);
     }

@@ -62,24 +62,15 @@ pub fn sweep_from(
     let opts = cl.prepare_sweep(theta, x0, n_samples, opts)?;
     let w = cl.width();
     if let Some(t) = threads {
-        let cap =
-            MAX_THREADS_PER_CORE * std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cap = MAX_THREADS_PER_CORE * std::thread::available_parallelism().map_or(1, |n| n.get());
         if t > cap {
             return Err(Error::input(format!(
                 "threads = {t} is more than {MAX_THREADS_PER_CORE} per core on this machine (at most {cap}); pass None for one per core"
             )));
         }
     }
-    let mut status = try_filled(
-        "the status of a sweep",
-        n_samples,
-        crate::Status::Cancelled as u8,
-    )?;
-    let mut metrics = try_filled(
-        "the metrics of a sweep",
-        size_mul("the metrics of a sweep", n_samples, w)?,
-        f64::NAN,
-    )?;
+    let mut status = try_filled("the status of a sweep", n_samples, crate::Status::Cancelled as u8)?;
+    let mut metrics = try_filled("the metrics of a sweep", size_mul("the metrics of a sweep", n_samples, w)?, f64::NAN)?;
     let body = |metrics: &mut [f64], status: &mut [u8]| {
         metrics
             .par_chunks_mut(CHUNK * w)
@@ -93,11 +84,7 @@ pub fn sweep_from(
     };
     match threads {
         None => body(&mut metrics, &mut status),
-        Some(0) => {
-            return Err(Error::input(
-                "threads must be at least 1 (or None for all cores)",
-            ))
-        }
+        Some(0) => return Err(Error::input("threads must be at least 1 (or None for all cores)")),
         Some(t) => {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(t)
@@ -106,9 +93,5 @@ pub fn sweep_from(
             pool.install(|| body(&mut metrics, &mut status));
         }
     }
-    Ok(SweepOutput {
-        status,
-        metrics,
-        width: w,
-    })
+    Ok(SweepOutput { status, metrics, width: w })
 }

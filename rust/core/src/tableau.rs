@@ -59,46 +59,27 @@ impl Tableau {
             return Err("no stages".into());
         }
         if self.c[0] != 0.0 {
-            return Err(format!(
-                "c[0] must be 0 (the first stage is f(t, y)), got {}",
-                self.c[0]
-            ));
+            return Err(format!("c[0] must be 0 (the first stage is f(t, y)), got {}", self.c[0]));
         }
         if self.a.len() != s {
             return Err(format!("a has {} rows, expected S = {s}", self.a.len()));
         }
         if let Some(i) = (0..s).find(|&i| self.a[i].len() != i) {
-            return Err(format!(
-                "row {i} of a has {} entries, expected {i}",
-                self.a[i].len()
-            ));
+            return Err(format!("row {i} of a has {} entries, expected {i}", self.a[i].len()));
         }
         if self.b.len() != s {
             return Err(format!("b has {} entries, expected S = {s}", self.b.len()));
         }
         if !self.e.is_empty() && self.e.len() != s + 1 {
-            return Err(format!(
-                "e has {} entries, expected 0 or S + 1 = {}",
-                self.e.len(),
-                s + 1
-            ));
+            return Err(format!("e has {} entries, expected 0 or S + 1 = {}", self.e.len(), s + 1));
         }
         if self.adaptive() && self.error_order == 0 {
             return Err("an adaptive method needs error_order >= 1".into());
         }
         if self.p.len() != s + 1 {
-            return Err(format!(
-                "p has {} rows, expected S + 1 = {}",
-                self.p.len(),
-                s + 1
-            ));
+            return Err(format!("p has {} rows, expected S + 1 = {}", self.p.len(), s + 1));
         }
-        let all = self
-            .c
-            .iter()
-            .chain(self.a.iter().flat_map(|r| r.iter()))
-            .chain(self.b)
-            .chain(self.e);
+        let all = self.c.iter().chain(self.a.iter().flat_map(|r| r.iter())).chain(self.b).chain(self.e);
         if !all.chain(self.p.iter().flatten()).all(|v| v.is_finite()) {
             return Err("a coefficient is not finite".into());
         }
@@ -107,12 +88,7 @@ impl Tableau {
 
     /// The dense-output weights of the `S + 1` evaluations at fraction `theta` of a step.
     pub fn dense_weights(&self, theta: f64, out: &mut [f64]) {
-        let th = [
-            theta,
-            theta * theta,
-            theta * theta * theta,
-            theta * theta * theta * theta,
-        ];
+        let th = [theta, theta * theta, theta * theta * theta, theta * theta * theta * theta];
         for (w, row) in out.iter_mut().zip(self.p) {
             *w = row[0] * th[0] + row[1] * th[1] + row[2] * th[2] + row[3] * th[3];
         }

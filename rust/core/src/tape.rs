@@ -450,9 +450,7 @@ impl Program {
                 match ins.op.arity() {
                     Arity::Constant => [*self.consts.get_unchecked(a); L],
                     Arity::Slot => *slots.get_unchecked(a),
-                    Arity::Unary | Arity::IntPower => {
-                        apply(ins.op, regs.get_unchecked(a), &[0.0; L], ins.b)
-                    }
+                    Arity::Unary | Arity::IntPower => apply(ins.op, regs.get_unchecked(a), &[0.0; L], ins.b),
                     Arity::Binary => apply(ins.op, regs.get_unchecked(a), regs.get_unchecked(b), 0),
                 }
             };
@@ -463,12 +461,7 @@ impl Program {
 
     /// Evaluates the program at `n_points` points: `inputs` is n_points × n_slots row-major,
     /// `out` n_points × n_outputs. Points go through the lane evaluator 8 at a time.
-    pub fn eval_batch(
-        &self,
-        inputs: &[f64],
-        n_points: usize,
-        out: &mut [f64],
-    ) -> crate::Result<()> {
+    pub fn eval_batch(&self, inputs: &[f64], n_points: usize, out: &mut [f64]) -> crate::Result<()> {
         const L: usize = 8;
         let (ns, no) = (self.n_slots(), self.n_outputs());
         if inputs.len() != n_points * ns || out.len() != n_points * no {
@@ -531,50 +524,19 @@ pub(crate) fn apply<const L: usize>(op: Op, a: &[f64; L], b: &[f64; L], imm: u32
         Op::Sub => map2(a, b, |x, y| x - y),
         Op::Mul => map2(a, b, |x, y| x * y),
         Op::Div => map2(a, b, |x, y| x / y),
-        Op::Pow => {
-            // The engine's own on its ordinary domain, libm's on the rare lanes outside (where
-            // `pow_ordinary` says NaN): per element exactly `math::pow`.
-            let mut out = map2(a, b, math::pow_ordinary);
-            for l in 0..L {
-                if out[l].is_nan() {
-                    out[l] = a[l].powf(b[l]);
-                }
-            }
-            out
-        }
-        Op::PowI => {
-            let n = imm as i32;
-            map1(a, |x| math::powi(x, n))
-        }
+        Op::Pow => math::pow_lanes(a, b),
+        Op::PowI => math::powi_lanes(a, imm as i32),
         Op::Neg => map1(a, |x| -x),
         Op::Sqrt => map1(a, f64::sqrt),
-        Op::Exp => map1(a, math::exp),
-        Op::Log => map1(a, math::ln),
-        Op::Sin => trig(a, math::sin_reduced, f64::sin),
-        Op::Cos => trig(a, math::cos_reduced, f64::cos),
-        Op::Tan => trig(a, math::tan_reduced, f64::tan),
-        Op::Tanh => map1(a, math::tanh),
+        Op::Exp => math::exp_lanes(a),
+        Op::Log => math::ln_lanes(a),
+        Op::Sin => math::sin_lanes(a),
+        Op::Cos => math::cos_lanes(a),
+        Op::Tan => math::tan_lanes(a),
+        Op::Tanh => math::tanh_lanes(a),
         Op::Abs => map1(a, f64::abs),
         Op::Const | Op::Load => [0.0; L],
     }
-}
-
-/// A trigonometric function on every lane: the engine's own (vectorized) where
-/// |x| ≤ [`math::TRIG_LIMIT`], libm's on the rare lanes beyond — per element exactly
-/// [`math::sin`] (or cos, tan).
-#[inline(always)]
-fn trig<const L: usize>(
-    a: &[f64; L],
-    reduced: impl Fn(f64) -> f64,
-    libm: impl Fn(f64) -> f64,
-) -> [f64; L] {
-    let mut out = map1(a, reduced);
-    for l in 0..L {
-        if !(a[l].abs() <= math::TRIG_LIMIT) {
-            out[l] = libm(a[l]);
-        }
-    }
-    out
 }
 
 #[inline(always)]
@@ -675,13 +637,7 @@ mod tests {
             Err(ProgramError::TooLarge { .. }) | Err(ProgramError::DstOutOfRange { .. })
         ));
         assert!(matches!(
-            Program::new(
-                1,
-                2,
-                vec![],
-                vec![load, Instr::new(Op::Exp, 1, 5, 0)],
-                vec![1]
-            ),
+            Program::new(1, 2, vec![], vec![load, Instr::new(Op::Exp, 1, 5, 0)], vec![1]),
             Err(ProgramError::RegOutOfRange { .. })
         ));
         assert!(matches!(
@@ -697,13 +653,7 @@ mod tests {
             Err(ProgramError::UnusedOperand { .. })
         ));
         assert!(matches!(
-            Program::new(
-                0,
-                1,
-                vec![f64::NAN],
-                vec![Instr::new(Op::Const, 0, 0, 0)],
-                vec![0]
-            ),
+            Program::new(0, 1, vec![f64::NAN], vec![Instr::new(Op::Const, 0, 0, 0)], vec![0]),
             Err(ProgramError::NonFiniteConstant { .. })
         ));
     }
@@ -711,25 +661,16 @@ mod tests {
     #[test]
     fn rejects_bad_headers() {
         let b = sample().to_bytes();
-        assert!(matches!(
-            Program::from_bytes(&b[..10]),
-            Err(ProgramError::TooShort { .. })
-        ));
+        assert!(matches!(Program::from_bytes(&b[..10]), Err(ProgramError::TooShort { .. })));
         let mut bad = b.clone();
         bad[0] = b'X';
         assert_eq!(Program::from_bytes(&bad), Err(ProgramError::BadMagic));
         let mut bad = b.clone();
         bad[4] = 9;
-        assert!(matches!(
-            Program::from_bytes(&bad),
-            Err(ProgramError::Version(9, 1))
-        ));
+        assert!(matches!(Program::from_bytes(&bad), Err(ProgramError::Version(9, 1))));
         let mut bad = b.clone();
         bad.push(0);
-        assert!(matches!(
-            Program::from_bytes(&bad),
-            Err(ProgramError::Length { .. })
-        ));
+        assert!(matches!(Program::from_bytes(&bad), Err(ProgramError::Length { .. })));
         let mut bad = b.clone();
         bad[HEADER_BYTES + 8] = 200; // first opcode
         assert!(matches!(
@@ -738,9 +679,6 @@ mod tests {
         ));
         let mut bad = b;
         bad[HEADER_BYTES + 8 + 1] = 1; // padding of the first instruction
-        assert_eq!(
-            Program::from_bytes(&bad),
-            Err(ProgramError::Padding { at: 0 })
-        );
+        assert_eq!(Program::from_bytes(&bad), Err(ProgramError::Padding { at: 0 }));
     }
 }

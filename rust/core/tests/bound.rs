@@ -18,6 +18,7 @@ use robustiol_core::{Error, Op, Program};
 mod common;
 use common::{Builder, Rng};
 
+
 const PEAK: f64 = 0.31372;
 const WIDTH: f64 = 1e-6;
 
@@ -55,14 +56,7 @@ fn narrow_peak_is_found_and_never_underestimated() {
     let p = narrow_peak();
     for gradient in [vec![], vec![(0, 1), (1, 2)]] {
         let with = !gradient.is_empty();
-        let r = maximize(
-            &p,
-            0,
-            &[-1.0, 0.0],
-            &[1.0, 1.0],
-            &opts(Objective::Max, gradient),
-        )
-        .unwrap();
+        let r = maximize(&p, 0, &[-1.0, 0.0], &[1.0, 1.0], &opts(Objective::Max, gradient)).unwrap();
         println!("narrow peak, gradient {with}: {r:?}");
         assert!(r.converged && !r.undefined);
         assert!(r.upper >= 1.0, "upper {} below the true maximum 1", r.upper);
@@ -72,11 +66,7 @@ fn narrow_peak_is_found_and_never_underestimated() {
             r.upper
         );
         assert!(r.lower <= 1.0 && r.upper - r.lower <= 1e-3 * r.lower.abs());
-        assert!(
-            (r.argmax[0] - PEAK).abs() < 0.05 * WIDTH,
-            "argmax {:?}",
-            r.argmax
-        );
+        assert!((r.argmax[0] - PEAK).abs() < 0.05 * WIDTH, "argmax {:?}", r.argmax);
         assert!(r.argmax[1] > 0.998, "argmax {:?}", r.argmax);
         // The value at argmax is at least `lower` (lower is certified).
         let mut out = [0.0; 3];
@@ -85,16 +75,10 @@ fn narrow_peak_is_found_and_never_underestimated() {
         // |f| and the tighter tolerance.
         let t = MaximizeOptions {
             rel_tol: 1e-9,
-            ..opts(
-                Objective::Abs,
-                if with { vec![(0, 1), (1, 2)] } else { vec![] },
-            )
+            ..opts(Objective::Abs, if with { vec![(0, 1), (1, 2)] } else { vec![] })
         };
         let r = maximize(&p, 0, &[-1.0, 0.0], &[1.0, 1.0], &t).unwrap();
-        assert!(
-            r.converged && r.upper >= 1.0 && r.upper - 1.0 <= 1e-9 + 1e-15,
-            "{r:?}"
-        );
+        assert!(r.converged && r.upper >= 1.0 && r.upper - 1.0 <= 1e-9 + 1e-15, "{r:?}");
     }
 }
 
@@ -140,9 +124,7 @@ fn interior_maximum_of_sin_cos() {
             r.converged && r.upper >= 1.0 && r.upper <= 1.001 && r.lower <= 1.0,
             "{r:?}"
         );
-        assert!(
-            (r.argmax[0] - std::f64::consts::FRAC_PI_2).abs() < 0.05 && r.argmax[1].abs() < 0.05
-        );
+        assert!((r.argmax[0] - std::f64::consts::FRAC_PI_2).abs() < 0.05 && r.argmax[1].abs() < 0.05);
         let r = maximize(&p, 0, &lo, &hi, &opts(Objective::Abs, g.clone())).unwrap();
         assert!(r.converged && r.upper >= 1.0 && r.upper <= 1.001, "{r:?}");
         let o = MaximizeOptions {
@@ -270,10 +252,7 @@ fn undefined_boxes() {
         ..MaximizeOptions::default()
     };
     let r = maximize(&p, 0, &[-1.0], &[1.0], &o).unwrap();
-    assert!(
-        r.undefined && !r.converged && r.upper == f64::INFINITY,
-        "{r:?}"
-    );
+    assert!(r.undefined && !r.converged && r.upper == f64::INFINITY, "{r:?}");
     // Away from the pole: max |1/x| over [0.5, 2] = 2.
     let r = maximize(&p, 0, &[0.5], &[2.0], &o).unwrap();
     assert!(
@@ -302,24 +281,14 @@ fn undefined_boxes() {
     let s = b.un(Op::Sqrt, x);
     let p = b.build(1, vec![s]);
     let r = maximize(&p, 0, &[-1.0], &[1.0], &o).unwrap();
-    assert!(
-        r.undefined && r.upper == f64::INFINITY && r.lower >= 0.99,
-        "{r:?}"
-    );
+    assert!(r.undefined && r.upper == f64::INFINITY && r.lower >= 0.99, "{r:?}");
     // the corner x = 1
 }
 
 #[test]
 fn degenerate_box_and_determinism() {
     let p = sin_cos();
-    let r = maximize(
-        &p,
-        0,
-        &[0.5, 0.25],
-        &[0.5, 0.25],
-        &MaximizeOptions::default(),
-    )
-    .unwrap();
+    let r = maximize(&p, 0, &[0.5, 0.25], &[0.5, 0.25], &MaximizeOptions::default()).unwrap();
     let v = 0.5f64.sin() * 0.25f64.cos();
     assert!(
         r.converged && r.upper >= v && r.lower <= v && r.upper - r.lower < 1e-14,
@@ -410,14 +379,7 @@ fn bad_arguments_are_input_errors() {
     };
     assert!(err(maximize(&p, 0, &[0.0, 0.0], &[1.0, 1.0], &o)).contains("max_boxes"));
     // A gradient entry for a fixed slot is not required.
-    let r = maximize(
-        &p,
-        0,
-        &[0.0, 1.0],
-        &[1.0, 1.0],
-        &opts(Objective::Max, vec![(0, 1)]),
-    )
-    .unwrap();
+    let r = maximize(&p, 0, &[0.0, 1.0], &[1.0, 1.0], &opts(Objective::Max, vec![(0, 1)])).unwrap();
     assert!(r.converged && r.upper >= 1.0);
     assert_eq!(Objective::from_name("abs"), Some(Objective::Abs));
     assert_eq!(Objective::from_name("sup"), None);
@@ -425,6 +387,7 @@ fn bad_arguments_are_input_errors() {
 
 // ---------------------------------------------------------------------------------------------
 // Against sampling
+
 
 /// f = a·sin(b·x + c·y) + d·exp(−e·(x − g)²) + h·x·y + k·y³ on two slots, coefficients from
 /// `coef`.

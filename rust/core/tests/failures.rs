@@ -29,28 +29,10 @@ fn a_sweep_checks_its_inputs_before_it_allocates() {
     // any buffer of n_samples rows is reserved (the out-of-memory path itself is tested from
     // Python, in a process with a limited address space: tests/test_faults.py).
     let n = usize::MAX / 2;
-    let err = sweep(
-        &cl,
-        &[1e6],
-        &fx.x0,
-        n,
-        &fx.options(),
-        Some(1),
-        &Control::new(),
-    )
-    .unwrap_err();
+    let err = sweep(&cl, &[1e6], &fx.x0, n, &fx.options(), Some(1), &Control::new()).unwrap_err();
     assert!(matches!(err, Error::Input(_)), "{err:?}");
     let theta = vec![1e6; 1];
-    let out = sweep(
-        &cl,
-        &theta,
-        &fx.x0,
-        1,
-        &fx.options(),
-        Some(1),
-        &Control::new(),
-    )
-    .unwrap();
+    let out = sweep(&cl, &theta, &fx.x0, 1, &fx.options(), Some(1), &Control::new()).unwrap();
     assert_eq!(out.status.len(), 1);
 }
 
@@ -61,32 +43,12 @@ fn thread_counts_beyond_the_cap_are_refused_before_any_thread_starts() {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let too_many = MAX_THREADS_PER_CORE * cores + 1;
     let started = std::time::Instant::now();
-    match sweep(
-        &cl,
-        &[1e6],
-        &fx.x0,
-        1,
-        &fx.options(),
-        Some(too_many),
-        &Control::new(),
-    ) {
-        Err(Error::Input(msg)) => assert!(
-            msg.contains("threads") && msg.contains(&too_many.to_string()),
-            "{msg}"
-        ),
+    match sweep(&cl, &[1e6], &fx.x0, 1, &fx.options(), Some(too_many), &Control::new()) {
+        Err(Error::Input(msg)) => assert!(msg.contains("threads") && msg.contains(&too_many.to_string()), "{msg}"),
         other => panic!("expected an input error, got {other:?}"),
     }
     assert!(started.elapsed().as_secs_f64() < 1.0);
-    assert!(sweep(
-        &cl,
-        &[1e6],
-        &fx.x0,
-        1,
-        &fx.options(),
-        Some(MAX_THREADS_PER_CORE * cores),
-        &Control::new()
-    )
-    .is_ok());
+    assert!(sweep(&cl, &[1e6], &fx.x0, 1, &fx.options(), Some(MAX_THREADS_PER_CORE * cores), &Control::new()).is_ok());
 }
 
 #[test]
@@ -96,14 +58,9 @@ fn a_cancelled_simulation_stops_cancelled() {
     let grid: Vec<f64> = (0..=10).map(|i| fx.t_final * i as f64 / 10.0).collect();
     let ctl = Control::new();
     ctl.cancel();
-    let t = cl
-        .simulate_with(&fx.x0, &[1e6], &grid, &fx.options(), &ctl, 0)
-        .unwrap();
+    let t = cl.simulate_with(&fx.x0, &[1e6], &grid, &fx.options(), &ctl, 0).unwrap();
     assert_eq!(t.status, Status::Cancelled);
-    assert!(
-        t.x[fx.n..].iter().all(|v| v.is_nan()),
-        "nothing after t0 is reported"
-    );
+    assert!(t.x[fx.n..].iter().all(|v| v.is_nan()), "nothing after t0 is reported");
     let free = cl.simulate(&fx.x0, &[1e6], &grid, &fx.options()).unwrap();
     assert_eq!(free.status, Status::Ok);
 }

@@ -32,10 +32,7 @@ fn every_tableau_is_consistent() {
         assert_eq!(tab.a.len(), s, "{name}: a has S rows");
         assert_eq!(tab.b.len(), s, "{name}: b has S entries");
         assert_eq!(tab.p.len(), s + 1, "{name}: p has S + 1 rows");
-        assert_eq!(
-            tab.c[0], 0.0,
-            "{name}: c0 = 0 (first stage is the FSAL evaluation)"
-        );
+        assert_eq!(tab.c[0], 0.0, "{name}: c0 = 0 (first stage is the FSAL evaluation)");
         assert_eq!(tab.check(), Ok(()), "{name}");
         let found = tableau::by_name(name).expect("by_name finds every tableau of ALL");
         assert_eq!((found.name, found.b, found.order), (name, tab.b, tab.order));
@@ -46,45 +43,26 @@ fn every_tableau_is_consistent() {
         for (i, row) in tab.a.iter().enumerate() {
             assert_eq!(row.len(), i, "{name}: row {i} of a has {i} entries");
             let rs: f64 = row.iter().sum();
-            assert!(
-                (rs - tab.c[i]).abs() <= 1e-15,
-                "{name}: Σa[{i}] = {rs} vs c = {}",
-                tab.c[i]
-            );
+            assert!((rs - tab.c[i]).abs() <= 1e-15, "{name}: Σa[{i}] = {rs} vs c = {}", tab.c[i]);
         }
         if tab.adaptive() {
             assert_eq!(tab.e.len(), s + 1, "{name}: e has S + 1 entries");
             let se: f64 = tab.e.iter().sum();
             assert!(se.abs() <= 1e-15, "{name}: Σe = {se}");
-            assert!(
-                tab.error_order >= 1 && tab.error_order < tab.order,
-                "{name}"
-            );
+            assert!(tab.error_order >= 1 && tab.error_order < tab.order, "{name}");
         } else {
             assert!(tab.e.is_empty());
         }
         // Σ b_j c_j^(q-1) = 1/q for q = 1..=order (quadrature order conditions).
         for q in 1..=tab.order as i32 {
-            let v: f64 = tab
-                .b
-                .iter()
-                .zip(tab.c)
-                .map(|(b, c)| b * c.powi(q - 1))
-                .sum();
-            assert!(
-                (v - 1.0 / q as f64).abs() <= 1e-14,
-                "{name}: Σ b c^{} = {v}",
-                q - 1
-            );
+            let v: f64 = tab.b.iter().zip(tab.c).map(|(b, c)| b * c.powi(q - 1)).sum();
+            assert!((v - 1.0 / q as f64).abs() <= 1e-14, "{name}: Σ b c^{} = {v}", q - 1);
         }
         // The continuous extension starts at y (all weights 0) and ends at y_new (weights b,
         // and 0 for k_S).
         let mut w = vec![f64::NAN; s + 1];
         tab.dense_weights(0.0, &mut w);
-        assert!(
-            w.iter().all(|&v| v == 0.0),
-            "{name}: dense_weights(0) = {w:?}"
-        );
+        assert!(w.iter().all(|&v| v == 0.0), "{name}: dense_weights(0) = {w:?}");
         let mut w = vec![f64::NAN; s + 1];
         tab.dense_weights(1.0, &mut w);
         for j in 0..=s {
@@ -122,11 +100,7 @@ fn every_tableau_is_consistent() {
 /// of a method, θ ∈ (0, 1) those of a continuous extension.
 fn tree_residuals(a: &[Vec<f64>], c: &[f64], w: &[f64], theta: f64) -> Vec<(u32, f64)> {
     let s = w.len();
-    let mul = |v: &dyn Fn(usize) -> f64| -> Vec<f64> {
-        (0..s)
-            .map(|i| (0..i).map(|j| a[i][j] * v(j)).sum())
-            .collect()
-    };
+    let mul = |v: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..s).map(|i| (0..i).map(|j| a[i][j] * v(j)).sum()).collect() };
     let ac = mul(&|j| c[j]);
     let ac2 = mul(&|j| c[j] * c[j]);
     let ac3 = mul(&|j| c[j] * c[j] * c[j]);
@@ -154,10 +128,7 @@ fn tree_residuals(a: &[Vec<f64>], c: &[f64], w: &[f64], theta: f64) -> Vec<(u32,
         (5, sum(&|i| aac2[i]), 60.0),
         (5, sum(&|i| aaac[i]), 120.0),
     ];
-    trees
-        .iter()
-        .map(|&(rho, v, gamma)| (rho, v - theta.powi(rho as i32) / gamma))
-        .collect()
+    trees.iter().map(|&(rho, v, gamma)| (rho, v - theta.powi(rho as i32) / gamma)).collect()
 }
 
 #[test]
@@ -181,42 +152,20 @@ fn every_tableau_satisfies_its_order_conditions() {
         let mut b = tab.b.to_vec();
         b.push(0.0);
         let worst = |w: &[f64], theta: f64, upto: u32| {
-            tree_residuals(&a, &c, w, theta)
-                .iter()
-                .filter(|r| r.0 <= upto)
-                .map(|r| r.1.abs())
-                .fold(0.0, f64::max)
+            tree_residuals(&a, &c, w, theta).iter().filter(|r| r.0 <= upto).map(|r| r.1.abs()).fold(0.0, f64::max)
         };
         let at_order = |w: &[f64], rho: u32| {
-            tree_residuals(&a, &c, w, 1.0)
-                .iter()
-                .filter(|r| r.0 == rho)
-                .map(|r| r.1.abs())
-                .fold(0.0, f64::max)
+            tree_residuals(&a, &c, w, 1.0).iter().filter(|r| r.0 == rho).map(|r| r.1.abs()).fold(0.0, f64::max)
         };
-        assert!(
-            worst(&b, 1.0, tab.order) <= 1e-14,
-            "{name}: b is not of order {}",
-            tab.order
-        );
+        assert!(worst(&b, 1.0, tab.order) <= 1e-14, "{name}: b is not of order {}", tab.order);
         if tab.order < 5 {
-            assert!(
-                at_order(&b, tab.order + 1) > 1e-6,
-                "{name}: b is of order > {}",
-                tab.order
-            );
+            assert!(at_order(&b, tab.order + 1) > 1e-6, "{name}: b is of order > {}", tab.order);
         }
         if tab.adaptive() {
             let bhat: Vec<f64> = b.iter().zip(tab.e).map(|(b, e)| b + e).collect();
             let q = tab.error_order;
-            assert!(
-                worst(&bhat, 1.0, q) <= 1e-14,
-                "{name}: b̂ = b + e is not of order {q}"
-            );
-            assert!(
-                at_order(&bhat, q + 1) > 1e-6,
-                "{name}: b̂ is of order > {q}: e estimates nothing"
-            );
+            assert!(worst(&bhat, 1.0, q) <= 1e-14, "{name}: b̂ = b + e is not of order {q}");
+            assert!(at_order(&bhat, q + 1) > 1e-6, "{name}: b̂ is of order > {q}: e estimates nothing");
         }
         let q = dense_order(name);
         let mut w = vec![0.0; s + 1];
@@ -224,10 +173,7 @@ fn every_tableau_satisfies_its_order_conditions() {
             let theta = k as f64 / 16.0;
             tab.dense_weights(theta, &mut w);
             let r = worst(&w, theta, q);
-            assert!(
-                r <= 1e-13,
-                "{name}: dense output not of order {q} at θ = {theta}: residual {r:e}"
-            );
+            assert!(r <= 1e-13, "{name}: dense output not of order {q} at θ = {theta}: residual {r:e}");
         }
     }
 }
@@ -318,13 +264,7 @@ impl<const L: usize> LaneProblem<L> for Ode<L> {
         self.lane_sample[lane] = sample;
         y0.copy_from_slice(&self.y0[sample]);
     }
-    fn eval(
-        &mut self,
-        t: &[f64; L],
-        y: &[[f64; L]],
-        dy: &mut [[f64; L]],
-        fail: &mut [Option<Status>; L],
-    ) {
+    fn eval(&mut self, t: &[f64; L], y: &[[f64; L]], dy: &mut [[f64; L]], fail: &mut [Option<Status>; L]) {
         self.eval_calls += 1;
         let mut yl = vec![0.0; self.dim];
         let mut dl = vec![0.0; self.dim];
@@ -401,10 +341,7 @@ fn decay(_t: f64, y: &[f64], p: &[f64], dy: &mut [f64]) -> Option<Status> {
 }
 
 fn fmt_e(v: &[f64]) -> String {
-    v.iter()
-        .map(|x| format!("{x:.3e}"))
-        .collect::<Vec<_>>()
-        .join(", ")
+    v.iter().map(|x| format!("{x:.3e}")).collect::<Vec<_>>().join(", ")
 }
 
 /// Observed order log2(e(h)/e(h/2)) for each halving.
@@ -429,10 +366,7 @@ fn rk4_is_fourth_order_on_exponential_decay() {
         errors.push((p.y_end(0)[0] - (-1.0f64).exp()).abs());
     }
     let orders = observed_orders(&errors);
-    println!(
-        "rk4 y' = -y errors {}, observed orders {orders:.4?}",
-        fmt_e(&errors)
-    );
+    println!("rk4 y' = -y errors {}, observed orders {orders:.4?}", fmt_e(&errors));
     for q in orders {
         assert!((3.8..=4.2).contains(&q), "observed order {q}");
     }
@@ -452,10 +386,7 @@ fn dopri5_propagates_a_fifth_order_solution() {
         errors.push((p.y_end(0)[0] - (-4.0f64).exp()).abs());
     }
     let orders = observed_orders(&errors);
-    println!(
-        "dopri5 (fixed step) y' = -y errors {}, observed orders {orders:.4?}",
-        fmt_e(&errors)
-    );
+    println!("dopri5 (fixed step) y' = -y errors {}, observed orders {orders:.4?}", fmt_e(&errors));
     for q in orders {
         assert!((4.7..=5.3).contains(&q), "observed order {q}");
     }
@@ -500,18 +431,9 @@ fn rational_problem_right_hand_side_matches_the_exact_solution() {
         let h = 1e-5;
         let (yp, ym) = (rational_exact(t + h), rational_exact(t - h));
         for j in 0..2 {
-            assert!(
-                (dy[j] - want[j]).abs() <= 1e-14,
-                "t = {t}, j = {j}: {} vs {}",
-                dy[j],
-                want[j]
-            );
+            assert!((dy[j] - want[j]).abs() <= 1e-14, "t = {t}, j = {j}: {} vs {}", dy[j], want[j]);
             let fd = (yp[j] - ym[j]) / (2.0 * h);
-            assert!(
-                (fd - want[j]).abs() <= 1e-9,
-                "t = {t}, j = {j}: fd {fd} vs {}",
-                want[j]
-            );
+            assert!((fd - want[j]).abs() <= 1e-9, "t = {t}, j = {j}: fd {fd} vs {}", want[j]);
         }
     }
 }
@@ -520,18 +442,12 @@ fn rational_problem_right_hand_side_matches_the_exact_solution() {
 fn dopri5_solves_the_rational_problem_with_dense_output() {
     let (rtol, atol) = (1e-8, 1e-10);
     let mut p = Ode::<4>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
-    p.queries = (0..50)
-        .map(|i| 5.0 + 4.0 * (i as f64 + 0.5) / 50.0)
-        .collect();
+    p.queries = (0..50).map(|i| 5.0 + 4.0 * (i as f64 + 0.5) / 50.0).collect();
     p.run(&SolveOptions::dopri5(5.0, 9.0, rtol, atol));
     let o = p.outcome(0);
     assert_eq!(o.status, Status::Ok);
     assert_eq!(o.t_end, 9.0);
-    assert_eq!(
-        o.nfev,
-        2 + 6 * (o.steps + o.rejected),
-        "initial eval + Hairer trial + 6 per attempt"
-    );
+    assert_eq!(o.nfev, 2 + 6 * (o.steps + o.rejected), "initial eval + Hairer trial + 6 per attempt");
     let exact = rational_exact(9.0);
     let y = p.y_end(0);
     let mut worst = 0.0f64;
@@ -548,23 +464,14 @@ fn dopri5_solves_the_rational_problem_with_dense_output() {
     // Σ e_j k_j ≈ 4e-12 cancels k_j ≈ 1e-2, so its summation order shows at 1e-8 relative in
     // the step-size factors, and the step times agree to about 1e-10.)
     const SCIPY_T: [f64; 8] = [
-        5.0,
-        5.01578483222686,
-        5.173633154495459,
-        5.93961379505376,
-        6.7389573443825554,
-        7.5796754777805475,
-        8.462869875544438,
-        9.0,
+        5.0, 5.01578483222686, 5.173633154495459, 5.93961379505376, 6.7389573443825554,
+        7.5796754777805475, 8.462869875544438, 9.0,
     ];
     assert_eq!(o.nfev, 44);
     let ts: Vec<f64> = p.steps[0].iter().map(|s| s.0).chain([o.t_end]).collect();
     assert_eq!(ts.len(), SCIPY_T.len());
     for (a, b) in ts.iter().zip(SCIPY_T) {
-        assert!(
-            (a - b).abs() <= 1e-9 * b,
-            "step times {ts:?} vs SciPy {SCIPY_T:?}"
-        );
+        assert!((a - b).abs() <= 1e-9 * b, "step times {ts:?} vs SciPy {SCIPY_T:?}");
     }
     for (a, b) in y.iter().zip([0.4736842107937028, 0.24930747961981567]) {
         assert!((a - b).abs() <= 1e-15, "y(9) = {y:?} vs SciPy");
@@ -579,10 +486,7 @@ fn dopri5_solves_the_rational_problem_with_dense_output() {
         let (t1, _, start1, _) = &w[1];
         assert_eq!(t0 + h0, *t1, "steps must be contiguous");
         for j in 0..2 {
-            assert!(
-                (end0[j] - start1[j]).abs() <= 4.0 * f64::EPSILON * start1[j].abs(),
-                "{end0:?} vs {start1:?}"
-            );
+            assert!((end0[j] - start1[j]).abs() <= 4.0 * f64::EPSILON * start1[j].abs(), "{end0:?} vs {start1:?}");
         }
     }
     let (tl, hl, _, endl) = steps.last().unwrap();
@@ -610,10 +514,7 @@ fn dopri5_solves_the_rational_problem_with_dense_output() {
         }
     }
     println!("rational: dense output error {worst_dense:.3} × (atol + rtol|y|)");
-    assert!(
-        worst_dense < 10.0,
-        "dense output error {worst_dense} × tolerance"
-    );
+    assert!(worst_dense < 10.0, "dense output error {worst_dense} × tolerance");
 }
 
 #[test]
@@ -629,10 +530,7 @@ fn rk4_is_fourth_order_on_the_rational_problem() {
         errors.push((y[0] - ex[0]).abs().max((y[1] - ex[1]).abs()));
     }
     let orders = observed_orders(&errors);
-    println!(
-        "rk4 rational errors {}, observed orders {orders:.4?}",
-        fmt_e(&errors)
-    );
+    println!("rk4 rational errors {}, observed orders {orders:.4?}", fmt_e(&errors));
     for q in orders {
         assert!((3.8..=4.2).contains(&q), "observed order {q}");
     }
@@ -649,11 +547,7 @@ fn dense_output_reproduces_polynomials_of_its_order() {
     // DOPRI5's continuous extension has order 4: exact for y' = cubic. RK4's Hermite cubic is
     // exact for y' = quadratic (y cubic); its steps (Simpson's rule) for cubics.
     let cases: [(&'static Tableau, Vec<f64>, SolveOptions); 2] = [
-        (
-            &DOPRI5,
-            vec![-1.0, 2.0, -3.0, 4.0],
-            SolveOptions::dopri5(0.0, 2.0, 1e-3, 1e-3),
-        ),
+        (&DOPRI5, vec![-1.0, 2.0, -3.0, 4.0], SolveOptions::dopri5(0.0, 2.0, 1e-3, 1e-3)),
         (&RK4, vec![1.0, -2.0, 3.0], fixed(&RK4, 0.0, 2.0, 0.3)),
     ];
     for (tab, coef, opts) in cases {
@@ -662,27 +556,11 @@ fn dense_output_reproduces_polynomials_of_its_order() {
         p.run(&opts);
         let o = p.outcome(0);
         assert_eq!(o.status, Status::Ok, "{}", tab.name);
-        let exact = |t: f64| {
-            coef.iter()
-                .enumerate()
-                .map(|(k, c)| c * t.powi(k as i32 + 1) / (k + 1) as f64)
-                .sum::<f64>()
-        };
-        assert!(
-            (p.y_end(0)[0] - exact(2.0)).abs() <= 1e-13,
-            "{}: {}",
-            tab.name,
-            p.y_end(0)[0]
-        );
+        let exact = |t: f64| coef.iter().enumerate().map(|(k, c)| c * t.powi(k as i32 + 1) / (k + 1) as f64).sum::<f64>();
+        assert!((p.y_end(0)[0] - exact(2.0)).abs() <= 1e-13, "{}: {}", tab.name, p.y_end(0)[0]);
         assert_eq!(p.dense[0].len(), 97);
         for (q, v) in &p.dense[0] {
-            assert!(
-                (v[0] - exact(*q)).abs() <= 1e-13,
-                "{} at {q}: {} vs {}",
-                tab.name,
-                v[0],
-                exact(*q)
-            );
+            assert!((v[0] - exact(*q)).abs() <= 1e-13, "{} at {q}: {} vs {}", tab.name, v[0], exact(*q));
         }
     }
 }
@@ -711,11 +589,7 @@ fn arenstorf(_t: f64, y: &[f64], _p: &[f64], dy: &mut [f64]) -> Option<Status> {
 }
 
 fn closure_error(y: &[f64]) -> f64 {
-    y.iter()
-        .zip(ARENSTORF_Y0)
-        .map(|(a, b)| (a - b) * (a - b))
-        .sum::<f64>()
-        .sqrt()
+    y.iter().zip(ARENSTORF_Y0).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt()
 }
 
 #[test]
@@ -731,24 +605,15 @@ fn dopri5_closes_the_arenstorf_orbit() {
     // SciPy 1.17.1's RK45 with the same tolerances: 794 steps, nfev = 4772, closure error
     // 3.48696e-6. The same controller gives the same steps.
     assert_eq!((o.steps, o.nfev), (794, 4772), "{o:?}");
-    assert!(
-        (err - 3.48696e-6).abs() < 1e-3 * err,
-        "closure error {err:e}"
-    );
+    assert!((err - 3.48696e-6).abs() < 1e-3 * err, "closure error {err:e}");
     // The orbit is symmetric about the y1 axis: half way round it crosses the axis at a right
     // angle, y2 = y1' = 0 (on the far loop, y1 < −1). Checked with the dense output at T/2.
-    let min_y1 = p.steps[0]
-        .iter()
-        .map(|s| s.2[0])
-        .fold(f64::INFINITY, f64::min);
+    let min_y1 = p.steps[0].iter().map(|s| s.2[0]).fold(f64::INFINITY, f64::min);
     assert!(min_y1 < -1.0, "min y1 = {min_y1}");
     assert_eq!(p.dense[0].len(), 1);
     let half = &p.dense[0][0].1;
     println!("arenstorf dopri5 at T/2: y = {half:?}");
-    assert!(
-        half[1].abs() < 1e-7 && half[2].abs() < 1e-7,
-        "y(T/2) = {half:?}"
-    );
+    assert!(half[1].abs() < 1e-7 && half[2].abs() < 1e-7, "y(T/2) = {half:?}");
     assert!(half[0] < -1.0);
 }
 
@@ -759,25 +624,15 @@ fn rk4_closes_the_arenstorf_orbit_with_a_fine_fixed_step() {
     let mut errors = Vec::new();
     for n in [50_000.0, 100_000.0, 200_000.0] {
         let mut p = Ode::<1>::single(4, arenstorf, &ARENSTORF_Y0, &[]);
-        p.run(&SolveOptions {
-            max_steps: 1_000_000,
-            ..fixed(&RK4, 0.0, ARENSTORF_T, ARENSTORF_T / n)
-        });
+        p.run(&SolveOptions { max_steps: 1_000_000, ..fixed(&RK4, 0.0, ARENSTORF_T, ARENSTORF_T / n) });
         let o = p.outcome(0);
         assert_eq!(o.status, Status::Ok);
         assert!((o.steps as f64 - n).abs() <= 1.0, "{o:?}");
         errors.push(closure_error(p.y_end(0)));
     }
     let orders = observed_orders(&errors);
-    println!(
-        "arenstorf rk4 dt = T/5e4, T/1e5, T/2e5: |y(T) − y0| = {}, observed orders {orders:.4?}",
-        fmt_e(&errors)
-    );
-    assert!(
-        errors[1] < 1e-3,
-        "closure error {:e} with dt = T/1e5",
-        errors[1]
-    );
+    println!("arenstorf rk4 dt = T/5e4, T/1e5, T/2e5: |y(T) − y0| = {}, observed orders {orders:.4?}", fmt_e(&errors));
+    assert!(errors[1] < 1e-3, "closure error {:e} with dt = T/1e5", errors[1]);
     for q in orders {
         assert!((3.8..=4.2).contains(&q), "observed order {q}");
     }
@@ -800,10 +655,7 @@ fn records<const L: usize>(p: &Ode<L>, samples: std::ops::Range<usize>) -> Vec<R
         .map(|s| {
             assert_eq!(p.finished[s], 1, "sample {s} finished once");
             let (o, y) = p.result[s].clone().unwrap();
-            let steps = p.steps[s]
-                .iter()
-                .map(|(t, h, _, _)| (t.to_bits(), h.to_bits()))
-                .collect();
+            let steps = p.steps[s].iter().map(|(t, h, _, _)| (t.to_bits(), h.to_bits())).collect();
             (o, y.iter().map(|v| v.to_bits()).collect(), steps)
         })
         .collect()
@@ -813,9 +665,7 @@ fn vdp_samples() -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     // μ from 0.1 to 1000; the stiff ones run into the step limit, so lanes finish at very
     // different times and are reloaded out of step with each other.
     let mus = [0.1, 1.0, 1000.0, 2.0, 0.5, 5000.0, 5.0, 0.0, 3.0];
-    let y0 = (0..mus.len())
-        .map(|i| vec![2.0 - 0.1 * i as f64, 0.3 * i as f64 - 1.0])
-        .collect();
+    let y0 = (0..mus.len()).map(|i| vec![2.0 - 0.1 * i as f64, 0.3 * i as f64 - 1.0]).collect();
     let params = mus.iter().map(|&m| vec![m]).collect();
     (y0, params)
 }
@@ -833,28 +683,16 @@ fn independence_for(opts: &SolveOptions) -> Vec<Status> {
 
     let mut eight = Ode::<8>::new(2, van_der_pol, y0.clone(), params.clone());
     run_lanes(&mut eight, 3..n, opts, &Control::new());
-    assert_eq!(
-        records(&eight, 3..n),
-        reference[3..],
-        "8 lanes on samples 3.. vs 4 lanes"
-    );
+    assert_eq!(records(&eight, 3..n), reference[3..], "8 lanes on samples 3.. vs 4 lanes");
     assert!(eight.finished[..3].iter().all(|&c| c == 0));
 
     for s in 0..n {
         let mut alone = Ode::<4>::new(2, van_der_pol, y0.clone(), params.clone());
         run_lanes(&mut alone, s..s + 1, opts, &Control::new());
-        assert_eq!(
-            records(&alone, s..s + 1)[0],
-            reference[s],
-            "sample {s} alone on 4 lanes"
-        );
+        assert_eq!(records(&alone, s..s + 1)[0], reference[s], "sample {s} alone on 4 lanes");
         let mut alone1 = Ode::<1>::new(2, van_der_pol, y0.clone(), params.clone());
         run_lanes(&mut alone1, s..s + 1, opts, &Control::new());
-        assert_eq!(
-            records(&alone1, s..s + 1)[0],
-            reference[s],
-            "sample {s} alone on 1 lane"
-        );
+        assert_eq!(records(&alone1, s..s + 1)[0], reference[s], "sample {s} alone on 1 lane");
         // On a single lane with a single sample, every call of eval is charged to it.
         assert_eq!(alone1.eval_calls, reference[s].0.nfev, "sample {s}");
     }
@@ -934,10 +772,7 @@ fn finite_time_blow_up_ends_the_trajectory_near_the_singularity() {
     p.run(&SolveOptions::dopri5(0.0, 2.0, rtol, 1e-9));
     let o = p.outcome(0);
     let y = p.y_end(0)[0];
-    println!(
-        "y' = y², rtol = {rtol:e}: {o:?}, y_end = {y:e}, t_end − 1 = {:e}",
-        o.t_end - 1.0
-    );
+    println!("y' = y², rtol = {rtol:e}: {o:?}, y_end = {y:e}, t_end − 1 = {:e}", o.t_end - 1.0);
     assert!((o.t_end - 1.0).abs() < 1e-3, "{o:?}");
     assert!((o.t_end - 1.0).abs() < 10.0 * rtol, "{o:?}");
     // The state stays finite: the error norm is relative to |y|, so steps keep being accepted
@@ -965,17 +800,9 @@ fn accepted_steps_never_fall_below_the_step_floor() {
     // rtol = 1e-10 it stops after 1306 steps at t = 0.9999999999839899, y = 2.3e13
     // ("Required step size is less than spacing between numbers").
     let mut problems = Vec::new();
-    for (rtol, atol, min_step) in [
-        (1e-6, 1e-9, 0.0),
-        (1e-10, 1e-12, 0.0),
-        (1e-12, 1e-14, 0.0),
-        (1e-8, 1e-10, 1e-4),
-    ] {
+    for (rtol, atol, min_step) in [(1e-6, 1e-9, 0.0), (1e-10, 1e-12, 0.0), (1e-12, 1e-14, 0.0), (1e-8, 1e-10, 1e-4)] {
         let mut p = Ode::<4>::single(1, blow_up, &[1.0], &[]);
-        p.run(&SolveOptions {
-            min_step,
-            ..SolveOptions::dopri5(0.0, 2.0, rtol, atol)
-        });
+        p.run(&SolveOptions { min_step, ..SolveOptions::dopri5(0.0, 2.0, rtol, atol) });
         let o = p.outcome(0);
         let y = p.y_end(0)[0];
         let (below, stuck) = steps_below_floor(&p, 0, min_step);
@@ -1014,26 +841,17 @@ fn step_limit_counts_attempted_steps() {
     assert!(o.t_end > 0.0 && o.t_end < 100.0);
     // Fixed step: exactly 5 steps.
     let mut p = Ode::<2>::single(2, van_der_pol, &[2.0, 0.0], &[1.0]);
-    p.run(&SolveOptions {
-        max_steps: 5,
-        ..fixed(&RK4, 0.0, 100.0, 0.125)
-    });
+    p.run(&SolveOptions { max_steps: 5, ..fixed(&RK4, 0.0, 100.0, 0.125) });
     let o = p.outcome(0);
     assert_eq!(o.status, Status::StepLimit);
     assert_eq!(o.steps, 5);
     assert_eq!(o.t_end, 0.625);
     // A limit that is not reached changes nothing.
     let mut p = Ode::<2>::single(2, van_der_pol, &[2.0, 0.0], &[1.0]);
-    p.run(&SolveOptions {
-        max_steps: 800,
-        ..fixed(&RK4, 0.0, 100.0, 0.125)
-    });
+    p.run(&SolveOptions { max_steps: 800, ..fixed(&RK4, 0.0, 100.0, 0.125) });
     assert_eq!(p.outcome(0).status, Status::Ok);
     assert_eq!(p.outcome(0).steps, 800);
-    assert_eq!(
-        DEFAULT_MAX_STEPS,
-        SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-6).max_steps
-    );
+    assert_eq!(DEFAULT_MAX_STEPS, SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-6).max_steps);
 }
 
 /// y' = 1 (y = t); the evaluation fails with a singular β once y exceeds p[0].
@@ -1085,11 +903,7 @@ fn a_failed_evaluation_ends_only_its_own_lane() {
             // trajectory stops at the first multiple of h above thr − h.
             let want = (thr / 0.125).floor() * 0.125;
             assert_eq!(o.t_end, want, "sample {s}: {o:?}");
-            assert!(
-                (p.y_end(s)[0] - want).abs() <= 1e-15,
-                "sample {s}: y = {}",
-                p.y_end(s)[0]
-            );
+            assert!((p.y_end(s)[0] - want).abs() <= 1e-15, "sample {s}: y = {}", p.y_end(s)[0]);
         } else {
             assert_eq!(o.status, Status::Ok, "sample {s}: {o:?}");
         }
@@ -1105,12 +919,7 @@ fn nan_above(_t: f64, y: &[f64], p: &[f64], dy: &mut [f64]) -> Option<Status> {
 fn non_finite_values_end_a_trajectory_as_diverged() {
     // Adaptive: a NaN derivative makes the error norm NaN: rejected as diverged until the
     // step underflows.
-    let mut p = Ode::<4>::new(
-        1,
-        nan_above,
-        vec![vec![0.0]; 2],
-        vec![vec![0.5], vec![10.0]],
-    );
+    let mut p = Ode::<4>::new(1, nan_above, vec![vec![0.0]; 2], vec![vec![0.5], vec![10.0]]);
     p.run(&SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9));
     let o = p.outcome(0);
     assert_eq!(o.status, Status::Diverged, "{o:?}");
@@ -1118,12 +927,7 @@ fn non_finite_values_end_a_trajectory_as_diverged() {
     assert!(p.y_end(0)[0].is_finite());
     assert_eq!(p.outcome(1).status, Status::Ok);
     // A non-finite initial state ends at once, after the one initial evaluation.
-    let mut p = Ode::<4>::new(
-        1,
-        decay,
-        vec![vec![f64::NAN], vec![1.0], vec![f64::INFINITY]],
-        vec![vec![-1.0]; 3],
-    );
+    let mut p = Ode::<4>::new(1, decay, vec![vec![f64::NAN], vec![1.0], vec![f64::INFINITY]], vec![vec![-1.0]; 3]);
     p.run(&SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9));
     for s in [0, 2] {
         let o = p.outcome(s);
@@ -1145,12 +949,7 @@ fn non_finite_values_end_a_trajectory_as_diverged() {
 fn observe_sees_every_accepted_point_and_can_end_a_trajectory() {
     // y' = y from y0 = 1, 30 and 2: observation stops the first when y > 10 (at the first
     // accepted point past ln 10), the second at once, and lets the third (λ = −1) finish.
-    let mut p = Ode::<4>::new(
-        1,
-        decay,
-        vec![vec![1.0], vec![30.0], vec![2.0]],
-        vec![vec![1.0], vec![1.0], vec![-1.0]],
-    );
+    let mut p = Ode::<4>::new(1, decay, vec![vec![1.0], vec![30.0], vec![2.0]], vec![vec![1.0], vec![1.0], vec![-1.0]]);
     p.observe_limit = Some(10.0);
     p.run(&fixed(&RK4, 0.0, 5.0, 0.125));
     let o = p.outcome(0);
@@ -1165,10 +964,7 @@ fn observe_sees_every_accepted_point_and_can_end_a_trajectory() {
         assert!((y - t.exp()).abs() < 1e-5 * t.exp(), "{t}: {y}");
     }
     let o = p.outcome(1);
-    assert_eq!(
-        (o.status, o.t_end, o.steps, o.nfev),
-        (Status::Diverged, 0.0, 0, 1)
-    );
+    assert_eq!((o.status, o.t_end, o.steps, o.nfev), (Status::Diverged, 0.0, 0, 1));
     assert_eq!(p.observed[1], vec![(0.0, 30.0)]);
     let o = p.outcome(2);
     assert_eq!((o.status, o.t_end, o.steps), (Status::Ok, 5.0, 40));
@@ -1177,11 +973,7 @@ fn observe_sees_every_accepted_point_and_can_end_a_trajectory() {
 
 #[test]
 fn first_step_and_max_step_are_honoured() {
-    let opts = SolveOptions {
-        first_step: Some(1e-3),
-        max_step: 0.01,
-        ..SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9)
-    };
+    let opts = SolveOptions { first_step: Some(1e-3), max_step: 0.01, ..SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9) };
     let mut p = Ode::<4>::single(1, decay, &[1.0], &[-1.0]);
     p.run(&opts);
     let o = p.outcome(0);
@@ -1203,23 +995,14 @@ fn cancelled_before_the_run_every_sample_is_reported_once() {
     let ctl = Control::new();
     ctl.cancel();
     let mut p = Ode::<4>::new(2, van_der_pol, y0, params);
-    run_lanes(
-        &mut p,
-        0..n,
-        &SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9),
-        &ctl,
-    );
+    run_lanes(&mut p, 0..n, &SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9), &ctl);
     // Nothing finished: every sample, loaded on a lane or not, is skipped (NaN metrics in a
     // sweep), never reported with partial integrals.
     for s in 0..n {
         assert_eq!((p.finished[s], p.skipped[s]), (0, 1), "sample {s}");
     }
     assert_eq!(ctl.done(), n);
-    assert_eq!(
-        p.steps.iter().map(Vec::len).sum::<usize>(),
-        0,
-        "no step was taken"
-    );
+    assert_eq!(p.steps.iter().map(Vec::len).sum::<usize>(), 0, "no step was taken");
 }
 
 #[test]
@@ -1229,10 +1012,7 @@ fn cancelled_during_the_run_unfinished_samples_are_cancelled() {
     let ctl = Arc::new(Control::new());
     let mut p = Ode::<4>::new(2, van_der_pol, y0.clone(), params.clone());
     p.cancel_after = Some((2, ctl.clone()));
-    let opts = SolveOptions {
-        max_steps: 3000,
-        ..SolveOptions::dopri5(0.0, 20.0, 1e-7, 1e-9)
-    };
+    let opts = SolveOptions { max_steps: 3000, ..SolveOptions::dopri5(0.0, 20.0, 1e-7, 1e-9) };
     run_lanes(&mut p, 0..n, &opts, &ctl);
     assert!(ctl.is_cancelled());
     assert_eq!(ctl.done(), n);
@@ -1254,10 +1034,7 @@ fn cancelled_during_the_run_unfinished_samples_are_cancelled() {
     // the same pass may too); the lanes still running and the samples never started are
     // skipped, so that no partial integral is reported as a result.
     assert!(done >= 2, "{done} finished");
-    assert!(
-        p.skipped.iter().sum::<u32>() as usize >= n - done,
-        "unfinished samples are skipped"
-    );
+    assert!(p.skipped.iter().sum::<u32>() as usize >= n - done, "unfinished samples are skipped");
     assert!(done < n, "the cancel stopped the run early");
 }
 
@@ -1269,211 +1046,37 @@ fn validate_rejects_bad_options() {
     let good = SolveOptions::dopri5(0.0, 1.0, 1e-6, 1e-9);
     assert!(good.validate(3).is_ok());
     assert!(SolveOptions::rk4(0.0, 1.0, 0.1).validate(3).is_ok());
-    assert!(SolveOptions {
-        rtol: vec![1e-6; 3],
-        atol: vec![1e-9; 3],
-        ..good.clone()
-    }
-    .validate(3)
-    .is_ok());
+    assert!(SolveOptions { rtol: vec![1e-6; 3], atol: vec![1e-9; 3], ..good.clone() }.validate(3).is_ok());
 
     let bad: Vec<(&str, SolveOptions)> = vec![
-        (
-            "t_final = t0",
-            SolveOptions {
-                t_final: 0.0,
-                ..good.clone()
-            },
-        ),
-        (
-            "t_final < t0",
-            SolveOptions {
-                t_final: -1.0,
-                ..good.clone()
-            },
-        ),
-        (
-            "t0 NaN",
-            SolveOptions {
-                t0: f64::NAN,
-                ..good.clone()
-            },
-        ),
-        (
-            "t_final NaN",
-            SolveOptions {
-                t_final: f64::NAN,
-                ..good.clone()
-            },
-        ),
-        (
-            "t_final inf",
-            SolveOptions {
-                t_final: f64::INFINITY,
-                ..good.clone()
-            },
-        ),
-        (
-            "rtol 0",
-            SolveOptions {
-                rtol: vec![0.0],
-                ..good.clone()
-            },
-        ),
-        (
-            "rtol < 0",
-            SolveOptions {
-                rtol: vec![-1e-6],
-                ..good.clone()
-            },
-        ),
-        (
-            "rtol NaN",
-            SolveOptions {
-                rtol: vec![f64::NAN],
-                ..good.clone()
-            },
-        ),
-        (
-            "atol 0",
-            SolveOptions {
-                atol: vec![0.0],
-                ..good.clone()
-            },
-        ),
-        (
-            "atol < 0",
-            SolveOptions {
-                atol: vec![-1e-9],
-                ..good.clone()
-            },
-        ),
-        (
-            "atol NaN",
-            SolveOptions {
-                atol: vec![f64::NAN],
-                ..good.clone()
-            },
-        ),
-        (
-            "atol inf",
-            SolveOptions {
-                atol: vec![f64::INFINITY],
-                ..good.clone()
-            },
-        ),
-        (
-            "one bad entry",
-            SolveOptions {
-                atol: vec![1e-9, 0.0, 1e-9],
-                ..good.clone()
-            },
-        ),
-        (
-            "rtol length 2",
-            SolveOptions {
-                rtol: vec![1e-6; 2],
-                ..good.clone()
-            },
-        ),
-        (
-            "atol length 4",
-            SolveOptions {
-                atol: vec![1e-9; 4],
-                ..good.clone()
-            },
-        ),
-        (
-            "rtol empty",
-            SolveOptions {
-                rtol: vec![],
-                ..good.clone()
-            },
-        ),
-        (
-            "first_step 0",
-            SolveOptions {
-                first_step: Some(0.0),
-                ..good.clone()
-            },
-        ),
-        (
-            "first_step NaN",
-            SolveOptions {
-                first_step: Some(f64::NAN),
-                ..good.clone()
-            },
-        ),
-        (
-            "rk4 without dt",
-            SolveOptions {
-                dt: None,
-                ..SolveOptions::rk4(0.0, 1.0, 0.1)
-            },
-        ),
-        (
-            "rk4 dt 0",
-            SolveOptions {
-                dt: Some(0.0),
-                ..SolveOptions::rk4(0.0, 1.0, 0.1)
-            },
-        ),
-        (
-            "rk4 dt NaN",
-            SolveOptions {
-                dt: Some(f64::NAN),
-                ..SolveOptions::rk4(0.0, 1.0, 0.1)
-            },
-        ),
-        (
-            "rk4 dt < 0",
-            SolveOptions {
-                dt: Some(-0.1),
-                ..SolveOptions::rk4(0.0, 1.0, 0.1)
-            },
-        ),
-        (
-            "min_step < 0",
-            SolveOptions {
-                min_step: -1.0,
-                ..good.clone()
-            },
-        ),
-        (
-            "min_step NaN",
-            SolveOptions {
-                min_step: f64::NAN,
-                ..good.clone()
-            },
-        ),
-        (
-            "max_step 0",
-            SolveOptions {
-                max_step: 0.0,
-                ..good.clone()
-            },
-        ),
-        (
-            "max_step NaN",
-            SolveOptions {
-                max_step: f64::NAN,
-                ..good.clone()
-            },
-        ),
-        (
-            "max_steps 0",
-            SolveOptions {
-                max_steps: 0,
-                ..good.clone()
-            },
-        ),
-        (
-            "rk4 max_steps 0",
-            SolveOptions {
-                max_steps: 0,
-                ..SolveOptions::rk4(0.0, 1.0, 0.1)
-            },
-        ),
+        ("t_final = t0", SolveOptions { t_final: 0.0, ..good.clone() }),
+        ("t_final < t0", SolveOptions { t_final: -1.0, ..good.clone() }),
+        ("t0 NaN", SolveOptions { t0: f64::NAN, ..good.clone() }),
+        ("t_final NaN", SolveOptions { t_final: f64::NAN, ..good.clone() }),
+        ("t_final inf", SolveOptions { t_final: f64::INFINITY, ..good.clone() }),
+        ("rtol 0", SolveOptions { rtol: vec![0.0], ..good.clone() }),
+        ("rtol < 0", SolveOptions { rtol: vec![-1e-6], ..good.clone() }),
+        ("rtol NaN", SolveOptions { rtol: vec![f64::NAN], ..good.clone() }),
+        ("atol 0", SolveOptions { atol: vec![0.0], ..good.clone() }),
+        ("atol < 0", SolveOptions { atol: vec![-1e-9], ..good.clone() }),
+        ("atol NaN", SolveOptions { atol: vec![f64::NAN], ..good.clone() }),
+        ("atol inf", SolveOptions { atol: vec![f64::INFINITY], ..good.clone() }),
+        ("one bad entry", SolveOptions { atol: vec![1e-9, 0.0, 1e-9], ..good.clone() }),
+        ("rtol length 2", SolveOptions { rtol: vec![1e-6; 2], ..good.clone() }),
+        ("atol length 4", SolveOptions { atol: vec![1e-9; 4], ..good.clone() }),
+        ("rtol empty", SolveOptions { rtol: vec![], ..good.clone() }),
+        ("first_step 0", SolveOptions { first_step: Some(0.0), ..good.clone() }),
+        ("first_step NaN", SolveOptions { first_step: Some(f64::NAN), ..good.clone() }),
+        ("rk4 without dt", SolveOptions { dt: None, ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
+        ("rk4 dt 0", SolveOptions { dt: Some(0.0), ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
+        ("rk4 dt NaN", SolveOptions { dt: Some(f64::NAN), ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
+        ("rk4 dt < 0", SolveOptions { dt: Some(-0.1), ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
+        ("min_step < 0", SolveOptions { min_step: -1.0, ..good.clone() }),
+        ("min_step NaN", SolveOptions { min_step: f64::NAN, ..good.clone() }),
+        ("max_step 0", SolveOptions { max_step: 0.0, ..good.clone() }),
+        ("max_step NaN", SolveOptions { max_step: f64::NAN, ..good.clone() }),
+        ("max_steps 0", SolveOptions { max_steps: 0, ..good.clone() }),
+        ("rk4 max_steps 0", SolveOptions { max_steps: 0, ..SolveOptions::rk4(0.0, 1.0, 0.1) }),
     ];
     for (what, o) in bad {
         match o.validate(3) {
@@ -1504,9 +1107,7 @@ static RK4_TWICE: Tableau = Tableau {
         &[B4H[0], B4H[1], B4H[2], B4H[3], 0.0, 0.25],
         &[B4H[0], B4H[1], B4H[2], B4H[3], 0.0, 0.0, 0.5],
     ],
-    b: &[
-        B4H[0], B4H[1], B4H[2], B4H[3], B4H[0], B4H[1], B4H[2], B4H[3],
-    ],
+    b: &[B4H[0], B4H[1], B4H[2], B4H[3], B4H[0], B4H[1], B4H[2], B4H[3]],
     e: &[],
     // The cubic Hermite interpolant, as RK4's: row j = b_j (3θ² − 2θ³) + [j = 0](θ − 2θ² + θ³).
     p: &[
@@ -1529,19 +1130,11 @@ fn a_tableau_of_eight_stages_integrates_as_its_parts() {
     assert_eq!(RK4_TWICE.check(), Ok(()));
     assert_eq!(RK4_TWICE.stages(), 8);
     for (i, row) in RK4_TWICE.a.iter().enumerate() {
-        assert!(
-            (row.iter().sum::<f64>() - RK4_TWICE.c[i]).abs() <= 1e-15,
-            "row {i}"
-        );
+        assert!((row.iter().sum::<f64>() - RK4_TWICE.c[i]).abs() <= 1e-15, "row {i}");
     }
     let mut w = [0.0; 9];
     RK4_TWICE.dense_weights(1.0, &mut w);
-    assert!(
-        w.iter()
-            .zip(RK4_TWICE.b.iter().chain([&0.0]))
-            .all(|(a, b)| (a - b).abs() <= 1e-15),
-        "{w:?}"
-    );
+    assert!(w.iter().zip(RK4_TWICE.b.iter().chain([&0.0])).all(|(a, b)| (a - b).abs() <= 1e-15), "{w:?}");
     // The rational problem with step h against RK4 with h/2: the same arithmetic up to the
     // order of the sums.
     for dt in [0.4, 0.2] {
@@ -1563,10 +1156,7 @@ fn a_tableau_of_eight_stages_integrates_as_its_parts() {
         for (q, v) in &big.dense[0] {
             let ex = rational_exact(*q);
             for j in 0..2 {
-                assert!(
-                    (v[j] - ex[j]).abs() <= 1e-5,
-                    "dense at {q}: {v:?} vs {ex:?}"
-                );
+                assert!((v[j] - ex[j]).abs() <= 1e-5, "dense at {q}: {v:?} vs {ex:?}");
             }
         }
     }
@@ -1574,37 +1164,12 @@ fn a_tableau_of_eight_stages_integrates_as_its_parts() {
 
 #[test]
 fn validate_rejects_malformed_tableaus() {
-    static SHORT_P: Tableau = Tableau {
-        name: "short-p",
-        p: RK4.p.split_at(4).0,
-        ..RK4
-    };
-    static BAD_E: Tableau = Tableau {
-        name: "bad-e",
-        e: &[0.1, -0.1],
-        error_order: 2,
-        ..RK4
-    };
-    static NO_ORDER: Tableau = Tableau {
-        name: "no-order",
-        error_order: 0,
-        ..DOPRI5
-    };
-    static RAGGED: Tableau = Tableau {
-        name: "ragged",
-        a: &[&[], &[0.5], &[0.5], &[0.0, 0.0, 1.0]],
-        ..RK4
-    };
-    for (tab, want) in [
-        (&SHORT_P, "p has 4 rows"),
-        (&BAD_E, "e has 2 entries"),
-        (&NO_ORDER, "error_order"),
-        (&RAGGED, "row 2 of a"),
-    ] {
-        let opts = SolveOptions {
-            tableau: tab,
-            ..SolveOptions::rk4(0.0, 1.0, 0.1)
-        };
+    static SHORT_P: Tableau = Tableau { name: "short-p", p: RK4.p.split_at(4).0, ..RK4 };
+    static BAD_E: Tableau = Tableau { name: "bad-e", e: &[0.1, -0.1], error_order: 2, ..RK4 };
+    static NO_ORDER: Tableau = Tableau { name: "no-order", error_order: 0, ..DOPRI5 };
+    static RAGGED: Tableau = Tableau { name: "ragged", a: &[&[], &[0.5], &[0.5], &[0.0, 0.0, 1.0]], ..RK4 };
+    for (tab, want) in [(&SHORT_P, "p has 4 rows"), (&BAD_E, "e has 2 entries"), (&NO_ORDER, "error_order"), (&RAGGED, "row 2 of a")] {
+        let opts = SolveOptions { tableau: tab, ..SolveOptions::rk4(0.0, 1.0, 0.1) };
         match opts.validate(1) {
             Err(robustiol_core::Error::Input(msg)) => {
                 assert!(msg.contains(tab.name) && msg.contains(want), "{msg}")
@@ -1640,10 +1205,7 @@ fn fixed_step_errors(tab: &'static Tableau, dt0: [f64; 2], halvings: i32) -> [Ve
         let mut p = Ode::<2>::single(1, decay, &[1.0], &[-1.0]);
         p.run(&fixed(tab, 0.0, 2.0, dt));
         assert_eq!(p.outcome(0).status, Status::Ok);
-        assert_eq!(
-            p.outcome(0).nfev,
-            1 + tab.stages() as u64 * p.outcome(0).steps
-        );
+        assert_eq!(p.outcome(0).nfev, 1 + tab.stages() as u64 * p.outcome(0).steps);
         decay_err.push((p.y_end(0)[0] - (-2.0f64).exp()).abs());
         let dt = dt0[1] / 2f64.powi(k);
         let mut p = Ode::<2>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
@@ -1660,10 +1222,7 @@ fn bs32_is_third_order() {
     let [d, r] = fixed_step_errors(&BS32_FIXED, [0.2, 0.5], 5);
     for (what, errors) in [("y' = -y", d), ("rational", r)] {
         let orders = observed_orders(&errors);
-        println!(
-            "bs32 (fixed step) {what}: errors {}, observed orders {orders:.4?}",
-            fmt_e(&errors)
-        );
+        println!("bs32 (fixed step) {what}: errors {}, observed orders {orders:.4?}", fmt_e(&errors));
         for q in orders {
             assert!((2.8..=3.2).contains(&q), "{what}: observed order {q}");
         }
@@ -1679,10 +1238,7 @@ fn tsit5_is_fifth_order() {
     let [d, r] = fixed_step_errors(&TSIT5_FIXED, [0.125, 0.5], 3);
     for (what, errors) in [("y' = -y", d), ("rational", r)] {
         let orders = observed_orders(&errors);
-        println!(
-            "tsit5 (fixed step) {what}: errors {}, observed orders {orders:.4?}",
-            fmt_e(&errors)
-        );
+        println!("tsit5 (fixed step) {what}: errors {}, observed orders {orders:.4?}", fmt_e(&errors));
         for q in orders {
             assert!((4.7..=5.5).contains(&q), "{what}: observed order {q}");
         }
@@ -1712,24 +1268,12 @@ fn dense_output_local_order_at_mid_step() {
     // extension, locally O(h⁵). (dopri5's, of order 4 as well, for comparison.)
     // (tsit5 from h = 1/8: as its steps, its interpolant approaches order 5 from above, 5.7 at
     // h = 1/2.)
-    for (tab, h0, halvings, want) in [
-        (&BS32_FIXED, 0.5, 5, 4.0),
-        (&TSIT5_FIXED, 0.125, 4, 5.0),
-        (&DOPRI5_FIXED, 0.5, 4, 5.0),
-    ] {
+    for (tab, h0, halvings, want) in [(&BS32_FIXED, 0.5, 5, 4.0), (&TSIT5_FIXED, 0.125, 4, 5.0), (&DOPRI5_FIXED, 0.5, 4, 5.0)] {
         let errors = mid_step_errors(tab, h0, halvings);
         let orders = observed_orders(&errors);
-        println!(
-            "{} dense output at mid-step: errors {}, local orders {orders:.4?}",
-            tab.name,
-            fmt_e(&errors)
-        );
+        println!("{} dense output at mid-step: errors {}, local orders {orders:.4?}", tab.name, fmt_e(&errors));
         for q in orders {
-            assert!(
-                (want - 0.3..=want + 0.5).contains(&q),
-                "{}: local order {q}",
-                tab.name
-            );
+            assert!((want - 0.3..=want + 0.5).contains(&q), "{}: local order {q}", tab.name);
         }
     }
 }
@@ -1739,43 +1283,21 @@ fn bs32_and_tsit5_solve_the_rational_problem_adaptively() {
     // Both end within a few tolerance units; the dense output too.
     for (tab, rtol, atol) in [(&BS32, 1e-6, 1e-9), (&TSIT5, 1e-8, 1e-10)] {
         let mut p = Ode::<4>::single(2, rational, &[1.0 / 3.0, 2.0 / 9.0], &[]);
-        p.queries = (0..50)
-            .map(|i| 5.0 + 4.0 * (i as f64 + 0.5) / 50.0)
-            .collect();
-        p.run(&SolveOptions {
-            tableau: tab,
-            ..SolveOptions::dopri5(5.0, 9.0, rtol, atol)
-        });
+        p.queries = (0..50).map(|i| 5.0 + 4.0 * (i as f64 + 0.5) / 50.0).collect();
+        p.run(&SolveOptions { tableau: tab, ..SolveOptions::dopri5(5.0, 9.0, rtol, atol) });
         let o = p.outcome(0);
         assert_eq!(o.status, Status::Ok, "{}", tab.name);
         let s = tab.stages() as u64;
-        assert_eq!(
-            o.nfev,
-            2 + s * (o.steps + o.rejected),
-            "{}: initial eval + Hairer trial + S per attempt",
-            tab.name
-        );
+        assert_eq!(o.nfev, 2 + s * (o.steps + o.rejected), "{}: initial eval + Hairer trial + S per attempt", tab.name);
         let tol_units = |v: &[f64], t: f64| {
             let ex = rational_exact(t);
-            (0..2)
-                .map(|j| (v[j] - ex[j]).abs() / (atol + rtol * ex[j].abs()))
-                .fold(0.0, f64::max)
+            (0..2).map(|j| (v[j] - ex[j]).abs() / (atol + rtol * ex[j].abs())).fold(0.0, f64::max)
         };
         let worst = tol_units(p.y_end(0), 9.0);
-        let worst_dense = p.dense[0]
-            .iter()
-            .map(|(q, v)| tol_units(v, *q))
-            .fold(0.0, f64::max);
-        println!(
-            "{}: rational {o:?}, final error {worst:.3}, dense {worst_dense:.3} × (atol + rtol|y|)",
-            tab.name
-        );
+        let worst_dense = p.dense[0].iter().map(|(q, v)| tol_units(v, *q)).fold(0.0, f64::max);
+        println!("{}: rational {o:?}, final error {worst:.3}, dense {worst_dense:.3} × (atol + rtol|y|)", tab.name);
         assert_eq!(p.dense[0].len(), 50);
-        assert!(
-            worst < 5.0 && worst_dense < 10.0,
-            "{}: {worst} / {worst_dense}",
-            tab.name
-        );
+        assert!(worst < 5.0 && worst_dense < 10.0, "{}: {worst} / {worst_dense}", tab.name);
     }
 }
 
@@ -1783,10 +1305,7 @@ fn bs32_and_tsit5_solve_the_rational_problem_adaptively() {
 fn tsit5_closes_the_arenstorf_orbit() {
     let mut p = Ode::<4>::single(4, arenstorf, &ARENSTORF_Y0, &[]);
     p.queries = vec![ARENSTORF_T / 2.0];
-    p.run(&SolveOptions {
-        tableau: &TSIT5,
-        ..SolveOptions::dopri5(0.0, ARENSTORF_T, 1e-10, 1e-10)
-    });
+    p.run(&SolveOptions { tableau: &TSIT5, ..SolveOptions::dopri5(0.0, ARENSTORF_T, 1e-10, 1e-10) });
     let o = p.outcome(0);
     assert_eq!(o.status, Status::Ok);
     let err = closure_error(p.y_end(0));
@@ -1796,10 +1315,7 @@ fn tsit5_closes_the_arenstorf_orbit() {
     // Far fewer steps than RK4's 100 000, and the symmetry at T/2.
     assert!(o.steps < 2000, "{o:?}");
     let half = &p.dense[0][0].1;
-    assert!(
-        half[1].abs() < 1e-6 && half[2].abs() < 1e-6 && half[0] < -1.0,
-        "y(T/2) = {half:?}"
-    );
+    assert!(half[1].abs() < 1e-6 && half[2].abs() < 1e-6 && half[0] < -1.0, "y(T/2) = {half:?}");
 }
 
 #[test]
@@ -1807,39 +1323,18 @@ fn bs32_and_tsit5_reproduce_polynomials_of_their_order() {
     // bs32 is exact for y' = quadratic (order 3), and so is its Hermite cubic; tsit5's
     // continuous extension of order 4 for y' = cubic, up to the roundoff of its coefficients,
     // which reach 88 where dopri5's stay below 11.
-    let cases: [(&'static Tableau, Vec<f64>, f64); 2] = [
-        (&BS32, vec![1.0, -2.0, 3.0], 1e-13),
-        (&TSIT5, vec![-1.0, 2.0, -3.0, 4.0], 1e-12),
-    ];
+    let cases: [(&'static Tableau, Vec<f64>, f64); 2] =
+        [(&BS32, vec![1.0, -2.0, 3.0], 1e-13), (&TSIT5, vec![-1.0, 2.0, -3.0, 4.0], 1e-12)];
     for (tab, coef, tol) in cases {
         let mut p = Ode::<4>::single(1, quadrature, &[0.0], &coef);
         p.queries = (0..97).map(|i| 2.0 * i as f64 / 97.0).collect();
-        p.run(&SolveOptions {
-            tableau: tab,
-            ..SolveOptions::dopri5(0.0, 2.0, 1e-3, 1e-3)
-        });
+        p.run(&SolveOptions { tableau: tab, ..SolveOptions::dopri5(0.0, 2.0, 1e-3, 1e-3) });
         assert_eq!(p.outcome(0).status, Status::Ok, "{}", tab.name);
-        let exact = |t: f64| {
-            coef.iter()
-                .enumerate()
-                .map(|(k, c)| c * t.powi(k as i32 + 1) / (k + 1) as f64)
-                .sum::<f64>()
-        };
-        assert!(
-            (p.y_end(0)[0] - exact(2.0)).abs() <= 1e-13,
-            "{}: {}",
-            tab.name,
-            p.y_end(0)[0]
-        );
+        let exact = |t: f64| coef.iter().enumerate().map(|(k, c)| c * t.powi(k as i32 + 1) / (k + 1) as f64).sum::<f64>();
+        assert!((p.y_end(0)[0] - exact(2.0)).abs() <= 1e-13, "{}: {}", tab.name, p.y_end(0)[0]);
         assert_eq!(p.dense[0].len(), 97);
-        let worst = p.dense[0]
-            .iter()
-            .map(|(q, v)| (v[0] - exact(*q)).abs())
-            .fold(0.0, f64::max);
-        println!(
-            "{}: y' = polynomial, dense output error {worst:.3e}",
-            tab.name
-        );
+        let worst = p.dense[0].iter().map(|(q, v)| (v[0] - exact(*q)).abs()).fold(0.0, f64::max);
+        println!("{}: y' = polynomial, dense output error {worst:.3e}", tab.name);
         assert!(worst <= tol, "{}: dense output error {worst:e}", tab.name);
     }
 }
@@ -1847,10 +1342,7 @@ fn bs32_and_tsit5_reproduce_polynomials_of_their_order() {
 #[test]
 fn new_methods_keep_lanes_independent() {
     for tab in [&BS32, &TSIT5] {
-        let st = independence_for(&SolveOptions {
-            tableau: tab,
-            ..SolveOptions::dopri5(0.0, 6.0, 1e-6, 1e-8)
-        });
+        let st = independence_for(&SolveOptions { tableau: tab, ..SolveOptions::dopri5(0.0, 6.0, 1e-6, 1e-8) });
         assert!(st.iter().all(|&s| s == Status::Ok), "{}: {st:?}", tab.name);
     }
 }

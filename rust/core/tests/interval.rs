@@ -20,6 +20,7 @@ use std::f64::consts::{E, FRAC_PI_2, PI};
 // ---------------------------------------------------------------------------------------------
 // Helpers
 
+
 /// The one-slot program `op(x)`.
 fn unary(op: Op) -> Program {
     let mut b = Builder::default();
@@ -30,10 +31,7 @@ fn unary(op: Op) -> Program {
 
 /// Enclosure of the one-output program `p` over `[lo, hi]` per slot, with its flag.
 fn enclose(p: &Program, box_: &[(f64, f64)]) -> (Interval, bool) {
-    let inputs: Vec<Interval> = box_
-        .iter()
-        .map(|&(l, h)| Interval::checked(l, h).unwrap())
-        .collect();
+    let inputs: Vec<Interval> = box_.iter().map(|&(l, h)| Interval::checked(l, h).unwrap()).collect();
     let mut out = vec![Interval::ENTIRE; p.n_outputs()];
     let undef = p.eval_interval(&inputs, &mut out).unwrap();
     (out[0], undef)
@@ -60,10 +58,7 @@ fn exp_on_the_unit_interval_is_tight() {
     );
     // The point e^1 is enclosed too, as tightly.
     let one = iv(1.0, 1.0).exp();
-    assert!(
-        one.lo < E && one.hi > E && one.hi - one.lo < 8e-15,
-        "{one:?}"
-    );
+    assert!(one.lo < E && one.hi > E && one.hi - one.lo < 8e-15, "{one:?}");
     // exp never goes below 0, even after widening.
     let far = iv(-1e6, -800.0).exp();
     assert_eq!(far.lo, 0.0);
@@ -130,10 +125,7 @@ fn sin_and_cos_locate_their_extrema() {
     // Monotone pieces: the endpoint values, tightly.
     let m = iv(0.1, 0.2).sin();
     assert!(m.lo <= 0.1f64.sin() && m.hi >= 0.2f64.sin(), "{m:?}");
-    assert!(
-        0.1f64.sin() - m.lo < 2e-16 && m.hi - 0.2f64.sin() < 4e-16,
-        "{m:?}"
-    );
+    assert!(0.1f64.sin() - m.lo < 2e-16 && m.hi - 0.2f64.sin() < 4e-16, "{m:?}");
     let c = iv(0.5, 1.0).cos();
     assert!(
         c.lo <= 1f64.cos() && c.hi >= 0.5f64.cos() && c.hi < 0.88 && c.lo > 0.54,
@@ -208,10 +200,7 @@ fn powi_by_parity() {
     assert!(r.lo <= -243.0 && r.hi >= -32.0 && r.hi < -31.999, "{r:?}");
     // Negative powers through the reciprocal.
     let r = iv(2.0, 4.0).powi(-1).unwrap();
-    assert!(
-        r.lo <= 0.25 && r.hi >= 0.5 && r.lo > 0.2499 && r.hi < 0.5001,
-        "{r:?}"
-    );
+    assert!(r.lo <= 0.25 && r.hi >= 0.5 && r.lo > 0.2499 && r.hi < 0.5001, "{r:?}");
     let r = iv(-4.0, -2.0).powi(-3).unwrap();
     assert!(r.lo <= -0.125 && r.hi >= -1.0 / 64.0 && r.hi < 0.0, "{r:?}");
     let r = iv(-4.0, -2.0).powi(-2).unwrap();
@@ -223,15 +212,9 @@ fn powi_by_parity() {
     assert!(iv(0.5, 2.0).powi(i32::MAX).unwrap().hi == f64::INFINITY);
     // 0.5^(−2³¹) overflows and 2^(−2³¹) underflows: [0, ∞], defined.
     assert_eq!(iv(0.5, 2.0).powi(i32::MIN), Some(iv(0.0, f64::INFINITY)));
-    assert_eq!(
-        iv(-2.0, -0.5).powi(-(1 << 30) - 1),
-        Some(iv(f64::NEG_INFINITY, -0.0))
-    );
+    assert_eq!(iv(-2.0, -0.5).powi(-(1 << 30) - 1), Some(iv(f64::NEG_INFINITY, -0.0)));
     let m1 = iv(-1.0, -1.0).powi(i32::MAX).unwrap();
-    assert!(
-        m1.contains(-1.0) && m1.lo > -1.001 && m1.hi < -0.999,
-        "{m1:?}"
-    );
+    assert!(m1.contains(-1.0) && m1.lo > -1.001 && m1.hi < -0.999, "{m1:?}");
     let m1 = iv(-1.0, -1.0).powi(i32::MIN).unwrap();
     assert!(m1.contains(1.0) && m1.lo > 0.999 && m1.hi < 1.001, "{m1:?}");
     // Through a program: the undefined flag.
@@ -286,25 +269,15 @@ fn division_by_an_interval_containing_zero_is_entire_and_undefined() {
     assert_eq!(flags, [true, true, false]);
     assert!(out[0].is_entire() && out[1].is_entire());
     assert!(out[2].encloses(&iv(0.0, 3.0)) && out[2].hi < 3.0001);
-    assert!(p
-        .eval_interval(&[iv(1.0, 2.0), iv(0.0, 1.0)], &mut out)
-        .unwrap());
-    assert!(!p
-        .eval_interval(&[iv(1.0, 2.0), iv(0.5, 1.0)], &mut out)
-        .unwrap());
+    assert!(p.eval_interval(&[iv(1.0, 2.0), iv(0.0, 1.0)], &mut out).unwrap());
+    assert!(!p.eval_interval(&[iv(1.0, 2.0), iv(0.5, 1.0)], &mut out).unwrap());
     let r = out[0];
-    assert!(
-        r.lo <= 1.0 && r.hi >= 4.0 && r.lo > 0.9999 && r.hi < 4.0001,
-        "{r:?}"
-    );
+    assert!(r.lo <= 1.0 && r.hi >= 4.0 && r.lo > 0.9999 && r.hi < 4.0001, "{r:?}");
     // Quotients with infinite endpoints: ∞/∞ corners go through the reciprocal.
     let big = iv(f64::MAX, f64::INFINITY);
     let q = big.checked_div(big).unwrap();
     assert!(q.lo <= 0.0 && q.hi == f64::INFINITY, "{q:?}");
-    assert_eq!(
-        iv(0.0, 0.0).checked_div(iv(2.0, 3.0)),
-        Some(Interval::point(0.0))
-    );
+    assert_eq!(iv(0.0, 0.0).checked_div(iv(2.0, 3.0)), Some(Interval::point(0.0)));
     assert_eq!(iv(1.0, 2.0).checked_div(iv(0.0, 3.0)), None);
 }
 
@@ -357,13 +330,10 @@ fn bad_inputs_are_errors() {
     let bad = |r: Result<bool, Error>| matches!(r, Err(Error::Input(_)));
     assert!(bad(p.eval_interval(&[], &mut out)));
     assert!(bad(p.eval_interval(&[Interval::new(2.0, 1.0)], &mut out)));
+    assert!(bad(p.eval_interval(&[Interval::new(f64::NAN, 1.0)], &mut out)));
     assert!(bad(
-        p.eval_interval(&[Interval::new(f64::NAN, 1.0)], &mut out)
+        p.eval_interval(&[Interval::new(f64::INFINITY, f64::INFINITY)], &mut out)
     ));
-    assert!(bad(p.eval_interval(
-        &[Interval::new(f64::INFINITY, f64::INFINITY)],
-        &mut out
-    )));
     assert!(bad(p.eval_interval(&[iv(0.0, 1.0)], &mut [])));
     assert!(Interval::checked(1.0, 0.0).is_err());
     // Infinite but valid inputs are fine.
@@ -450,9 +420,7 @@ fn random_program(rng: &mut Rng) -> Program {
                 };
                 (pick(rng, &defined), n as u32)
             }
-            Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Pow => {
-                (pick(rng, &defined), pick(rng, &defined))
-            }
+            Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Pow => (pick(rng, &defined), pick(rng, &defined)),
             _ => (pick(rng, &defined), 0),
         };
         let dst = if defined.is_empty() || rng.below(3) != 0 {
@@ -473,25 +441,14 @@ fn random_program(rng: &mut Rng) -> Program {
 
 /// For one program and box: the enclosure contains the engine's value at `points` points.
 /// Returns (checked values, NaN values skipped).
-fn check_containment(
-    p: &Program,
-    rng: &mut Rng,
-    points: usize,
-) -> Result<(u64, u64), TestCaseError> {
+fn check_containment(p: &Program, rng: &mut Rng, points: usize) -> Result<(u64, u64), TestCaseError> {
     let bx: Vec<Interval> = (0..p.n_slots()).map(|_| rng.interval()).collect();
     let mut enc = vec![Interval::ENTIRE; p.n_outputs()];
     let mut flags = vec![false; p.n_outputs()];
-    p.eval_interval_flags(&bx, &mut enc, &mut flags)
-        .expect("valid box");
+    p.eval_interval_flags(&bx, &mut enc, &mut flags).expect("valid box");
     for (i, e) in enc.iter().enumerate() {
-        prop_assert!(
-            !e.lo.is_nan() && !e.hi.is_nan() && e.lo <= e.hi,
-            "output {i}: {e:?}"
-        );
-        prop_assert!(
-            e.lo < f64::INFINITY && e.hi > f64::NEG_INFINITY,
-            "output {i}: {e:?}"
-        );
+        prop_assert!(!e.lo.is_nan() && !e.hi.is_nan() && e.lo <= e.hi, "output {i}: {e:?}");
+        prop_assert!(e.lo < f64::INFINITY && e.hi > f64::NEG_INFINITY, "output {i}: {e:?}");
         if flags[i] {
             prop_assert!(e.is_entire(), "an undefined output is entire: {e:?}");
         }
@@ -662,9 +619,7 @@ impl Dd {
     }
     /// Whether the value is safely a normal number (no overflow, no underflow of the tail).
     fn tame(self) -> bool {
-        self.0.is_finite()
-            && self.1.is_finite()
-            && (self.0 == 0.0 || (1e-200..1e250).contains(&self.0.abs()))
+        self.0.is_finite() && self.1.is_finite() && (self.0 == 0.0 || (1e-200..1e250).contains(&self.0.abs()))
     }
 }
 
@@ -675,15 +630,7 @@ fn dd_in(e: Interval, x: Dd) -> bool {
     above_lo && below_hi
 }
 
-const ARITH: [Op; 7] = [
-    Op::Add,
-    Op::Sub,
-    Op::Mul,
-    Op::Div,
-    Op::Neg,
-    Op::Sqrt,
-    Op::PowI,
-];
+const ARITH: [Op; 7] = [Op::Add, Op::Sub, Op::Mul, Op::Div, Op::Neg, Op::Sqrt, Op::PowI];
 
 /// Random programs of the correctly rounded operations over moderate constants.
 fn arithmetic_program(rng: &mut Rng) -> Program {
@@ -722,14 +669,11 @@ fn exact(p: &Program, x: &[f64]) -> Vec<Option<Dd>> {
             Op::Const => Some(Dd::of(p.consts()[a])),
             Op::Neg => regs[a].map(Dd::neg),
             Op::Sqrt => regs[a].and_then(|v| (v.0 >= 0.0).then(|| v.sqrt())),
-            Op::PowI => regs[a]
-                .and_then(|v| (v.0 != 0.0 || (ins.b as i32) >= 0).then(|| v.powi(ins.b as i32))),
+            Op::PowI => regs[a].and_then(|v| (v.0 != 0.0 || (ins.b as i32) >= 0).then(|| v.powi(ins.b as i32))),
             Op::Add => regs[a].zip(regs[b]).map(|(u, v)| u.add(v)),
             Op::Sub => regs[a].zip(regs[b]).map(|(u, v)| u.add(v.neg())),
             Op::Mul => regs[a].zip(regs[b]).map(|(u, v)| u.mul(v)),
-            Op::Div => regs[a]
-                .zip(regs[b])
-                .and_then(|(u, v)| (v.0 != 0.0).then(|| u.div(v))),
+            Op::Div => regs[a].zip(regs[b]).and_then(|(u, v)| (v.0 != 0.0).then(|| u.div(v))),
             _ => unreachable!("not generated"),
         };
         regs[ins.dst as usize] = v.filter(|d| d.tame());
@@ -835,9 +779,6 @@ fn sign_cases_of_the_product_match_the_four_corners() {
         let (m, c) = (interval::mul(a, b), interval::mul_corners(a, b));
         assert!(c.encloses(&m), "{a:?} × {b:?}: {m:?} not within {c:?}");
         let close = |u: f64, v: f64| u == v || (u - v).abs() <= 1e-320;
-        assert!(
-            close(m.lo, c.lo) && close(m.hi, c.hi),
-            "{a:?} × {b:?}: {m:?} vs {c:?}"
-        );
+        assert!(close(m.lo, c.lo) && close(m.hi, c.hi), "{a:?} × {b:?}: {m:?} vs {c:?}");
     }
 }

@@ -25,9 +25,7 @@
 mod native;
 
 use native::{a2_samples, Fixture, SEED};
-use robustiol_core::{
-    sweep, ClosedLoop, ClosedLoopSpec, Control, Program, Quadratures, SolveOptions, Status,
-};
+use robustiol_core::{sweep, ClosedLoop, ClosedLoopSpec, Control, Program, Quadratures, SolveOptions, Status};
 
 /// Samples per sweep configuration.
 const N: usize = 300;
@@ -37,10 +35,7 @@ const RECORDED_METRICS: usize = 11;
 
 /// Width of the recorded metrics' columns for m outputs.
 fn recorded_width(m: usize) -> usize {
-    robustiol_core::METRICS[..RECORDED_METRICS]
-        .iter()
-        .map(|d| d.width(0, m))
-        .sum()
+    robustiol_core::METRICS[..RECORDED_METRICS].iter().map(|d| d.width(0, m)).sum()
 }
 
 /// The status codes of then: `left_box` was reported as `diverged`.
@@ -85,11 +80,7 @@ fn spec(fx: &Fixture) -> ClosedLoopSpec {
 }
 
 fn build(spec: ClosedLoopSpec) -> ClosedLoop {
-    ClosedLoop::new(
-        Program::from_bytes(native::TAPE).expect("cstr.tape loads"),
-        spec,
-    )
-    .expect("valid spec")
+    ClosedLoop::new(Program::from_bytes(native::TAPE).expect("cstr.tape loads"), spec).expect("valid spec")
 }
 
 /// Integral action, input limits that are active early on, and a state box: a lower bound on
@@ -108,19 +99,10 @@ fn limited(fx: &Fixture) -> ClosedLoopSpec {
 }
 
 /// Status counts (in [`Status::ALL`] order) and the digest of a sweep's results.
-fn sweep_digest(
-    cl: &ClosedLoop,
-    theta: &[f64],
-    x0: &[f64],
-    n: usize,
-    opts: &SolveOptions,
-    ctl: &Control,
-) -> ([usize; 6], u64) {
+fn sweep_digest(cl: &ClosedLoop, theta: &[f64], x0: &[f64], n: usize, opts: &SolveOptions, ctl: &Control) -> ([usize; 6], u64) {
     let out = sweep(cl, theta, x0, n, opts, Some(2), ctl).expect("sweep");
     let w = recorded_width(cl.spec().m);
-    assert!(robustiol_core::METRICS[..RECORDED_METRICS]
-        .iter()
-        .all(|d| d.columns() != robustiol_core::metrics::Columns::State));
+    assert!(robustiol_core::METRICS[..RECORDED_METRICS].iter().all(|d| d.columns() != robustiol_core::metrics::Columns::State));
     let mut h = Fnv::new();
     h.usize(w);
     let status: Vec<u8> = out.status.iter().map(|&s| recorded_status(s)).collect();
@@ -142,14 +124,8 @@ fn check(name: &str, (counts, digest): ([usize; 6], u64), want: u64) {
         .filter(|(_, c)| *c > 0)
         .map(|(s, c)| format!("{} {c}", s.name()))
         .collect();
-    println!(
-        "{name}: digest {digest:#018x}; statuses: {}",
-        named.join(", ")
-    );
-    assert_eq!(
-        digest, want,
-        "{name}: digest {digest:#018x}, recorded {want:#018x}"
-    );
+    println!("{name}: digest {digest:#018x}; statuses: {}", named.join(", "));
+    assert_eq!(digest, want, "{name}: digest {digest:#018x}, recorded {want:#018x}");
 }
 
 fn a2(fx: &Fixture) -> Vec<f64> {
@@ -183,29 +159,12 @@ fn integral_action_limits_and_state_box() {
     let fx = Fixture::load();
     let cl = build(limited(&fx));
     let r = sweep_digest(&cl, &a2(&fx), &x0(&fx), N, &fx.options(), &Control::new());
-    assert!(
-        r.0[Status::Diverged as usize] > 0 && r.0[Status::Ok as usize] > 0,
-        "{:?}",
-        r.0
-    );
+    assert!(r.0[Status::Diverged as usize] > 0 && r.0[Status::Ok as usize] > 0, "{:?}", r.0);
     check("integral action, limits, state box", r, 0x12f00ecab6b2b0a2);
     // Those samples left the state box (a lower bound on C_B): that is what they report now,
     // and no sample blew up.
-    let out = sweep(
-        &cl,
-        &a2(&fx),
-        &x0(&fx),
-        N,
-        &fx.options(),
-        Some(2),
-        &Control::new(),
-    )
-    .unwrap();
-    let left = out
-        .status
-        .iter()
-        .filter(|&&s| s == Status::LeftBox as u8)
-        .count();
+    let out = sweep(&cl, &a2(&fx), &x0(&fx), N, &fx.options(), Some(2), &Control::new()).unwrap();
+    let left = out.status.iter().filter(|&&s| s == Status::LeftBox as u8).count();
     assert_eq!(left, r.0[Status::Diverged as usize]);
     assert!(out.status.iter().all(|&s| s != Status::Diverged as u8));
     // The state extremes say where: each of them went below the bound on C_B and stopped there.
@@ -233,11 +192,7 @@ fn per_state_tolerances_first_step_and_max_step() {
         ..fx.options()
     };
     let r = sweep_digest(&cl, &a2(&fx), &x0(&fx), N, &opts, &Control::new());
-    check(
-        "per-state tolerances, first_step, max_step",
-        r,
-        0x0283992b20f15c43,
-    );
+    check("per-state tolerances, first_step, max_step", r, 0x0283992b20f15c43);
 }
 
 /// The quadratures carried as extra states: ISE, IAE, effort.
@@ -252,11 +207,7 @@ fn quadrature_subsets() {
     let fx = Fixture::load();
     let subsets = [
         ("ise", quadratures(true, false, false), 0x6da7d74e60dacc88),
-        (
-            "iae, effort",
-            quadratures(false, true, true),
-            0xbfd3df9d1b8d92a4,
-        ),
+        ("iae, effort", quadratures(false, true, true), 0xbfd3df9d1b8d92a4),
         ("none", quadratures(false, false, false), 0xfbcfb6dfaa4eba58),
     ];
     for (name, q, want) in subsets {
@@ -272,29 +223,16 @@ fn quadrature_subsets() {
 fn step_limit_and_step_underflow() {
     let fx = Fixture::load();
     let cl = fx.closed_loop();
-    let opts = SolveOptions {
-        max_steps: 25,
-        ..fx.options()
-    };
+    let opts = SolveOptions { max_steps: 25, ..fx.options() };
     let r = sweep_digest(&cl, &a2(&fx), &x0(&fx), N, &opts, &Control::new());
     assert!(r.0[Status::StepLimit as usize] > 0, "{:?}", r.0);
     check("max_steps = 25", r, 0xbfbd976fcc426706);
     let limited = build(limited(&fx));
-    let opts = SolveOptions {
-        max_steps: 80,
-        ..fx.options()
-    };
+    let opts = SolveOptions { max_steps: 80, ..fx.options() };
     let r = sweep_digest(&limited, &a2(&fx), &x0(&fx), N, &opts, &Control::new());
-    assert!(
-        r.0[Status::StepLimit as usize] > 0 && r.0[Status::Ok as usize] > 0,
-        "{:?}",
-        r.0
-    );
+    assert!(r.0[Status::StepLimit as usize] > 0 && r.0[Status::Ok as usize] > 0, "{:?}", r.0);
     check("limited, max_steps = 80", r, 0x8c0ed070224bc859);
-    let opts = SolveOptions {
-        min_step: 0.05,
-        ..SolveOptions::dopri5(0.0, fx.t_final, 1e-10, 1e-12)
-    };
+    let opts = SolveOptions { min_step: 0.05, ..SolveOptions::dopri5(0.0, fx.t_final, 1e-10, 1e-12) };
     let r = sweep_digest(&cl, &a2(&fx), &x0(&fx), N, &opts, &Control::new());
     assert!(r.0[Status::StepUnderflow as usize] > 0, "{:?}", r.0);
     check("min_step = 0.05, rtol 1e-10", r, 0x4281e0e15c7b03c4);
@@ -311,25 +249,14 @@ fn per_sample_initial_states_singular_beta_and_cancel() {
         .flat_map(|i| {
             let f = (i % 11) as f64 / 10.0;
             let cb = if i % 7 == 3 { 0.0 } else { 0.4 + 0.6 * f };
-            let t = if i % 13 == 5 {
-                300.0 + 400.0 * f
-            } else {
-                385.0 + 8.0 * f
-            };
+            let t = if i % 13 == 5 { 300.0 + 400.0 * f } else { 385.0 + 8.0 * f };
             [0.1 + 0.2 * f, cb, t]
         })
         .collect();
     let r = sweep_digest(&cl, &theta, &x0, N, &fx.options(), &Control::new());
     assert!(r.0[Status::SingularBeta as usize] > 0, "{:?}", r.0);
     check("per-sample x0", r, 0x7abea8863d96faaa);
-    let r = sweep_digest(
-        &cl,
-        &theta,
-        &x0,
-        N,
-        &SolveOptions::rk4(0.0, fx.t_final, 0.05),
-        &Control::new(),
-    );
+    let r = sweep_digest(&cl, &theta, &x0, N, &SolveOptions::rk4(0.0, fx.t_final, 0.05), &Control::new());
     check("per-sample x0, rk4", r, 0xb0011853fd965876);
     let ctl = Control::new();
     ctl.cancel();
@@ -341,16 +268,7 @@ fn per_sample_initial_states_singular_beta_and_cancel() {
 /// Digest of a trajectory: every array, the status and the metrics row (its recorded columns).
 fn traj_digest(h: &mut Fnv, t: &robustiol_core::Trajectory) {
     let w = recorded_width(t.y.len() / t.t.len());
-    for v in [
-        &t.t[..],
-        &t.x,
-        &t.xi,
-        &t.y,
-        &t.u,
-        &t.v,
-        &t.z,
-        &t.metrics[..w],
-    ] {
+    for v in [&t.t[..], &t.x, &t.xi, &t.y, &t.u, &t.v, &t.z, &t.metrics[..w]] {
         h.usize(v.len());
         h.f64s(v);
     }
@@ -364,25 +282,10 @@ fn simulate_on_a_grid() {
     let plain = fx.closed_loop();
     let limited = build(limited(&fx));
     let cases: [(&str, &ClosedLoop, SolveOptions, u64); 4] = [
-        ("simulate dopri5", &plain, fx.options(), 0xf422044e26578a5d),
-        (
-            "simulate rk4",
-            &plain,
-            SolveOptions::rk4(0.0, fx.t_final, 0.05),
-            0xc410f31f3198f1cd,
-        ),
-        (
-            "simulate limited",
-            &limited,
-            fx.options(),
-            0x29b4872157aad9eb,
-        ),
-        (
-            "simulate limited, tight",
-            &limited,
-            SolveOptions::dopri5(0.0, fx.t_final, 1e-9, 1e-11),
-            0x4519bd1049400bbd,
-        ),
+        ("simulate dopri5", &plain, fx.options(),  0xf422044e26578a5d),
+        ("simulate rk4", &plain, SolveOptions::rk4(0.0, fx.t_final, 0.05),  0xc410f31f3198f1cd),
+        ("simulate limited", &limited, fx.options(),  0x29b4872157aad9eb),
+        ("simulate limited, tight", &limited, SolveOptions::dopri5(0.0, fx.t_final, 1e-9, 1e-11),  0x4519bd1049400bbd),
     ];
     for (name, cl, opts, want) in cases {
         let mut h = Fnv::new();

@@ -236,16 +236,8 @@ fn exp_special_values() {
     assert_eq!(math::exp(-1e6).to_bits(), 0.0f64.to_bits());
     assert_eq!(math::exp(f64::MIN).to_bits(), 0.0f64.to_bits());
     let e = std::f64::consts::E;
-    assert!(
-        ulps_apart(math::exp(1.0), e) <= 1,
-        "exp(1) = {:e}",
-        math::exp(1.0)
-    );
-    assert!(
-        ulps_apart(math::exp(-1.0), 1.0 / e) <= 1,
-        "exp(-1) = {:e}",
-        math::exp(-1.0)
-    );
+    assert!(ulps_apart(math::exp(1.0), e) <= 1, "exp(1) = {:e}", math::exp(1.0));
+    assert!(ulps_apart(math::exp(-1.0), 1.0 / e) <= 1, "exp(-1) = {:e}", math::exp(-1.0));
     // Exact powers of two at multiples of ln 2 in double precision would need exact ln2, but
     // e^(ln 2) must round to within an ulp of 2.
     assert!(ulps_apart(math::exp(std::f64::consts::LN_2), 2.0) <= 1);
@@ -315,22 +307,8 @@ fn powi_bound(n: i32) -> f64 {
 #[test]
 fn powi_matches_reference_within_the_binary_powering_bound() {
     let mut bases = vec![
-        0.1,
-        0.3,
-        1.1,
-        1.0 / 3.0,
-        2.0 / 3.0,
-        0.999_999_9,
-        1.000_000_1,
-        std::f64::consts::PI,
-        std::f64::consts::E,
-        7.123_456_789,
-        13.7,
-        55.5,
-        1e-3,
-        123.456,
-        1e5 + 0.1,
-        0.017,
+        0.1, 0.3, 1.1, 1.0 / 3.0, 2.0 / 3.0, 0.999_999_9, 1.000_000_1, std::f64::consts::PI,
+        std::f64::consts::E, 7.123_456_789, 13.7, 55.5, 1e-3, 123.456, 1e5 + 0.1, 0.017,
     ];
     let mut rng = Rng(2024);
     for _ in 0..2000 {
@@ -370,10 +348,7 @@ fn powi_matches_reference_within_the_binary_powering_bound() {
                     rep *= x;
                 }
                 let d = err_ulps(got, Dd(rep, 0.0)).max(0.0);
-                assert!(
-                    d <= 2.0 * powi_bound(n) + 1.0,
-                    "powi({x}, {n}) = {got:e} vs x·…·x = {rep:e}"
-                );
+                assert!(d <= 2.0 * powi_bound(n) + 1.0, "powi({x}, {n}) = {got:e} vs x·…·x = {rep:e}");
             } else {
                 let mut r = 1.0;
                 for _ in 0..-n {
@@ -439,10 +414,7 @@ fn powi_special_values() {
     assert_eq!(math::powi(-0.0, 2).to_bits(), 0.0f64.to_bits());
     assert_eq!(math::powi(f64::INFINITY, -2).to_bits(), 0.0f64.to_bits());
     assert_eq!(math::powi(f64::NEG_INFINITY, 3), f64::NEG_INFINITY);
-    assert_eq!(
-        math::powi(f64::NEG_INFINITY, -3).to_bits(),
-        (-0.0f64).to_bits()
-    );
+    assert_eq!(math::powi(f64::NEG_INFINITY, -3).to_bits(), (-0.0f64).to_bits());
     assert_eq!(math::powi(1e200, 2), f64::INFINITY);
     assert_eq!(math::powi(-1.0, i32::MAX), -1.0);
     assert_eq!(math::powi(-1.0, i32::MIN), 1.0);
@@ -498,12 +470,7 @@ fn ln_within_two_ulp_over_the_whole_range() {
     let (d2, at2) = worst_ln(boundary);
     println!("ln near 1: max {d1} ulp (at {at1:e}); near √2·2^k: max {d2} ulp (at {at2:e})");
     assert!(d1 <= 2 && d2 <= 2);
-    for x in [
-        1.0 + f64::EPSILON,
-        1.0 - f64::EPSILON / 2.0,
-        next_up(1.0),
-        next_down(1.0),
-    ] {
+    for x in [1.0 + f64::EPSILON, 1.0 - f64::EPSILON / 2.0, next_up(1.0), next_down(1.0)] {
         assert!(ulps_signed(math::ln(x), x.ln()) <= 1, "{x:e}");
     }
 }
@@ -538,11 +505,7 @@ fn ulps_across_zero(a: f64, b: f64) -> u64 {
 }
 
 /// The largest distance in ulps between `ours` and libm's `theirs` over `xs`, with its x.
-fn worst(
-    xs: impl Iterator<Item = f64>,
-    ours: fn(f64) -> f64,
-    theirs: fn(f64) -> f64,
-) -> (u64, f64, usize) {
+fn worst(xs: impl Iterator<Item = f64>, ours: fn(f64) -> f64, theirs: fn(f64) -> f64) -> (u64, f64, usize) {
     let (mut d_max, mut at, mut n) = (0u64, 0.0f64, 0usize);
     for x in xs {
         let (a, b) = (ours(x), theirs(x));
@@ -579,19 +542,11 @@ fn sin_and_cos_against_libm() {
     while turns.len() < 1_000_000 {
         turns.push(rng.uniform(-std::f64::consts::PI, std::f64::consts::PI));
     }
-    let cases: [(&str, fn(f64) -> f64, fn(f64) -> f64, u64); 2] = [
-        ("sin", math::sin, f64::sin, 1),
-        ("cos", math::cos, f64::cos, 1),
-    ];
+    let cases: [(&str, fn(f64) -> f64, fn(f64) -> f64, u64); 2] = [("sin", math::sin, f64::sin, 1), ("cos", math::cos, f64::cos, 1)];
     for (name, ours, theirs, bound) in cases {
         let (d, at, n) = worst(turns.iter().copied(), ours, theirs);
         println!("{name}: {n} points, max {d} ulp from libm (at x = {at:e})");
-        assert!(
-            d <= bound,
-            "{name}: {d} ulp at x = {at:e}: {} vs libm {}",
-            ours(at),
-            theirs(at)
-        );
+        assert!(d <= bound, "{name}: {d} ulp at x = {at:e}: {} vs libm {}", ours(at), theirs(at));
     }
     // Special values: signed zeros kept, NaN and ±inf as libm, the limit and beyond by libm.
     for v in [0.0, -0.0] {

@@ -67,45 +67,23 @@ fn native_baseline_is_the_engines_computation() {
     let mut worst_settle_rel = 0.0f64;
     let mut step_diffs = Vec::new();
     for i in 0..N {
-        assert_eq!(
-            out.status[i],
-            Status::Ok as u8,
-            "engine, sample {i} (A2 = {})",
-            a2[i]
-        );
+        assert_eq!(out.status[i], Status::Ok as u8, "engine, sample {i} (A2 = {})", a2[i]);
         let res = nat.simulate(a2[i], &x0);
-        assert_eq!(
-            res.status,
-            Status::Ok,
-            "native, sample {i} (A2 = {})",
-            a2[i]
-        );
+        assert_eq!(res.status, Status::Ok, "native, sample {i} (A2 = {})", a2[i]);
         let eng = &out.metrics[i * WIDTH..(i + 1) * WIDTH];
         let mine = res.metrics();
         assert_eq!(eng[13], mine[13], "t_end, sample {i}");
-        assert!(
-            eng[FULL_STATE_WIDTH..].iter().all(|v| v.is_nan()),
-            "no estimator, no estimation error: {:?}",
-            &eng[FULL_STATE_WIDTH..]
-        );
+        assert!(eng[FULL_STATE_WIDTH..].iter().all(|v| v.is_nan()), "no estimator, no estimation error: {:?}", &eng[FULL_STATE_WIDTH..]);
 
         // Steps, rejections, evaluations (columns 14..17).
         let same = eng[14..17] == mine[14..17];
         if same {
             same_steps += 1;
         } else {
-            step_diffs.push((
-                i,
-                [eng[14], eng[15], eng[16]],
-                [mine[14], mine[15], mine[16]],
-            ));
+            step_diffs.push((i, [eng[14], eng[15], eng[16]], [mine[14], mine[15], mine[16]]));
             // A different path through the erratic stretch: a few steps more or less.
-            assert!(
-                (eng[14] - mine[14]).abs() <= 5.0 && (eng[15] - mine[15]).abs() <= 5.0,
-                "sample {i}: steps/rejected engine {:?} vs native {:?}",
-                &eng[14..16],
-                &mine[14..16]
-            );
+            assert!((eng[14] - mine[14]).abs() <= 5.0 && (eng[15] - mine[15]).abs() <= 5.0,
+                "sample {i}: steps/rejected engine {:?} vs native {:?}", &eng[14..16], &mine[14..16]);
         }
 
         // ISE (2), IAE (2), effort, max_dev (2), final_dev (2), max |u| (2), overshoot (2),
@@ -118,39 +96,21 @@ fn native_baseline_is_the_engines_computation() {
                     worst_rel = worst_rel.max((mine[c] - eng[c]).abs() / eng[c].abs());
                 }
                 // Same steps: roundoff-level agreement.
-                assert!(
-                    d < 1e-2,
-                    "metric column {c}, sample {i}: native {} vs engine {}",
-                    mine[c],
-                    eng[c]
-                );
+                assert!(d < 1e-2, "metric column {c}, sample {i}: native {} vs engine {}", mine[c], eng[c]);
             } else {
                 worst_diff = worst_diff.max(d);
                 // Another step sequence: agreement to the integration accuracy.
-                assert!(
-                    d < 100.0,
-                    "metric column {c}, sample {i}: native {} vs engine {}",
-                    mine[c],
-                    eng[c]
-                );
+                assert!(d < 100.0, "metric column {c}, sample {i}: native {} vs engine {}", mine[c], eng[c]);
             }
         }
         // Settling times are accepted step times (or +inf when an output ends outside its band).
         for c in 9..11 {
             if eng[c].is_infinite() || mine[c].is_infinite() {
-                assert!(
-                    !same || eng[c] == mine[c],
-                    "settling time column {c}, sample {i}"
-                );
+                assert!(!same || eng[c] == mine[c], "settling time column {c}, sample {i}");
             } else if same {
                 let rel = (mine[c] - eng[c]).abs() / eng[c].abs().max(1e-300);
                 worst_settle_rel = worst_settle_rel.max(rel);
-                assert!(
-                    rel < 1e-6,
-                    "settling time column {c}, sample {i}: native {} vs engine {}",
-                    mine[c],
-                    eng[c]
-                );
+                assert!(rel < 1e-6, "settling time column {c}, sample {i}: native {} vs engine {}", mine[c], eng[c]);
             }
         }
 
@@ -162,20 +122,11 @@ fn native_baseline_is_the_engines_computation() {
             worst_state = worst_state.max(d);
             worst_state_rel = worst_state_rel.max((res.y[j] - traj.x[j]).abs() / traj.x[j].abs());
             let limit = if same { 1e-2 } else { 100.0 };
-            assert!(
-                d < limit,
-                "x[{j}](t_final), sample {i}: native {} vs engine {}",
-                res.y[j],
-                traj.x[j]
-            );
+            assert!(d < limit, "x[{j}](t_final), sample {i}: native {} vs engine {}", res.y[j], traj.x[j]);
         }
         // The final-state columns are the last accepted state, which the trajectory at t_final is.
         for j in 0..3 {
-            assert_eq!(
-                eng[25 + j].to_bits(),
-                traj.x[j].to_bits(),
-                "final_x[{j}], sample {i}"
-            );
+            assert_eq!(eng[25 + j].to_bits(), traj.x[j].to_bits(), "final_x[{j}], sample {i}");
         }
         // simulate() and sweep() are the same engine run: their integrated metrics match.
         for c in 0..5 {
@@ -192,10 +143,7 @@ fn native_baseline_is_the_engines_computation() {
          settling times by {worst_settle_rel:.2e} relative"
     );
     // The same computation: nearly every trajectory takes exactly the same steps.
-    assert!(
-        same_steps >= N - 2,
-        "only {same_steps}/{N} samples took identical steps: {step_diffs:?}"
-    );
+    assert!(same_steps >= N - 2, "only {same_steps}/{N} samples took identical steps: {step_diffs:?}");
 }
 
 #[test]
@@ -206,10 +154,7 @@ fn samples_are_reproducible_prefixes() {
     assert_eq!(&a[..], &b[..20]);
     assert_ne!(a2_samples(20, r, SEED + 1), a);
     let mean = b.iter().sum::<f64>() / b.len() as f64;
-    assert!(
-        (mean - 0.5 * (r.0 + r.1)).abs() < 0.1 * (r.1 - r.0),
-        "mean {mean}"
-    );
+    assert!((mean - 0.5 * (r.0 + r.1)).abs() < 0.1 * (r.1 - r.0), "mean {mean}");
 }
 
 #[test]
@@ -221,38 +166,24 @@ fn machine_code_and_interpreter_give_bitwise_the_same_sweep() {
     let native = fx.closed_loop_with(Codegen::Native);
     let interp = fx.closed_loop_with(Codegen::Interpreter);
     #[cfg(target_arch = "x86_64")]
-    assert_eq!(
-        native.codegen(),
-        ("native", None),
-        "machine code is available on x86-64"
-    );
+    assert_eq!(native.codegen(), ("native", None), "machine code is available on x86-64");
     assert_eq!(interp.codegen(), ("interpreter", None));
     let n = 200;
     let a2 = a2_samples(n, fx.a2_range, SEED + 7);
     let x0 = [fx.x0[0], fx.x0[1], fx.x0[2]];
     let opts = fx.options();
-    let run = |cl: &robustiol_core::ClosedLoop, threads| {
-        sweep(cl, &a2, &x0, n, &opts, Some(threads), &Control::new()).unwrap()
-    };
+    let run = |cl: &robustiol_core::ClosedLoop, threads| sweep(cl, &a2, &x0, n, &opts, Some(threads), &Control::new()).unwrap();
     let want = run(&interp, 1);
     assert!(want.status.iter().all(|&s| s == Status::Ok as u8));
     for (cl, threads) in [(&native, 1), (&native, 2), (&interp, 2)] {
         let got = run(cl, threads);
         assert_eq!(got.status, want.status);
         for (i, (a, b)) in got.metrics.iter().zip(&want.metrics).enumerate() {
-            assert!(
-                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
-                "{:?} {threads} threads, entry {i}: {a:e} vs {b:e}",
-                cl.codegen()
-            );
+            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{:?} {threads} threads, entry {i}: {a:e} vs {b:e}", cl.codegen());
         }
     }
     robustiol_core::simd::force(Some(robustiol_core::simd::Level::Portable));
     let portable = run(&native, 1);
     robustiol_core::simd::force(None);
-    assert!(portable
-        .metrics
-        .iter()
-        .zip(&want.metrics)
-        .all(|(a, b)| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())));
+    assert!(portable.metrics.iter().zip(&want.metrics).all(|(a, b)| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())));
 }

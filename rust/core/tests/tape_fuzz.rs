@@ -33,10 +33,7 @@ impl Rng {
                     -0.0
                 }
             }
-            5 => {
-                (if self.below(2) == 0 { 1.0 } else { -1.0 })
-                    * 10f64.powi(self.below(601) as i32 - 300)
-            }
+            5 => (if self.below(2) == 0 { 1.0 } else { -1.0 }) * 10f64.powi(self.below(601) as i32 - 300),
             _ => loop {
                 let v = f64::from_bits(self.next_u64());
                 if v.is_finite() {
@@ -99,11 +96,7 @@ impl Raw {
             n_slots: p.n_slots() as u32,
             n_regs: p.n_regs() as u32,
             consts: p.consts().iter().map(|c| c.to_bits()).collect(),
-            instrs: p
-                .instrs()
-                .iter()
-                .map(|i| ([i.op as u8, 0, 0, 0], i.dst, i.a, i.b))
-                .collect(),
+            instrs: p.instrs().iter().map(|i| ([i.op as u8, 0, 0, 0], i.dst, i.a, i.b)).collect(),
             outputs: p.outputs().to_vec(),
         }
     }
@@ -111,31 +104,18 @@ impl Raw {
 
 /// Inputs for `L` lanes: `inputs[lane][slot]`.
 fn random_inputs<const L: usize>(p: &Program, rng: &mut Rng) -> Vec<Vec<f64>> {
-    (0..L)
-        .map(|_| (0..p.n_slots()).map(|_| rng.finite()).collect())
-        .collect()
+    (0..L).map(|_| (0..p.n_slots()).map(|_| rng.finite()).collect()).collect()
 }
 
 /// Evaluates `p` on `L` lanes in `ws` (whatever it held) and returns `out[lane][output]`.
-fn eval_lanes<const L: usize>(
-    p: &Program,
-    ws: &mut Lanes<L>,
-    inputs: &[Vec<f64>],
-) -> Vec<Vec<f64>> {
+fn eval_lanes<const L: usize>(p: &Program, ws: &mut Lanes<L>, inputs: &[Vec<f64>]) -> Vec<Vec<f64>> {
     for (l, row) in inputs.iter().enumerate() {
         for (s, &v) in row.iter().enumerate() {
             ws.slots[s][l] = v;
         }
     }
     p.eval(ws);
-    (0..L)
-        .map(|l| {
-            p.outputs()
-                .iter()
-                .map(|&r| ws.regs[r as usize][l])
-                .collect()
-        })
-        .collect()
+    (0..L).map(|l| p.outputs().iter().map(|&r| ws.regs[r as usize][l]).collect()).collect()
 }
 
 /// Lane evaluation on `L` lanes agrees with `eval_point` on every lane, from a zeroed and
@@ -161,32 +141,17 @@ fn check_lanes_agree<const L: usize>(p: &Program, seed: u64) -> Result<(), TestC
     }
     let from_dirty = eval_lanes(p, &mut dirty, &inputs);
     // A workspace that is too small is grown by eval.
-    let mut small = Lanes::<L> {
-        slots: vec![[0.0; L]; p.n_slots()],
-        regs: Vec::new(),
-    };
+    let mut small = Lanes::<L> { slots: vec![[0.0; L]; p.n_slots()], regs: Vec::new() };
     let from_small = eval_lanes(p, &mut small, &inputs);
     for l in 0..L {
         let mut point = vec![0.0; p.n_outputs()];
         p.eval_point(&inputs[l], &mut point).expect("sizes match");
         for (i, &v) in point.iter().enumerate() {
-            for (what, got) in [
-                ("lanes", &lanes),
-                ("again", &again),
-                ("dirty", &from_dirty),
-                ("small", &from_small),
-            ] {
+            for (what, got) in [("lanes", &lanes), ("again", &again), ("dirty", &from_dirty), ("small", &from_small)] {
                 prop_assert!(
                     same(got[l][i], v),
                     "L = {}, lane {}, output {}: {} {:e} vs point {:e}\n{:?}\ninputs {:?}",
-                    L,
-                    l,
-                    i,
-                    what,
-                    got[l][i],
-                    v,
-                    p,
-                    inputs[l]
+                    L, l, i, what, got[l][i], v, p, inputs[l]
                 );
             }
         }
@@ -201,11 +166,7 @@ fn check_lanes_agree<const L: usize>(p: &Program, seed: u64) -> Result<(), TestC
 
 /// Everything that must hold for bytes that `from_bytes` accepted.
 fn check_loaded(bytes: &[u8], p: &Program, seed: u64) -> Result<(), TestCaseError> {
-    prop_assert_eq!(
-        p.to_bytes(),
-        bytes.to_vec(),
-        "to_bytes must reproduce the input"
-    );
+    prop_assert_eq!(p.to_bytes(), bytes.to_vec(), "to_bytes must reproduce the input");
     prop_assert_eq!(Raw::of(p).encode(), bytes.to_vec(), "the documented layout");
     prop_assert_eq!(
         bytes.len(),
@@ -307,10 +268,7 @@ fn build(r: &Recipe) -> (u32, u32, Vec<f64>, Vec<Instr>, Vec<u32>) {
     let outputs = if defined.is_empty() {
         Vec::new()
     } else {
-        r.outputs
-            .iter()
-            .map(|&o| defined[o as usize % defined.len()])
-            .collect()
+        r.outputs.iter().map(|&o| defined[o as usize % defined.len()]).collect()
     };
     (r.n_slots, n_regs, r.consts.clone(), instrs, outputs)
 }
@@ -333,16 +291,7 @@ fn recipe() -> impl Strategy<Value = Recipe> {
     (
         0u32..6,
         prop::collection::vec(finite_f64(), 0..5),
-        prop::collection::vec(
-            (
-                any::<u8>(),
-                any::<u32>(),
-                any::<u32>(),
-                any::<u32>(),
-                exponent(),
-            ),
-            0..48,
-        ),
+        prop::collection::vec((any::<u8>(), any::<u32>(), any::<u32>(), any::<u32>(), exponent()), 0..48),
         0u32..4,
         prop::collection::vec(any::<u32>(), 0..6),
     )
@@ -358,8 +307,7 @@ fn recipe() -> impl Strategy<Value = Recipe> {
 fn valid_program() -> impl Strategy<Value = Program> {
     recipe().prop_map(|r| {
         let (s, n, c, i, o) = build(&r);
-        Program::new(s, n, c, i, o)
-            .unwrap_or_else(|e| panic!("generator built an invalid program: {e}\n{r:?}"))
+        Program::new(s, n, c, i, o).unwrap_or_else(|e| panic!("generator built an invalid program: {e}\n{r:?}"))
     })
 }
 
@@ -385,16 +333,7 @@ fn mutation() -> impl Strategy<Value = Mutation> {
     prop_oneof![
         (any::<usize>(), any::<u8>()).prop_map(|(p, v)| Mutation::Set(p, v)),
         (any::<usize>(), 0u8..8).prop_map(|(p, b)| Mutation::Flip(p, 1 << b)),
-        (
-            any::<usize>(),
-            prop_oneof![
-                0u32..24,
-                any::<u32>(),
-                Just(u32::MAX),
-                Just(MAX_SLOTS),
-                Just(MAX_SLOTS + 1)
-            ]
-        )
+        (any::<usize>(), prop_oneof![0u32..24, any::<u32>(), Just(u32::MAX), Just(MAX_SLOTS), Just(MAX_SLOTS + 1)])
             .prop_map(|(p, v)| Mutation::Word(p, v)),
         any::<usize>().prop_map(Mutation::Truncate),
         prop::collection::vec(any::<u8>(), 1..40).prop_map(Mutation::Extend),
@@ -439,16 +378,8 @@ fn structured(seed: u64) -> Vec<u8> {
             usual
         }
     };
-    let n_consts = if rng.below(4) == 0 {
-        0
-    } else {
-        rng.below(4) as usize + 1
-    };
-    let n_slots = if rng.below(4) == 0 {
-        0
-    } else {
-        rng.below(4) as u32 + 1
-    };
+    let n_consts = if rng.below(4) == 0 { 0 } else { rng.below(4) as usize + 1 };
+    let n_slots = if rng.below(4) == 0 { 0 } else { rng.below(4) as u32 + 1 };
     let n_instrs = rng.below(24) as usize;
     let consts = (0..n_consts)
         .map(|_| match rng.below(32) {
@@ -501,25 +432,12 @@ fn structured(seed: u64) -> Vec<u8> {
     let extra = rng.below(spare + 1);
     let n_regs = mostly(&mut rng, (written + extra) as u32);
     let n_outputs = rng.below(5) as usize;
-    let outputs = (0..n_outputs)
-        .map(|_| {
-            // Sometimes the first register not written (unwritten if n_regs has spares).
-            let o = if rng.below(16) == 0 {
-                written
-            } else {
-                rng.below(written.max(1))
-            } as u32;
-            mostly(&mut rng, o)
-        })
-        .collect();
-    Raw {
-        n_slots: mostly(&mut rng, n_slots),
-        n_regs,
-        consts,
-        instrs,
-        outputs,
-    }
-    .encode()
+    let outputs = (0..n_outputs).map(|_| {
+        // Sometimes the first register not written (unwritten if n_regs has spares).
+        let o = if rng.below(16) == 0 { written } else { rng.below(written.max(1)) } as u32;
+        mostly(&mut rng, o)
+    }).collect();
+    Raw { n_slots: mostly(&mut rng, n_slots), n_regs, consts, instrs, outputs }.encode()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -704,14 +622,8 @@ fn fuzz_inputs_reach_the_success_path() {
             }
         }
     }
-    println!(
-        "structured bytes: {accepted} of {n} load; {} kinds of error among the others",
-        errors.len()
-    );
-    assert!(
-        accepted * 4 >= n,
-        "only {accepted} of {n} structured byte strings load"
-    );
+    println!("structured bytes: {accepted} of {n} load; {} kinds of error among the others", errors.len());
+    assert!(accepted * 4 >= n, "only {accepted} of {n} structured byte strings load");
     // The rest reach every check behind the header: with a correct magic, version, reserved
     // field and length, 12 of the 17 ProgramError variants are possible (TooLarge to
     // OutputUndefined).
@@ -728,13 +640,7 @@ fn fuzz_inputs_reach_the_success_path() {
             steps: (0..rng.below(20) + 1)
                 .map(|_| {
                     let v = rng.next_u64();
-                    (
-                        v as u8,
-                        (v >> 8) as u32,
-                        (v >> 24) as u32,
-                        (v >> 40) as u32,
-                        (v % 7) as i32 - 3,
-                    )
+                    (v as u8, (v >> 8) as u32, (v >> 24) as u32, (v >> 40) as u32, (v % 7) as i32 - 3)
                 })
                 .collect(),
             extra_regs: 0,
@@ -743,10 +649,7 @@ fn fuzz_inputs_reach_the_success_path() {
         let (s, nr, c, i, o) = build(&r);
         let p = Program::new(s, nr, c, i, o).unwrap();
         let mut bytes = p.to_bytes();
-        apply(
-            &mut bytes,
-            &Mutation::Word(rng.next_u64() as usize, rng.below(8) as u32),
-        );
+        apply(&mut bytes, &Mutation::Word(rng.next_u64() as usize, rng.below(8) as u32));
         if let Ok(q) = Program::from_bytes(&bytes) {
             loaded += 1;
             if q != p {
@@ -756,10 +659,7 @@ fn fuzz_inputs_reach_the_success_path() {
         }
     }
     println!("one-word mutations: {loaded} of {n} load, {changed} of them a different program");
-    assert!(
-        changed * 20 >= n,
-        "only {changed} of {n} mutations give a different valid program"
-    );
+    assert!(changed * 20 >= n, "only {changed} of {n} mutations give a different valid program");
 }
 
 #[test]

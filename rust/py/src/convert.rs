@@ -50,11 +50,7 @@ pub fn f64_array<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<F64Array<
 }
 
 /// Like [`f64_array`] but requires `ndim` dimensions.
-pub fn f64_array_nd<'py>(
-    name: &str,
-    obj: &Bound<'py, PyAny>,
-    ndim: usize,
-) -> PyResult<F64Array<'py>> {
+pub fn f64_array_nd<'py>(name: &str, obj: &Bound<'py, PyAny>, ndim: usize) -> PyResult<F64Array<'py>> {
     let a = f64_array(name, obj)?;
     if a.shape.len() != ndim {
         return Err(invalid_input(format!(

@@ -63,12 +63,7 @@ pub fn invalid_input(msg: impl Into<String>) -> PyErr {
 /// `robustiol.errors.Interrupted` (a KeyboardInterrupt) carrying the partial results of a sweep
 /// as `status` and `metrics`, chained to the interrupt that caused it; the interrupt itself
 /// when that class cannot be made.
-pub fn interrupted<'py>(
-    py: Python<'py>,
-    status: Bound<'py, PyAny>,
-    metrics: Bound<'py, PyAny>,
-    cause: PyErr,
-) -> PyErr {
+pub fn interrupted<'py>(py: Python<'py>, status: Bound<'py, PyAny>, metrics: Bound<'py, PyAny>, cause: PyErr) -> PyErr {
     let made = py
         .import("robustiol.errors")
         .and_then(|m| m.getattr("Interrupted"))

@@ -100,11 +100,7 @@ impl Program {
     }
 
     /// Evaluates the program at each row of `inputs` (N, n_slots) → (N, n_outputs).
-    fn evaluate<'py>(
-        &self,
-        py: Python<'py>,
-        inputs: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyAny>> {
+    fn evaluate<'py>(&self, py: Python<'py>, inputs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         let a = self.points(inputs)?;
         let n = a.shape[0];
         let no = self.inner.n_outputs();
@@ -142,11 +138,7 @@ impl Program {
             .checked_mul(no)
             .and_then(|v| v.checked_mul(k))
             .filter(|&v| v <= isize::MAX as usize / 8)
-            .ok_or_else(|| {
-                pyo3::exceptions::PyMemoryError::new_err(format!(
-                    "a Jacobian of {n} × {no} × {k} entries does not fit in memory"
-                ))
-            })?;
+            .ok_or_else(|| pyo3::exceptions::PyMemoryError::new_err(format!("a Jacobian of {n} × {no} × {k} entries does not fit in memory")))?;
         let data = a.as_slice();
         let prog = self.inner.clone();
         let wrt_ref = &wrt;
@@ -155,8 +147,7 @@ impl Program {
                 std::panic::catch_unwind(|| {
                     let mut vals = vec![0.0; n * no];
                     let mut jac = vec![0.0; size];
-                    prog.jacobian_batch(data, n, wrt_ref, &mut vals, &mut jac)
-                        .map(|_| (vals, jac))
+                    prog.jacobian_batch(data, n, wrt_ref, &mut vals, &mut jac).map(|_| (vals, jac))
                 })
             })
             .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))?;
@@ -191,20 +182,14 @@ impl Program {
                         .enumerate()
                         .map(|(s, (&l, &h))| {
                             core::Interval::checked(l, h).map_err(|e| match e {
-                                core::Error::Input(m) => {
-                                    core::Error::input(format!("slot {s}: {m}"))
-                                }
+                                core::Error::Input(m) => core::Error::input(format!("slot {s}: {m}")),
                                 other => other,
                             })
                         })
                         .collect::<core::Result<Vec<_>>>()?;
                     let mut out = vec![core::Interval::ENTIRE; prog.n_outputs()];
                     let undefined = prog.eval_interval(&inputs, &mut out)?;
-                    Ok((
-                        out.iter().map(|i| i.lo).collect(),
-                        out.iter().map(|i| i.hi).collect(),
-                        undefined,
-                    ))
+                    Ok((out.iter().map(|i| i.lo).collect(), out.iter().map(|i| i.hi).collect(), undefined))
                 })
             })
             .map_err(|_| raise("EngineError", "internal error: the engine panicked".into()))?;
@@ -248,11 +233,8 @@ impl Program {
         abs_tol: f64,
         max_boxes: u64,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let objective = core::Objective::from_name(mode).ok_or_else(|| {
-            invalid_input(format!(
-                "unknown mode {mode:?}; choose one of \"max\", \"min\", \"abs\""
-            ))
-        })?;
+        let objective = core::Objective::from_name(mode)
+            .ok_or_else(|| invalid_input(format!("unknown mode {mode:?}; choose one of \"max\", \"min\", \"abs\"")))?;
         let (lo, hi) = self.box_bounds(lo, hi)?;
         let opts = core::MaximizeOptions {
             objective,
@@ -276,9 +258,7 @@ impl Program {
         Ok(d)
     }
 
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
         let py = slf.py();
         Ok((slf.get_type().into_any(), (slf.get().to_bytes(py),)))
     }
@@ -296,11 +276,7 @@ impl Program {
 
 impl Program {
     /// The bounds of a box of the slots as float64 vectors of n_slots.
-    fn box_bounds(
-        &self,
-        lo: &Bound<'_, PyAny>,
-        hi: &Bound<'_, PyAny>,
-    ) -> PyResult<(Vec<f64>, Vec<f64>)> {
+    fn box_bounds(&self, lo: &Bound<'_, PyAny>, hi: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<f64>)> {
         let (lo, hi) = (vec1("lo", lo)?, vec1("hi", hi)?);
         let ns = self.inner.n_slots();
         if lo.len() != ns || hi.len() != ns {
@@ -359,10 +335,7 @@ fn solve_options(
     max_steps: u64,
 ) -> PyResult<core::SolveOptions> {
     let tableau = core::tableau::by_name(method).ok_or_else(|| {
-        invalid_input(format!(
-            "unknown method {method:?}; choose one of {:?}",
-            method_names()
-        ))
+        invalid_input(format!("unknown method {method:?}; choose one of {:?}", method_names()))
     })?;
     // A scalar or a 1-d array; None takes the default.
     let tol = |name: &str, obj: Option<&Bound<'_, PyAny>>, default: f64| -> PyResult<Vec<f64>> {
@@ -396,8 +369,7 @@ fn solve_options(
 /// `sample_time_column`.
 fn signals_from(d: &Bound<'_, PyDict>) -> PyResult<core::Signals> {
     let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
-        d.get_item(key)?
-            .ok_or_else(|| invalid_input(format!("signals: missing {key:?}")))
+        d.get_item(key)?.ok_or_else(|| invalid_input(format!("signals: missing {key:?}")))
     };
     let program = {
         let p = get("program")?;
@@ -409,37 +381,21 @@ fn signals_from(d: &Bound<'_, PyDict>) -> PyResult<core::Signals> {
     };
     let mut pieces = Vec::new();
     for item in get("pieces")?.try_iter()? {
-        let (starts, degree, coeffs): (Bound<'_, PyAny>, usize, Bound<'_, PyAny>) =
-            item?.extract()?;
-        pieces.push(core::Pieces {
-            starts: vec1("signal starts", &starts)?,
-            degree,
-            coeffs: vec1("signal coefficients", &coeffs)?,
-        });
+        let (starts, degree, coeffs): (Bound<'_, PyAny>, usize, Bound<'_, PyAny>) = item?.extract()?;
+        pieces.push(core::Pieces { starts: vec1("signal starts", &starts)?, degree, coeffs: vec1("signal coefficients", &coeffs)? });
     }
     let mut channels = Vec::new();
     for item in get("channels")?.try_iter()? {
-        let (kind, index, signal, scale, lo, hi): (String, usize, usize, Option<usize>, f64, f64) =
-            item?.extract()?;
+        let (kind, index, signal, scale, lo, hi): (String, usize, usize, Option<usize>, f64, f64) = item?.extract()?;
         let target = match kind.as_str() {
             "z_ref" => core::Target::ZRef(index),
             "feedforward" => core::Target::Feedforward(index),
             "y_ref" => core::Target::YRef(index),
             "input" => core::Target::Input(index),
             "slot" => core::Target::Slot(index),
-            other => {
-                return Err(invalid_input(format!(
-                    "signals: unknown channel kind {other:?}"
-                )))
-            }
+            other => return Err(invalid_input(format!("signals: unknown channel kind {other:?}"))),
         };
-        channels.push(core::Channel {
-            target,
-            signal,
-            scale,
-            lo,
-            hi,
-        });
+        channels.push(core::Channel { target, signal, scale, lo, hi });
     }
     Ok(core::Signals {
         program,
@@ -458,16 +414,14 @@ fn signals_from(d: &Bound<'_, PyDict>) -> PyResult<core::Signals> {
 /// a dict of `chains`, `gains`, `eps`, `eps_column`: then `R`, `Q`, `P0` may be None).
 fn estimator_from(d: &Bound<'_, PyDict>, n: usize) -> PyResult<core::Estimator> {
     let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
-        d.get_item(key)?
-            .ok_or_else(|| invalid_input(format!("estimator: missing {key:?}")))
+        d.get_item(key)?.ok_or_else(|| invalid_input(format!("estimator: missing {key:?}")))
     };
     let q: usize = get("q")?.extract()?;
     let high_gain = match d.get_item("high_gain")? {
         Some(h) if !h.is_none() => {
             let h = h.cast::<PyDict>()?;
             let hget = |key: &str| -> PyResult<Bound<'_, PyAny>> {
-                h.get_item(key)?
-                    .ok_or_else(|| invalid_input(format!("estimator high_gain: missing {key:?}")))
+                h.get_item(key)?.ok_or_else(|| invalid_input(format!("estimator high_gain: missing {key:?}")))
             };
             Some(core::estimate::HighGain {
                 chains: hget("chains")?.extract()?,
@@ -545,14 +499,7 @@ impl ClosedLoopEngine {
         estimator: Option<&Bound<'_, PyDict>>,
         codegen: Option<&str>,
     ) -> PyResult<Self> {
-        let mut spec = core::ClosedLoopSpec::new(
-            n,
-            m,
-            p,
-            vec1("constants", constants)?,
-            r,
-            mat("K", k, m, r)?,
-        );
+        let mut spec = core::ClosedLoopSpec::new(n, m, p, vec1("constants", constants)?, r, mat("K", k, m, r)?);
         spec.z_ref = vec1("z_ref", z_ref)?;
         spec.y_ref = vec1("y_ref", y_ref)?;
         spec.u_ref = vec1("u_ref", u_ref)?;
@@ -598,15 +545,11 @@ impl ClosedLoopEngine {
         }
         if let Some(name) = codegen {
             spec.codegen = core::Codegen::parse(name).ok_or_else(|| {
-                pyo3::exceptions::PyValueError::new_err(format!(
-                    "codegen must be 'native' or 'interpreter', got {name:?}"
-                ))
+                pyo3::exceptions::PyValueError::new_err(format!("codegen must be 'native' or 'interpreter', got {name:?}"))
             })?;
         }
         let cl = core::ClosedLoop::new((*program.inner).clone(), spec).map_err(CoreError)?;
-        Ok(ClosedLoopEngine {
-            inner: Arc::new(cl),
-        })
+        Ok(ClosedLoopEngine { inner: Arc::new(cl) })
     }
 
     /// Number of integrated states (x, integral states, ISE, IAE, effort).
@@ -659,22 +602,13 @@ impl ClosedLoopEngine {
         let x0 = vec1("x0", x0)?;
         let theta = vec1("theta", theta)?;
         let t_eval = vec1("t_eval", t_eval)?;
-        let t_final = t_final
-            .or_else(|| t_eval.last().copied())
-            .unwrap_or(f64::NAN);
-        let opts = solve_options(
-            method, t0, t_final, rtol, atol, first_step, dt, min_step, max_step, max_steps,
-        )?;
+        let t_final = t_final.or_else(|| t_eval.last().copied()).unwrap_or(f64::NAN);
+        let opts = solve_options(method, t0, t_final, rtol, atol, first_step, dt, min_step, max_step, max_steps)?;
         let cl = self.inner.clone();
         let ctl = core::Control::new();
         // Watched like a sweep: a long integration (a stiff model, a large max_steps) still
         // answers Ctrl-C within SIGNAL_POLL.
-        let traj = match watched(
-            py,
-            &ctl,
-            |_| Ok(()),
-            || cl.simulate_with(&x0, &theta, &t_eval, &opts, &ctl, sample),
-        ) {
+        let traj = match watched(py, &ctl, |_| Ok(()), || cl.simulate_with(&x0, &theta, &t_eval, &opts, &ctl, sample)) {
             Ok(r) => r.map_err(CoreError)?,
             Err((e, _)) => return Err(e),
         };
@@ -758,14 +692,10 @@ impl ClosedLoopEngine {
         }
         if let Some(p) = &progress {
             if !p.is_callable() {
-                return Err(invalid_input(
-                    "progress must be callable (progress(done) -> None) or None",
-                ));
+                return Err(invalid_input("progress must be callable (progress(done) -> None) or None"));
             }
         }
-        let opts = solve_options(
-            method, t0, t_final, rtol, atol, first_step, dt, min_step, max_step, max_steps,
-        )?;
+        let opts = solve_options(method, t0, t_final, rtol, atol, first_step, dt, min_step, max_step, max_steps)?;
         let ctl = control
             .map(|c| c.inner.clone())
             .unwrap_or_else(|| Arc::new(core::Control::new()));
@@ -783,9 +713,7 @@ impl ClosedLoopEngine {
             }
             Ok(())
         };
-        let outcome = watched(py, &ctl, tick, || {
-            core::sweep_from(&cl, th, xs, n_samples, first_sample, &opts, threads, &ctl)
-        });
+        let outcome = watched(py, &ctl, tick, || core::sweep_from(&cl, th, xs, n_samples, first_sample, &opts, threads, &ctl));
         let outcome = outcome.map_err(|(e, partial)| (e, partial.and_then(|r| r.ok())));
         let out = match outcome {
             Ok(r) => r.map_err(CoreError)?,
@@ -794,9 +722,7 @@ impl ClosedLoopEngine {
                     Some(out) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
                         let w = out.width;
                         let status = PyArray1::from_vec(py, out.status).into_any();
-                        let metrics = PyArray1::from_vec(py, out.metrics)
-                            .reshape([n_samples, w])?
-                            .into_any();
+                        let metrics = PyArray1::from_vec(py, out.metrics).reshape([n_samples, w])?.into_any();
                         interrupted(py, status, metrics, e)
                     }
                     _ => e,
@@ -805,9 +731,7 @@ impl ClosedLoopEngine {
         };
         let w = out.width;
         let status = PyArray1::from_vec(py, out.status).into_any();
-        let metrics = PyArray1::from_vec(py, out.metrics)
-            .reshape([n_samples, w])?
-            .into_any();
+        let metrics = PyArray1::from_vec(py, out.metrics).reshape([n_samples, w])?.into_any();
         Ok((status, metrics))
     }
 }
@@ -859,10 +783,7 @@ fn method_names() -> Vec<&'static str> {
 #[pyfunction]
 fn tableau<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
     let t = core::tableau::by_name(name).ok_or_else(|| {
-        invalid_input(format!(
-            "unknown tableau {name:?}; choose one of {:?}",
-            method_names()
-        ))
+        invalid_input(format!("unknown tableau {name:?}; choose one of {:?}", method_names()))
     })?;
     let d = PyDict::new(py);
     d.set_item("name", t.name)?;
@@ -882,13 +803,7 @@ fn tableau<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
 /// closed loop adds to measurement `channel` (or, for channel q + k, to state k's process noise)
 /// at sampling instant `step` of study sample `sample`.
 #[pyfunction]
-fn noise<'py>(
-    py: Python<'py>,
-    seed: u64,
-    sample: Vec<u64>,
-    step: Vec<u64>,
-    channel: Vec<u64>,
-) -> PyResult<Bound<'py, PyAny>> {
+fn noise<'py>(py: Python<'py>, seed: u64, sample: Vec<u64>, step: Vec<u64>, channel: Vec<u64>) -> PyResult<Bound<'py, PyAny>> {
     if sample.len() != step.len() || sample.len() != channel.len() {
         return Err(invalid_input(format!(
             "sample, step and channel must have the same length, got {}, {} and {}",
@@ -897,9 +812,7 @@ fn noise<'py>(
             channel.len()
         )));
     }
-    let out: Vec<f64> = (0..sample.len())
-        .map(|i| core::estimate::normal(seed, sample[i], step[i], channel[i]))
-        .collect();
+    let out: Vec<f64> = (0..sample.len()).map(|i| core::estimate::normal(seed, sample[i], step[i], channel[i])).collect();
     Ok(PyArray1::from_vec(py, out).into_any())
 }
 
@@ -925,17 +838,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("OPCODES", opcodes)?;
     m.add(
         "STATUS_NAMES",
-        core::Status::ALL
-            .iter()
-            .map(|s| s.name())
-            .collect::<Vec<_>>(),
+        core::Status::ALL.iter().map(|s| s.name()).collect::<Vec<_>>(),
     )?;
     m.add(
         "STATUS_DESCRIPTIONS",
-        core::Status::ALL
-            .iter()
-            .map(|s| s.description())
-            .collect::<Vec<_>>(),
+        core::Status::ALL.iter().map(|s| s.description()).collect::<Vec<_>>(),
     )?;
     // The metrics table, in column order: (name, columns, kind, unit, description); columns is
     // "output", "input", "state" or "one".
@@ -943,15 +850,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "METRICS",
         core::METRICS
             .iter()
-            .map(|d| {
-                (
-                    d.name,
-                    d.columns().name(),
-                    d.kind.name(),
-                    d.unit,
-                    d.description,
-                )
-            })
+            .map(|d| (d.name, d.columns().name(), d.kind.name(), d.unit, d.description))
             .collect::<Vec<_>>(),
     )?;
     // The tableaus: (name, adaptive, order, error_order, reference).

@@ -31,14 +31,7 @@ impl Native {
     /// The right-hand side of [`Native::rhs`] on every lane (math::exp instead of libm's):
     /// dy, y and u per lane, and whether β_o was regular.
     #[inline(always)]
-    fn rhs_lanes(
-        &self,
-        a2: &V,
-        s: &[V; DIM],
-        dy: &mut [V; DIM],
-        y_out: &mut [V; 2],
-        u_out: &mut [V; 2],
-    ) -> [bool; L] {
+    fn rhs_lanes(&self, a2: &V, s: &[V; DIM], dy: &mut [V; DIM], y_out: &mut [V; 2], u_out: &mut [V; 2]) -> [bool; L] {
         let mut ok = [true; L];
         for l in 0..L {
             let (ca, cb, temp) = (s[0][l], s[1][l], s[2][l]);
@@ -101,29 +94,14 @@ impl Native {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn run_lanes_avx2(
-        &self,
-        a2: &[f64],
-        x0: &[f64; 3],
-        metrics: &mut [f64],
-        status: &mut [u8],
-    ) {
+    unsafe fn run_lanes_avx2(&self, a2: &[f64], x0: &[f64; 3], metrics: &mut [f64], status: &mut [u8]) {
         self.run_lanes_impl(a2, x0, metrics, status);
     }
 
     #[inline(always)]
     fn run_lanes_impl(&self, a2: &[f64], x0: &[f64; 3], metrics: &mut [f64], status: &mut [u8]) {
         let n = a2.len();
-        let mut lane = [Lane {
-            sample: usize::MAX,
-            t: 0.0,
-            h: 0.0,
-            after_reject: false,
-            steps: 0,
-            rejected: 0,
-            attempts: 0,
-            nfev: 0,
-        }; L];
+        let mut lane = [Lane { sample: usize::MAX, t: 0.0, h: 0.0, after_reject: false, steps: 0, rejected: 0, attempts: 0, nfev: 0 }; L];
         let mut obs: Vec<Observer> = (0..L).map(|_| Observer::new()).collect();
         let mut theta: V = [a2.first().copied().unwrap_or(0.0); L];
         let (mut y, mut k1) = ([[0.0; L]; DIM], [[0.0; L]; DIM]);
@@ -132,13 +110,7 @@ impl Native {
         let (mut yo, mut uo) = ([[0.0; L]; 2], [[0.0; L]; 2]);
         let mut next = 0usize;
         let mut active = [false; L];
-        let finish = |ln: &Lane,
-                      obs: &Observer,
-                      y: &[V; DIM],
-                      l: usize,
-                      st: Status,
-                      metrics: &mut [f64],
-                      status: &mut [u8]| {
+        let finish = |ln: &Lane, obs: &Observer, y: &[V; DIM], l: usize, st: Status, metrics: &mut [f64], status: &mut [u8]| {
             let mut yl = [0.0; DIM];
             for i in 0..DIM {
                 yl[i] = y[i][l];
@@ -169,16 +141,7 @@ impl Native {
             let fresh: Vec<usize> = (0..L).filter(|&l| !active[l] && next < n).collect();
             if !fresh.is_empty() {
                 for &l in &fresh {
-                    lane[l] = Lane {
-                        sample: next,
-                        t: self.t0,
-                        h: 0.0,
-                        after_reject: false,
-                        steps: 0,
-                        rejected: 0,
-                        attempts: 0,
-                        nfev: 1,
-                    };
+                    lane[l] = Lane { sample: next, t: self.t0, h: 0.0, after_reject: false, steps: 0, rejected: 0, attempts: 0, nfev: 1 };
                     next += 1;
                     theta[l] = a2[lane[l].sample];
                     for i in 0..DIM {
@@ -195,15 +158,7 @@ impl Native {
                     let col = |v: &[V; DIM]| -> [f64; DIM] { std::array::from_fn(|i| v[i][l]) };
                     let (yl, kl) = (col(&y), col(&k1));
                     if !ok[l] {
-                        finish(
-                            &lane[l],
-                            &obs[l],
-                            &y,
-                            l,
-                            Status::SingularBeta,
-                            metrics,
-                            status,
-                        );
+                        finish(&lane[l], &obs[l], &y, l, Status::SingularBeta, metrics, status);
                         continue;
                     }
                     if yl.iter().chain(&kl).any(|v| !v.is_finite()) {
@@ -211,23 +166,10 @@ impl Native {
                         continue;
                     }
                     active[l] = true;
-                    obs[l].observe(
-                        lane[l].t,
-                        &Aux {
-                            y: [yo[0][l], yo[1][l]],
-                            u: [uo[0][l], uo[1][l]],
-                        },
-                        &yl[..3],
-                        &self.y_ref,
-                        self.settle_rel,
-                    );
+                    obs[l].observe(lane[l].t, &Aux { y: [yo[0][l], yo[1][l]], u: [uo[0][l], uo[1][l]] }, &yl[..3], &self.y_ref, self.settle_rel);
                     let d0 = self.norm(&yl, &yl);
                     let d1 = self.norm(&kl, &yl);
-                    let h = if d0 < 1e-5 || d1 < 1e-5 {
-                        1e-6
-                    } else {
-                        0.01 * d0 / d1
-                    };
+                    let h = if d0 < 1e-5 || d1 < 1e-5 { 1e-6 } else { 0.01 * d0 / d1 };
                     h0[l] = h.min(self.t_final - lane[l].t);
                     for i in 0..DIM {
                         tmp[i][l] = yl[i] + h0[l] * kl[i];
@@ -238,15 +180,10 @@ impl Native {
                     lane[l].nfev += 1;
                     let yl: [f64; DIM] = std::array::from_fn(|i| y[i][l]);
                     lane[l].h = if ok[l] {
-                        let df: [f64; DIM] =
-                            std::array::from_fn(|i| (ks[0][i][l] - k1[i][l]) / h0[l]);
+                        let df: [f64; DIM] = std::array::from_fn(|i| (ks[0][i][l] - k1[i][l]) / h0[l]);
                         let d1 = self.norm(&std::array::from_fn(|i| k1[i][l]), &yl);
                         let d2 = self.norm(&df, &yl);
-                        let h1 = if d1 <= 1e-15 && d2 <= 1e-15 {
-                            (h0[l] * 1e-3).max(1e-6)
-                        } else {
-                            (0.01 / d1.max(d2)).powf(1.0 / 5.0)
-                        };
+                        let h1 = if d1 <= 1e-15 && d2 <= 1e-15 { (h0[l] * 1e-3).max(1e-6) } else { (0.01 / d1.max(d2)).powf(1.0 / 5.0) };
                         let hl = (100.0 * h0[l]).min(h1);
                         if hl.is_finite() && hl > 0.0 {
                             hl
@@ -275,13 +212,7 @@ impl Native {
                 ln.nfev += 6;
             }
             let mut ok = [true; L];
-            let stages: [&[f64]; 5] = [
-                &[A21],
-                &[A31, A32],
-                &[A41, A42, A43],
-                &[A51, A52, A53, A54],
-                &[A61, A62, A63, A64, A65],
-            ];
+            let stages: [&[f64]; 5] = [&[A21], &[A31, A32], &[A41, A42, A43], &[A51, A52, A53, A54], &[A61, A62, A63, A64, A65]];
             for (s, a) in stages.iter().enumerate() {
                 for i in 0..DIM {
                     for l in 0..L {
@@ -301,25 +232,14 @@ impl Native {
             }
             for i in 0..DIM {
                 for l in 0..L {
-                    ynew[i][l] = y[i][l]
-                        + hs[l]
-                            * (B1 * k1[i][l]
-                                + B3 * ks[1][i][l]
-                                + B4 * ks[2][i][l]
-                                + B5 * ks[3][i][l]
-                                + B6 * ks[4][i][l]);
+                    ynew[i][l] = y[i][l] + hs[l] * (B1 * k1[i][l] + B3 * ks[1][i][l] + B4 * ks[2][i][l] + B5 * ks[3][i][l] + B6 * ks[4][i][l]);
                 }
             }
             let good = self.rhs_lanes(&theta, &ynew, &mut ks[5], &mut yo, &mut uo);
             let mut acc = [0.0; L];
             for i in 0..DIM {
                 for l in 0..L {
-                    let e = E1 * k1[i][l]
-                        + E3 * ks[1][i][l]
-                        + E4 * ks[2][i][l]
-                        + E5 * ks[3][i][l]
-                        + E6 * ks[4][i][l]
-                        + E7 * ks[5][i][l];
+                    let e = E1 * k1[i][l] + E3 * ks[1][i][l] + E4 * ks[2][i][l] + E5 * ks[3][i][l] + E6 * ks[4][i][l] + E7 * ks[5][i][l];
                     let sc = self.atol + self.rtol * y[i][l].abs().max(ynew[i][l].abs());
                     let r = hs[l] * e / sc;
                     acc[l] += r * r;
@@ -343,10 +263,7 @@ impl Native {
                 } else if !err[l].is_finite() {
                     (Some(MIN_FACTOR), Status::Diverged)
                 } else if err[l] >= 1.0 {
-                    (
-                        Some((SAFETY * pw[l]).max(MIN_FACTOR)),
-                        Status::StepUnderflow,
-                    )
+                    (Some((SAFETY * pw[l]).max(MIN_FACTOR)), Status::StepUnderflow)
                 } else {
                     (None, Status::Ok)
                 };
@@ -364,11 +281,7 @@ impl Native {
                     }
                     continue;
                 }
-                let mut factor = if err[l] == 0.0 {
-                    MAX_FACTOR
-                } else {
-                    (SAFETY * pw[l]).min(MAX_FACTOR)
-                };
+                let mut factor = if err[l] == 0.0 { MAX_FACTOR } else { (SAFETY * pw[l]).min(MAX_FACTOR) };
                 if ln.after_reject {
                     factor = factor.min(1.0);
                 }
@@ -386,16 +299,7 @@ impl Native {
                     finish(ln, &obs[l], &y, l, Status::Diverged, metrics, status);
                     continue;
                 }
-                obs[l].observe(
-                    ln.t,
-                    &Aux {
-                        y: [yo[0][l], yo[1][l]],
-                        u: [uo[0][l], uo[1][l]],
-                    },
-                    &yl[..3],
-                    &self.y_ref,
-                    self.settle_rel,
-                );
+                obs[l].observe(ln.t, &Aux { y: [yo[0][l], yo[1][l]], u: [uo[0][l], uo[1][l]] }, &yl[..3], &self.y_ref, self.settle_rel);
                 if last[l] {
                     active[l] = false;
                     finish(ln, &obs[l], &y, l, Status::Ok, metrics, status);

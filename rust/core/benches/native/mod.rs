@@ -74,12 +74,7 @@ impl Fixture {
         let j: Value = serde_json::from_str(META).expect("cstr.json parses");
         let us = |key: &str| j[key].as_u64().expect(key) as usize;
         let f = |key: &str| j[key].as_f64().expect(key);
-        let k: Vec<f64> = j["K"]
-            .as_array()
-            .expect("K")
-            .iter()
-            .flat_map(floats)
-            .collect();
+        let k: Vec<f64> = j["K"].as_array().expect("K").iter().flat_map(floats).collect();
         let range = floats(&j["a2_range"]);
         Fixture {
             n: us("n"),
@@ -124,14 +119,7 @@ impl Fixture {
     /// The same closed loop with its kernels run by `codegen`.
     pub fn closed_loop_with(&self, codegen: Codegen) -> ClosedLoop {
         let program = Program::from_bytes(TAPE).expect("cstr.tape loads");
-        let mut spec = ClosedLoopSpec::new(
-            self.n,
-            self.m,
-            self.p,
-            self.constants.clone(),
-            self.r,
-            self.k.clone(),
-        );
+        let mut spec = ClosedLoopSpec::new(self.n, self.m, self.p, self.constants.clone(), self.r, self.k.clone());
         spec.z_ref = self.z_ref.clone();
         spec.y_ref = self.y_ref.clone();
         spec.u_ref = self.u_ref.clone();
@@ -145,11 +133,7 @@ impl Fixture {
     }
 
     pub fn native(&self) -> Native {
-        assert_eq!(
-            (self.n, self.m, self.r),
-            (3, 2, 2),
-            "the native CSTR is 3 states, 2 inputs"
-        );
+        assert_eq!((self.n, self.m, self.r), (3, 2, 2), "the native CSTR is 3 states, 2 inputs");
         let c = |name: &str| self.constant(name);
         let rcp = c("rho") * c("Cp");
         Native {
@@ -238,8 +222,7 @@ const MIN_FACTOR: f64 = 0.2;
 const MAX_FACTOR: f64 = 10.0;
 
 // The zero entries of the table are skipped below; make sure they are zero.
-const _: () =
-    assert!(DOPRI5.b[1] == 0.0 && DOPRI5.e[1] == 0.0 && DOPRI5.b.len() == 6 && DOPRI5.e.len() == 7);
+const _: () = assert!(DOPRI5.b[1] == 0.0 && DOPRI5.e[1] == 0.0 && DOPRI5.b.len() == 6 && DOPRI5.e.len() == 7);
 
 /// The hand-written closed loop and its integrator settings.
 #[derive(Debug, Clone)]
@@ -398,13 +381,7 @@ impl Observer {
                 self.max_dev[j] = e;
                 self.max_u[j] = ua;
                 self.settle[j] = t;
-                self.dir[j] = if es > 0.0 {
-                    1.0
-                } else if es < 0.0 {
-                    -1.0
-                } else {
-                    0.0
-                };
+                self.dir[j] = if es > 0.0 { 1.0 } else if es < 0.0 { -1.0 } else { 0.0 };
                 self.overshoot[j] = (-self.dir[j] * es).max(0.0);
             } else {
                 self.max_dev[j] = self.max_dev[j].max(e);
@@ -509,25 +486,22 @@ impl Native {
         let mut obs = Observer::new();
         let mut t = self.t0;
         let (mut steps, mut rejected, mut attempts, mut nfev) = (0u64, 0u64, 0u64, 0u64);
-        let finish =
-            |status: Status, t: f64, y: &[f64; DIM], steps, rejected, nfev, obs: &Observer| {
-                NativeResult {
-                    status,
-                    t_end: t,
-                    steps,
-                    rejected,
-                    nfev,
-                    y: *y,
-                    max_dev: obs.max_dev,
-                    final_dev: obs.final_dev,
-                    settling_time: obs.settle,
-                    max_abs_u: obs.max_u,
-                    overshoot: obs.overshoot,
-                    min_x: obs.min_x,
-                    max_x: obs.max_x,
-                    final_x: obs.final_x,
-                }
-            };
+        let finish = |status: Status, t: f64, y: &[f64; DIM], steps, rejected, nfev, obs: &Observer| NativeResult {
+            status,
+            t_end: t,
+            steps,
+            rejected,
+            nfev,
+            y: *y,
+            max_dev: obs.max_dev,
+            final_dev: obs.final_dev,
+            settling_time: obs.settle,
+            max_abs_u: obs.max_u,
+            overshoot: obs.overshoot,
+            min_x: obs.min_x,
+            max_x: obs.max_x,
+            final_x: obs.final_x,
+        };
 
         // First evaluation, first observation, Hairer's starting step.
         nfev += 1;
@@ -541,11 +515,7 @@ impl Native {
         let mut h = {
             let d0 = self.norm(&y, &y);
             let d1 = self.norm(&k1, &y);
-            let h0 = if d0 < 1e-5 || d1 < 1e-5 {
-                1e-6
-            } else {
-                0.01 * d0 / d1
-            };
+            let h0 = if d0 < 1e-5 || d1 < 1e-5 { 1e-6 } else { 0.01 * d0 / d1 };
             let h0 = h0.min(self.t_final - t);
             let y1 = axpy(&y, h0, |i| k1[i]);
             nfev += 1;
@@ -586,30 +556,20 @@ impl Native {
             let step = (|| {
                 let (k2, _) = self.rhs(a2, &axpy(&y, hs, |i| A21 * k1[i]))?;
                 let (k3, _) = self.rhs(a2, &axpy(&y, hs, |i| A31 * k1[i] + A32 * k2[i]))?;
-                let (k4, _) = self.rhs(
-                    a2,
-                    &axpy(&y, hs, |i| A41 * k1[i] + A42 * k2[i] + A43 * k3[i]),
-                )?;
+                let (k4, _) = self.rhs(a2, &axpy(&y, hs, |i| A41 * k1[i] + A42 * k2[i] + A43 * k3[i]))?;
                 let (k5, _) = self.rhs(
                     a2,
-                    &axpy(&y, hs, |i| {
-                        A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
-                    }),
+                    &axpy(&y, hs, |i| A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]),
                 )?;
                 let (k6, _) = self.rhs(
                     a2,
-                    &axpy(&y, hs, |i| {
-                        A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]
-                    }),
+                    &axpy(&y, hs, |i| A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]),
                 )?;
-                let ynew = axpy(&y, hs, |i| {
-                    B1 * k1[i] + B3 * k3[i] + B4 * k4[i] + B5 * k5[i] + B6 * k6[i]
-                });
+                let ynew = axpy(&y, hs, |i| B1 * k1[i] + B3 * k3[i] + B4 * k4[i] + B5 * k5[i] + B6 * k6[i]);
                 let (k7, aux) = self.rhs(a2, &ynew)?;
                 let mut acc = 0.0;
                 for i in 0..DIM {
-                    let e =
-                        E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i];
+                    let e = E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i];
                     let sc = self.atol + self.rtol * y[i].abs().max(ynew[i].abs());
                     let r = hs * e / sc;
                     acc += r * r;
@@ -619,10 +579,9 @@ impl Native {
             let (reject, cause) = match &step {
                 None => (Some(MIN_FACTOR), Status::SingularBeta),
                 Some((.., err)) if !err.is_finite() => (Some(MIN_FACTOR), Status::Diverged),
-                Some((.., err)) if *err >= 1.0 => (
-                    Some((SAFETY * err.powf(ERR_EXP)).max(MIN_FACTOR)),
-                    Status::StepUnderflow,
-                ),
+                Some((.., err)) if *err >= 1.0 => {
+                    (Some((SAFETY * err.powf(ERR_EXP)).max(MIN_FACTOR)), Status::StepUnderflow)
+                }
                 Some(_) => (None, Status::Ok),
             };
             if let Some(fac) = reject {
@@ -638,11 +597,7 @@ impl Native {
                 continue;
             }
             let (ynew, k7, aux, err) = step.unwrap();
-            let mut factor = if err == 0.0 {
-                MAX_FACTOR
-            } else {
-                (SAFETY * err.powf(ERR_EXP)).min(MAX_FACTOR)
-            };
+            let mut factor = if err == 0.0 { MAX_FACTOR } else { (SAFETY * err.powf(ERR_EXP)).min(MAX_FACTOR) };
             if after_reject {
                 factor = factor.min(1.0);
             }
