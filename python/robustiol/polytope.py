@@ -218,6 +218,73 @@ class UncertainLinearModel:
             Bs.append(B0m + sum((t * b for t, b in zip(corner, Bi)), np.zeros_like(B0m)))
         return cls.from_vertices(As, Bs, W_d=W_d, theta_box=box, parameter_names=parameter_names)
 
+    @classmethod
+    def from_control(
+        cls,
+        systems: Sequence[Any],
+        *,
+        n_inputs: int | None = None,
+        W_d: Any = None,
+        theta_box: Any = None,
+        parameter_names: Sequence[str] | None = None,
+    ) -> "UncertainLinearModel":
+        """Build from python-control state-space models, one per vertex (the inverse of
+        :meth:`to_control`).
+
+        Parameters
+        ----------
+        systems : sequence of N ``control.StateSpace``
+            Continuous-time vertices ż = A_k z + B_k [v; d̃] (their C and D are not used: the
+            design is state feedback on z).
+        n_inputs : int, optional
+            How many of the inputs are the controlled ones v (m); the remaining columns of B
+            are the disturbance weight W_d and must be the same at every vertex. Default: all
+            inputs are v.
+        W_d : (n, n_d) array_like, optional
+            The disturbance weight when the systems carry none (default identity); an error
+            together with disturbance columns in the systems.
+        theta_box, parameter_names : see :meth:`from_vertices`
+
+        Raises
+        ------
+        InvalidInput
+            Not ``StateSpace`` objects, discrete-time ones, shapes that differ between
+            vertices, n_inputs out of range, disturbance columns that differ between vertices
+            or given twice.
+        """
+        try:
+            import control
+        except ImportError:  # pragma: no cover - depends on the environment
+            raise ImportError("UncertainLinearModel.from_control needs python-control: pip install control") from None
+        systems = list(systems) if not isinstance(systems, control.StateSpace) else [systems]
+        if not systems:
+            raise InvalidInput("from_control needs at least one StateSpace vertex")
+        for k, sys in enumerate(systems):
+            if not isinstance(sys, control.StateSpace):
+                raise InvalidInput(f"systems[{k}] is a {type(sys).__name__}, not a control.StateSpace "
+                                   "(convert transfer functions with control.ss first)")
+            if sys.dt not in (0, None):
+                raise InvalidInput(f"systems[{k}] is discrete-time (dt = {sys.dt}); the polytope is continuous-time")
+        n_in = systems[0].ninputs
+        m = n_in if n_inputs is None else n_inputs
+        if not (isinstance(m, (int, np.integer)) and 1 <= m <= n_in):
+            raise InvalidInput(f"n_inputs must be an integer in 1..{n_in} (the systems' inputs), got {n_inputs!r}")
+        A = [np.asarray(sys.A, dtype=float) for sys in systems]
+        B_all = [np.asarray(sys.B, dtype=float) for sys in systems]
+        for k, b in enumerate(B_all):
+            if b.shape != B_all[0].shape:
+                raise InvalidInput(f"systems[{k}] has B of shape {b.shape}, systems[0] {B_all[0].shape}")
+        wd = W_d
+        if m < n_in:
+            cols = [b[:, m:] for b in B_all]
+            if any(not np.array_equal(c, cols[0]) for c in cols):
+                raise InvalidInput(f"the disturbance columns B[:, {m}:] differ between vertices; W_d must be common")
+            if W_d is not None:
+                raise InvalidInput(f"W_d given and the systems have {n_in - m} disturbance inputs: give one of them")
+            wd = cols[0]
+        return cls.from_vertices(A, [b[:, :m] for b in B_all], W_d=wd, theta_box=theta_box,
+                                 parameter_names=parameter_names)
+
     # ----------------------------------------------------------------- properties
     @property
     def n(self) -> int:

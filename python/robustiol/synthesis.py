@@ -463,6 +463,44 @@ class Design:
         """
         return self.plant.A(theta) + self.plant.B(theta) @ self.K
 
+    def to_control(self, channel: str = "hinf") -> list[Any]:
+        """The closed loop at every vertex as python-control ``StateSpace`` models (for
+        ``control.step_response``, ``bode``, ``margin``, ``poles`` …).
+
+        Parameters
+        ----------
+        channel : {"hinf", "h2", "state"}
+            Which closed loop, with A_cl = A_k + B_k K at vertex k (eq. 21's outer loop on the
+            polytope) and the design's channels (:attr:`channels`):
+
+            * ``"hinf"``: w → z∞, (A_cl, B1, C1 + D12 K, D11), whose H∞ norm :attr:`gamma`
+              bounds;
+            * ``"h2"``: w → z2, (A_cl, B1, C2 + D22 K, 0), whose H2 norm :attr:`nu` bounds;
+            * ``"state"``: d̃ → z, (A_cl, W_d, I, 0).
+
+        Returns
+        -------
+        list of N control.StateSpace, in the order of ``plant.A_vertices``.
+        """
+        try:
+            import control
+        except ImportError:  # pragma: no cover - depends on the environment
+            raise ImportError("Design.to_control needs python-control: pip install control") from None
+        if channel not in ("hinf", "h2", "state"):
+            raise InvalidInput(f"channel must be 'hinf', 'h2' or 'state', got {channel!r}")
+        out = []
+        for A, B, ch in zip(self.plant.A_vertices, self.plant.B_vertices, self.channels):
+            Acl = A + B @ self.K
+            if channel == "hinf":
+                out.append(control.ss(Acl, ch["B1"], ch["C1"] + ch["D12"] @ self.K, ch["D11"]))
+            elif channel == "h2":
+                C = ch["C2"] + ch["D22"] @ self.K
+                out.append(control.ss(Acl, ch["B1"], C, np.zeros((C.shape[0], ch["B1"].shape[1]))))
+            else:
+                n = Acl.shape[0]
+                out.append(control.ss(Acl, self.plant.W_d, np.eye(n), np.zeros((n, self.plant.n_d))))
+        return out
+
     def summary(self) -> str:
         """A readable report of the design and of its verification."""
         v = self.verification
