@@ -1,11 +1,16 @@
-"""python-control interoperability: polytopes from ``StateSpace`` vertices, and a design's
-closed loop per vertex as ``StateSpace`` — checked against python-control's own functions."""
+"""Interoperability: polytopes from python-control ``StateSpace`` vertices and a design's closed
+loop per vertex as ``StateSpace`` (checked against python-control's own functions), and designs
+saved to and loaded from JSON files (verified again on load, malformed files refused)."""
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pytest
 
+import robustiol
+import robustiol.polytope
 from robustiol import UncertainLinearModel, synthesize
 from robustiol import regions as R
 from robustiol.errors import InvalidInput
@@ -101,3 +106,74 @@ def test_certified_norms_bound_python_controls(design):
 def test_to_control_channel_is_validated(design):
     with pytest.raises(InvalidInput, match="channel"):
         design.to_control("z")
+
+
+# --------------------------------------------------------------------- design files (JSON)
+def test_design_round_trips_through_json_and_is_verified_again(design, tmp_path):
+    path = tmp_path / "design.json"
+    design.save(path)
+    back = robustiol.Design.load(path)
+    np.testing.assert_array_equal(back.K, design.K)
+    np.testing.assert_array_equal(back.X, design.X)
+    np.testing.assert_array_equal(back.plant.A_vertices, design.plant.A_vertices)
+    np.testing.assert_array_equal(back.plant.W_d, design.plant.W_d)
+    assert repr(back.region) == repr(design.region)
+    assert back.objective == design.objective and back.solver == design.solver
+    # Certified again from the file's K and X: the same bounds, the same verdict.
+    assert back.verification.passed
+    assert back.gamma == design.gamma and back.nu == design.nu
+    for a, b in zip(back.channels, design.channels):
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_an_edited_design_file_is_not_trusted(design, tmp_path):
+    path = tmp_path / "design.json"
+    design.save(path)
+    doc = json.loads(path.read_text())
+    doc["K"] = (0.2 * np.asarray(doc["K"])).tolist()   # a weaker gain: its poles leave the region
+    doc["certified"]["gamma"] = 1e-3                    # a claim the file cannot make
+    path.write_text(json.dumps(doc))
+    back = robustiol.Design.load(path)
+    assert not back.verification.passed
+    assert back.gamma != 1e-3
+
+
+def test_integral_designs_round_trip(tmp_path):
+    plant = robustiol.polytope.with_integral_action(_plant(), C=np.eye(3)[:1])
+    d = synthesize(plant, region=R.HalfPlane(0.1))
+    d.save(tmp_path / "d.json")
+    back = robustiol.Design.load(tmp_path / "d.json")
+    assert isinstance(back.plant, robustiol.polytope.IntegralAugmented)
+    np.testing.assert_array_equal(back.plant.C, d.plant.C)
+    np.testing.assert_array_equal(back.K_i, d.K_i)
+    assert back.verification.passed and back.gamma == d.gamma
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda d: d.update(format="something"), "not a robustiol design file"),
+    (lambda d: d.update(version=2), "version 2"),
+    (lambda d: d.pop("K"), "missing \\['K'\\]"),
+    (lambda d: d.update(K=[[1.0, 2.0]]), "do not fit the plant"),
+    (lambda d: d.update(solver_time="fast"), "solver_time must be a finite number"),
+    (lambda d: d.update(objective="best"), "objective must be one of"),
+    (lambda d: d.update(region=[{"kind": "Ellipse", "a": 1.0}]), "unknown kind 'Ellipse'"),
+    (lambda d: d.update(region=[{"kind": "Disk", "center": -3.0}]), "exactly the keys"),
+    (lambda d: d["plant"].update(A_vertices=3), "must be a list of matrices"),
+    (lambda d: d["plant"].update(W_d=[[float("nan")]]), "non-finite"),
+    (lambda d: d.update(channels=[]), "one per vertex"),
+])
+def test_malformed_design_files_are_refused_naming_the_entry(design, tmp_path, edit, match):
+    path = tmp_path / "design.json"
+    design.save(path)
+    doc = json.loads(path.read_text())
+    edit(doc)
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InvalidInput, match=match):
+        robustiol.Design.load(path)
+
+
+def test_not_a_json_file(tmp_path):
+    (tmp_path / "x.json").write_bytes(b"\x00\xff not json")
+    with pytest.raises(InvalidInput, match="cannot read a design"):
+        robustiol.Design.load(tmp_path / "x.json")

@@ -20,7 +20,7 @@ import numpy as np
 from .errors import InvalidInput
 
 __all__ = ["UncertainLinearModel", "IntegralAugmented", "with_integral_action", "MAX_VERTICES", "synthesis_cost",
-           "check_vertex_count"]
+           "check_vertex_count", "plant_to_dict", "plant_from_dict"]
 
 #: More vertices than this are refused before they are enumerated or synthesized over
 #: (``max_vertices=`` raises the limit).
@@ -512,4 +512,48 @@ def with_integral_action(plant: UncertainLinearModel, C: Any = None) -> Integral
     return IntegralAugmented(
         A_vertices=Aa, B_vertices=Ba, W_d=Wd, theta_box=plant.theta_box, parameter_names=plant.parameter_names,
         base=plant, C=C, lin=lin, op=getattr(plant, "op", None), box_models=bm,
+    )
+
+
+def plant_to_dict(plant: UncertainLinearModel) -> dict[str, Any]:
+    """A polytope as JSON-ready data: its vertices, W_d, box and parameter names (an
+    :class:`IntegralAugmented` one as its base and C). Only the polytope is saved: a
+    characterized plant's symbolic model, inner loop and box models are not."""
+    if isinstance(plant, IntegralAugmented):
+        return {"kind": "IntegralAugmented", "base": plant_to_dict(plant.base), "C": np.asarray(plant.C).tolist()}
+    if not isinstance(plant, UncertainLinearModel):
+        raise InvalidInput(f"plant must be an UncertainLinearModel, got {type(plant).__name__}")
+    return {
+        "kind": "UncertainLinearModel",
+        "A_vertices": plant.A_vertices.tolist(),
+        "B_vertices": plant.B_vertices.tolist(),
+        "W_d": plant.W_d.tolist(),
+        "theta_box": None if plant.theta_box is None else plant.theta_box.tolist(),
+        "parameter_names": list(plant.parameter_names),
+    }
+
+
+def plant_from_dict(data: Any) -> UncertainLinearModel:
+    """The polytope :func:`plant_to_dict` saved, validated as :meth:`UncertainLinearModel.from_vertices`
+    validates its arguments."""
+    kind = data.get("kind") if isinstance(data, dict) else None
+    if kind == "IntegralAugmented":
+        if set(data) != {"kind", "base", "C"}:
+            raise InvalidInput(f"a saved IntegralAugmented plant has the keys base and C, got {sorted(data)}")
+        return with_integral_action(plant_from_dict(data["base"]), data["C"])
+    if kind != "UncertainLinearModel":
+        raise InvalidInput(f"a saved plant's kind must be 'UncertainLinearModel' or 'IntegralAugmented', got {kind!r}")
+    keys = {"kind", "A_vertices", "B_vertices", "W_d", "theta_box", "parameter_names"}
+    if set(data) != keys:
+        raise InvalidInput(f"a saved plant has exactly the keys {sorted(keys)}, got {sorted(data)}")
+    for key in ("A_vertices", "B_vertices"):
+        if not isinstance(data[key], list):
+            raise InvalidInput(f"a saved plant's {key} must be a list of matrices, got {type(data[key]).__name__}")
+    names = data["parameter_names"]
+    if not (isinstance(names, list) and all(isinstance(nm, str) for nm in names)):
+        raise InvalidInput(f"a saved plant's parameter_names must be a list of strings, got {names!r}")
+    return UncertainLinearModel.from_vertices(
+        [_matrix(a, f"A_vertices[{k}]") for k, a in enumerate(data["A_vertices"])],
+        [_matrix(b, f"B_vertices[{k}]") for k, b in enumerate(data["B_vertices"])],
+        W_d=data["W_d"], theta_box=data["theta_box"], parameter_names=names or None,
     )

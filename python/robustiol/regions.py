@@ -31,7 +31,7 @@ and only if it contains no real point; :meth:`Region.real_interval` gives that e
 from __future__ import annotations
 
 import math
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -46,6 +46,8 @@ __all__ = [
     "HorizontalStrip",
     "Intersection",
     "as_region",
+    "region_to_dict",
+    "region_from_dict",
 ]
 
 
@@ -352,3 +354,48 @@ def as_region(region: Region | Sequence[Region] | None) -> Region | None:
             "relax a bound so they overlap"
         )
     return r
+
+
+#: The constructor parameters of each elementary region, as saved by :func:`region_to_dict`.
+_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "HalfPlane": ("alpha",),
+    "Disk": ("center", "radius"),
+    "ConicSector": ("half_angle",),
+    "VerticalStrip": ("low", "high"),
+    "HorizontalStrip": ("omega",),
+}
+
+
+def region_to_dict(region: Region | None) -> list[dict[str, Any]] | None:
+    """A region as JSON-ready data: the list of its elementary parts, each
+    ``{"kind": "Disk", "center": -3.0, "radius": 8.0}`` (None for no region)."""
+    if region is None:
+        return None
+    out = []
+    for part in region.parts:
+        kind = type(part).__name__
+        if kind not in _PARAMETERS:
+            raise InvalidInput(f"cannot save a region of type {kind}")
+        out.append({"kind": kind, **{k: float(getattr(part, k)) for k in _PARAMETERS[kind]}})
+    return out
+
+
+def region_from_dict(data: Any) -> Region | None:
+    """The region :func:`region_to_dict` saved (validated: known kinds, the parameters each
+    needs, finite numbers; the constructors check their ranges)."""
+    if data is None:
+        return None
+    if not isinstance(data, list) or not data:
+        raise InvalidInput(f"a saved region must be a non-empty list of parts, got {data!r}")
+    classes = {"HalfPlane": HalfPlane, "Disk": Disk, "ConicSector": ConicSector, "VerticalStrip": VerticalStrip,
+               "HorizontalStrip": HorizontalStrip}
+    parts: list[Region] = []
+    for i, d in enumerate(data):
+        kind = d.get("kind") if isinstance(d, dict) else None
+        if kind not in classes:
+            raise InvalidInput(f"region part {i}: unknown kind {kind!r}; expected one of {sorted(classes)}")
+        want = set(_PARAMETERS[kind]) | {"kind"}
+        if set(d) != want:
+            raise InvalidInput(f"region part {i} ({kind}) must have exactly the keys {sorted(want)}, got {sorted(d)}")
+        parts.append(classes[kind](*(d[k] for k in _PARAMETERS[kind])))
+    return parts[0] if len(parts) == 1 else Intersection(parts)

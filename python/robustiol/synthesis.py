@@ -89,11 +89,14 @@ scale by w, the argmin does not).
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import os
 import time
 import warnings
-import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -101,9 +104,10 @@ import numpy as np
 from .analysis import h2_norm, hinf_norm
 from . import checks
 from .errors import InfeasibleDesign, InvalidInput
-from .regions import Region, as_region
+from .regions import Region, as_region, region_from_dict, region_to_dict
 from .iolin import require_minimum_phase
-from .polytope import MAX_VERTICES, IntegralAugmented, UncertainLinearModel, check_vertex_count, with_integral_action
+from .polytope import (MAX_VERTICES, IntegralAugmented, UncertainLinearModel, check_vertex_count, plant_from_dict,
+                       plant_to_dict, with_integral_action)
 
 __all__ = ["synthesize", "verify", "Design", "Verification", "VertexCheck", "Certificate", "OBJECTIVES", "SOLVERS"]
 
@@ -111,6 +115,9 @@ OBJECTIVES: tuple[str, ...] = ("mixed", "hinf", "h2", "poles")
 #: cvxpy solver name → the pip package that provides it
 SOLVERS: dict[str, str] = {"CLARABEL": "clarabel", "SCS": "scs", "CVXOPT": "cvxopt"}
 CHANNELS: tuple[str, ...] = ("B1", "C1", "D11", "D12", "C2", "D22")
+#: The ``format`` and ``version`` of the JSON files :meth:`Design.save` writes.
+DESIGN_FORMAT = "robustiol.design"
+DESIGN_VERSION = 1
 
 _DEFAULT_MARGIN = 1e-7
 #: relative tolerance of "true norm ≤ certified bound" (two independent computations)
@@ -500,6 +507,114 @@ class Design:
                 n = Acl.shape[0]
                 out.append(control.ss(Acl, self.plant.W_d, np.eye(n), np.zeros((n, self.plant.n_d))))
         return out
+
+    def save(self, path: Any) -> None:
+        """Writes the design to a JSON file (format ``robustiol.design``, version 1).
+
+        The file holds K, the solver's X, Y, Q, γ and ν (and its status, times and caps), the
+        objective, the pole region (its elementary parts), the channels per vertex and the
+        plant as its polytope (vertices, W_d, box, parameter names; integral action as the base
+        and C: :func:`robustiol.polytope.plant_to_dict`). Numbers are written exactly
+        (shortest round-trip decimals). A characterized plant's symbolic model and box models
+        are not saved; load the design and re-characterize the model to simulate it.
+        """
+        doc = {
+            "format": DESIGN_FORMAT,
+            "version": DESIGN_VERSION,
+            "K": self.K.tolist(),
+            "X": self.X.tolist(),
+            "Y": self.Y.tolist(),
+            "Q": None if self.Q is None else np.asarray(self.Q).tolist(),
+            "objective": self.objective,
+            "region": region_to_dict(self.region),
+            "plant": plant_to_dict(self.plant),
+            "channels": [{k: np.asarray(v).tolist() for k, v in ch.items()} for ch in self.channels],
+            "solver": self.solver,
+            "status": self.status,
+            "solver_time": self.solver_time,
+            "verify_time": self.verify_time,
+            "gamma_solver": self.gamma_solver,
+            "nu_solver": self.nu_solver,
+            "hinf_cap": self.hinf_cap,
+            "h2_cap": self.h2_cap,
+            # What this design certified when saved; load() certifies again and reports that.
+            "certified": {"gamma": self.gamma, "nu": self.nu},
+        }
+        text = json.dumps(doc, allow_nan=False, indent=1)
+        tmp = Path(str(path) + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Any) -> "Design":
+        """Reads a design :meth:`save` wrote, and verifies it again.
+
+        Nothing numerical is trusted from the file: the plant, region and channels are
+        validated as their constructors validate them, and the returned design's
+        :attr:`verification`, :attr:`gamma` and :attr:`nu` are those of :func:`verify` on the
+        loaded K, X and solver values (as when it was designed, without the box check of a
+        characterized plant, whose models are not saved).
+
+        Raises
+        ------
+        InvalidInput
+            Not a robustiol design file, another version, a missing or malformed entry (the
+            message names it), or matrices whose shapes do not fit together.
+        """
+        try:
+            doc = json.loads(Path(path).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InvalidInput(f"cannot read a design from {path}: {exc}") from None
+        if not isinstance(doc, dict) or doc.get("format") != DESIGN_FORMAT:
+            raise InvalidInput(f"{path} is not a robustiol design file (no \"format\": \"{DESIGN_FORMAT}\")")
+        if doc.get("version") != DESIGN_VERSION:
+            raise InvalidInput(f"{path}: design file version {doc.get('version')!r}; this robustiol reads version {DESIGN_VERSION}")
+        keys = {"format", "version", "K", "X", "Y", "Q", "objective", "region", "plant", "channels", "solver", "status",
+                "solver_time", "verify_time", "gamma_solver", "nu_solver", "hinf_cap", "h2_cap", "certified"}
+        if set(doc) != keys:
+            raise InvalidInput(f"{path}: a design file has exactly the keys {sorted(keys)}; "
+                               f"missing {sorted(keys - set(doc))}, unknown {sorted(set(doc) - keys)}")
+
+        def number(key: str, optional: bool = True) -> float | None:
+            v = doc[key]
+            if v is None and optional:
+                return None
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InvalidInput(f"{path}: {key} must be a finite number{' or null' if optional else ''}, got {v!r}")
+            return float(v)
+
+        def text(key: str) -> str:
+            if not isinstance(doc[key], str):
+                raise InvalidInput(f"{path}: {key} must be a string, got {doc[key]!r}")
+            return doc[key]
+
+        plant = plant_from_dict(doc["plant"])
+        n_all = plant.n
+        K = _mat(doc["K"], "K")
+        X = _mat(doc["X"], "X")
+        Y = _mat(doc["Y"], "Y")
+        Q = None if doc["Q"] is None else _mat(doc["Q"], "Q")
+        if K.shape != (plant.m, n_all) or X.shape != (n_all, n_all) or Y.shape != K.shape:
+            raise InvalidInput(f"{path}: K {K.shape}, X {X.shape}, Y {Y.shape} do not fit the plant "
+                               f"(m = {plant.m}, n = {n_all})")
+        chans = doc["channels"]
+        if not isinstance(chans, list) or len(chans) != plant.n_vertices:
+            raise InvalidInput(f"{path}: channels must be a list of {plant.n_vertices} entries (one per vertex)")
+        if any(not isinstance(ch, dict) for ch in chans):
+            raise InvalidInput(f"{path}: every channels entry must be an object of matrices")
+        channels = _channels(plant, {k: [ch.get(k) for ch in chans] for k in CHANNELS})
+        objective = text("objective")
+        if objective not in OBJECTIVES:
+            raise InvalidInput(f"{path}: objective must be one of {OBJECTIVES}, got {objective!r}")
+        d = cls(
+            K=K, gamma=None, nu=None, X=X, Y=Y, Q=Q, objective=objective, region=region_from_dict(doc["region"]),
+            plant=plant, channels=channels, solver=text("solver"), status=text("status"),
+            solver_time=number("solver_time", optional=False) or 0.0, verification=None,  # type: ignore[arg-type]
+            gamma_solver=number("gamma_solver"), nu_solver=number("nu_solver"), hinf_cap=number("hinf_cap"),
+            h2_cap=number("h2_cap"), verify_time=number("verify_time", optional=False) or 0.0,
+        )
+        ver = verify(d)
+        return dataclasses.replace(d, verification=ver, gamma=ver.gamma, nu=ver.nu)
 
     def summary(self) -> str:
         """A readable report of the design and of its verification."""
