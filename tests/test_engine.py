@@ -767,6 +767,8 @@ def test_cancel_while_sweeping(compiled):
 
 
 KEYBOARD_INTERRUPT = """
+import signal as _signal
+_signal.signal(_signal.SIGINT, _signal.default_int_handler)  # even if the runner ignores SIGINT
 import os, signal, sys, threading, time
 import numpy as np
 from robustiol import _core

@@ -47,9 +47,14 @@ def sim():
     return lin.simulator(2.0)
 
 
+SIGINT_DEFAULT = "import signal as _signal\n_signal.signal(_signal.SIGINT, _signal.default_int_handler)\n"
+
+
 def _python(code: str, tmp_path: Path, name: str) -> list[str]:
     script = tmp_path / f"{name}.py"
-    script.write_text(textwrap.dedent(code))
+    # Python keeps SIGINT ignored when its parent ignored it (nohup, a background job without
+    # job control): restore the default handler, so that the Ctrl-C tests test the program.
+    script.write_text(SIGINT_DEFAULT + textwrap.dedent(code))
     return [sys.executable, str(script)]
 
 

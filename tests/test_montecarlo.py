@@ -392,6 +392,8 @@ def test_shards_accept_unaligned_arrays(sim, reference):
 
 
 SIGINT_RUN = """
+import signal as _signal
+_signal.signal(_signal.SIGINT, _signal.default_int_handler)  # even if the runner ignores SIGINT
 import sys, time, os
 from robustiol import montecarlo
 from robustiol.examples import cstr
