@@ -473,6 +473,12 @@ class ClosedLoop:
         name = f"{self.lin.model.name!r}, " if self.lin.model.name else ""
         return f"ClosedLoop({name}r={self.lin.relative_degrees}, K={self.K.tolist()})"
 
+    def save(self, path: Any) -> None:
+        """Writes this loop's simulator to a JSON file (:meth:`Simulator.save`); read it back
+        with ``robustiol.Simulator.load(path)`` (the compiled tape and the settings: the
+        symbolic model stays in the code that built the loop)."""
+        self.simulator.save(path)
+
     @property
     def parameters(self) -> Any:
         """The model's :class:`~robustiol.parameters.ParameterSpace` (θ names, θ_o, box)."""

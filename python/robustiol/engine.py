@@ -19,14 +19,18 @@ What the engine reports is described once, in the Rust core, and read here:
 
 from __future__ import annotations
 
+import base64
+import json
+import os
 import threading
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from . import _core, checks
-from .compile import PLANT_SUFFIX, ClosedLoopTape
+from .compile import PLANT_SUFFIX, ClosedLoopTape, Tape
 from .errors import Interrupted, InvalidInput
 from .parameters import ParameterSpace
 from .signals import CompiledSignals
@@ -727,6 +731,111 @@ class Simulator:
         # Plain data travels (to Dask workers, say); the engine object is rebuilt there.
         return (_rebuild_simulator, (self.compiled, self.arguments))
 
+    def save(self, path: Any) -> None:
+        """Writes the simulator to a JSON file (format ``robustiol.simulator``, version 1).
+
+        The file holds the compiled closed loop — the tape in the engine's byte format
+        (base64) with its slot and output names, n, m, p, r and the default constants — and
+        every setting this simulator was built with: K, z_ref, y_ref, u_ref, θ_o (as
+        ``theta_nominal``: a :class:`~robustiol.parameters.ParameterSpace`'s box is not
+        saved), K_i, K_aw, the limits (±inf written as the strings ``"inf"``, ``"-inf"``), the
+        settling band, the constants, the carried integrals, T_s, the delay and the code path.
+        Loops on an estimator or with signals are not saved yet (an error says so).
+        """
+        c = self.compiled
+        if c.sensor_tape is not None or c.observer or self.signals is not None or self.arguments.get("estimator"):
+            raise InvalidInput("Simulator.save does not save loops with sensors, an estimator or signals yet")
+        a = self.arguments
+        doc = {
+            "format": SIMULATOR_FORMAT,
+            "version": SIMULATOR_VERSION,
+            "compiled": {
+                "tape": base64.b64encode(c.tape.to_bytes()).decode("ascii"),
+                "slots": list(c.tape.slots), "outputs": list(c.tape.outputs),
+                "n": c.n, "m": c.m, "p": c.p, "r": c.r,
+                "states": list(c.states), "parameters": list(c.parameters), "constants": list(c.constants),
+                "constant_values": [float(v) for v in c.constant_values],
+            },
+            "settings": {
+                "K": _json_array(self.K), "z_ref": _json_array(self.z_ref), "y_ref": _json_array(self.y_ref),
+                "u_ref": _json_array(self.u_ref), "theta_nominal": _json_array(self.theta_nominal),
+                "Ki": _json_array(self.Ki), "K_aw": _json_array(self.K_aw),
+                **{k: _json_array(self._limits[k]) for k in ("u_min", "u_max", "x_min", "x_max")},
+                "settle_rel": float(self.settle_rel), "settle_abs": _json_array(self._settle_abs),
+                "constants": {k: float(v) for k, v in zip(c.constants, self.constants)},
+                "quadratures": list(self.quadratures),
+                "sample_time": _json_array(a.get("sample_time")), "delay": bool(a.get("delay")),
+                "discrete_integral": bool(a.get("discrete_integral")), "codegen": a.get("codegen"),
+            },
+        }
+        text = json.dumps(doc, allow_nan=False, indent=1)
+        tmp = Path(str(path) + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Any) -> "Simulator":
+        """Reads a simulator :meth:`save` wrote. The tape is validated by the engine as any
+        program it is handed (opcodes, indices, read-before-write), and the settings as the
+        constructor validates them, so a corrupted or edited file gets an error, never a crash.
+
+        Raises
+        ------
+        InvalidInput
+            Not a robustiol simulator file, another version, missing or unknown entries, or
+            settings the constructor refuses.
+        InvalidProgram
+            A tape the engine refuses.
+        """
+        try:
+            doc = json.loads(Path(path).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InvalidInput(f"cannot read a simulator from {path}: {exc}") from None
+        if not isinstance(doc, dict) or doc.get("format") != SIMULATOR_FORMAT:
+            raise InvalidInput(f"{path} is not a robustiol simulator file (no \"format\": \"{SIMULATOR_FORMAT}\")")
+        if doc.get("version") != SIMULATOR_VERSION:
+            raise InvalidInput(f"{path}: simulator file version {doc.get('version')!r}; this robustiol reads "
+                               f"version {SIMULATOR_VERSION}")
+        if set(doc) != {"format", "version", "compiled", "settings"}:
+            raise InvalidInput(f"{path}: a simulator file has the keys format, version, compiled, settings; got {sorted(doc)}")
+        comp, sett = doc["compiled"], doc["settings"]
+        want_c = {"tape", "slots", "outputs", "n", "m", "p", "r", "states", "parameters", "constants", "constant_values"}
+        want_s = {"K", "z_ref", "y_ref", "u_ref", "theta_nominal", "Ki", "K_aw", "u_min", "u_max", "x_min", "x_max",
+                  "settle_rel", "settle_abs", "constants", "quadratures", "sample_time", "delay", "discrete_integral",
+                  "codegen"}
+        for what, d, want in (("compiled", comp, want_c), ("settings", sett, want_s)):
+            if not isinstance(d, dict) or set(d) != want:
+                got = sorted(d) if isinstance(d, dict) else type(d).__name__
+                raise InvalidInput(f"{path}: {what} must have exactly the keys {sorted(want)}, got {got}")
+        try:
+            code = base64.b64decode(comp["tape"], validate=True)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"{path}: compiled.tape is not base64: {exc}") from None
+        for key in ("n", "m", "p", "r"):
+            if isinstance(comp[key], bool) or not isinstance(comp[key], int):
+                raise InvalidInput(f"{path}: compiled.{key} must be an integer, got {comp[key]!r}")
+        for key in ("slots", "outputs", "states", "parameters", "constants"):
+            if not (isinstance(comp[key], list) and all(isinstance(v, str) for v in comp[key])):
+                raise InvalidInput(f"{path}: compiled.{key} must be a list of strings")
+        tape = Tape.from_bytes(code, comp["slots"], comp["outputs"])
+        compiled = ClosedLoopTape(
+            tape=tape, n=comp["n"], m=comp["m"], p=comp["p"], r=comp["r"], states=tuple(comp["states"]),
+            parameters=tuple(comp["parameters"]), constants=tuple(comp["constants"]),
+            constant_values=tuple(np.atleast_1d(_from_json(comp["constant_values"] or [], "compiled.constant_values",
+                                                            path)).tolist()),
+        )
+        if tape.n_slots != compiled.n + compiled.p + len(compiled.constants) or tape.n_outputs != (
+            compiled.n + compiled.n * compiled.m + 2 * compiled.m + compiled.m * compiled.m + compiled.r
+        ):
+            raise InvalidInput(f"{path}: the tape's {tape.n_slots} slots and {tape.n_outputs} outputs do not fit "
+                               f"n = {compiled.n}, m = {compiled.m}, p = {compiled.p}, r = {compiled.r}")
+        kw = {k: _from_json(sett[k], f"settings.{k}", path) for k in want_s - {"constants", "quadratures", "delay",
+                                                                               "discrete_integral", "codegen"}}
+        if not isinstance(sett["constants"], dict):
+            raise InvalidInput(f"{path}: settings.constants must be an object name → value")
+        return cls(compiled, constants=sett["constants"], quadratures=sett["quadratures"], delay=bool(sett["delay"]),
+                   discrete_integral=bool(sett["discrete_integral"]), codegen=sett["codegen"], **kw)
+
     @property
     def engine(self) -> _core.ClosedLoopEngine:
         """The engine object (for advanced use)."""
@@ -956,6 +1065,45 @@ def _with_scenario(space: ParameterSpace, signals: CompiledSignals) -> Parameter
     low = np.concatenate([space.low, [u.low for u in sc]])
     high = np.concatenate([space.high, [u.high for u in sc]])
     return ParameterSpace(symbols, nominal, low, high)
+
+
+#: The ``format`` and ``version`` of the JSON files :meth:`Simulator.save` writes.
+SIMULATOR_FORMAT = "robustiol.simulator"
+SIMULATOR_VERSION = 1
+
+
+def _json_array(v: Any) -> Any:
+    """Numbers and arrays as JSON data, ±inf as the strings "inf" and "-inf" (None stays)."""
+    if v is None:
+        return None
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInput(f"cannot save {v!r} (not numbers)") from None
+    if np.isnan(a).any():
+        raise InvalidInput("cannot save NaN")
+    out = np.where(np.isposinf(a), "inf", np.where(np.isneginf(a), "-inf", a.astype(object))).tolist()
+    return out
+
+
+def _from_json(v: Any, what: str, path: Any) -> Any:
+    """The inverse of :func:`_json_array`: numbers (or "inf", "-inf") in nested lists → a float
+    array, a scalar → a float, None → None."""
+    if v is None:
+        return None
+
+    def num(x: Any) -> float:
+        if x in ("inf", "-inf"):
+            return float(x)
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise InvalidInput(f"{path}: {what} holds {x!r}, not a number")
+        return float(x)
+
+    def walk(x: Any) -> Any:
+        return [walk(e) for e in x] if isinstance(x, list) else num(x)
+
+    w = walk(v)
+    return np.asarray(w, dtype=float) if isinstance(w, list) else w
 
 
 def _rebuild_simulator(compiled: ClosedLoopTape, kwargs: dict[str, Any]) -> Simulator:
