@@ -13,14 +13,16 @@
 
 from __future__ import annotations
 
+import json
 import math
 import numbers
 import os
+from pathlib import Path
 from typing import Any
 
 from .errors import InvalidInput
 
-__all__ = ["MAX_THREADS_PER_CORE", "cores", "integer", "number", "threads", "flag"]
+__all__ = ["MAX_THREADS_PER_CORE", "cores", "integer", "number", "threads", "flag", "read_json_file", "write_json_file"]
 
 #: Thread counts above this many per core are refused (they only cost thread start-up).
 MAX_THREADS_PER_CORE = 16
@@ -108,3 +110,26 @@ def vector(v: Any, name: str) -> "np.ndarray":
     if not np.isfinite(a).all():
         raise InvalidInput(f"{name} has non-finite entries at {np.flatnonzero(~np.isfinite(a)).tolist()}")
     return a
+
+
+def write_json_file(path: Any, doc: Any) -> None:
+    """Writes ``doc`` as JSON (finite numbers only, written exactly) to ``path`` atomically:
+    a temporary file beside it, then a rename, so a crash never leaves half a file."""
+    text = json.dumps(doc, allow_nan=False, indent=1)
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def read_json_file(path: Any, what: str, fmt: str, version: int) -> dict[str, Any]:
+    """The JSON object in ``path``, checked to be a ``what`` file: its ``format`` is ``fmt`` and
+    its ``version`` is ``version`` (else :class:`~robustiol.errors.InvalidInput` saying which)."""
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InvalidInput(f"cannot read a {what} from {path}: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        raise InvalidInput(f'{path} is not a robustiol {what} file (no "format": "{fmt}")')
+    if doc.get("version") != version:
+        raise InvalidInput(f"{path}: {what} file version {doc.get('version')!r}; this robustiol reads version {version}")
+    return doc

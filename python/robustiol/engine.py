@@ -20,11 +20,8 @@ What the engine reports is described once, in the Rust core, and read here:
 from __future__ import annotations
 
 import base64
-import json
-import os
 import threading
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -768,10 +765,7 @@ class Simulator:
                 "discrete_integral": bool(a.get("discrete_integral")), "codegen": a.get("codegen"),
             },
         }
-        text = json.dumps(doc, allow_nan=False, indent=1)
-        tmp = Path(str(path) + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
+        checks.write_json_file(path, doc)
 
     @classmethod
     def load(cls, path: Any) -> "Simulator":
@@ -787,15 +781,7 @@ class Simulator:
         InvalidProgram
             A tape the engine refuses.
         """
-        try:
-            doc = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InvalidInput(f"cannot read a simulator from {path}: {exc}") from None
-        if not isinstance(doc, dict) or doc.get("format") != SIMULATOR_FORMAT:
-            raise InvalidInput(f"{path} is not a robustiol simulator file (no \"format\": \"{SIMULATOR_FORMAT}\")")
-        if doc.get("version") != SIMULATOR_VERSION:
-            raise InvalidInput(f"{path}: simulator file version {doc.get('version')!r}; this robustiol reads "
-                               f"version {SIMULATOR_VERSION}")
+        doc = checks.read_json_file(path, "simulator", SIMULATOR_FORMAT, SIMULATOR_VERSION)
         if set(doc) != {"format", "version", "compiled", "settings"}:
             raise InvalidInput(f"{path}: a simulator file has the keys format, version, compiled, settings; got {sorted(doc)}")
         comp, sett = doc["compiled"], doc["settings"]

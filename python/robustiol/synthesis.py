@@ -90,13 +90,10 @@ scale by w, the argmin does not).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import os
 import time
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -540,10 +537,7 @@ class Design:
             # What this design certified when saved; load() certifies again and reports that.
             "certified": {"gamma": self.gamma, "nu": self.nu},
         }
-        text = json.dumps(doc, allow_nan=False, indent=1)
-        tmp = Path(str(path) + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
+        checks.write_json_file(path, doc)
 
     @classmethod
     def load(cls, path: Any) -> "Design":
@@ -561,14 +555,7 @@ class Design:
             Not a robustiol design file, another version, a missing or malformed entry (the
             message names it), or matrices whose shapes do not fit together.
         """
-        try:
-            doc = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InvalidInput(f"cannot read a design from {path}: {exc}") from None
-        if not isinstance(doc, dict) or doc.get("format") != DESIGN_FORMAT:
-            raise InvalidInput(f"{path} is not a robustiol design file (no \"format\": \"{DESIGN_FORMAT}\")")
-        if doc.get("version") != DESIGN_VERSION:
-            raise InvalidInput(f"{path}: design file version {doc.get('version')!r}; this robustiol reads version {DESIGN_VERSION}")
+        doc = checks.read_json_file(path, "design", DESIGN_FORMAT, DESIGN_VERSION)
         keys = {"format", "version", "K", "X", "Y", "Q", "objective", "region", "plant", "channels", "solver", "status",
                 "solver_time", "verify_time", "gamma_solver", "nu_solver", "hinf_cap", "h2_cap", "certified"}
         if set(doc) != keys:
