@@ -197,6 +197,17 @@ class Tape:
             )
         ]
 
+    def constant_values(self) -> list[float]:
+        """The program's constant pool (what ``const`` instructions read by index)."""
+        n_consts = _HEADER.unpack_from(self.code)[5]
+        return list(struct.unpack_from(f"<{n_consts}d", self.code, _HEADER.size))
+
+    def output_registers(self) -> list[int]:
+        """The register each output is read from, in output order."""
+        _, _, _, _, _, n_consts, n_instrs, n_outputs = _HEADER.unpack_from(self.code)
+        base = _HEADER.size + 8 * n_consts + _INSTR.size * n_instrs
+        return list(struct.unpack_from(f"<{n_outputs}I", self.code, base))
+
     def __repr__(self) -> str:
         return (
             f"Tape(slots={len(self.slots) or self.n_slots}, outputs={self.n_outputs}, "

@@ -36,10 +36,6 @@ from .errors import InvalidInput
 
 __all__ = ["export_c"]
 
-_HEADER = struct.Struct("<4sHHIIIII")
-_INSTR = struct.Struct("<B3xIII")
-_NAMES = ("const", "load", "add", "sub", "mul", "div", "neg", "powi", "pow", "sqrt", "exp", "log", "sin", "cos",
-          "tan", "tanh", "abs")
 _C_UNARY = {"neg": "-({a})", "sqrt": "sqrt({a})", "exp": "exp({a})", "log": "log({a})", "sin": "sin({a})",
             "cos": "cos({a})", "tan": "tan({a})", "tanh": "tanh({a})", "abs": "fabs({a})"}
 _C_BINARY = {"add": "{a} + {b}", "sub": "{a} - {b}", "mul": "{a} * {b}", "div": "{a} / {b}", "pow": "pow({a}, {b})"}
@@ -56,20 +52,6 @@ def _lit(v: float) -> str:
 
 def _array(values: Any) -> str:
     return "{" + ", ".join(_lit(v) for v in np.ravel(values)) + "}"
-
-
-def _decode(code: bytes) -> tuple[int, int, list[float], list[tuple[str, int, int, int]], list[int]]:
-    _, _, _, n_slots, n_regs, n_consts, n_instrs, n_outputs = _HEADER.unpack_from(code)
-    off = _HEADER.size
-    consts = list(struct.unpack_from(f"<{n_consts}d", code, off))
-    off += 8 * n_consts
-    instrs = []
-    for i in range(n_instrs):
-        op, dst, a, b = _INSTR.unpack_from(code, off + _INSTR.size * i)
-        instrs.append((_NAMES[op], dst, a, b))
-    off += _INSTR.size * n_instrs
-    outputs = list(struct.unpack_from(f"<{n_outputs}I", code, off))
-    return n_slots, n_regs, consts, instrs, outputs
 
 
 def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controller") -> tuple[Path, Path]:
@@ -117,7 +99,8 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
     if sim.K_aw is not None:
         raise InvalidInput("export_c does not export an anti-windup gain K_aw yet")
     n, m, r, p = c.n, c.m, c.r, c.p
-    n_slots, n_regs, consts, instrs, outputs = _decode(c.tape.to_bytes())
+    tape = c.tape
+    n_regs, consts, instrs, outputs = tape.n_registers, tape.constant_values(), tape.instructions(), tape.output_registers()
     # Outputs: f (n), g (n m), h (m), α_o (m), β_o (m m), z (r).
     base = n + n * m + m
     want = outputs[base: base + m + m * m + r]
