@@ -17,8 +17,12 @@ What is exported, and what is not:
 * Integral action: ``xi`` is the controller's state ξ (m), which the caller integrates,
   ξ̇ = y − y_ref (:func:`export_c` documents it in the header; with anti-windup K_aw the
   export is refused for now).
-* Sampled-data loops, delays and signals are properties of the simulation, not of the control
-  law: the function is the law at one instant.
+* Sampled-data loops and delays are properties of the simulation, not of the control law: the
+  function is the law at one instant. A reference signal's feedforward (the engine adds the
+  r-th derivative of y_ref(t) to v) is not part of the export: pass z_ref(t) = (y_ref, ẏ_ref, …)
+  and add it yourself.
+* A θ that α_o, β_o or z read (the tape keeps the nominal values as constants, so the loops
+  robustiol builds read none) is taken at the loop's θ_o.
 """
 
 from __future__ import annotations
@@ -85,8 +89,8 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
     Raises
     ------
     InvalidInput
-        Not a loop, a name that is not a C identifier, an estimator or anti-windup in the
-        loop, or a controller that reads θ where the loop has no nominal value for it.
+        Not a loop, a name that is not a C identifier, or an estimator or anti-windup gain
+        in the loop.
     """
     sim = loop.simulator if isinstance(loop, ClosedLoop) else loop
     if not isinstance(sim, Simulator):
