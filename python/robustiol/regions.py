@@ -356,13 +356,17 @@ def as_region(region: Region | Sequence[Region] | None) -> Region | None:
     return r
 
 
-#: The constructor parameters of each elementary region, as saved by :func:`region_to_dict`.
-_PARAMETERS: dict[str, tuple[str, ...]] = {
-    "HalfPlane": ("alpha",),
-    "Disk": ("center", "radius"),
-    "ConicSector": ("half_angle",),
-    "VerticalStrip": ("low", "high"),
-    "HorizontalStrip": ("omega",),
+#: The elementary regions by name, with their constructor parameters (what
+#: :func:`region_to_dict` saves).
+_PARAMETERS: dict[str, tuple[type[Region], tuple[str, ...]]] = {
+    cls.__name__: (cls, params)
+    for cls, params in (
+        (HalfPlane, ("alpha",)),
+        (Disk, ("center", "radius")),
+        (ConicSector, ("half_angle",)),
+        (VerticalStrip, ("low", "high")),
+        (HorizontalStrip, ("omega",)),
+    )
 }
 
 
@@ -376,7 +380,7 @@ def region_to_dict(region: Region | None) -> list[dict[str, Any]] | None:
         kind = type(part).__name__
         if kind not in _PARAMETERS:
             raise InvalidInput(f"cannot save a region of type {kind}")
-        out.append({"kind": kind, **{k: float(getattr(part, k)) for k in _PARAMETERS[kind]}})
+        out.append({"kind": kind, **{k: float(getattr(part, k)) for k in _PARAMETERS[kind][1]}})
     return out
 
 
@@ -387,15 +391,14 @@ def region_from_dict(data: Any) -> Region | None:
         return None
     if not isinstance(data, list) or not data:
         raise InvalidInput(f"a saved region must be a non-empty list of parts, got {data!r}")
-    classes = {"HalfPlane": HalfPlane, "Disk": Disk, "ConicSector": ConicSector, "VerticalStrip": VerticalStrip,
-               "HorizontalStrip": HorizontalStrip}
     parts: list[Region] = []
     for i, d in enumerate(data):
         kind = d.get("kind") if isinstance(d, dict) else None
-        if kind not in classes:
-            raise InvalidInput(f"region part {i}: unknown kind {kind!r}; expected one of {sorted(classes)}")
-        want = set(_PARAMETERS[kind]) | {"kind"}
+        if kind not in _PARAMETERS:
+            raise InvalidInput(f"region part {i}: unknown kind {kind!r}; expected one of {sorted(_PARAMETERS)}")
+        cls, params = _PARAMETERS[kind]
+        want = set(params) | {"kind"}
         if set(d) != want:
             raise InvalidInput(f"region part {i} ({kind}) must have exactly the keys {sorted(want)}, got {sorted(d)}")
-        parts.append(classes[kind](*(d[k] for k in _PARAMETERS[kind])))
+        parts.append(cls(*(d[k] for k in params)))
     return parts[0] if len(parts) == 1 else Intersection(parts)
