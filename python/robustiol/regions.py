@@ -9,15 +9,15 @@ and for state feedback (A X → A X + B Y, K = Y X⁻¹) this is the LMI that
 :func:`robustiol.synthesize` adds at every vertex. Intersections stack the blocks
 (block-diagonal L and M).
 
-=============================  ===========================  ===============================
-region                         L                            M
-=============================  ===========================  ===============================
-``HalfPlane(α)``: Re s < −α    2α                           1
-``Disk(c, r)``: abs(s − c) < r [[−r, −c], [−c, −r]]         [[0, 1], [0, 0]]
-``ConicSector(t)``             0 (2×2)                      [[sin t, cos t], [−cos t, sin t]]
-``VerticalStrip(lo, hi)``      diag(−2 hi, 2 lo)            diag(1, −1)
-``HorizontalStrip(ω)``         −2ω I₂                       [[0, −1], [1, 0]]
-=============================  ===========================  ===============================
+================================  ===========================  ===============================
+region                            L                            M
+================================  ===========================  ===============================
+``HalfPlane(α)``: Re s < −α       2α                           1
+``Disk(c, r)``: abs(s − c) < r    [[−r, −c], [−c, −r]]         [[0, 1], [0, 0]]
+``ConicSector(t)``                0 (2×2)                      [[sin t, cos t], [−cos t, sin t]]
+``VerticalStrip(lo, hi)``         diag(−2 hi, 2 lo)            diag(1, −1)
+``HorizontalStrip(ω)``            −2ω I₂                       [[0, −1], [1, 0]]
+================================  ===========================  ===============================
 
 (the disk's centre c = −q is real; the conic sector has its apex at 0, opens to the left and
 has half-angle t measured from the negative real axis, so it is the set of poles with damping

@@ -386,12 +386,12 @@ class Design:
         designed for.
     X : (n, n) ndarray
         The solver's common Lyapunov matrix (original coordinates; V(z) = zᵀ X⁻¹ z decreases
-        along every vertex's closed loop). The certificate uses ``x_scale``·X
+        along every vertex's closed loop). The certificate uses ``x_scale`` · X
         (:attr:`X_certified`), the same matrix unless the repair was needed.
     Y : (m, n) ndarray
         The solver's Y; K = Y X⁻¹ (to rounding).
     Q : (p2, p2) ndarray or None
-        The solver's Q of the H2 LMI (trace Q = ``nu_solver``²).
+        The solver's Q of the H2 LMI (trace Q = ``nu_solver`` squared).
     objective : str
     region : Region or None
     plant : UncertainLinearModel
@@ -452,7 +452,7 @@ class Design:
 
     @property
     def X_certified(self) -> np.ndarray:
-        """(n, n) ndarray: the X of the certificate (``x_scale``·X)."""
+        """(n, n) ndarray: the X of the certificate (``x_scale`` · X)."""
         c = self.verification.certificate
         return self.X if c is None else c.X
 

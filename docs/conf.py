@@ -1,0 +1,103 @@
+"""Sphinx configuration of robustiol's documentation site.
+
+Build it (warnings are errors; the test command does the same in ``tests/test_docs.py``)::
+
+    python -m sphinx -W --keep-going -b html docs docs/_build/html
+    python -m sphinx -W --keep-going -b doctest docs docs/_build/doctest
+
+The package must be importable (``pip install .`` or ``pip install '.[test]'``): the API
+reference is generated from its docstrings and the gallery runs its examples.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+import robustiol
+
+project = "robustiol"
+author = "the robustiol developers"
+copyright = "2026, the robustiol developers"
+version = release = robustiol.__version__
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.doctest",
+    "sphinx.ext.mathjax",
+    "numpydoc",
+    "myst_parser",
+    "sphinx_gallery.gen_gallery",
+]
+
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+root_doc = "index"
+# README.md is the folder's index for readers on a code host; the site's index is index.md.
+exclude_patterns = ["_build", "README.md", "gallery/README.rst", "**/sg_execution_times.rst"]
+
+# MyST: $…$ and $$…$$ for the paper's equations, headings as link targets.
+myst_enable_extensions = ["dollarmath", "amsmath", "deflist"]
+myst_heading_anchors = 3
+
+# The API reference comes from the numpydoc docstrings; members are listed by autodoc.
+autodoc_default_options = {"members": True, "show-inheritance": True}
+autodoc_member_order = "bysource"
+autodoc_typehints = "none"
+numpydoc_show_class_members = False
+numpydoc_class_members_toctree = False
+numpydoc_xref_param_type = False
+
+# Doctests: every ``>>>`` block of the pages and of the docstrings the API reference includes.
+doctest_global_setup = """
+import numpy as np
+np.set_printoptions(precision=4, suppress=True)
+"""
+
+# Executed examples: each gallery/plot_*.py is run and its figures and output kept.
+sphinx_gallery_conf = {
+    "examples_dirs": "gallery",
+    "gallery_dirs": "auto_examples",
+    "filename_pattern": r"/plot_",
+    "download_all_examples": False,
+    "remove_config_comments": True,
+    "abort_on_example_error": True,
+    "only_warn_on_example_error": False,
+    "matplotlib_animations": False,
+    "image_scrapers": ("matplotlib",),
+    "reset_modules": ("matplotlib",),
+    "show_memory": False,
+}
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+html_theme = "pydata_sphinx_theme"
+html_title = f"robustiol {release}"
+html_theme_options = {
+    "navigation_depth": 2,
+    "show_toc_level": 2,
+    "secondary_sidebar_items": ["page-toc"],
+}
+html_static_path: list[str] = []
+
+# The docstrings are written to read as plain text in ``help()`` too, so an absolute value is
+# |x| there. reST would read |x| as a substitution reference: escape inline bars (outside
+# literals and roles, and not in a grid table's rows or a line block, which begin with "| " or "+-").
+_TABLE_OR_LINE_BLOCK = re.compile(r"\s*(\|(\s|$)|\+[-=+])")
+_LITERAL = re.compile(r"(``.+?``|:[a-z:]+:`[^`]*`|`[^`]*`)")
+
+
+def _escape_bars(line: str) -> str:
+    if _TABLE_OR_LINE_BLOCK.match(line):
+        return line
+    parts = _LITERAL.split(line)
+    for i in range(0, len(parts), 2):  # the even parts are outside literals and roles
+        parts[i] = re.sub(r"(?<!\\)\|", r"\\|", parts[i])
+    return "".join(parts)
+
+
+def _escape_docstring_bars(app, what, name, obj, options, lines):  # noqa: ARG001 (Sphinx's signature)
+    lines[:] = [_escape_bars(line) for line in lines]
+
+
+def setup(app):
+    # After numpydoc (priority 500) has turned the sections into reST.
+    app.connect("autodoc-process-docstring", _escape_docstring_bars, priority=600)
