@@ -80,9 +80,15 @@ html_static_path: list[str] = []
 
 # The docstrings are written to read as plain text in ``help()`` too, so an absolute value is
 # |x| there. reST would read |x| as a substitution reference: escape inline bars (outside
-# literals and roles, and not in a grid table's rows or a line block, which begin with "| " or "+-").
+# literals and roles), but not in a grid table's rows or a line block (lines that begin with
+# "| " or "+-"), a doctest block (from ">>>" to the next blank line: its expected output is
+# compared as written) or a literal block (the indented lines after one ending in "::").
 _TABLE_OR_LINE_BLOCK = re.compile(r"\s*(\|(\s|$)|\+[-=+])")
 _LITERAL = re.compile(r"(``.+?``|:[a-z:]+:`[^`]*`|`[^`]*`)")
+
+
+def _indent(line: str) -> int:
+    return len(line) - len(line.lstrip())
 
 
 def _escape_bars(line: str) -> str:
@@ -95,7 +101,23 @@ def _escape_bars(line: str) -> str:
 
 
 def _escape_docstring_bars(app, what, name, obj, options, lines):  # noqa: ARG001 (Sphinx's signature)
-    lines[:] = [_escape_bars(line) for line in lines]
+    out, doctest, literal_indent, after_colons = [], False, None, None
+    for line in lines:
+        blank = not line.strip()
+        if after_colons is not None and not blank:  # the first line after "::" opens a literal block
+            literal_indent = after_colons if _indent(line) > after_colons else None
+            after_colons = None
+        if literal_indent is not None and not blank and _indent(line) <= literal_indent:
+            literal_indent = None
+        if line.lstrip().startswith(">>>"):
+            doctest = True
+        elif blank:
+            doctest = False
+        keep = doctest or literal_indent is not None or blank
+        out.append(line if keep else _escape_bars(line))
+        if line.rstrip().endswith("::") and literal_indent is None:
+            after_colons = _indent(line)
+    lines[:] = out
 
 
 def setup(app):

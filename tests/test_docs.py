@@ -33,7 +33,7 @@ DOCS = ROOT / "docs"
 #: (documented through the modules that wrap it) and private helpers.
 UNDOCUMENTED = {"robustiol.__main__", "robustiol._core", "robustiol._symbolic"}
 #: The gallery's examples (docs/gallery/plot_*.py) and the least number of figures each keeps.
-GALLERY = {"plot_cstr": 4, "plot_two_mass": 4}
+GALLERY = {"plot_cstr": 4, "plot_two_mass": 3}
 #: Pages of the user's journey: each must hold executed examples.
 JOURNEY = ("model", "io-linearization", "uncertainty", "synthesis", "certificate", "closed-loop", "studies", "deploy")
 

@@ -124,3 +124,81 @@ def test_cstr_controller_with_integral_action(tmp_path):
     beta = out[:, n + n * m + 2 * m: n + n * m + 2 * m + m * m].reshape(-1, m, m)
     want = np.linalg.solve(beta, np.tile(sim.Ki @ xi, (len(X), 1))[..., None])[..., 0]
     np.testing.assert_allclose(U1 - U0, want, rtol=1e-9, atol=1e-12 * np.abs(U0).max())
+
+
+def _build_rate(so, name):
+    fn = getattr(so, f"{name}_xi_rate")
+    P = ctypes.POINTER(ctypes.c_double)
+    fn.argtypes = [P, P, P, P, P]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+def _arr(v):
+    v = np.ascontiguousarray(v, dtype=float)
+    return (ctypes.c_double * v.size)(*v.ravel())
+
+
+def test_anti_windup_loop_exports_its_integrators_rate(tmp_path):
+    """An offset-free arm loop with torque limits (so back-calculation anti-windup, K_aw =
+    ω K_i⁻¹ β_o(x_s)): the exported u equals the engine's on random states; the exported
+    rate equals h(x) − y_ref + K_aw (u − û), with û the export of the same loop without limits
+    and h from the engine's tape; and the plant under solve_ivp, driven by the C controller and
+    integrating ξ with the C rate, follows the engine's trajectory of a start that saturates."""
+    from scipy.integrate import solve_ivp
+
+    A = arm.model()
+    op = A.steady_state(outputs=dict(zip(("q1", "q2"), arm.SET_POINT)), guess=[0.5, 0.5, 0.3, -0.2])
+    lin = A.io_linearize(op)
+    K, Ki = chain_gains(lin.relative_degrees, -4.0), np.diag([-6.0, -6.0])
+    limits = {"tau1": (-25.0, 25.0), "tau2": (-8.0, 8.0)}
+    loop = ClosedLoop(lin, op, K, integral=Ki, u_limits=limits)
+    free = ClosedLoop(lin, op, K, integral=Ki)
+    sim = loop.simulator
+    assert sim.K_aw is not None and free.simulator.K_aw is None
+    rng = np.random.default_rng(4)
+    X = np.column_stack([rng.uniform(-np.pi, np.pi, (2000, 2)), rng.uniform(-3.0, 3.0, (2000, 2))])
+    _, U, header = _check(loop, X, tmp_path, "aw_ctl", xi=np.zeros(2))
+    assert "#define AW_CTL_ANTI_WINDUP 1" in header and "int aw_ctl_xi_rate(" in header
+    so, _, _ = _build(loop, tmp_path, "aw_ctl")
+    rate = _build_rate(so, "aw_ctl")
+    _, fn_free, _ = _build(free, tmp_path, "free_ctl")
+    c = sim.compiled
+    n, m = c.n, c.m
+    out = c.tape.evaluate(np.column_stack([X, np.tile(sim.theta_nominal, (len(X), 1)), np.tile(sim.constants, (len(X), 1))]))
+    h = out[:, n + n * m: n + n * m + m]
+    xi = np.array([0.3, -0.2])
+    y_ref = np.array(sim.y_ref) + 0.05
+    U_xi = _c_u(_build(loop, tmp_path, "aw_ctl")[1], X, list(sim.z_ref), m, xi)
+    U_hat = _c_u(fn_free, X, list(sim.z_ref), m, xi)
+    got = np.empty((len(X), m))
+    buf = (ctypes.c_double * m)()
+    for k, x in enumerate(X):
+        assert rate(_arr(x), _arr(sim.z_ref), _arr(xi), _arr(y_ref), buf) == 0
+        got[k] = buf[:]
+    want = h - y_ref + (U_xi - U_hat) @ np.asarray(sim.K_aw).T
+    assert np.any(U_xi != U_hat)  # the limits were active on some states
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+
+    # The hybrid loop: the plant (the tape's f, g at a payload off nominal) under solve_ivp, u
+    # and ξ's rate from the exported C, against the engine's simulation of the same loop.
+    theta = np.array([1.3, 0.09])
+    ctl = _build(loop, tmp_path, "aw_ctl")[1]
+
+    def rhs(_t, s):
+        x, xi_ = s[:n], s[n:]
+        u = (ctypes.c_double * m)()
+        assert ctl(_arr(x), _arr(sim.z_ref), _arr(xi_), u) == 0
+        r_ = (ctypes.c_double * m)()
+        assert rate(_arr(x), _arr(sim.z_ref), _arr(xi_), _arr(sim.y_ref), r_) == 0
+        o = c.tape.evaluate(np.concatenate([x, theta, sim.constants])[None, :])[0]
+        f, g = o[:n], o[n: n + n * m].reshape(n, m)
+        return np.concatenate([f + g @ np.array(u[:]), r_[:]])
+
+    x0 = np.array([arm.SET_POINT[0] - 0.6, arm.SET_POINT[1] + 0.5, 0.0, 0.0])
+    t = np.linspace(0.0, 4.0, 81)
+    tr = loop.simulate(x0, t, theta={"m2": theta[0], "I2": theta[1]}, rtol=1e-10, atol=1e-12)
+    assert tr.status == "ok" and np.any(np.abs(tr.u[:, 0]) == 25.0)  # it saturates
+    ref = solve_ivp(rhs, (0.0, 4.0), np.concatenate([x0, np.zeros(m)]), t_eval=t, rtol=1e-10, atol=1e-12, method="DOP853")
+    np.testing.assert_allclose(tr.x, ref.y[:n].T, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(tr.xi, ref.y[n:].T, rtol=1e-6, atol=1e-7)

@@ -311,3 +311,17 @@ def test_loops_with_signals_pickle_and_plot_their_reference(cstr_loop, tmp_path)
     fig = a.plot()
     assert len(fig.axes[1].lines) == 2 and len(fig.axes[0].lines) == 1  # T's reference moves, C_B's does not
     fig.savefig(tmp_path / "ref.png")
+
+
+def test_a_number_combines_with_a_signal_from_either_side():
+    """c + s, c − s and sum() of signals: the same values (and derivative) as s + c, −s + c."""
+    t = np.linspace(0.0, 5.0, 11)
+    s = step(2.0, 2.0) + ramp(1.0, 0.5, until=3.0)
+    for left, right in ((378.73 + s, s + 378.73), (1.0 - s, -s + 1.0), (sum([s, s]), s * 2.0)):
+        np.testing.assert_array_equal(left(t), right(t))
+        np.testing.assert_array_equal(left.derivative()(t), right.derivative()(t))
+    x = sp.Symbol("t")
+    e = expression(sp.sin(x), x)
+    np.testing.assert_allclose((2.0 - e)(t), 2.0 - np.sin(t), rtol=1e-15)
+    with pytest.raises(InvalidInput, match="offset"):
+        "a" + s

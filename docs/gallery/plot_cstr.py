@@ -108,12 +108,15 @@ table = cmp.table()
 print(table.filter(regex=r"^(ise\[1\]|final_dev\[1\]|settling_time\[1\]) q(0\.5|1)$").T)
 
 # %%
-# The ISE of the temperature over the box, per design, and the envelope of the robust loop's
-# 50 worst trajectories (by ISE) around the set-point.
+# The ISE over the box (the temperature's dominates), the two designs' ISE distributions, and
+# the robust loop's envelope over 200 samples spread evenly over A2: the C_B offset that A2's
+# mismatch leaves, and T held at its set-point.
 study = cmp.results["robust (69)"]
 fig = plots.robustness_map(study, "ise")
 fig.suptitle("robust (69): ISE over the box")
-cmp.plot("ise")
-worst = study.trajectories(study.worst(50, "ise"), t)
-plots.envelope(worst, reference=op.y)
+cmp.plot("ise", log=True)
+# (Every 100th sample *by A2*: a stride through the Sobol sequence itself, such as samples 0, 100,
+# 200, …, would cover only a quarter of the box — its indices share their two lowest bits.)
+spread = study.trajectories(np.argsort(study.theta[:, 0])[::100], t)
+plots.envelope(spread, reference=op.y, names=["C_B (kmol/m³)", "T (K)"])
 plt.show()

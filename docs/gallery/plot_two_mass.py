@@ -110,5 +110,5 @@ for name, res in cmp.results.items():
     ise = res.metrics["ise"].sum(axis=1)
     print(f"{name}: {res.fraction_ok():.2%} ended ok, {res.fraction_passed():.2%} pass; "
           f"failures per criterion {res.verdict().counts()}; total ISE median {np.median(ise):.4g}, max {ise.max():.4g}")
-cmp.plot("ise")
+cmp.plot("ise", log=True)
 plt.show()

@@ -110,7 +110,7 @@ class ClosedLoop:
     u_limits : (u_min, u_max) pair of (m,) array_like, or mapping input → (low, high), optional
         Input saturation (±inf for none).
     x_limits : (x_min, x_max), or mapping state → (low, high), optional
-        State box; leaving it ends a trajectory as ``diverged``.
+        State box; leaving it ends a trajectory with status ``left_box``.
     reference : mapping output → signal, optional
         Reference tracking: y_ref,i(t) for the outputs named (by index, by the output's
         expression as a string, e.g. ``"T"``, or ``"y1"`` …; outputs left out keep their

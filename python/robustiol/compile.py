@@ -16,6 +16,7 @@ Anything else raises :class:`~robustiol.errors.UnsupportedExpression` naming the
 Example
 -------
 >>> import sympy as sp
+>>> from robustiol import compile_tape
 >>> x, k = sp.symbols("x k")
 >>> tape = compile_tape([k * sp.exp(-x), x**2], [x, k], output_names=["a", "b"])
 >>> tape.evaluate([[0.0, 2.0]]).tolist()

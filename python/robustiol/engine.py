@@ -67,6 +67,7 @@ CANCELLED: int = STATUS_NAMES.index("cancelled")
 #: "one"; ``kind`` is "integral" (carried as extra states when selected), "running" (updated at
 #: every accepted point) or "outcome".
 METRIC_TABLE: tuple[tuple[str, str, str, str, str], ...] = tuple(tuple(row) for row in _core.METRICS)  # type: ignore[misc]
+#: The metrics' names, in the engine's order (the first column of :data:`METRIC_TABLE`).
 METRICS: tuple[str, ...] = tuple(row[0] for row in METRIC_TABLE)
 #: The metric integrals the engine can carry as extra integrated states (kind "integral").
 QUADRATURES: tuple[str, ...] = tuple(row[0] for row in METRIC_TABLE if row[2] == "integral")

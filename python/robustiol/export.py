@@ -14,9 +14,11 @@ What is exported, and what is not:
 
 * Full-state feedback only (a loop on an estimator's x̂ is refused: export the filter
   separately).
-* Integral action: ``xi`` is the controller's state ξ (m), which the caller integrates,
-  ξ̇ = y − y_ref (:func:`export_c` documents it in the header; with anti-windup K_aw the
-  export is refused for now).
+* Integral action: ``xi`` is the controller's state ξ (m), which the caller integrates with
+  the rate ``<name>_xi_rate`` returns, ξ̇ = y − y_ref + K_aw (u − û) (û the input before the
+  limits; the back-calculation term only where the loop has an anti-windup gain K_aw):
+  continuously, or, for the loop's digital integrator (``discrete_integral=True``),
+  ξ_(k+1) = ξ_k + T_s·rate at each sampling instant.
 * Sampled-data loops and delays are properties of the simulation, not of the control law: the
   function is the law at one instant. A reference signal's feedforward (the engine adds the
   r-th derivative of y_ref(t) to v) is not part of the export: pass z_ref(t) = (y_ref, ẏ_ref, …)
@@ -71,12 +73,20 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
     z = (y_1, ẏ_1, …) of eq. (4), the loop's own z_ref available as ``<NAME>_Z_REF``; ``xi`` may
     be NULL without integral action). It returns 0, or 1 when β_o(x) is singular (u is then
     left unchanged). The header also defines ``<NAME>_N``, ``_M``, ``_R`` and, with integral
-    action, ``<NAME>_Y_REF`` (ξ̇ = y − y_ref is the caller's to integrate).
+    action, ``<NAME>_Y_REF`` (the loop's y_ref) and the integrator's rate at the same instant::
+
+        int <name>_xi_rate(const double x[n], const double z_ref[r], const double xi[m],
+                           const double y_ref[m], double xi_dot[m]);
+
+    ξ̇ = h(x) − y_ref + K_aw (u − û), with u and û = β_o(x)⁻¹(v − α_o(x)) the input after and
+    before the limits (the engine's back-calculation; K_aw = 0 where the loop has none). The
+    caller integrates ξ with it: continuously, or for a digital integrator (the loop's
+    ``discrete_integral=True``) ξ_(k+1) = ξ_k + T_s·ξ̇ at each sampling instant.
 
     Parameters
     ----------
     loop : ClosedLoop or Simulator
-        A full-state-feedback loop (no estimator, no anti-windup gain).
+        A full-state-feedback loop (not on an estimator's x̂).
     directory : path-like
         Created if missing; the two files are written there (replacing earlier ones).
     name : str
@@ -89,8 +99,7 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
     Raises
     ------
     InvalidInput
-        Not a loop, a name that is not a C identifier, or an estimator or anti-windup gain
-        in the loop.
+        Not a loop, a name that is not a C identifier, or a loop on an estimator.
     """
     sim = loop.simulator if isinstance(loop, ClosedLoop) else loop
     if not isinstance(sim, Simulator):
@@ -100,16 +109,17 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
     c = sim.compiled
     if c.observer or c.q:
         raise InvalidInput("export_c exports full-state feedback; this loop runs on an estimator's x̂")
-    if sim.K_aw is not None:
-        raise InvalidInput("export_c does not export an anti-windup gain K_aw yet")
     n, m, r, p = c.n, c.m, c.r, c.p
     tape = c.tape
     n_regs, consts, instrs, outputs = tape.n_registers, tape.constant_values(), tape.instructions(), tape.output_registers()
+    Ki = None if sim.Ki is None else np.asarray(sim.Ki, dtype=float).reshape(m, m)
+    K_aw = None if sim.K_aw is None else np.asarray(sim.K_aw, dtype=float).reshape(m, m)
     # Outputs: f (n), g (n m), h (m), α_o (m), β_o (m m), z (r).
     base = n + n * m + m
     want = outputs[base: base + m + m * m + r]
+    h_regs = outputs[base - m: base] if Ki is not None else []  # y = h(x), for ξ's rate
     # Backward liveness from the controller's outputs.
-    live = set(want)
+    live = set(want) | set(h_regs)
     keep = [False] * len(instrs)
     for i in range(len(instrs) - 1, -1, -1):
         op, dst, a, b = instrs[i]
@@ -147,11 +157,11 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
         body.append(f"    t[{dst}] = {e};")
     alpha, beta, z = want[:m], want[m: m + m * m], want[m + m * m:]
     K = np.asarray(sim.K, dtype=float).reshape(m, r)
-    Ki = None if sim.Ki is None else np.asarray(sim.Ki, dtype=float).reshape(m, m)
     lim = sim._limits
     u_min = lim.get("u_min")
     u_max = lim.get("u_max")
     N = name.upper()
+    integral = Ki is not None
     hdr = [
         f"/* {name}.h: the controller of a robustiol closed loop (generated; do not edit).",
         " *",
@@ -161,23 +171,31 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
         + ", ".join(c.states) + "; u: its inputs, in their order).",
         " * z = (y_1, dy_1/dt, ...) are the normal-form coordinates of eq. (4).",
         " * Returns 0, or 1 if beta_o(x) is singular (u unchanged). xi may be NULL without",
-        " * integral action; with it, the caller integrates d(xi)/dt = y - y_ref. */",
+        " * integral action. */",
         f"#ifndef {N}_H",
         f"#define {N}_H",
         f"#define {N}_N {n}",
         f"#define {N}_M {m}",
         f"#define {N}_R {r}",
-        f"#define {N}_INTEGRAL {0 if Ki is None else 1}",
+        f"#define {N}_INTEGRAL {int(integral)}",
+        f"#define {N}_ANTI_WINDUP {int(K_aw is not None)}",
         f"/* The loop's z_ref (its operating point), {r} values. */",
         f"extern const double {N}_Z_REF[{r}];",
     ]
-    if Ki is not None:
+    if integral:
         hdr.append(f"extern const double {N}_Y_REF[{m}];")
-    hdr += [
-        f"int {name}(const double x[{n}], const double z_ref[{r}], const double xi[{m}], double u[{m}]);",
-        f"#endif /* {N}_H */",
-        "",
-    ]
+    hdr.append(f"int {name}(const double x[{n}], const double z_ref[{r}], const double xi[{m}], double u[{m}]);")
+    if integral:
+        hdr += [
+            "/* The integrators' rate at the same instant: xi_dot = h(x) - y_ref + K_aw (u - u_hat),",
+            " * u_hat the input before the limits (" + ("the back-calculation of the loop's anti-windup"
+                                                     if K_aw is not None else "no anti-windup gain: K_aw = 0") + ").",
+            " * Integrate xi with it continuously, or for a digital integrator",
+            " * xi[k+1] = xi[k] + T_s * xi_dot at each sampling instant. Returns as the controller. */",
+            f"int {name}_xi_rate(const double x[{n}], const double z_ref[{r}], const double xi[{m}], "
+            f"const double y_ref[{m}], double xi_dot[{m}]);",
+        ]
+    hdr += [f"#endif /* {N}_H */", ""]
     src = [
         f"/* {name}.c: generated by robustiol.export_c from the closed loop's tape; C99, libm only. */",
         "#include <math.h>",
@@ -186,13 +204,13 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
         "",
         f"const double {N}_Z_REF[{r}] = {_array(sim.z_ref)};",
     ]
-    if Ki is not None:
+    if integral:
         src.append(f"const double {N}_Y_REF[{m}] = {_array(sim.y_ref)};")
-    src += [
-        f"static const double K[{m}][{r}] = {{" + ", ".join(_array(row) for row in K) + "};",
-    ]
-    if Ki is not None:
+    src.append(f"static const double K[{m}][{r}] = {{" + ", ".join(_array(row) for row in K) + "};")
+    if integral:
         src.append(f"static const double KI[{m}][{m}] = {{" + ", ".join(_array(row) for row in Ki) + "};")
+    if K_aw is not None:
+        src.append(f"static const double KAW[{m}][{m}] = {{" + ", ".join(_array(row) for row in K_aw) + "};")
     src += [
         "",
         "/* x^n by binary powering: the engine's multiplications, in its order. */",
@@ -208,20 +226,26 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
         "    return n < 0 ? 1.0 / acc : acc;",
         "}",
         "",
-        f"int {name}(const double x[{n}], const double z_ref[{r}], const double xi[{m}], double u[{m}])",
+        "/* The control law at x: u_hat before the limits, u after them, and y = h(x). */",
+        f"static int law(const double x[{n}], const double z_ref[{r}], const double xi[{m}], double u_hat[{m}], "
+        f"double u[{m}], double y[{m}])",
         "{",
         f"    double t[{max(n_regs, 1)}];",
         f"    double a[{m}][{m + 1}];",
         "    int i, j, k;",
         "    (void)xi;",
         *body,
-        f"    /* A = beta_o(x) | rhs = v - alpha_o(x), v = K (z - z_ref){' + K_i xi' if Ki is not None else ''}. */",
     ]
+    if integral:
+        src += [f"    y[{i}] = t[{h_regs[i]}];" for i in range(m)]
+    else:
+        src.append("    (void)y;")
+    src.append(f"    /* A = beta_o(x) | rhs = v - alpha_o(x), v = K (z - z_ref){' + K_i xi' if integral else ''}. */")
     for i in range(m):
         for j in range(m):
             src.append(f"    a[{i}][{j}] = t[{beta[i * m + j]}];")
         terms = " + ".join(f"K[{i}][{q}] * (t[{z[q]}] - z_ref[{q}])" for q in range(r))
-        if Ki is not None:
+        if integral:
             terms += " + (xi != NULL ? " + " + ".join(f"KI[{i}][{q}] * xi[{q}]" for q in range(m)) + " : 0.0)"
         src.append(f"    a[{i}][{m}] = ({terms}) - t[{alpha[i]}];")
     src += [
@@ -245,13 +269,41 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
         "    }",
     ]
     for i in range(m):
-        e = f"a[{i}][{m}]"
+        e = f"u_hat[{i}]"
         if u_min is not None and np.isfinite(u_min[i]):
             e = f"fmax({e}, {_lit(u_min[i])})"
         if u_max is not None and np.isfinite(u_max[i]):
             e = f"fmin({e}, {_lit(u_max[i])})"
-        src.append(f"    u[{i}] = {e};")
-    src += ["    (void)i; (void)j;", "    return 0;", "}", ""]
+        src += [f"    u_hat[{i}] = a[{i}][{m}];", f"    u[{i}] = {e};"]
+    src += [
+        "    return 0;",
+        "}",
+        "",
+        f"int {name}(const double x[{n}], const double z_ref[{r}], const double xi[{m}], double u[{m}])",
+        "{",
+        f"    double u_hat[{m}], v[{m}], y[{m}];",
+        "    int i;",
+        "    if (law(x, z_ref, xi, u_hat, v, y) != 0) return 1;",
+        f"    for (i = 0; i < {m}; ++i) u[i] = v[i];",
+        "    return 0;",
+        "}",
+    ]
+    if integral:
+        src += [
+            "",
+            f"int {name}_xi_rate(const double x[{n}], const double z_ref[{r}], const double xi[{m}], "
+            f"const double y_ref[{m}], double xi_dot[{m}])",
+            "{",
+            f"    double u_hat[{m}], u[{m}], y[{m}];",
+            "    int i;",
+            "    if (law(x, z_ref, xi, u_hat, u, y) != 0) return 1;",
+            f"    for (i = 0; i < {m}; ++i) {{",
+            "        double rate = y[i] - y_ref[i];",
+        ]
+        if K_aw is not None:  # the engine's order: the error, then each input's cut in turn
+            src += [f"        rate += KAW[i][{q}] * (u[{q}] - u_hat[{q}]);" for q in range(m)]
+        src += ["        xi_dot[i] = rate;", "    }", "    return 0;", "}"]
+    src.append("")
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     h_path, c_path = out / f"{name}.h", out / f"{name}.c"

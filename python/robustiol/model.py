@@ -10,6 +10,7 @@ recompiling).
 Example
 -------
 >>> import sympy as sp
+>>> from robustiol import Model, Uncertain
 >>> x1, x2, u, b = sp.symbols("x1 x2 u b")
 >>> pendulum = Model([x1, x2], [u], [x1], f=[x2, -sp.sin(x1) - b * x2], g=[0, 1],
 ...                  parameters={b: Uncertain(0.5, 0.1, 1.0)})

@@ -21,7 +21,8 @@ from .errors import InvalidInput
 
 __all__ = ["robustness_map", "histogram", "envelope", "compare_ecdf"]
 
-_FAIL_MARKERS = {"diverged": "x", "step_underflow": "v", "step_limit": "^", "singular_beta": "s", "cancelled": "."}
+_FAIL_MARKERS = {"diverged": "x", "step_underflow": "v", "step_limit": "^", "singular_beta": "s", "cancelled": ".",
+                 "left_box": "D"}
 
 
 def _plt() -> Any:

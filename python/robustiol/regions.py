@@ -83,7 +83,7 @@ class Region:
 
         Returns
         -------
-        bool or (...) bool ndarray
+        ``numpy.bool_`` or (...) bool ndarray
         """
         raise NotImplementedError
 

@@ -121,6 +121,12 @@ class Signal:
     def __sub__(self, other: Any) -> "Signal":
         return self + (-other if isinstance(other, Signal) else -checks.number(other, "a signal's offset"))
 
+    def __rsub__(self, other: Any) -> "Signal":  # c − s: a number minus a signal
+        return (-self) + other
+
+    def __radd__(self, other: Any) -> "Signal":  # c + s: a number plus a signal (``sum`` starts at 0)
+        return self + other
+
     def __add__(self, other: Any) -> "Signal":
         if not isinstance(other, Signal):
             c = checks.number(other, "a signal's offset")

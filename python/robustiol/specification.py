@@ -20,7 +20,7 @@ the final time), ``max_dev`` (at every accepted point), ``overshoot`` (past the 
 side away from the start), ``max_abs_u`` (|u_j| at every accepted point, after the limits), and
 ``region`` (every state within a box at every accepted point). All are judged on the engine's
 metrics, which are evaluated at the integrator's accepted points: an excursion between two
-accepted points can be missed (tighten ``max_step`` or the tolerances to see more).
+accepted points can be missed (tighten the tolerances to see more).
 """
 
 from __future__ import annotations
@@ -118,6 +118,7 @@ class Specification:
 
     Examples
     --------
+    >>> from robustiol import Specification
     >>> Specification()                                       # ends ok, settled by t_final
     Specification(settled)
     >>> Specification(final_dev=[1e-3, 0.05], settle_abs=[1e-3, 0.1])

@@ -998,8 +998,8 @@ def characterize(
         ``"affine"``: the 2^p box vertices of the exactly extracted A_0 + Σ θ_k A_k (eq. 37);
         an error when A(θ), B(θ) are not affine. ``"overbound"``: each nonlinear function ψ_j(θ)
         in A(θ), B(θ) becomes a parameter with its range over Θ (2^(p+q) vertices whose hull
-        contains every A(θ), B(θ) whose ψ lie in the ranges; the ranges are estimated
-        numerically). ``"multimodel"``: the models at the box corners and a ``grid``^p grid (a
+        contains every A(θ), B(θ) whose ψ lie in the ranges; the ranges are certified by
+        interval branch and bound, or estimated by sampling with ``bound="sampled"``). ``"multimodel"``: the models at the box corners and a ``grid``^p grid (a
         :class:`CharacterizationWarning`: the hull is sampled, not guaranteed). ``"auto"``:
         affine when it is, else overbound, with a warning — or, when the overbound would have
         more than ``max_vertices`` vertices, a multimodel grid sized for a synthesis of about
