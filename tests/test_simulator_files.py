@@ -79,3 +79,76 @@ def test_not_json(tmp_path):
     (tmp_path / "x.json").write_text("{")
     with pytest.raises(InvalidInput, match="cannot read a simulator"):
         Simulator.load(tmp_path / "x.json")
+
+
+@pytest.fixture(scope="module")
+def signal_loop():
+    """A CSTR loop with every kind of signal: a sympy reference (the expressions' program), a
+    set-point step (a piecewise polynomial), an input disturbance scaled by a scenario value, a
+    parameter drift, and the sample time as a scenario value."""
+    import sympy as sp
+
+    from robustiol.parameters import Uncertain
+    from robustiol.signals import expression, ramp, step
+
+    M = cstr.model()
+    op = M.steady_state(outputs={M.states[2]: 378.73}, inputs={"F_V": 0.1})
+    t = sp.Symbol("t")
+    return ClosedLoop(
+        M.io_linearize(op), op, cstr.K_ROBUST,
+        reference={"C_B": expression(float(op.y[0]) + 0.01 * sp.sin(t / 2), t), "T": 378.73 + step(2.0, 2.0)},
+        disturbances={"Q": step(1.0, 1.0, scale="dQ"), "A2": ramp(0.0, 1.0, scale="rho")},
+        scenario={"dQ": (0.0, -400.0, 400.0), "rho": Uncertain(0.0, 0.0, 2e5), "Ts": (0.02, 0.01, 0.05)},
+        sample_time="Ts", u_limits={"Q": (-3000.0, 3000.0)},
+    )
+
+
+def test_a_loop_with_signals_round_trips_bitwise(signal_loop, tmp_path):
+    sim = signal_loop.simulator
+    signal_loop.save(tmp_path / "sig.json")
+    back = Simulator.load(tmp_path / "sig.json")
+    assert back.signals == sim.signals and back.signals.digest() == sim.signals.digest()
+    assert back.parameters.names == ("A2", "dQ", "rho", "Ts")
+    rng = np.random.default_rng(1)
+    lo, hi = sim.parameters.low, sim.parameters.high
+    theta = rng.uniform(lo, hi, size=(64, 4))
+    a = sim.sweep(theta, cstr.X0_FIG3, 6.0)
+    b = back.sweep(theta, cstr.X0_FIG3, 6.0)
+    for k in a.metrics:
+        np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
+    np.testing.assert_array_equal(a.status, b.status)
+    tt = np.linspace(0.0, 6.0, 61)
+    ta, tb = sim.simulate(cstr.X0_FIG3, tt, theta[0]), back.simulate(cstr.X0_FIG3, tt, theta[0])
+    np.testing.assert_array_equal(ta.y_ref, tb.y_ref)
+    np.testing.assert_array_equal(ta.u, tb.u)
+    doc = json.loads((tmp_path / "sig.json").read_text())
+    assert doc["settings"]["sample_time"] == "Ts" and doc["signals"]["tape"] is not None
+    assert {ch[0] for ch in doc["signals"]["channels"]} >= {"z_ref", "y_ref", "input", "slot"}
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda d: d["signals"].pop("breaks"), "signals must have exactly the keys"),
+        (lambda d: d["signals"]["channels"][0].__setitem__(0, "elsewhere"), r"channels\[0\] must be"),
+        (lambda d: d["signals"]["channels"][0].__setitem__(2, 99), "signal"),  # the engine's check
+        (lambda d: d["signals"]["pieces"][0].__setitem__(1, -1), "degree must be a non-negative integer"),
+        (lambda d: d["signals"]["scenario"].__setitem__("dQ", [0.0, 1.0]), "must be \\[nominal, low, high\\]"),
+        (lambda d: d["signals"].__setitem__("sample_time", "Tx"), "names no scenario value"),
+        (lambda d: d["signals"]["tape"].__setitem__("code", "%%%"), "not base64"),
+    ],
+)
+def test_edited_signals_are_refused_naming_the_entry(signal_loop, tmp_path, edit, match):
+    with pytest.raises(InvalidInput, match=match):
+        Simulator.load(_edited(signal_loop, tmp_path, edit))
+
+
+def test_loops_on_measured_outputs_are_refused_for_now(tmp_path):
+    from robustiol import EKF, Measurement
+
+    M = cstr.model()
+    op = M.steady_state(outputs={M.states[2]: 378.73}, inputs={"F_V": 0.1})
+    meas = Measurement(M, ["T", "C_B"], noise={"T": 0.05, "C_B": 1e-3})
+    cl = ClosedLoop(M.io_linearize(op), op, cstr.K_ROBUST, sample_time=0.05, measurement=meas, estimator=EKF())
+    with pytest.raises(InvalidInput, match="measured outputs"):
+        cl.save(tmp_path / "ekf.json")

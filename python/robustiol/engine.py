@@ -29,7 +29,7 @@ import numpy as np
 from . import _core, checks
 from .compile import PLANT_SUFFIX, ClosedLoopTape, Tape
 from .errors import Interrupted, InvalidInput
-from .parameters import ParameterSpace
+from .parameters import ParameterSpace, Uncertain
 from .signals import CompiledSignals
 
 __all__ = [
@@ -737,12 +737,15 @@ class Simulator:
         every setting this simulator was built with: K, z_ref, y_ref, u_ref, θ_o (as
         ``theta_nominal``: a :class:`~robustiol.parameters.ParameterSpace`'s box is not
         saved), K_i, K_aw, the limits (±inf written as the strings ``"inf"``, ``"-inf"``), the
-        settling band, the constants, the carried integrals, T_s, the delay and the code path.
-        Loops on an estimator or with signals are not saved yet (an error says so).
+        settling band, the constants, the carried integrals, T_s, the delay and the code path —
+        and, for a loop with references, disturbances or drift, its signals (``"signals"``: the
+        expressions' program of t in base64, the piecewise polynomials, the channels, the
+        breaks and the scenario values with their ranges). Loops on measured outputs (sensors,
+        an estimator) are not saved yet (an error says so).
         """
         c = self.compiled
-        if c.sensor_tape is not None or c.observer or self.signals is not None or self.arguments.get("estimator"):
-            raise InvalidInput("Simulator.save does not save loops with sensors, an estimator or signals yet")
+        if c.sensor_tape is not None or c.observer or self.arguments.get("estimator"):
+            raise InvalidInput("Simulator.save does not save loops on measured outputs (sensors, an estimator) yet")
         a = self.arguments
         doc = {
             "format": SIMULATOR_FORMAT,
@@ -756,16 +759,20 @@ class Simulator:
             },
             "settings": {
                 "K": _json_array(self.K), "z_ref": _json_array(self.z_ref), "y_ref": _json_array(self.y_ref),
-                "u_ref": _json_array(self.u_ref), "theta_nominal": _json_array(self.theta_nominal),
+                "u_ref": _json_array(self.u_ref), "theta_nominal": _json_array(self.theta_nominal[:c.p]),  # the scenario's come with the signals
                 "Ki": _json_array(self.Ki), "K_aw": _json_array(self.K_aw),
                 **{k: _json_array(self._limits[k]) for k in ("u_min", "u_max", "x_min", "x_max")},
                 "settle_rel": float(self.settle_rel), "settle_abs": _json_array(self._settle_abs),
                 "constants": {k: float(v) for k, v in zip(c.constants, self.constants)},
                 "quadratures": list(self.quadratures),
-                "sample_time": _json_array(a.get("sample_time")), "delay": bool(a.get("delay")),
+                "sample_time": (a["sample_time"] if isinstance(a.get("sample_time"), str)  # a scenario value's name
+                                else _json_array(a.get("sample_time"))),
+                "delay": bool(a.get("delay")),
                 "discrete_integral": bool(a.get("discrete_integral")), "codegen": a.get("codegen"),
             },
         }
+        if self.signals is not None:
+            doc["signals"] = _signals_to_json(self.signals)
         checks.write_json_file(path, doc)
 
     @classmethod
@@ -783,8 +790,9 @@ class Simulator:
             A tape the engine refuses.
         """
         doc = checks.read_json_file(path, "simulator", SIMULATOR_FORMAT, SIMULATOR_VERSION)
-        if set(doc) != {"format", "version", "compiled", "settings"}:
-            raise InvalidInput(f"{path}: a simulator file has the keys format, version, compiled, settings; got {sorted(doc)}")
+        if set(doc) - {"signals"} != {"format", "version", "compiled", "settings"}:
+            raise InvalidInput(f"{path}: a simulator file has the keys format, version, compiled, settings (and "
+                               f"signals); got {sorted(doc)}")
         comp, sett = doc["compiled"], doc["settings"]
         want_c = {"tape", "slots", "outputs", "n", "m", "p", "r", "states", "parameters", "constants", "constant_values"}
         want_s = {"K", "z_ref", "y_ref", "u_ref", "theta_nominal", "Ki", "K_aw", "u_min", "u_max", "x_min", "x_max",
@@ -794,10 +802,7 @@ class Simulator:
             if not isinstance(d, dict) or set(d) != want:
                 got = sorted(d) if isinstance(d, dict) else type(d).__name__
                 raise InvalidInput(f"{path}: {what} must have exactly the keys {sorted(want)}, got {got}")
-        try:
-            code = base64.b64decode(comp["tape"], validate=True)
-        except (TypeError, ValueError) as exc:
-            raise InvalidInput(f"{path}: compiled.tape is not base64: {exc}") from None
+        code = _base64(comp["tape"], "compiled.tape", path)
         for key in ("n", "m", "p", "r"):
             if isinstance(comp[key], bool) or not isinstance(comp[key], int):
                 raise InvalidInput(f"{path}: compiled.{key} must be an integer, got {comp[key]!r}")
@@ -817,11 +822,14 @@ class Simulator:
             raise InvalidInput(f"{path}: the tape's {tape.n_slots} slots and {tape.n_outputs} outputs do not fit "
                                f"n = {compiled.n}, m = {compiled.m}, p = {compiled.p}, r = {compiled.r}")
         kw = {k: _from_json(sett[k], f"settings.{k}", path) for k in want_s - {"constants", "quadratures", "delay",
-                                                                               "discrete_integral", "codegen"}}
+                                                                               "discrete_integral", "codegen", "sample_time"}}
         if not isinstance(sett["constants"], dict):
             raise InvalidInput(f"{path}: settings.constants must be an object name → value")
+        signals = _signals_from_json(doc["signals"], path) if "signals" in doc else None
+        sample_time = sett["sample_time"]  # a number, or a scenario value's name
+        kw["sample_time"] = sample_time if isinstance(sample_time, str) else _from_json(sample_time, "settings.sample_time", path)
         return cls(compiled, constants=sett["constants"], quadratures=sett["quadratures"], delay=bool(sett["delay"]),
-                   discrete_integral=bool(sett["discrete_integral"]), codegen=sett["codegen"], **kw)
+                   discrete_integral=bool(sett["discrete_integral"]), codegen=sett["codegen"], signals=signals, **kw)
 
     @property
     def engine(self) -> _core.ClosedLoopEngine:
@@ -1091,6 +1099,96 @@ def _from_json(v: Any, what: str, path: Any) -> Any:
 
     w = walk(v)
     return np.asarray(w, dtype=float) if isinstance(w, list) else w
+
+
+def _base64(v: Any, what: str, path: Any) -> bytes:
+    try:
+        return base64.b64decode(v, validate=True)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"{path}: {what} is not base64: {exc}") from None
+
+
+#: The kinds of a signal channel (where a signal goes), as the engine names them.
+_CHANNEL_KINDS = ("z_ref", "feedforward", "y_ref", "input", "slot")
+
+
+def _signals_to_json(s: CompiledSignals) -> dict[str, Any]:
+    """A loop's signals as JSON data (the inverse of :func:`_signals_from_json`)."""
+    return {
+        "tape": None if s.tape is None else {
+            "code": base64.b64encode(s.tape.to_bytes()).decode("ascii"), "slots": list(s.tape.slots),
+            "outputs": list(s.tape.outputs),
+        },
+        "pieces": [[_json_array(starts), int(degree), _json_array(coeffs)] for starts, degree, coeffs in s.pieces],
+        "channels": [[kind, int(index), int(signal), None if scale is None else int(scale), _json_array(lo), _json_array(hi)]
+                     for kind, index, signal, scale, lo, hi in s.channels],
+        "breaks": _json_array(list(s.breaks)),
+        "scenario": {name: [u.nominal, u.low, u.high] for name, u in s.scenario.items()},
+        "sample_time": s.sample_time,
+    }
+
+
+def _signals_from_json(d: Any, path: Any) -> CompiledSignals:
+    """The signals entry of a simulator file, every entry checked for its type (the engine then
+    validates the indices and pieces as it does any signals it is handed)."""
+    want = {"tape", "pieces", "channels", "breaks", "scenario", "sample_time"}
+    if not isinstance(d, dict) or set(d) != want:
+        got = sorted(d) if isinstance(d, dict) else type(d).__name__
+        raise InvalidInput(f"{path}: signals must have exactly the keys {sorted(want)}, got {got}")
+
+    def integer(v: Any, what: str, *, optional: bool = False) -> int | None:
+        if optional and v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise InvalidInput(f"{path}: {what} must be a non-negative integer, got {v!r}")
+        return v
+
+    def floats(v: Any, what: str) -> tuple[float, ...]:
+        if not isinstance(v, list):
+            raise InvalidInput(f"{path}: {what} must be a list of numbers, got {type(v).__name__}")
+        return tuple(np.atleast_1d(_from_json(v, what, path)).astype(float).tolist()) if v else ()
+
+    tape = None
+    if d["tape"] is not None:
+        t = d["tape"]
+        if not isinstance(t, dict) or set(t) != {"code", "slots", "outputs"}:
+            raise InvalidInput(f"{path}: signals.tape must be null or have the keys code, slots, outputs")
+        for key in ("slots", "outputs"):
+            if not (isinstance(t[key], list) and all(isinstance(v, str) for v in t[key])):
+                raise InvalidInput(f"{path}: signals.tape.{key} must be a list of strings")
+        tape = Tape.from_bytes(_base64(t["code"], "signals.tape.code", path), t["slots"], t["outputs"])
+    if not isinstance(d["pieces"], list) or not isinstance(d["channels"], list):
+        raise InvalidInput(f"{path}: signals.pieces and signals.channels must be lists")
+    pieces = []
+    for i, piece in enumerate(d["pieces"]):
+        if not (isinstance(piece, list) and len(piece) == 3):
+            raise InvalidInput(f"{path}: signals.pieces[{i}] must be [starts, degree, coefficients]")
+        pieces.append((floats(piece[0], f"signals.pieces[{i}] starts"), integer(piece[1], f"signals.pieces[{i}] degree"),
+                       floats(piece[2], f"signals.pieces[{i}] coefficients")))
+    channels = []
+    for i, ch in enumerate(d["channels"]):
+        if not (isinstance(ch, list) and len(ch) == 6 and ch[0] in _CHANNEL_KINDS):
+            raise InvalidInput(f"{path}: signals.channels[{i}] must be [kind, index, signal, scale column or null, lo, "
+                               f"hi] with kind one of {list(_CHANNEL_KINDS)}, got {ch!r}")
+        lo, hi = (_from_json(v, f"signals.channels[{i}] bound", path) for v in ch[4:])
+        if not (isinstance(lo, float) and isinstance(hi, float)):
+            raise InvalidInput(f"{path}: signals.channels[{i}]: lo and hi must be numbers")
+        channels.append((ch[0], integer(ch[1], f"signals.channels[{i}] index"),
+                         integer(ch[2], f"signals.channels[{i}] signal"),
+                         integer(ch[3], f"signals.channels[{i}] scale column", optional=True), lo, hi))
+    scen = d["scenario"]
+    if not isinstance(scen, dict):
+        raise InvalidInput(f"{path}: signals.scenario must be an object name → [nominal, low, high]")
+    scenario = {}
+    for name, v in scen.items():
+        if not (isinstance(v, list) and len(v) == 3):
+            raise InvalidInput(f"{path}: signals.scenario[{name!r}] must be [nominal, low, high]")
+        scenario[name] = Uncertain(*floats(v, f"signals.scenario[{name!r}]"))
+    st = d["sample_time"]
+    if st is not None and st not in scenario:
+        raise InvalidInput(f"{path}: signals.sample_time {st!r} names no scenario value")
+    return CompiledSignals(tape=tape, pieces=tuple(pieces), channels=tuple(channels),
+                           breaks=floats(d["breaks"], "signals.breaks"), scenario=scenario, sample_time=st)
 
 
 def _rebuild_simulator(compiled: ClosedLoopTape, kwargs: dict[str, Any]) -> Simulator:
