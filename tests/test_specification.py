@@ -72,6 +72,14 @@ def test_the_default_band_and_a_specification_with_its_own():
     # The specification does not enter the study's fingerprint; the band does, through the model.
     again = montecarlo(sim, 400, box=BOX, x0=[1.0], t_final=T, seed=1, progress=False, spec=Specification(final_dev=10.0))
     assert again.fingerprint == res.fingerprint and again.identical(res)
+    # Re-judging the stored metrics cannot move the band they were measured with: refused.
+    with pytest.raises(InvalidInput, match="needs a study run with it"):
+        res.fraction_passed(loose)
+    with pytest.raises(InvalidInput, match="band"):
+        res2.verdict(Specification(settle_abs=0.25))
+    np.testing.assert_array_equal(res2.verdict(Specification(settle_abs=0.5, final_dev=10.0)).passed, res2.passed)
+    final = Specification(settled=False, final_dev=0.1)  # no band of its own: re-judges the metrics
+    np.testing.assert_array_equal(res.verdict(final).passed, res2.verdict(final).passed)
 
 
 def test_bounds_on_deviations_inputs_and_the_state_region():

@@ -235,9 +235,25 @@ class MonteCarloResult:
         return float(np.mean(self.ok)) if self.n else float("nan")
 
     def verdict(self, spec: Specification | None = None) -> Verdict:
-        """Every sample judged by ``spec`` (default: the study's :attr:`specification`)."""
+        """Every sample judged by ``spec`` (default: the study's :attr:`specification`).
+
+        Another specification re-judges the stored metrics, so it cannot move the settling
+        band: ``settling_time`` was measured with the study's band. A ``spec`` whose
+        ``settle_rel`` or ``settle_abs`` differs from the study's is refused
+        (:class:`~robustiol.errors.InvalidInput`: run a study with it instead).
+        """
         spec = self.specification if spec is None else spec
         assert spec is not None
+        study = self.specification
+        if study is not None and spec is not study:
+            mine, theirs = study.band(), spec.band()
+            same = set(mine) == set(theirs) and all(np.array_equal(np.asarray(mine[k]), np.asarray(theirs[k])) for k in mine)
+            if theirs and not same:
+                raise InvalidInput(
+                    f"this study measured settling_time with the band {mine or 'of the simulator'}; a specification "
+                    f"with the band {theirs} needs a study run with it (montecarlo(..., spec=spec)). A specification "
+                    "without settle_rel and settle_abs re-judges these metrics."
+                )
         return spec.judge(self)
 
     @property
