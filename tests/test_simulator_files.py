@@ -130,7 +130,8 @@ def test_a_loop_with_signals_round_trips_bitwise(signal_loop, tmp_path):
     "edit, match",
     [
         (lambda d: d["signals"].pop("breaks"), "signals must have exactly the keys"),
-        (lambda d: d["signals"]["channels"][0].__setitem__(0, "elsewhere"), r"channels\[0\] must be"),
+        (lambda d: d["signals"]["channels"][0].__setitem__(0, "elsewhere"), "unknown channel kind"),  # the engine's
+        (lambda d: d["signals"]["channels"][0].__setitem__(0, 3), r"channels\[0\] must be"),
         (lambda d: d["signals"]["channels"][0].__setitem__(2, 99), "signal"),  # the engine's check
         (lambda d: d["signals"]["pieces"][0].__setitem__(1, -1), "degree must be a non-negative integer"),
         (lambda d: d["signals"]["scenario"].__setitem__("dQ", [0.0, 1.0]), "must be \\[nominal, low, high\\]"),

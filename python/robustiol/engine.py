@@ -1108,10 +1108,6 @@ def _base64(v: Any, what: str, path: Any) -> bytes:
         raise InvalidInput(f"{path}: {what} is not base64: {exc}") from None
 
 
-#: The kinds of a signal channel (where a signal goes), as the engine names them.
-_CHANNEL_KINDS = ("z_ref", "feedforward", "y_ref", "input", "slot")
-
-
 def _signals_to_json(s: CompiledSignals) -> dict[str, Any]:
     """A loop's signals as JSON data (the inverse of :func:`_signals_from_json`)."""
     return {
@@ -1130,7 +1126,7 @@ def _signals_to_json(s: CompiledSignals) -> dict[str, Any]:
 
 def _signals_from_json(d: Any, path: Any) -> CompiledSignals:
     """The signals entry of a simulator file, every entry checked for its type (the engine then
-    validates the indices and pieces as it does any signals it is handed)."""
+    validates the channel kinds, indices and pieces as it does any signals it is handed)."""
     want = {"tape", "pieces", "channels", "breaks", "scenario", "sample_time"}
     if not isinstance(d, dict) or set(d) != want:
         got = sorted(d) if isinstance(d, dict) else type(d).__name__
@@ -1167,9 +1163,9 @@ def _signals_from_json(d: Any, path: Any) -> CompiledSignals:
                        floats(piece[2], f"signals.pieces[{i}] coefficients")))
     channels = []
     for i, ch in enumerate(d["channels"]):
-        if not (isinstance(ch, list) and len(ch) == 6 and ch[0] in _CHANNEL_KINDS):
+        if not (isinstance(ch, list) and len(ch) == 6 and isinstance(ch[0], str)):
             raise InvalidInput(f"{path}: signals.channels[{i}] must be [kind, index, signal, scale column or null, lo, "
-                               f"hi] with kind one of {list(_CHANNEL_KINDS)}, got {ch!r}")
+                               f"hi], got {ch!r}")
         lo, hi = (_from_json(v, f"signals.channels[{i}] bound", path) for v in ch[4:])
         if not (isinstance(lo, float) and isinstance(hi, float)):
             raise InvalidInput(f"{path}: signals.channels[{i}]: lo and hi must be numbers")

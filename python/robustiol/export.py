@@ -281,11 +281,8 @@ def export_c(loop: ClosedLoop | Simulator, directory: Any, name: str = "controll
         "",
         f"int {name}(const double x[{n}], const double z_ref[{r}], const double xi[{m}], double u[{m}])",
         "{",
-        f"    double u_hat[{m}], v[{m}], y[{m}];",
-        "    int i;",
-        "    if (law(x, z_ref, xi, u_hat, v, y) != 0) return 1;",
-        f"    for (i = 0; i < {m}; ++i) u[i] = v[i];",
-        "    return 0;",
+        f"    double u_hat[{m}], y[{m}];",
+        "    return law(x, z_ref, xi, u_hat, u, y);  /* u is written only after a successful solve */",
         "}",
     ]
     if integral:
