@@ -556,25 +556,26 @@ pub fn pow(x: f64, y: f64) -> f64 {
 
 /// `f` on every lane of `x`, the call inlined into the loop.
 macro_rules! lanes {
+    // The loop itself, written once: `$f` called directly on every lane of `$x`.
+    (@map $f:path, $x:expr) => {{
+        let mut out = [0.0; L];
+        for l in 0..L {
+            out[l] = $f($x[l]);
+        }
+        out
+    }};
     ($(#[$m:meta])* $name:ident = $f:path) => {
         $(#[$m])*
         #[inline(always)]
         pub fn $name<const L: usize>(x: &[f64; L]) -> [f64; L] {
-            let mut out = [0.0; L];
-            for l in 0..L {
-                out[l] = $f(x[l]);
-            }
-            out
+            lanes!(@map $f, x)
         }
     };
     ($(#[$m:meta])* $name:ident = $f:path, beyond TRIG_LIMIT $libm:path) => {
         $(#[$m])*
         #[inline(always)]
         pub fn $name<const L: usize>(x: &[f64; L]) -> [f64; L] {
-            let mut out = [0.0; L];
-            for l in 0..L {
-                out[l] = $f(x[l]);
-            }
+            let mut out = lanes!(@map $f, x);
             for l in 0..L {
                 if !(x[l].abs() <= TRIG_LIMIT) {
                     out[l] = $libm(x[l]);

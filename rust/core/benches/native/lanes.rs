@@ -115,22 +115,7 @@ impl Native {
             for i in 0..DIM {
                 yl[i] = y[i][l];
             }
-            let res = NativeResult {
-                status: st,
-                t_end: ln.t,
-                steps: ln.steps,
-                rejected: ln.rejected,
-                nfev: ln.nfev,
-                y: yl,
-                max_dev: obs.max_dev,
-                final_dev: obs.final_dev,
-                settling_time: obs.settle,
-                max_abs_u: obs.max_u,
-                overshoot: obs.overshoot,
-                min_x: obs.min_x,
-                max_x: obs.max_x,
-                final_x: obs.final_x,
-            };
+            let res = obs.result(st, ln.t, ln.steps, ln.rejected, ln.nfev, yl);
             metrics[ln.sample * WIDTH..(ln.sample + 1) * WIDTH].copy_from_slice(&res.metrics());
             status[ln.sample] = st as u8;
         };

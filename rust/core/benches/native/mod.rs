@@ -343,6 +343,26 @@ struct Observer {
 }
 
 impl Observer {
+    /// The trajectory's result: how it ended, its counts and last state, and what was observed.
+    fn result(&self, status: Status, t_end: f64, steps: u64, rejected: u64, nfev: u64, y: [f64; DIM]) -> NativeResult {
+        NativeResult {
+            status,
+            t_end,
+            steps,
+            rejected,
+            nfev,
+            y,
+            max_dev: self.max_dev,
+            final_dev: self.final_dev,
+            settling_time: self.settle,
+            max_abs_u: self.max_u,
+            overshoot: self.overshoot,
+            min_x: self.min_x,
+            max_x: self.max_x,
+            final_x: self.final_x,
+        }
+    }
+
     fn new() -> Self {
         Observer {
             first: true,
@@ -486,21 +506,8 @@ impl Native {
         let mut obs = Observer::new();
         let mut t = self.t0;
         let (mut steps, mut rejected, mut attempts, mut nfev) = (0u64, 0u64, 0u64, 0u64);
-        let finish = |status: Status, t: f64, y: &[f64; DIM], steps, rejected, nfev, obs: &Observer| NativeResult {
-            status,
-            t_end: t,
-            steps,
-            rejected,
-            nfev,
-            y: *y,
-            max_dev: obs.max_dev,
-            final_dev: obs.final_dev,
-            settling_time: obs.settle,
-            max_abs_u: obs.max_u,
-            overshoot: obs.overshoot,
-            min_x: obs.min_x,
-            max_x: obs.max_x,
-            final_x: obs.final_x,
+        let finish = |status: Status, t: f64, y: &[f64; DIM], steps, rejected, nfev, obs: &Observer| {
+            obs.result(status, t, steps, rejected, nfev, *y)
         };
 
         // First evaluation, first observation, Hairer's starting step.
