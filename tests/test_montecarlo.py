@@ -3,6 +3,8 @@ statuses, checkpoint/resume (including kill -9), interruption, bad input."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import multiprocessing
 import os
 import signal
@@ -249,6 +251,9 @@ def test_checkpoint_resume_skips_finished_shards(sim, tmp_path):
     first = montecarlo(sim, 600, **kw)
     files = sorted(ck.glob("shard-*.parquet"))
     assert len(files) == 5 and (ck / "manifest.json").exists()
+    # The manifest's hashes (taken from the bytes as they were written) are the files' own.
+    recorded = json.loads((ck / "manifest.json").read_text())["shards"]
+    assert recorded == {str(i): hashlib.sha256(f.read_bytes()).hexdigest() for i, f in enumerate(files)}
     # Remove two shards: only those are recomputed; the others are read back, bit for bit.
     mtimes = {f.name: f.stat().st_mtime_ns for f in files}
     files[1].unlink()

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import io
 import json
 import os
 import socket
@@ -53,7 +54,6 @@ __all__ = [
     "write_parquet_atomic",
     "fsync_dir",
     "write_json_atomic",
-    "file_sha256",
     "DirectoryLock",
     "MANIFEST",
     "read_manifest",
@@ -156,14 +156,39 @@ def read_meta(metadata: Mapping[bytes, bytes] | None, path: str) -> dict[str, An
 # --- atomic files ------------------------------------------------------------------------------
 
 
-def _write_atomic(path: str, write: Callable[[Any], None]) -> None:
+class _HashingWriter(io.RawIOBase):
+    """A write-only file that passes its bytes to ``f`` and hashes them on the way (SHA-256):
+    the hash of a file just written without reading it back."""
+
+    def __init__(self, f: Any):
+        super().__init__()
+        self._f = f
+        self._n = 0
+        self.sha256 = hashlib.sha256()
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b: Any) -> int:
+        self.sha256.update(b)
+        n = self._f.write(b)
+        self._n += n
+        return n
+
+    def tell(self) -> int:
+        return self._n
+
+
+def _write_atomic(path: str, write: Callable[[Any], None]) -> str:
     """``write(file)`` to a temporary name in ``path``'s directory, fsync, rename, fsync the
-    directory; the temporary file is removed on any failure (a full disk, Ctrl-C)."""
+    directory; the temporary file is removed on any failure (a full disk, Ctrl-C). Returns the
+    SHA-256 (hex) of the bytes written, hashed as they were written."""
     directory = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(directory, f".{os.path.basename(path)}.tmp-{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
-            write(f)
+            w = _HashingWriter(f)
+            write(w)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -176,28 +201,27 @@ def _write_atomic(path: str, write: Callable[[Any], None]) -> None:
             raise OSError(exc.errno, f"cannot write {path!r}: {exc.strerror or exc}") from exc
         raise
     fsync_dir(directory)
+    return w.sha256.hexdigest()
 
 
-def write_parquet_atomic(pa: Any, table: Any, path: str, compression: str = "snappy") -> None:
-    """Writes ``table`` to ``path``: a temporary file in the same directory, fsync, rename."""
+def write_parquet_atomic(pa: Any, table: Any, path: str, compression: str = "snappy") -> str:
+    """Writes ``table`` to ``path``: a temporary file in the same directory, fsync, rename.
+    Returns the file's SHA-256 (hex).
+
+    Only the small-integer columns (``status``) are dictionary-encoded: pyarrow's default tries
+    a dictionary on every column, which for the metrics (floats, nearly all distinct) made the
+    write about 5× slower and the file larger (65,536 CSTR samples: 0.24 s and 10.8 MB against
+    0.05 s and 9.1 MB)."""
     import pyarrow.parquet as pq
 
-    _write_atomic(path, lambda f: pq.write_table(table, f, compression=compression))
+    small = [f.name for f in table.schema if pa.types.is_integer(f.type) and f.type.bit_width <= 8]
+    return _write_atomic(path, lambda f: pq.write_table(table, f, compression=compression, use_dictionary=small))
 
 
 def write_json_atomic(obj: Any, path: str) -> None:
     """Writes ``obj`` as JSON to ``path`` atomically (as :func:`write_parquet_atomic`)."""
     data = json.dumps(obj, sort_keys=True, indent=1).encode()
     _write_atomic(path, lambda f: f.write(data))
-
-
-def file_sha256(path: str) -> str:
-    """The SHA-256 (hex) of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def fsync_dir(directory: str) -> None:
@@ -515,8 +539,7 @@ class Checkpoint:
         meta = {"fingerprint": study.fingerprint, "shard": k, "start": a, "stop": b}
         p = self.shard_path(k)
         try:
-            write_parquet_atomic(pa, arrow_table(pa, cols, meta), p)
-            self.manifest["shards"][str(k)] = file_sha256(p)
+            self.manifest["shards"][str(k)] = write_parquet_atomic(pa, arrow_table(pa, cols, meta), p)
             write_json_atomic(self.manifest, os.path.join(self.path, MANIFEST))
         except OSError as exc:
             raise OSError(
