@@ -403,7 +403,10 @@ def _run_local(study: Study, pending: list[int], threads: Any, bar: Progress, do
     # (28 floats per CSTR sample) before the selected ones are copied out, so the transient
     # stays O(DEFAULT_SHARD), not O(N), in an unsharded study. A sample's bits do not depend
     # on how the samples are split (tested), so neither do the results. A Ctrl-C anywhere in
-    # here keeps what is stored (the block in flight, too) and ends the study.
+    # here keeps what is stored (the block in flight, too) and ends the study. A finished
+    # shard is written to the checkpoint on a thread of its own while the next one computes;
+    # the study returns only when every finished shard is on disk.
+    writes = None if ckpt is None else _BackgroundWrites(ckpt)
     try:
         for k in pending:
             a, b = study.shard_range(k)
@@ -428,12 +431,55 @@ def _run_local(study: Study, pending: list[int], threads: Any, bar: Progress, do
                 del res
                 done += e - s
                 bar.update(done)
-            if ckpt is not None:
-                ckpt.write(k, status[a:b], {name: metrics[name][a:b] for name in metrics})
+            if writes is not None:
+                writes.submit(k, status[a:b], {name: metrics[name][a:b] for name in metrics})
+        if writes is not None:
+            writes.wait()
     except KeyboardInterrupt:
+        if writes is not None:
+            writes.wait()
         _warn_interrupted()
         return False
+    except BaseException:
+        if writes is not None:
+            writes.wait(raise_error=False)  # the error in hand is the one to report
+        raise
     return True
+
+
+class _BackgroundWrites:
+    """Checkpoint shards stored on a thread of their own, one at a time and in order, while the
+    engine computes the next shard: encoding, hashing and fsync no longer leave the cores idle
+    between shards (a write of 65,536 CSTR samples takes about 0.2 s). The shard's arrays are
+    views of the study's result, which no later shard touches."""
+
+    def __init__(self, ckpt: Checkpoint):
+        self._ckpt = ckpt
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    def submit(self, k: int, status: np.ndarray, metrics: Mapping[str, np.ndarray]) -> None:
+        """Starts writing shard ``k`` once the previous write is done (raising its error)."""
+        self.wait()
+
+        def write() -> None:
+            try:
+                self._ckpt.write(k, status, metrics)
+            except BaseException as exc:  # reported by wait(), on the study's thread
+                self._error = exc
+
+        self._thread = threading.Thread(target=write, name=f"robustiol-checkpoint-shard-{k}")
+        self._thread.start()
+
+    def wait(self, raise_error: bool = True) -> None:
+        """Returns when the write in flight is on disk; raises the error it met (an OSError
+        naming the shard, as :meth:`Checkpoint.write` does), unless ``raise_error`` is false."""
+        if self._thread is not None:
+            self._thread.join()  # (a Ctrl-C here leaves the thread to be waited for again)
+            self._thread = None
+        err, self._error = self._error, None
+        if err is not None and raise_error:
+            raise err
 
 
 def _run_executor(
