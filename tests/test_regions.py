@@ -10,6 +10,7 @@ for which X = I generally fails and X = T Tᵀ is the certificate). The closed-f
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -33,12 +34,18 @@ def _block_matrix(eigs) -> np.ndarray:
     return sla.block_diag(*blocks)
 
 
-def _best_x_margin(region: R.Region, A: np.ndarray) -> float:
+def _best_x_margin(region: R.Region, A: np.ndarray) -> tuple[float, float]:
     """min over X ⪰ 1e-4·I, trace X = n of λ_max(M_D(A, X)): < 0 iff some X ≻ 0 with
     condition number ≲ 1e4 certifies D.
 
     (The LMI is homogeneous in X, so normalizing the trace loses nothing but makes the problem
-    always feasible: the sign of the optimum is the answer.)"""
+    always feasible: the sign of the optimum is the answer.)
+
+    Returns ``(checked, claimed)``: λ_max(M_D(A, X)) recomputed here in numpy at the X the solver
+    returned (with X ≻ 0 checked), and the solver's own optimum t. A solver status of
+    ``optimal_inaccurate`` is a fact about the solve, not a verdict: the returned point is judged.
+    (Clarabel 0.11 reports it for the horizontal strip, whose best margin is only ≈ −4e-4 because
+    L = −2ω I ties it to λ_min(X) ≥ 1e-4; the point it returns is a valid certificate.)"""
     n = A.shape[0]
     X = cp.Variable((n, n), symmetric=True)
     t = cp.Variable()
@@ -48,13 +55,26 @@ def _best_x_margin(region: R.Region, A: np.ndarray) -> float:
     E = cp.bmat(rows)
     S = (E + E.T) / 2
     prob = cp.Problem(cp.Minimize(t), [X >> 1e-4 * np.eye(n), cp.trace(X) == n, S << t * np.eye(d * n)])
-    prob.solve(solver="CLARABEL")
-    assert prob.status == "optimal", prob.status
-    return float(t.value)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Solution may be inaccurate", UserWarning)
+        prob.solve(solver="CLARABEL")
+    assert prob.status in ("optimal", "optimal_inaccurate"), prob.status
+    Xv = (X.value + X.value.T) / 2
+    assert np.linalg.eigvalsh(Xv).min() > 0, "the returned X is not positive definite"
+    return float(np.linalg.eigvalsh(region.lmi(A, Xv)).max()), float(t.value)
 
 
 def _best_x_feasible(region: R.Region, A: np.ndarray) -> bool:
-    return _best_x_margin(region, A) < -1e-6
+    """Some X ≻ 0 certifies D: the returned X, re-checked, has a margin below −1e-6."""
+    checked, _ = _best_x_margin(region, A)
+    return checked < -1e-6
+
+
+def _best_x_infeasible(region: R.Region, A: np.ndarray) -> bool:
+    """No X ≻ 0 (condition ≲ 1e4) certifies D: neither the solver's optimum nor the LMI at the
+    point it returned is below −1e-6."""
+    checked, claimed = _best_x_margin(region, A)
+    return checked >= -1e-6 and claimed >= -1e-6
 
 
 # region, eigenvalues inside, eigenvalues outside (each outside set has exactly one point out)
@@ -98,7 +118,7 @@ def test_lmi_with_best_x(name):
     # the certificate X = T Tᵀ (the LMI is congruent to the one for the normal matrix)
     assert np.linalg.eigvalsh(region.lmi(A_nn, T @ T.T)).max() < 0
     T2 = np.eye(A_out.shape[0]) + 0.4 * rng.normal(size=A_out.shape)
-    assert not _best_x_feasible(region, T2 @ A_out @ np.linalg.inv(T2))
+    assert _best_x_infeasible(region, T2 @ A_out @ np.linalg.inv(T2))
 
 
 @pytest.mark.parametrize("name", CASES)
