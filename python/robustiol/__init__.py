@@ -49,37 +49,133 @@ errors
     the exception classes.
 
 For convenience ``Model.io_linearize``, ``Model.steady_state``, ``IOLinearization.perturbations``
-and ``ClosedLoop.montecarlo`` call the stage functions above; they are attached here, by the
-package, so that no early stage imports a later one.
+and ``ClosedLoop.montecarlo`` call the stage functions above; they are attached by the package,
+as each class's module loads, so that no early stage imports a later one.
+
+Each name is imported from its stage when it is first used (``robustiol.Model``, ``from robustiol
+import Model``): ``import robustiol`` alone loads none of sympy, scipy, cvxpy or matplotlib.
 """
 
-from typing import Any
+from __future__ import annotations
 
-from . import errors
-from ._core import __version__
-from .parameters import ParameterSpace, Uncertain
-from .model import Model
-from .operating_point import OperatingPoint, steady_state
-from .iolin import IOLinearization, io_linearize
-from .measurement import EKF, HighGainObserver, Measurement
-from .polytope import UncertainLinearModel
-from .perturbations import Perturbations, perturbations
-from .uncertainty import CharacterizedModel, characterize
-from .assumptions import ZeroDynamicsReport, zero_dynamics_over_theta
-from . import regions
-from .synthesis import Design, synthesize
-from .certificate import LoopCertificate, certify
-from .compile import ClosedLoopTape, Tape, compile_closed_loop, compile_tape
-from . import signals
-from .signals import Signal, expression, ramp, samples, sequence, step
-from .engine import STATUS_NAMES, Simulator, SolverOptions, SweepResult, Trajectory
-from .closed_loop import ClosedLoop, chain_gains
-from .specification import Specification, Verdict
-from . import sampling
-from .results import MonteCarloResult
-from . import plots
-from .montecarlo import compare, montecarlo
-from .robustness import check_certificate, robustness_margin, worst_case
+import importlib
+import importlib.util
+import sys
+import types
+from typing import TYPE_CHECKING, Any
+
+# --- the conveniences on early-stage objects, attached as their modules load ----------------------
+#
+# The package imports its stages only when a name is first used (PEP 562 ``__getattr__`` below), so
+# that ``import robustiol`` (and ``python -m robustiol --help``) costs no sympy, scipy, cvxpy,
+# pandas or matplotlib. The import system binds every newly loaded submodule on its package with
+# ``setattr`` (whichever way it was imported: ``from robustiol.model import Model``, ``from
+# robustiol.examples import cstr``, ``robustiol.Model``); this package's module class hooks that
+# binding to attach the conveniences to the class just defined. The methods import the later
+# stage they call when they are called: an import from the package root, not from an early stage.
+
+
+def _model_io_linearize(self: Model, op: OperatingPoint | None = None, **kwargs: Any) -> IOLinearization:
+    """The nominal I/O linearization (paper §2): :func:`robustiol.io_linearize` of this model."""
+    from .iolin import io_linearize
+
+    return io_linearize(self, op, **kwargs)
+
+
+def _model_steady_state(
+    self: Model, outputs: Any = None, inputs: Any = None, guess: Any = None, theta: Any = None, **kwargs: Any
+) -> OperatingPoint:
+    """A steady state from output set-points and/or input values: :func:`robustiol.steady_state`."""
+    from .operating_point import steady_state
+
+    return steady_state(self, outputs=outputs, inputs=inputs, guess=guess, theta=theta, **kwargs)
+
+
+def _lin_perturbations(self: IOLinearization) -> Perturbations:
+    """Lemma 1 (eqs. 9–22): the perturbations Δ this nominal loop leaves in the true plant, as
+    sympy expressions — :func:`robustiol.perturbations`."""
+    from .perturbations import perturbations
+
+    return perturbations(self)
+
+
+def _loop_montecarlo(self: ClosedLoop, n: int | None = None, **kwargs: Any) -> MonteCarloResult:
+    """A Monte Carlo robustness study of this loop: :func:`robustiol.montecarlo` (the parameter
+    box defaults to the model's :class:`~robustiol.Uncertain` bounds)."""
+    from .montecarlo import montecarlo
+
+    return montecarlo(self, n, **kwargs)
+
+
+for _name, _fn in (("io_linearize", _model_io_linearize), ("steady_state", _model_steady_state),
+                   ("perturbations", _lin_perturbations), ("montecarlo", _loop_montecarlo)):
+    _fn.__name__ = _name
+    _fn.__qualname__ = _name
+del _name, _fn
+
+#: submodule → (class, {method name: function}) attached when the submodule has loaded.
+_CONVENIENCES: dict[str, tuple[str, dict[str, Any]]] = {
+    "model": ("Model", {"io_linearize": _model_io_linearize, "steady_state": _model_steady_state}),
+    "iolin": ("IOLinearization", {"perturbations": _lin_perturbations}),
+    "closed_loop": ("ClosedLoop", {"montecarlo": _loop_montecarlo}),
+}
+#: Submodules that share their name with the function they define; the package's name is the
+#: function (``robustiol.montecarlo(loop, n)``), whenever the submodule is first imported.
+_FUNCTION_NAMED = ("montecarlo", "perturbations")
+
+
+class _Package(types.ModuleType):
+    """The module class of ``robustiol``: binding a newly imported submodule on the package
+    attaches that submodule's conveniences (:data:`_CONVENIENCES`)."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if isinstance(value, types.ModuleType) and value.__name__ == f"{__name__}.{name}":
+            if name in _CONVENIENCES:
+                cls_name, methods = _CONVENIENCES[name]
+                cls = getattr(value, cls_name)
+                for method, fn in methods.items():
+                    setattr(cls, method, fn)
+            if name in _FUNCTION_NAMED:
+                value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+from . import errors  # noqa: E402  (cheap: the exception classes only)
+from ._core import __version__  # noqa: E402
+
+# --- the public names, imported from their stage when first used ---------------------------------
+
+#: public name → the submodule that defines it (a name equal to its submodule's is that module,
+#: except the two functions of :data:`_FUNCTION_NAMED`).
+_SOURCES: dict[str, str] = {
+    "ParameterSpace": "parameters", "Uncertain": "parameters",
+    "Model": "model",
+    "OperatingPoint": "operating_point", "steady_state": "operating_point",
+    "IOLinearization": "iolin", "io_linearize": "iolin",
+    "Measurement": "measurement", "EKF": "measurement", "HighGainObserver": "measurement",
+    "UncertainLinearModel": "polytope",
+    "Perturbations": "perturbations", "perturbations": "perturbations",
+    "CharacterizedModel": "uncertainty", "characterize": "uncertainty",
+    "zero_dynamics_over_theta": "assumptions", "ZeroDynamicsReport": "assumptions",
+    "regions": "regions",
+    "Design": "synthesis", "synthesize": "synthesis",
+    "certify": "certificate", "LoopCertificate": "certificate",
+    "Tape": "compile", "compile_tape": "compile", "ClosedLoopTape": "compile", "compile_closed_loop": "compile",
+    "signals": "signals",
+    "Signal": "signals", "step": "signals", "ramp": "signals", "sequence": "signals", "samples": "signals",
+    "expression": "signals",
+    "Simulator": "engine", "Trajectory": "engine", "SweepResult": "engine", "SolverOptions": "engine",
+    "STATUS_NAMES": "engine",
+    "ClosedLoop": "closed_loop", "chain_gains": "closed_loop",
+    "Specification": "specification", "Verdict": "specification",
+    "sampling": "sampling",
+    "MonteCarloResult": "results",
+    "plots": "plots",
+    "montecarlo": "montecarlo", "compare": "montecarlo",
+    "worst_case": "robustness", "robustness_margin": "robustness", "check_certificate": "robustness",
+}
 
 __all__ = [
     "__version__",
@@ -136,40 +232,41 @@ __all__ = [
     "check_certificate",
 ]
 
+if TYPE_CHECKING:  # what the names are, for type checkers and editors
+    from . import plots, regions, sampling, signals
+    from .assumptions import ZeroDynamicsReport, zero_dynamics_over_theta
+    from .certificate import LoopCertificate, certify
+    from .closed_loop import ClosedLoop, chain_gains
+    from .compile import ClosedLoopTape, Tape, compile_closed_loop, compile_tape
+    from .engine import STATUS_NAMES, Simulator, SolverOptions, SweepResult, Trajectory
+    from .iolin import IOLinearization, io_linearize
+    from .measurement import EKF, HighGainObserver, Measurement
+    from .model import Model
+    from .montecarlo import compare, montecarlo
+    from .operating_point import OperatingPoint, steady_state
+    from .parameters import ParameterSpace, Uncertain
+    from .perturbations import Perturbations, perturbations
+    from .polytope import UncertainLinearModel
+    from .results import MonteCarloResult
+    from .robustness import check_certificate, robustness_margin, worst_case
+    from .signals import Signal, expression, ramp, samples, sequence, step
+    from .specification import Specification, Verdict
+    from .synthesis import Design, synthesize
+    from .uncertainty import CharacterizedModel, characterize
+else:
 
-# --- conveniences on early-stage objects ---------------------------------------------------------
+    def __getattr__(name: str) -> Any:
+        """A public name (imported from its stage now), or a submodule (imported now, as an
+        eager package would have it: ``robustiol.iolin.io_linearize``)."""
+        source = _SOURCES.get(name)
+        if source is not None:
+            module = importlib.import_module(f".{source}", __name__)
+            value = module if source == name and name not in _FUNCTION_NAMED else getattr(module, name)
+            globals()[name] = value
+            return value
+        if not name.startswith("__") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+            return importlib.import_module(f".{name}", __name__)
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-
-def _model_io_linearize(self: Model, op: OperatingPoint | None = None, **kwargs: Any) -> IOLinearization:
-    """The nominal I/O linearization (paper §2): :func:`robustiol.io_linearize` of this model."""
-    return io_linearize(self, op, **kwargs)
-
-
-def _model_steady_state(
-    self: Model, outputs: Any = None, inputs: Any = None, guess: Any = None, theta: Any = None, **kwargs: Any
-) -> OperatingPoint:
-    """A steady state from output set-points and/or input values: :func:`robustiol.steady_state`."""
-    return steady_state(self, outputs=outputs, inputs=inputs, guess=guess, theta=theta, **kwargs)
-
-
-def _lin_perturbations(self: IOLinearization) -> Perturbations:
-    """Lemma 1 (eqs. 9–22): the perturbations Δ this nominal loop leaves in the true plant, as
-    sympy expressions — :func:`robustiol.perturbations`."""
-    return perturbations(self)
-
-
-def _loop_montecarlo(self: ClosedLoop, n: int | None = None, **kwargs: Any) -> MonteCarloResult:
-    """A Monte Carlo robustness study of this loop: :func:`robustiol.montecarlo` (the parameter
-    box defaults to the model's :class:`~robustiol.Uncertain` bounds)."""
-    return montecarlo(self, n, **kwargs)
-
-
-Model.io_linearize = _model_io_linearize  # type: ignore[attr-defined]
-Model.steady_state = _model_steady_state  # type: ignore[attr-defined]
-IOLinearization.perturbations = _lin_perturbations  # type: ignore[attr-defined]
-ClosedLoop.montecarlo = _loop_montecarlo  # type: ignore[attr-defined]
-for _name, _fn in (("io_linearize", _model_io_linearize), ("steady_state", _model_steady_state),
-                   ("perturbations", _lin_perturbations), ("montecarlo", _loop_montecarlo)):
-    _fn.__name__ = _name
-    _fn.__qualname__ = _name
-del _name, _fn
+    def __dir__() -> list[str]:
+        return sorted(set(globals()) | set(__all__))
