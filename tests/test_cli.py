@@ -200,13 +200,13 @@ def test_thread_messages(capsys, command):
         err = _error(capsys, command, "--threads", bad)
         assert "argument --threads: must be at least 1" in err and "omit --threads to use all cores" in err
     err = _error(capsys, command, "--threads", "all")
-    assert "argument --threads: expected a whole number, got 'all' (omit --threads to use all cores)" in err
+    assert "argument --threads: expected an integer, got 'all' (omit --threads to use all cores)" in err
 
 
 @pytest.mark.parametrize("command", ["reproduce", "demo"])
 def test_samples_and_seed_messages(capsys, command):
     assert "argument --samples: must be at least 1, got 0" in _error(capsys, command, "--samples", "0")
-    assert "argument --samples: expected a whole number, got '1e5'" in _error(capsys, command, "--samples", "1e5")
+    assert "argument --samples: expected an integer, got '1e5'" in _error(capsys, command, "--samples", "1e5")
     assert "argument --seed: must be at least 0, got -1" in _error(capsys, command, "--seed", "-1")
     assert f"argument --seed: must be at most {2**63 - 1}" in _error(capsys, command, "--seed", str(2**63))
 
@@ -226,7 +226,7 @@ def test_out_messages(capsys, tmp_path):
     a_file = tmp_path / "a-file"
     a_file.write_text("")
     err = _error(capsys, "reproduce", "--out", str(a_file))
-    assert f"--out '{a_file}' is a file, not a folder: give --out a folder" in err
+    assert f"--out '{a_file}' exists and is not a directory: give --out a folder" in err
     err = _error(capsys, "reproduce", "--out", str(a_file / "below"))
     assert f"--out '{a_file / 'below'}' cannot be written (" in err and "give --out a folder you can write to" in err
     if hasattr(os, "geteuid") and os.geteuid() != 0:  # root writes anywhere

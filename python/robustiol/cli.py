@@ -163,7 +163,7 @@ def _count(minimum: int, maximum: int | None = None, hint: str = "") -> Any:
         try:
             v = int(text, 10)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}{tail}") from None
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}{tail}") from None
         if v < minimum:
             raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {v}{tail}")
         if maximum is not None and v > maximum:
@@ -197,7 +197,7 @@ def _threads(text: str) -> int:
 _FLAG_MESSAGES = (
     (r"^samples = (\d+) (.*): pass at most about (\d+) samples$", r"--samples \1 \2: type --samples \3 or fewer"),
     (r"^out = (.*) exists and is not a directory: pass a directory \(it is created if missing\)$",
-     r"--out \1 is a file, not a folder: give --out a folder (one that does not exist yet is created)"),
+     r"--out \1 exists and is not a directory: give --out a folder (one that does not exist yet is created)"),
     (r"^out = (.*) cannot be written \((.*)\): pass a writable folder$",
      r"--out \1 cannot be written (\2): give --out a folder you can write to"),
     (r"^(\w+) = ", r"--\1 "),
