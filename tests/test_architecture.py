@@ -6,12 +6,15 @@
 * No module imports a private name (``_x``) of another module, and the only name any module
   takes from the package root is the compiled engine ``_core`` (anything else would be a hidden
   circle through ``__init__``).
+* The module map of ``docs/architecture.md`` ("How it is built") names every module of the
+  package and of the two Rust crates once, and only modules that exist.
 """
 
 from __future__ import annotations
 
 import ast
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -95,32 +98,57 @@ def test_no_module_imports_private_names_or_the_package_root():
     assert not problems, "\n".join(problems)
 
 
-def test_the_readme_lists_every_module():
-    """"How it is built" names each module of the package once, and only modules that exist."""
-    text = (ROOT / "README.md").read_text()
-    block = text.split("## How it is built", 1)[1].split("```")[3]  # the second code block
-    lines = block.split("python/robustiol/", 1)[1].splitlines()[1:]
-    package = []
+#: The page that holds the module map ("How it is built"), moved there from the README.
+ARCHITECTURE = ROOT / "docs" / "architecture.md"
+
+
+def _module_map() -> str:
+    """The module map: the fenced block under "## The module map" of docs/architecture.md."""
+    text = ARCHITECTURE.read_text(encoding="utf-8")
+    section = text.split("\n## The module map\n", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"^```[^\n]*\n(.*?)^```", section, flags=re.M | re.S)
+    assert len(blocks) == 1, f"docs/architecture.md's module map should be one code block, found {len(blocks)}"
+    return blocks[0]
+
+
+def _entries(block: str, folder: str, suffix: str) -> list[str]:
+    """The file names listed under ``folder`` (its indented lines, up to the next top-level entry)."""
+    assert block.count(f"\n{folder}") + block.startswith(folder) == 1, f"{folder} should head one entry of the map"
+    lines = block.split(folder, 1)[1].splitlines()[1:]
+    listed = []
     for line in lines:
         if line and not line.startswith(" "):
             break  # the next top-level entry (docs/, tests/, …)
-        package.append(line)
-    block = "\n".join(package)
-    listed = {w for line in package for w in line.replace(",", " ").split() if w.endswith(".py")}
+        listed += [w for w in line.replace(",", " ").split() if w.endswith(suffix)]
+    return listed
+
+
+def _once(listed: list[str], actual: set[str], where: str) -> None:
+    twice = sorted({m for m in listed if listed.count(m) > 1})
+    assert not twice, f"docs/architecture.md lists {twice} more than once under {where}"
+    assert set(listed) == actual, (f"docs/architecture.md lists {sorted(set(listed) - actual)} under {where} that do not "
+                                   f"exist; misses {sorted(actual - set(listed))}")
+
+
+def test_the_module_map_lists_every_module():
+    """The module map names each module of the package once, and only modules that exist."""
+    listed = _entries(_module_map(), "python/robustiol/", ".py")
     examples = {p.name for p in (PACKAGE / "examples").glob("*.py")} - {"__init__.py"}
-    actual = {p.name for p in PACKAGE.glob("*.py")} | examples
-    assert listed == actual, f"README lists {sorted(listed - actual)} that do not exist; misses {sorted(actual - listed)}"
+    _once(listed, {p.name for p in PACKAGE.glob("*.py")} | examples, "python/robustiol/")
 
 
-def test_the_readme_lists_every_rust_module():
-    text = (ROOT / "README.md").read_text()
-    block = text.split("## How it is built", 1)[1].split("```")[3]
+def test_the_module_map_lists_every_rust_module():
+    block = _module_map()
     for crate in ("rust/core/src/", "rust/py/src/"):
-        lines = block.split(crate, 1)[1].splitlines()[1:]
-        listed = set()
-        for line in lines:
-            if line and not line.startswith(" "):
-                break
-            listed |= {w for w in line.split() if w.endswith(".rs")}
-        actual = {p.name for p in (ROOT / crate).glob("*.rs")}
-        assert listed == actual, f"{crate}: README lists {sorted(listed - actual)} that do not exist; misses {sorted(actual - listed)}"
+        _once(_entries(block, crate, ".rs"), {p.name for p in (ROOT / crate).glob("*.rs")}, crate)
+
+
+def test_the_module_map_check_finds_a_missing_or_doubled_module():
+    # The checks above read the map as written: a module left out, or named twice, fails.
+    block = "python/robustiol/\n  model.py   Model\n  iolin.py, model.py   twice\ndocs/\n"
+    listed = _entries(block, "python/robustiol/", ".py")
+    assert listed == ["model.py", "iolin.py", "model.py"]
+    with pytest.raises(AssertionError, match="more than once"):
+        _once(listed, {"model.py", "iolin.py"}, "python/robustiol/")
+    with pytest.raises(AssertionError, match="misses"):
+        _once(["model.py"], {"model.py", "iolin.py"}, "python/robustiol/")

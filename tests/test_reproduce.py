@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -60,12 +61,92 @@ def test_python_m_robustiol_reproduce(tmp_path):
     assert (tmp_path / "report.md").is_file() and json.loads((tmp_path / "results.json").read_text())["figures"] == []
 
 
+README = Path(__file__).resolve().parents[1] / "README.md"
+#: How long the README may be, and its tutorial: what a newcomer reads before docs/.
+README_LINES, TUTORIAL_LINES = 150, 25
+
+
+def _readme_section(heading: str) -> str:
+    text = README.read_text(encoding="utf-8")
+    assert f"\n## {heading}" in text, f"README.md has no section '## {heading}'"
+    return text.split(f"\n## {heading}", 1)[1].split("\n## ", 1)[0]
+
+
+def _readme_tutorial() -> str:
+    """The tutorial as the README shows it: the one ```python block of its "## Tutorial" section."""
+    blocks = re.findall(r"^```python\n(.*?)^```", _readme_section("Tutorial"), flags=re.M | re.S)
+    assert len(blocks) == 1, f"the README's tutorial should be one python block, found {len(blocks)}"
+    return blocks[0]
+
+
 def test_readme_main_job_is_reproduce():
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
-    section = text.split("## The two commands", 1)[1].split("\n## ", 1)[0]
-    blocks = re.findall(r"```bash\n(.*?)\n```", section, flags=re.S)
+    blocks = re.findall(r"```bash\n(.*?)\n```", _readme_section("The two commands"), flags=re.S)
     assert blocks == ["python -m pip install . && python -m robustiol reproduce",
-                      "python -m pip install '.[test]' && cargo test -p robustiol-core && python -m pytest"]
+                      "python -m pip install -c constraints.txt '.[test]' && cargo test -p robustiol-core && python -m pytest"]
+
+
+def test_readme_is_short():
+    """The README says what robustiol is, the two commands and a tutorial; the rest is in docs/."""
+    lines = README.read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= README_LINES, f"README.md has {len(lines)} lines (at most {README_LINES}): move detail to docs/"
+    tutorial = _readme_tutorial().splitlines()
+    assert len(tutorial) <= TUTORIAL_LINES, f"the README's tutorial has {len(tutorial)} lines (at most {TUTORIAL_LINES})"
+
+
+def test_readme_tutorial_prints_what_it_shows_and_the_report_prints(run, tmp_path):
+    """The README's tutorial, run exactly as written (200,000 samples) in a fresh interpreter,
+    prints the lines it shows as ``# →`` comments; and the same tutorial, its study rerun in the
+    same session at this module's SAMPLES, gives bitwise the numbers the report computed from
+    those samples (the ``run`` fixture), so what the README shows is what ``robustiol
+    reproduce`` reports: the derived design's K and verdict, the robust gain's study under the
+    report's specification."""
+    code = _readme_tutorial()
+    shown = [ln.split("# → ", 1)[1] for ln in code.splitlines() if ln.startswith("# → ")]
+    assert len(shown) == 2, shown
+    study = code[code.index("res = montecarlo("):]
+    assert study.count("200_000") == 1, "the tutorial's study should say its sample count once, as 200_000"
+    (tmp_path / "tutorial.py").write_text(code, encoding="utf-8")
+    (tmp_path / "again.py").write_text(study.replace("200_000", str(SAMPLES)), encoding="utf-8")
+    driver = """
+import json, sys
+ns = {"__name__": "__main__"}
+exec(compile(open("tutorial.py", encoding="utf-8").read(), "README.md tutorial", "exec"), ns)
+print("---")
+exec(compile(open("again.py", encoding="utf-8").read(), "README.md tutorial's study", "exec"), ns)
+import numpy as np
+from robustiol import reproduce
+res, robust = ns["res"], ns["robust"]
+print("---")
+print(json.dumps({"fraction_passed": res.fraction_passed(), "ise_T_median": float(np.median(ns["ise_T"])),
+                  "Q_max": float(ns["Q_max"].max()), "K_derived": ns["design"].K.tolist(),
+                  "passed": bool(ns["design"].verification.passed), "spec": ns["spec"].describe(),
+                  "report_spec": reproduce.SPEC.describe(), "K_loop": np.asarray(robust.K).tolist(),
+                  "x_s": ns["op"].x.tolist()}))
+"""
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, "-c", driver], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    as_written, again, facts = proc.stdout.split("---\n")
+    assert as_written.splitlines() == shown  # the README shows what its code prints
+    facts = json.loads(facts)
+    _, r = run
+    # The same design as the report's "derived A(θ)" row, at the report's operating point.
+    np.testing.assert_array_equal(facts["x_s"], r["operating_point"]["x"])
+    np.testing.assert_array_equal(facts["K_derived"], r["synthesis"]["derived"]["K"])
+    assert facts["passed"] == r["verification"]["derived"]["passed"] is True
+    # The report's study: the printed gain (69) under the report's specification.
+    assert facts["spec"] == facts["report_spec"]
+    np.testing.assert_array_equal(facts["K_loop"], r["synthesis"]["K_printed"])
+    mc = r["montecarlo"]["robust"]
+    assert mc["samples"] == SAMPLES
+    assert facts["fraction_passed"] == mc["fraction_passed"]
+    assert facts["ise_T_median"] == mc["ise_T_quantiles"][2]
+    assert facts["Q_max"] == mc["max_abs_u_max"][1]
+    assert again.splitlines() == [f"pass {mc['fraction_passed']:.4f}, median ISE(T) {mc['ise_T_quantiles'][2]:.4g}, "
+                                  f"max |Q| {mc['max_abs_u_max'][1]:.4g}"]
+    K = [[float(f"{k:.4g}") for k in row] for row in r["synthesis"]["derived"]["K"]]
+    assert shown[0] == f"K = {K} verified: True"
 
 
 def test_metadata(run):
