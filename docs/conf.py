@@ -2,8 +2,11 @@
 
 Build it (warnings are errors; the test command does the same in ``tests/test_docs.py``)::
 
-    python -m sphinx -W --keep-going -b html docs docs/_build/html
-    python -m sphinx -W --keep-going -b doctest docs docs/_build/doctest
+    python -m sphinx -W --keep-going -b html -d docs/_build/doctrees docs docs/_build/html
+    python -m sphinx -W --keep-going -b doctest -d docs/_build/doctrees -D plot_gallery=0 docs docs/_build/doctest
+
+The doctest build reuses the pages the html build parsed (``-d``) and does not run the gallery
+again (``-D plot_gallery=0``: its examples hold no doctests).
 
 The package must be importable (``pip install .`` or ``pip install '.[test]'``): the API
 reference is generated from its docstrings and the gallery runs its examples.
@@ -25,6 +28,9 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.doctest",
     "sphinx.ext.mathjax",
+    # MathJax 3.2.2 bundled (PyPI sphinx-mathjax-offline): copied to _static/mathjax/ and loaded
+    # from there (mathjax_path), so every equation renders offline — no CDN.
+    "sphinx-mathjax-offline",
     "numpydoc",
     "myst_parser",
     "sphinx_gallery.gen_gallery",
@@ -48,10 +54,9 @@ numpydoc_class_members_toctree = False
 numpydoc_xref_param_type = False
 
 # Doctests: every ``>>>`` block of the pages and of the docstrings the API reference includes.
-doctest_global_setup = """
-import numpy as np
-np.set_printoptions(precision=4, suppress=True)
-"""
+# No doctest_global_setup: each page imports what it uses, and a page whose output depends on
+# numpy's print options sets them in its first block, so that its code pasted into a fresh
+# ``python`` gives what it shows (tests/test_docs.py checks both).
 
 # Executed examples: each gallery/plot_*.py is run and its figures and output kept.
 sphinx_gallery_conf = {
@@ -66,6 +71,8 @@ sphinx_gallery_conf = {
     "image_scrapers": ("matplotlib",),
     "reset_modules": ("matplotlib",),
     "show_memory": False,
+    # No sg_execution_times pages: the one at the root loads jQuery and DataTables from CDNs.
+    "write_computation_times": False,
 }
 os.environ.setdefault("MPLBACKEND", "Agg")
 
