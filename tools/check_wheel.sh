@@ -3,7 +3,7 @@
 #
 #   tools/check_wheel.sh [WORKDIR]
 #
-# 1. `maturin build --release --zig --compatibility manylinux_2_28`: one abi3 wheel (every
+# 1. `maturin build --profile dist --zig --compatibility manylinux_2_28`: one abi3 wheel (every
 #    CPython >= 3.11) linked by Zig against glibc 2.28, so it installs on common Linux
 #    distributions (RHEL/Alma 8, Debian 10+, Ubuntu 18.10+).
 # 2. `auditwheel show` prints the platform tag the wheel's symbols allow; the script fails unless
@@ -17,7 +17,7 @@ work="${1:-$(mktemp -d)}"
 mkdir -p "$work"
 work="$(cd "$work" && pwd)"
 python -m pip install -q 'maturin>=1.5,<2' 'ziglang>=0.13' 'auditwheel>=6'
-(cd "$root" && CARGO_TARGET_DIR="$work/target" maturin build --release --zig --compatibility manylinux_2_28 \
+(cd "$root" && CARGO_TARGET_DIR="$work/target" maturin build --profile dist --zig --compatibility manylinux_2_28 \
     -o "$work/dist")
 wheel="$(ls "$work"/dist/robustiol-*-abi3-*.whl)"
 echo "wheel: $(basename "$wheel")"
