@@ -85,6 +85,37 @@ def test_readme_main_job_is_reproduce():
                       "python -m pip install -c constraints.txt '.[test]' && cargo test -p robustiol-core && python -m pytest"]
 
 
+def test_ci_runs_the_readmes_test_command():
+    """`.ci/run` ends in the README's second command, character for character."""
+    test_command = re.findall(r"```bash\n(.*?)\n```", _readme_section("The two commands"), flags=re.S)[1]
+    ci = (README.parent / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()
+    assert ci[-1] == test_command
+
+
+def test_the_lock_satisfies_pyproject():
+    """Every dependency pyproject.toml declares (runtime and `test`) is pinned in constraints.txt,
+    at a version its specifier allows: the lock and the bounds cannot drift apart."""
+    import tomllib
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    root = README.parent
+    project = tomllib.loads((root / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    pins = {}
+    for line in (root / "constraints.txt").read_text(encoding="utf-8").splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            assert version, f"constraints.txt: {line!r} is not name==version"
+            pins[canonicalize_name(name)] = version.strip()
+    for spec in project["dependencies"] + project["optional-dependencies"]["test"]:
+        req = Requirement(spec)
+        name = canonicalize_name(req.name)
+        assert name in pins, f"{req.name} is not pinned in constraints.txt (run tools/lock.sh)"
+        assert req.specifier.contains(pins[name], prereleases=True), \
+            f"constraints.txt pins {req.name}=={pins[name]}, outside pyproject.toml's {req.specifier}"
+
+
 def test_readme_is_short():
     """The README says what robustiol is, the two commands and a tutorial; the rest is in docs/."""
     lines = README.read_text(encoding="utf-8").splitlines()
