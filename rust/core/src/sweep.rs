@@ -12,7 +12,7 @@ use crate::control::Control;
 use crate::error::{size_mul, try_filled, Error, Result};
 use crate::integrate::SolveOptions;
 
-/// Lanes per batch in sweeps (chosen by `cargo bench --bench engine`, see the README).
+/// Lanes per batch in sweeps (chosen by `cargo bench --bench engine`, see docs/benchmarks.md).
 pub const LANES: usize = 8;
 /// Samples per rayon task.
 pub const CHUNK: usize = 64;

@@ -525,7 +525,7 @@ fn worst(xs: impl Iterator<Item = f64>, ours: fn(f64) -> f64, theirs: fn(f64) ->
 
 /// sin and cos against libm on 10⁶ points each: uniform over a few turns, over ±10⁵ (the
 /// reduction's hard part: r = x − k·π/2 near a multiple), and near 0 (powers of two and their
-/// neighbours). The bound the README states: within 1 ulp of libm; at and beyond
+/// neighbours). The bound docs/architecture.md states: within 1 ulp of libm; at and beyond
 /// `math::TRIG_LIMIT`, and for non-finite x, libm's own value.
 #[test]
 fn sin_and_cos_against_libm() {
@@ -563,7 +563,7 @@ fn sin_and_cos_against_libm() {
 }
 
 /// tan against libm on 10⁶ points: a few turns, ±10⁵, near every pole and zero of the first
-/// hundred half-turns (where one of sin r, cos r is tiny), and near 0. The bound the README
+/// hundred half-turns (where one of sin r, cos r is tiny), and near 0. The bound docs/architecture.md
 /// states: within 2 ulp of libm; beyond `math::TRIG_LIMIT`, and for non-finite x, libm's value.
 #[test]
 fn tan_against_libm() {
@@ -614,7 +614,7 @@ fn tan_against_libm() {
 
 /// tanh against libm on 10⁶ points: uniform over ±25 (through the saturation at ±22), over
 /// ±1 (where e^{2|x|} − 1 is small), near the first few multiples of ln2/2 (where the
-/// reduction changes k), and near 0 (powers of two). The bound the README states: within 2 ulp
+/// reduction changes k), and near 0 (powers of two). The bound docs/architecture.md states: within 2 ulp
 /// of libm.
 #[test]
 fn tanh_against_libm() {
@@ -671,7 +671,7 @@ fn tanh_against_libm() {
 /// pow against libm on 10⁶ points: x log-uniform over the whole positive range with y drawn so
 /// that |y ln x| is up to the domain limit (the hard case for the accuracy of ln x), x near 1
 /// with large y, small integer and half-integer y, and the boundary of the ordinary domain.
-/// The bound the README states: within 2 ulp of libm on the ordinary domain (x > 0 finite,
+/// The bound docs/architecture.md states: within 2 ulp of libm on the ordinary domain (x > 0 finite,
 /// |y| < 2⁶⁰, |y ln x| ≤ 708), libm's own value everywhere else.
 #[test]
 fn pow_against_libm() {
