@@ -23,8 +23,8 @@ from typing import Any, Sequence
 
 # How long each command takes at its default --samples, as its --help says it: update these two
 # when the benchmarks are re-measured (docs/benchmarks.md).
-_REPRODUCE_TAKES = "a few minutes on 2 cores"
-_DEMO_TAKES = "about half a minute on 2 cores"
+_REPRODUCE_TAKES = "about a minute on 2 cores"
+_DEMO_TAKES = "about 12 s on 2 cores"
 
 _DESCRIPTION = """\
 robustiol: robust controllers for uncertain multivariable nonlinear plants (Kolavennu,
