@@ -399,3 +399,23 @@ def test_the_filters_jacobians_are_the_tapes_derivatives(cstr_loop):
         np.testing.assert_array_equal(vals[f_o], plant_at_xh[:n])
         sv, sj = c.sensor_tape.jacobian(np.concatenate([x, c.constant_values]), list(c.states))
         np.testing.assert_array_equal(sv[q:].reshape(q, n), sj[:q])
+
+
+def test_a_noisy_studys_trajectories_are_the_realisations_it_scored(cstr_loop):
+    """``MonteCarloResult.trajectories(idx, t)`` re-simulates sample i with sample i's noise (its
+    index is the noise key), not sample 0's: the re-simulated output at t_final is the one the
+    study's ``final_dev`` measured, for every index — and differs between indices with the same
+    θ and x0, which only the noise can do."""
+    from robustiol import montecarlo
+
+    M, op, lin = cstr_loop
+    meas = Measurement(M, ["C_B", "T"], noise={"C_B": 2e-3, "T": 0.1})
+    cl = ClosedLoop(lin, op, cstr.K_ROBUST, sample_time=0.05, measurement=meas, initial_error={"C_A": 0.05},
+                    process_noise={"T": 0.05}, noise_seed=7)
+    t_final = 2.0
+    res = montecarlo(cl, 6, theta=np.full((6, 1), 1.2e6), x0=cstr.X0_FIG3, t_final=t_final)
+    idx = [0, 3, 5]
+    trs = res.trajectories(idx, np.linspace(0.0, t_final, 9))
+    final_dev = np.abs(trs.y[:, -1, :] - op.y)
+    np.testing.assert_allclose(final_dev, res.metrics["final_dev"][idx], rtol=1e-12, atol=1e-15)
+    assert not np.allclose(trs.y[1, -1], trs.y[2, -1], rtol=1e-9, atol=0.0), "same noise for two samples"

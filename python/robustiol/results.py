@@ -359,8 +359,10 @@ class MonteCarloResult:
     def trajectories(self, idx: Any, t: Any, *, simulator: Simulator | None = None) -> TrajectorySet:
         """Re-simulates samples ``idx`` with dense output on the grid ``t``.
 
-        Uses the study's simulator, method and tolerances (so the endpoint metrics agree with
-        the study's); ``simulator=`` supplies one for a result read from Parquet.
+        Uses the study's simulator, method and tolerances, and each sample's own index as the
+        key of its measurement and process noise (so a noisy loop's trajectory is the very
+        realisation the study scored, and the endpoint metrics agree with the study's);
+        ``simulator=`` supplies one for a result read from Parquet.
         """
         sim = simulator or self.simulator
         if sim is None:
@@ -369,7 +371,8 @@ class MonteCarloResult:
         if index.ndim != 1 or ((index < 0) | (index >= self.n)).any():
             raise InvalidInput(f"idx must be sample indices in [0, {self.n}), got {np.asarray(idx).tolist()}")
         solver = SolverOptions.from_settings(self.settings)
-        trs = [sim.simulate(self.x0[i], t, self.theta[i], solver=solver, allow_outside_box=True) for i in index]
+        trs = [sim.simulate(self.x0[i], t, self.theta[i], solver=solver, allow_outside_box=True, sample=int(i))
+               for i in index]
         tv = trs[0].t if trs else np.asarray(t, dtype=np.float64)
         def stack(attr: str, width: int) -> np.ndarray:
             return np.stack([getattr(tr, attr) for tr in trs]) if trs else np.zeros((0, tv.size, width))
