@@ -40,6 +40,7 @@ def test_summary_quantiles_over_ok_samples(res):
     assert set(s.worst) == set(res.metrics) and s.worst["ise"].shape == (4,)
     text = repr(s)
     assert "300 samples" in text and "% pass the specification" in text and "% ended ok" in text and "ise[0]" in text
+    assert "estimates from these 300 simulated samples, not bounds" in text  # an estimate says so
     i = s.worst["ise"][0]
     assert f"worst by ise: #{i} (theta={res.theta[i, 0]:.4g}, left_box)" in text  # failures rank first
     np.testing.assert_array_equal(s.worst_theta["ise"], res.theta[s.worst["ise"]])

@@ -36,6 +36,19 @@ def test_worst_case_over_theta_and_x0():
     assert w2.theta[0] > 0.99 and w2.x0[0] < -1.99
 
 
+def test_among_failures_the_worst_is_the_largest_value():
+    """When every trajectory fails the specification (none settles within T = 0.1), failures are
+    ranked by their value, not taken in the order found: the worst ISE is still the top edge of
+    the box (a corner), equal to the closed form, and the repr says it is an estimate."""
+    sim = lin.simulator(2.0)
+    w = robustiol.worst_case(sim, "ise", {"theta": (-1.0, 1.0)}, x0=[1.5], t_final=0.1, rtol=1e-10, atol=1e-12,
+                             maxiter=3, popsize=5)
+    assert not w.passed
+    assert w.theta.tolist() == [1.0]
+    assert w.value == pytest.approx(lin.ise_exact(1.5, 1.0, 2.0, 0.1), rel=1e-7)
+    assert f"an estimate: the worst of {w.evaluations} simulated trajectories" in repr(w)
+
+
 def test_worst_case_finds_failures_first():
     sim = lin.simulator(1.0, x_max=[10.0], x_min=[-10.0])
     ended_ok = robustiol.Specification(settled=False)  # failures: the integration did not end ok

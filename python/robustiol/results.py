@@ -129,6 +129,7 @@ class Summary:
         fails = ", ".join(f"{k} {v}" for k, v in self.failed.items()) or "none"
         lines = [
             f"{self.n} samples, {100 * self.fraction_passed:.2f} % pass the specification (failing: {fails})",
+            f"  estimates from these {self.n} simulated samples, not bounds over the box",
             "  specification: " + "; ".join(self.specification),
             f"  integration: {100 * self.fraction_ok:.2f} % ended ok ({counts})",
         ]

@@ -69,7 +69,7 @@ class WorstCase:
     def __repr__(self) -> str:
         return (
             f"WorstCase({self.metric} = {self.value:.6g} [{self.status}, {'passes' if self.passed else 'fails'}] at θ = {self.theta.tolist()}, "
-            f"x0 = {self.x0.tolist()}; {self.evaluations} trajectories)"
+            f"x0 = {self.x0.tolist()}; an estimate: the worst of {self.evaluations} simulated trajectories, not a bound)"
         )
 
 
@@ -107,7 +107,8 @@ def worst_case(
         Grid on which the worst trajectory is re-simulated.
     failures : {"worst", "ignore"}
         Trajectories that fail the specification count as worse than any value (the search
-        then finds failures), or are never chosen.
+        then finds failures, and among failures the one with the largest metric; a failure
+        without a value, such as a diverged run, ranks worst), or are never chosen.
     popsize, maxiter, tol, seed
         Passed to :func:`scipy.optimize.differential_evolution` (``vectorized=True``,
         ``updating="deferred"``: one engine sweep per generation).
@@ -123,7 +124,8 @@ def worst_case(
     Returns
     -------
     WorstCase
-        ``passed`` says whether the worst point meets the specification.
+        ``passed`` says whether the worst point meets the specification. An estimate: the worst
+        of the trajectories the search simulated (the corners included), not a bound over the box.
     """
     from scipy.optimize import differential_evolution
 
@@ -182,6 +184,15 @@ def worst_case(
 
     big = 1e150  # a failure's score: beyond any metric, and its square (DE's spread test) is finite
 
+    def failure_score(v: np.ndarray) -> np.ndarray:
+        """Failures rank above every passing point and among themselves by their value: −big·(2 −
+        1/(1 + v)) falls from −big (v = 0) towards −2·big as v grows, −2·big for a failure
+        without a finite value (a diverged run). So the search and the corners keep the failure
+        with the largest metric, not whichever failure came first."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            w = np.where(np.isfinite(v), np.maximum(v, 0.0), np.inf)
+            return -big * (2.0 - 1.0 / (1.0 + w))
+
     failed: list[BaseException] = []
 
     def objective(U: np.ndarray) -> np.ndarray:
@@ -195,7 +206,7 @@ def worst_case(
             failed.append(exc)
             return np.full(np.atleast_2d(U.T).shape[0], big)
         bad = ~passed | ~np.isfinite(v)
-        return np.where(bad, -big if failures == "worst" else big, -np.clip(v, -big / 2, big / 2))
+        return np.where(bad, failure_score(v) if failures == "worst" else big, -np.clip(v, -big / 2, big / 2))
 
     score(np.full((1, d), 0.5))  # one trajectory at the centre: every argument meets the engine before the search
 
@@ -267,10 +278,13 @@ class Margin:
     evaluations: int
 
     def __repr__(self) -> str:
+        n = self.result.n
         if self.s_fail == 0.0:
-            return "Margin(none: samples fail the specification already at the nominal θ_o)"
-        above = "" if self.s_fail is None else f", fails at {self.s_fail:.6g}"
-        return f"Margin(s = {self.s:.6g}{above}; {self.box!r})"
+            return f"Margin(none: samples fail the specification already at the nominal θ_o; an estimate from {n} samples)"
+        est = f"an estimate from {n} samples per scaling, {self.evaluations} scalings, not a bound"
+        if self.s_fail is None:
+            return f"Margin(s ≥ {self.s:.6g}: no failure up to s_max, the search's cap; {self.box!r}; {est})"
+        return f"Margin(s = {self.s:.6g}, fails at {self.s_fail:.6g}; {self.box!r}; {est})"
 
 
 def robustness_margin(
@@ -405,7 +419,8 @@ class CertificateCheck:
     result: MonteCarloResult
 
     def __repr__(self) -> str:
-        return (f"CertificateCheck({'passed' if self.passed else 'FAILED'}: {self.samples} samples, left the region "
+        return (f"CertificateCheck({'passed' if self.passed else 'FAILED'} (an estimate: simulation of {self.samples} samples, "
+                f"evidence for the certificate, not part of it): left the region "
                 f"{self.left_region}, failed {self.failed}, worst √V(t_f)/bound {self.worst_ratio:.4g}, worst offsets "
                 f"{np.array2string(self.worst_offset, precision=4)})")
 
