@@ -171,3 +171,33 @@ def test_montecarlo_method_is_the_study_function(cstr_loop):
     np.testing.assert_array_equal(a.metrics["ise"], b.metrics["ise"])
     lo, hi = cstr.A2_RANGE
     assert np.all((a.theta >= lo) & (a.theta <= hi))
+
+
+def test_a_gain_of_the_other_sign_convention_is_flagged_before_simulating(cstr_setup):
+    """python-control's place returns K for u = −K x; passed as robustiol's v = K z it makes the
+    nominal chains ż = (F + B K) z unstable, and ClosedLoop warns, naming the eigenvalue and the
+    fix. −K (the right convention) is silent; so is the paper's gain. With integral action the
+    augmented loop [[F + B K, B K_i], [C, 0]] is judged: K_i of the wrong sign is flagged too."""
+    import warnings
+
+    control = pytest.importorskip("control")
+    from robustiol.closed_loop import GainWarning, check_gain
+
+    s = cstr_setup
+    F, B = np.asarray(s.lin.F, dtype=float), np.asarray(s.lin.B, dtype=float)
+    K_pc = np.asarray(control.place(F, B, [-2.0, -3.0]))  # u = −K x: eig(F − B K) = {−2, −3}
+    with pytest.warns(GainWarning, match=r"eigenvalue at 3.*pass −K"):
+        ClosedLoop(s.lin, s.op, K_pc)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", GainWarning)
+        ClosedLoop(s.lin, s.op, -K_pc)
+        ClosedLoop(s.lin, s.op, cstr.K_ROBUST)
+        ClosedLoop(s.lin, s.op, -1.5)  # a scalar is a pole location
+        eig = check_gain(s.lin, -K_pc)
+    np.testing.assert_allclose(np.sort(eig.real), [-3.0, -2.0], rtol=1e-12)
+    # K = −2 I, K_i = +1: each channel s² + 2s − 1 has the root −1 + √2 > 0.
+    with pytest.warns(GainWarning, match=r"\[\[F \+ B K, B K_i\], \[C, 0\]\] has an eigenvalue at 0.414"):
+        ClosedLoop(s.lin, s.op, -2.0 * np.eye(2), integral=1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", GainWarning)
+        ClosedLoop(s.lin, s.op, -2.0 * np.eye(2), integral=-1.0)  # s² + 2s + 1: stable

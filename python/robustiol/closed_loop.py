@@ -8,6 +8,7 @@ binds it to a :class:`~robustiol.engine.Simulator` that regulates to the operati
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Mapping
 
 import numpy as np
@@ -24,7 +25,52 @@ from .polytope import chain_outputs
 from .signals import CompiledSignals, SignalBuilder, as_signal, scenario_parameters
 from .synthesis import Design
 
-__all__ = ["ClosedLoop", "chain_gains"]
+__all__ = ["ClosedLoop", "chain_gains", "check_gain", "GainWarning"]
+
+
+class GainWarning(UserWarning):
+    """An outer gain that leaves the nominal loop unstable (see :func:`check_gain`)."""
+
+
+def check_gain(lin: IOLinearization, K: np.ndarray, Ki: np.ndarray | None = None) -> np.ndarray:
+    """Warns (:class:`GainWarning`) when the outer gain leaves the *nominal* loop unstable.
+
+    The inner loop leaves the chains ż = F z + B v (``lin.F``, ``lin.B``); the outer loop
+    v = K z (+ K_i ξ, ξ̇ = C z) closes them to ż = (F + B K) z, or with integral action to
+    [[F + B K, B K_i], [C, 0]]. An eigenvalue with Re ≥ 0 there means the loop is unstable at
+    the nominal θ_o whatever the uncertainty does — most often a gain of the other sign
+    convention: robustiol's is v = K z (as MATLAB's ``msfsyn``), python-control's ``place`` and
+    ``lqr`` return K for u = −K x (pass −K).
+
+    Parameters
+    ----------
+    lin : IOLinearization
+    K : (m, Σr_i) ndarray
+    Ki : (m, m) ndarray, optional
+
+    Returns
+    -------
+    (Σr_i [+ m],) complex ndarray
+        The nominal closed loop's eigenvalues.
+    """
+    F, B = np.asarray(lin.F, dtype=float), np.asarray(lin.B, dtype=float)
+    A = F + B @ K
+    if Ki is not None:
+        m = Ki.shape[0]
+        A = np.block([[A, B @ Ki], [chain_outputs(lin.relative_degrees), np.zeros((m, m))]])
+    eig = np.linalg.eigvals(A)
+    worst = eig[int(np.argmax(eig.real))]
+    if worst.real >= 0.0:
+        what = "[[F + B K, B K_i], [C, 0]]" if Ki is not None else "F + B K"
+        warnings.warn(
+            f"the outer gain leaves the nominal loop unstable: {what} has an eigenvalue at {worst:.4g} (Re ≥ 0), "
+            f"so the loop diverges at θ_o already. robustiol's convention is v = K z (MATLAB's msfsyn); "
+            f"python-control's place/lqr return K for u = −K x: pass −K. A scalar K is a pole location "
+            f"(K = −1.5 puts every chain's poles at −1.5).",
+            GainWarning,
+            stacklevel=3,
+        )
+    return eig
 
 
 def chain_gains(relative_degrees: Any, poles: Any) -> np.ndarray:
@@ -290,6 +336,7 @@ class ClosedLoop:
             **options,
         )
         self.K = self.simulator.K
+        check_gain(lin, self.K, None if Ki is None else np.asarray(self.simulator.Ki, dtype=float))
 
     @staticmethod
     def _signals(lin: IOLinearization, op: OperatingPoint, compiled: ClosedLoopTape, reference: Any,
