@@ -86,6 +86,22 @@ def test_simulation_refutes_a_claim_that_is_too_strong():
     assert not chk.passed and chk.worst_ratio > 5.0
 
 
+def test_a_loop_with_another_gain_is_refused():
+    """The claim is about the certified design's loop: check_certificate refuses a loop whose K
+    (or K_i) is another, naming both gains, instead of checking a claim nobody made."""
+    M, op, lin, plant, design = _disturbed()
+    c = certify(design)
+    np.testing.assert_array_equal(c.K, design.K)
+    with pytest.raises(InvalidInput, match="is not the certified design's"):
+        check_certificate(c, ClosedLoop(lin, op, 2.0 * design.K), 64, t_final=1.0)
+    offset_free = synthesize(plant, objective="poles", region=R.HalfPlane(1.0), integral=True)
+    ci = certify(offset_free)
+    with pytest.raises(InvalidInput, match="is not the certified design's"):
+        check_certificate(ci, ClosedLoop(lin, op, offset_free.K_z), 64, t_final=1.0)  # K_i left out
+    with pytest.raises(InvalidInput, match="is not the certified design's"):
+        check_certificate(c, ClosedLoop(lin, op, offset_free), 64, t_final=1.0)  # another design
+
+
 def test_the_cstr_certificate_beside_its_monte_carlo_check(cstr_setup):
     op, lin = cstr_setup.op, cstr_setup.lin
     plant = characterize(lin, op, region=cstr_setup.region)

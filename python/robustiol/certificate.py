@@ -101,6 +101,9 @@ class LoopCertificate:
     region : (n, 2) ndarray
     theta_box : (p, 2) ndarray
         Θ in physical units.
+    K : (m, r) or (m, r + m) ndarray
+        The certified design's gain (v = K z̄, or K_z z̄ + K_i ξ): the claim holds for this loop
+        only, and :func:`robustiol.check_certificate` refuses a loop with another gain.
     """
 
     exists: bool
@@ -123,6 +126,7 @@ class LoopCertificate:
     z_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     region: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     theta_box: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    K: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def sqrt_V_bound(self, t: float, sqrt_V0: Any) -> np.ndarray:
         """The certified bound on √V(t) from √V(0) = ``sqrt_V0``: e^{−αt}√V(0) + ρ(1 − e^{−αt})."""
@@ -266,7 +270,7 @@ def certify(
                                extra.get("alpha", math.nan), extra.get("w", nan), extra.get("delta", math.nan),
                                extra.get("rho", math.nan), extra.get("c_region", math.nan), np.full(m, np.nan),
                                np.full(r, np.nan), np.full(r, np.nan),
-                               extra.get("eta_faces", {}), z_names, eta_names, zs, region, Theta_phys)
+                               extra.get("eta_faces", {}), z_names, eta_names, zs, region, Theta_phys, K)
 
     if plant.method == "multimodel":
         certified = False
@@ -393,5 +397,5 @@ def certify(
     return LoopCertificate(
         exists=True, certified=certified, reasons=tuple(reasons), claim=claim, X=X, P=P, alpha=alpha, w=w, delta=dl, rho=rho,
         c_region=c_claim, v_max=vm, offset_bound=offsets, start_bound=start, eta_faces=faces, z_names=z_names,
-        eta_names=eta_names, z_s=zs, region=region, theta_box=Theta_phys,
+        eta_names=eta_names, z_s=zs, region=region, theta_box=Theta_phys, K=K,
     )

@@ -460,6 +460,13 @@ def check_certificate(
     if not getattr(cert, "exists", False):
         raise InvalidInput("the certificate does not exist: there is no claim to check")
     lin = loop.lin
+    Ki = loop.simulator.Ki
+    K_loop = np.asarray(loop.K, dtype=float) if Ki is None else np.hstack([loop.K, Ki])
+    K_cert = np.asarray(getattr(cert, "K", np.zeros((0, 0))), dtype=float)
+    if K_cert.size and (K_loop.shape != K_cert.shape or not np.allclose(K_loop, K_cert, rtol=1e-12, atol=0.0)):
+        raise InvalidInput(f"the loop's gain {np.array2string(K_loop, precision=6)} is not the certified design's "
+                           f"{np.array2string(K_cert, precision=6)}: the certificate says nothing about this loop; "
+                           "build it from the design (ClosedLoop(lin, op, design))")
     M = lin.model
     states = list(M.states)
     zi = [states.index(z) for z in lin.z_flat]
