@@ -32,6 +32,17 @@ class GainWarning(UserWarning):
     """An outer gain that leaves the nominal loop unstable (see :func:`check_gain`)."""
 
 
+def _nominal_loop(lin: IOLinearization, K: np.ndarray, Ki: np.ndarray | None = None) -> np.ndarray:
+    """The nominal closed loop's matrix: F + B K on the chains ż = F z + B v, or with integral
+    action (ξ̇ = C z, v = K z + K_i ξ) [[F + B K, B K_i], [C, 0]]."""
+    F, B = np.asarray(lin.F, dtype=float), np.asarray(lin.B, dtype=float)
+    A = F + B @ K
+    if Ki is None:
+        return A
+    m = Ki.shape[0]
+    return np.block([[A, B @ Ki], [chain_outputs(lin.relative_degrees), np.zeros((m, m))]])
+
+
 def check_gain(lin: IOLinearization, K: np.ndarray, Ki: np.ndarray | None = None) -> np.ndarray:
     """Warns (:class:`GainWarning`) when the outer gain leaves the *nominal* loop unstable.
 
@@ -53,12 +64,7 @@ def check_gain(lin: IOLinearization, K: np.ndarray, Ki: np.ndarray | None = None
     (Σr_i [+ m],) complex ndarray
         The nominal closed loop's eigenvalues.
     """
-    F, B = np.asarray(lin.F, dtype=float), np.asarray(lin.B, dtype=float)
-    A = F + B @ K
-    if Ki is not None:
-        m = Ki.shape[0]
-        A = np.block([[A, B @ Ki], [chain_outputs(lin.relative_degrees), np.zeros((m, m))]])
-    eig = np.linalg.eigvals(A)
+    eig = np.linalg.eigvals(_nominal_loop(lin, K, Ki))
     worst = eig[int(np.argmax(eig.real))]
     if worst.real >= 0.0:
         what = "[[F + B K, B K_i], [C, 0]]" if Ki is not None else "F + B K"
@@ -468,10 +474,7 @@ class ClosedLoop:
         if np.linalg.matrix_rank(Ki) < m:
             raise InvalidInput("anti_windup needs an invertible integral gain K_i (or pass anti_windup=False)")
         if rate is True:
-            F, B = np.asarray(lin.F, dtype=float), np.asarray(lin.B, dtype=float)
-            C = chain_outputs(lin.relative_degrees)
-            Acl = np.block([[F + B @ K, B @ Ki], [C, np.zeros((m, m))]])
-            omega = float(np.min(np.abs(np.linalg.eigvals(Acl).real)))
+            omega = float(np.min(np.abs(np.linalg.eigvals(_nominal_loop(lin, K, Ki)).real)))
             if not omega > 0:
                 raise InvalidInput("anti_windup=True: the nominal loop with its integrators is not asymptotically stable, "
                                    "so no tracking rate follows from it; give anti_windup=ω (1/time)")
