@@ -201,3 +201,27 @@ def test_a_gain_of_the_other_sign_convention_is_flagged_before_simulating(cstr_s
     with warnings.catch_warnings():
         warnings.simplefilter("error", GainWarning)
         ClosedLoop(s.lin, s.op, -2.0 * np.eye(2), integral=-1.0)  # s² + 2s + 1: stable
+
+
+def test_the_gain_check_on_a_relative_degree_2_chain_whose_z2_is_not_a_state():
+    """x1' = x2 + x1², x2' = u, y = x1: r = 2, z = (x1, x2 + x1²) (z2 is no state). The check
+    closes the Brunovsky chain, so chain_gains' poles are its eigenvalues exactly: a pole at
+    +1 is named, poles at −1, −2 pass silently."""
+    import warnings
+
+    import sympy as sp
+
+    from robustiol import Model
+    from robustiol.closed_loop import GainWarning, check_gain
+
+    x1, x2, u = sp.symbols("x1 x2 u")
+    M = Model([x1, x2], [u], [x1], f=[x2 + x1**2, 0], g=[0, 1])
+    op = M.steady_state(outputs={x1: 0.5})
+    lin = M.io_linearize(op)
+    assert lin.relative_degrees == (2,)
+    with pytest.warns(GainWarning, match=r"F \+ B K has an eigenvalue at 1"):
+        ClosedLoop(lin, op, chain_gains(lin, [1.0, -2.0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", GainWarning)
+        ClosedLoop(lin, op, chain_gains(lin, [-1.0, -2.0]))
+    np.testing.assert_allclose(np.sort(check_gain(lin, chain_gains(lin, [-1.0, -2.0])).real), [-2.0, -1.0], rtol=1e-12)
